@@ -1,0 +1,1 @@
+"""Numpy-only core: mean value coordinates, their gradients and Hessians (no bpy here)."""

@@ -1,0 +1,203 @@
+"""Cage validation and the topology tables the MVC evaluation shares between points."""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import CageError
+from .tolerances import DEGENERATE_AREA
+
+
+@dataclass(frozen=True)
+class CageDiagnostics:
+    """What is wrong or notable about a cage (counts, and the first offending indices)."""
+
+    vertex_count: int
+    triangle_count: int
+    boundary_edges: np.ndarray  # (B,2) int, edges used by one triangle
+    nonmanifold_edges: np.ndarray  # (M,2) int, edges used by three or more triangles
+    misoriented_edges: np.ndarray  # (K,2) int, edges used twice in the same direction
+    degenerate_triangles: np.ndarray  # (D,) int, zero-area triangles
+    unused_vertices: np.ndarray  # (U,) int, vertices no triangle uses
+    signed_volume: float
+
+    @property
+    def closed(self) -> bool:
+        return len(self.boundary_edges) == 0 and len(self.nonmanifold_edges) == 0
+
+    @property
+    def consistently_oriented(self) -> bool:
+        return len(self.misoriented_edges) == 0
+
+    @property
+    def outward(self) -> bool:
+        return self.signed_volume > 0
+
+
+@dataclass(frozen=True)
+class CageTopology:
+    """A validated cage and the index tables of its edges and corners.
+
+    vertices : (V,3) float64; triangles : (F,3) int64.
+    edges : (E,2) int64, each undirected edge once, edges[:, 0] < edges[:, 1].
+    triangle_edges : (F,3) int64, index into the doubled edge list [edges, reversed edges] of the
+        directed edge (t[j+1], t[j+2]) opposite corner j.
+    corner_order : (3F,) int64, corners (3 f + j) sorted by vertex; corner_starts : (U,) their
+        segment starts for the U used vertices used_vertices : (U,) int64.
+    """
+
+    vertices: np.ndarray
+    triangles: np.ndarray
+    edges: np.ndarray
+    triangle_edges: np.ndarray
+    corner_order: np.ndarray
+    corner_starts: np.ndarray
+    used_vertices: np.ndarray
+    areas: np.ndarray  # (F,)
+    normals: np.ndarray  # (F,3) unit, in the triangles' own orientation
+    diagonal: float
+    diagnostics: CageDiagnostics
+
+
+def _format_items(items: np.ndarray, limit: int = 8) -> str:
+    shown = ", ".join(str(tuple(int(v) for v in np.atleast_1d(x))) if np.ndim(x) else str(int(x))
+                      for x in items[:limit])
+    more = f" and {len(items) - limit} more" if len(items) > limit else ""
+    return shown + more
+
+
+def as_points(points, name: str = "points") -> np.ndarray:
+    """Check and convert an (N,3) array of finite real coordinates to float64."""
+    array = np.asarray(points)
+    if array.dtype.kind not in "fiu" or array.dtype == np.float16:
+        raise CageError(f"{name} must be a real float array, got dtype {array.dtype}")
+    if array.ndim != 2 or array.shape[1] != 3:
+        raise CageError(f"{name} must have shape (n, 3), got {array.shape}")
+    array = np.ascontiguousarray(array, dtype=np.float64)
+    bad = np.flatnonzero(~np.isfinite(array).all(axis=1))
+    if len(bad):
+        raise CageError(f"{name} has NaN or infinite coordinates at rows {_format_items(bad)}")
+    return array
+
+
+def diagnose_cage(vertices, triangles) -> CageDiagnostics:
+    """Check shapes and indices (raising CageError) and report the cage's topological defects.
+
+    vertices : (V,3) float; triangles : (F,3) int.
+    """
+    vertices = as_points(vertices, "cage_vertices")
+    triangles = np.asarray(triangles)
+    if triangles.dtype.kind not in "iu":
+        raise CageError(f"cage_triangles must be an integer array, got dtype {triangles.dtype}")
+    if triangles.ndim != 2 or triangles.shape[1] != 3:
+        raise CageError(f"cage_triangles must have shape (F, 3), got {triangles.shape}")
+    triangles = triangles.astype(np.int64)
+    n_vertices = len(vertices)
+    if n_vertices < 4:
+        raise CageError(f"a cage needs at least 4 vertices, got {n_vertices}")
+    if len(triangles) < 4:
+        raise CageError(f"a cage needs at least 4 triangles, got {len(triangles)}")
+    out_of_range = np.flatnonzero(((triangles < 0) | (triangles >= n_vertices)).any(axis=1))
+    if len(out_of_range):
+        raise CageError(
+            f"cage triangles {_format_items(out_of_range)} have vertex indices outside "
+            f"0..{n_vertices - 1}"
+        )
+
+    p0, p1, p2 = (vertices[triangles[:, k]] for k in range(3))
+    cross = np.cross(p1 - p0, p2 - p0)
+    areas = 0.5 * np.linalg.norm(cross, axis=1)
+    diagonal = float(np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0)))
+    repeated = (triangles[:, 0] == triangles[:, 1]) | (triangles[:, 1] == triangles[:, 2]) | (
+        triangles[:, 2] == triangles[:, 0]
+    )
+    degenerate = np.flatnonzero(repeated | (areas <= DEGENERATE_AREA * diagonal**2))
+
+    starts = triangles[:, [1, 2, 0]].ravel()
+    ends = triangles[:, [2, 0, 1]].ravel()
+    low = np.minimum(starts, ends)
+    high = np.maximum(starts, ends)
+    keys, inverse, counts = np.unique(low * n_vertices + high, return_inverse=True,
+                                      return_counts=True)
+    direction = np.where(starts == low, 1.0, -1.0)
+    direction_sum = np.bincount(inverse, weights=direction, minlength=len(keys))
+    edge_pairs = np.stack([keys // n_vertices, keys % n_vertices], axis=1)
+    boundary = edge_pairs[counts == 1]
+    nonmanifold = edge_pairs[counts > 2]
+    misoriented = edge_pairs[(counts == 2) & (direction_sum != 0)]
+    unused = np.setdiff1d(np.arange(n_vertices), triangles.ravel())
+    signed_volume = float(np.einsum("ij,ij->", p0, np.cross(p1, p2)) / 6.0)
+    return CageDiagnostics(
+        vertex_count=n_vertices,
+        triangle_count=len(triangles),
+        boundary_edges=boundary,
+        nonmanifold_edges=nonmanifold,
+        misoriented_edges=misoriented,
+        degenerate_triangles=degenerate,
+        unused_vertices=unused,
+        signed_volume=signed_volume,
+    )
+
+
+def prepare_cage(vertices, triangles, allow_open: bool = False) -> CageTopology:
+    """Validate a cage (raising CageError naming the problem) and build its topology tables.
+
+    vertices : (V,3) float; triangles : (F,3) int, consistently oriented (outward or inward).
+    allow_open : accept boundary and non-manifold edges.
+    """
+    diagnostics = diagnose_cage(vertices, triangles)
+    vertices = as_points(vertices, "cage_vertices")
+    triangles = np.asarray(triangles).astype(np.int64)
+    if len(diagnostics.degenerate_triangles):
+        raise CageError(
+            f"{len(diagnostics.degenerate_triangles)} cage triangles have zero area: "
+            f"{_format_items(diagnostics.degenerate_triangles)}"
+        )
+    if not allow_open:
+        if len(diagnostics.boundary_edges):
+            raise CageError(
+                f"the cage is open: {len(diagnostics.boundary_edges)} boundary edges, e.g. "
+                f"{_format_items(diagnostics.boundary_edges)} (pass allow_open=True to accept it)"
+            )
+        if len(diagnostics.nonmanifold_edges):
+            raise CageError(
+                f"the cage is non-manifold: {len(diagnostics.nonmanifold_edges)} edges are used "
+                f"by more than two triangles, e.g. {_format_items(diagnostics.nonmanifold_edges)}"
+            )
+    if len(diagnostics.misoriented_edges):
+        raise CageError(
+            f"the cage's triangles are inconsistently oriented: "
+            f"{len(diagnostics.misoriented_edges)} edges are used twice in the same direction, "
+            f"e.g. {_format_items(diagnostics.misoriented_edges)}"
+        )
+
+    n_vertices = len(vertices)
+    starts = triangles[:, [1, 2, 0]]
+    ends = triangles[:, [2, 0, 1]]
+    low = np.minimum(starts, ends)
+    high = np.maximum(starts, ends)
+    keys, inverse = np.unique((low * n_vertices + high).ravel(), return_inverse=True)
+    edges = np.stack([keys // n_vertices, keys % n_vertices], axis=1)
+    reversed_edge = (starts != low).ravel()
+    triangle_edges = (inverse.reshape(-1) + len(edges) * reversed_edge).reshape(-1, 3)
+
+    corner_vertex = triangles.ravel()
+    corner_order = np.argsort(corner_vertex, kind="stable")
+    used, corner_starts = np.unique(corner_vertex[corner_order], return_index=True)
+
+    p0, p1, p2 = (vertices[triangles[:, k]] for k in range(3))
+    cross = np.cross(p1 - p0, p2 - p0)
+    norms = np.linalg.norm(cross, axis=1)
+    return CageTopology(
+        vertices=vertices,
+        triangles=triangles,
+        edges=edges,
+        triangle_edges=triangle_edges,
+        corner_order=corner_order,
+        corner_starts=corner_starts,
+        used_vertices=used,
+        areas=0.5 * norms,
+        normals=cross / norms[:, None],
+        diagonal=float(np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0))),
+        diagnostics=diagnostics,
+    )

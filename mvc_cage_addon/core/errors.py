@@ -1,0 +1,9 @@
+"""Exceptions of the core: bad cages and cancelled computations."""
+
+
+class CageError(ValueError):
+    """The cage or the points are not valid input; the message names the offending elements."""
+
+
+class ComputationCancelled(Exception):
+    """The progress callback returned False; no partial result is returned."""

@@ -1,0 +1,489 @@
+"""3D Mean Value Coordinates (Ju, Schaefer, Warren 2005) with exact gradients and Hessians.
+
+Per triangle T and point eta (note, eq. 6-10): with u_k = p_k - eta, the directed edge j of T runs
+from t[j+1] to t[j+2], N_j = u_{t[j+1]} x u_{t[j+2]}, and
+
+    m_T = sum_j g_j,   g_j = F_j N_j / 2,   F_j = theta_j / |N_j|,   w_i^T = N_i . m_T / det(A_T).
+
+g and F belong to the cage edge (g flips sign with the edge direction), so they are computed once
+per (point, edge).  F is a function of q = |N|^2 and c = a . b only, so its derivatives are short:
+
+    F_q = eq1 / (2 L^3),  F_c = -1 / L^2,  F_qq = -eq4 / (4 L^5),  F_qc = 1 / L^4,  F_cc = 2c / L^4,
+
+with L = |a| |b|, grad q = 2 N x e, grad c = -(a + b), H q = 2 (|e|^2 I - e e^t), H c = 2 I.  From
+sum_k w_k u_k = m (eq. 8), A grad_c w = d_c m + W e_c and A H_cd w = d_cd m + d_d W e_c + d_c W e_d,
+where the rows of A^-1 are N_i / det(A).  This is the errata's corrected eq. 16/17 in compact form.
+
+Pairs whose point lies near the triangle's support plane (a 0/0 in the formula above) get their
+contribution interpolated from six evaluations off the plane (see tolerances.BAND_KAPPA).
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import series
+from .cage import CageTopology, as_points, prepare_cage
+from .errors import ComputationCancelled
+from .geometry import closest_point_on_triangle
+from .tolerances import BAND_KAPPA, SURFACE_DISTANCE
+
+__all__ = [
+    "MeanValueCoordinates",
+    "mean_value_coordinates",
+    "evaluate",
+    "memory_per_point",
+    "DEFAULT_MAX_MEMORY",
+]
+
+#: Default bound for the temporaries of all threads together.
+DEFAULT_MAX_MEMORY = 256 * 2**20
+
+# Pairs per chunk that keep a chunk's temporaries in the L2/L3 caches while amortising numpy's
+# per-call overhead (~5 us a numpy call here; measured on the Ju horse, 2 cores).
+_PAIRS_PER_CHUNK = (96_000, 32_000, 12_000)
+# Bytes of temporaries per (point, triangle) pair: tracemalloc peaks of 355, 732, 1395 (icosphere
+# with 1280 triangles, one thread), plus 40% margin.
+_BYTES_PER_PAIR = (500, 1_000, 2_000)
+
+# Upper-triangle components of a symmetric 3x3 matrix, in storage order.
+_SYM = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
+_SYM_INDEX = np.array([[0, 3, 4], [3, 1, 5], [4, 5, 2]])
+# Band interpolation nodes, in units of kappa * dist (symmetric about the support plane).
+_BAND_NODES = np.array([-3.0, -2.0, -1.0, 1.0, 2.0, 3.0])
+# Added to |N| before dividing: leaves every |N| > 1e-284 unchanged and turns 0/0 into 0.
+_TINY = 1e-300
+
+
+@dataclass
+class MeanValueCoordinates:
+    """Normalised coordinates and their derivatives at N points for a cage of V vertices.
+
+    weights : (N,V) float64, rows sum to 1.
+    gradients : (N,V,3) d lambda_i / d x_a, or None (order < 1).
+    hessians : (N,V,3,3) d2 lambda_i / dx_a dx_b, or None (order < 2).
+    on_surface : (N,) bool, points on the cage (derivatives NaN there).
+    raw_weights, raw_gradients, raw_hessians : the unnormalised w_i of the note's integral
+        convention (half of Ju et al.'s pseudo-code weights) and their derivatives, when asked for.
+    """
+
+    weights: np.ndarray
+    gradients: np.ndarray | None
+    hessians: np.ndarray | None
+    on_surface: np.ndarray
+    raw_weights: np.ndarray | None = None
+    raw_gradients: np.ndarray | None = None
+    raw_hessians: np.ndarray | None = None
+
+
+def memory_per_point(triangle_count: int, order: int) -> int:
+    """Bytes of temporaries the evaluation needs per point (outputs not included)."""
+    return _BYTES_PER_PAIR[order] * triangle_count
+
+
+def mean_value_coordinates(
+    cage_vertices,
+    cage_triangles,
+    points,
+    order: int = 2,
+    *,
+    progress: Callable[[int, int], bool | None] | None = None,
+    max_memory: int = DEFAULT_MAX_MEMORY,
+    threads: int | None = None,
+    unnormalised: bool = False,
+    allow_open: bool = False,
+) -> MeanValueCoordinates:
+    """Mean value coordinates of points w.r.t. a closed triangle cage, with derivatives.
+
+    cage_vertices : (V,3) float; cage_triangles : (F,3) int, closed, consistently oriented
+    (outward or inward); points : (N,3) float.  order : 0 (weights), 1 (+ gradients),
+    2 (+ Hessians).
+    progress : called as progress(done_points, total_points); returning False cancels
+    (ComputationCancelled).  max_memory : bound in bytes for the temporaries.  threads : worker
+    threads (default: all cores).  unnormalised : also return the raw weights and derivatives.
+    allow_open : accept open or non-manifold cages.  Raises CageError on bad input.
+    """
+    topology = prepare_cage(cage_vertices, cage_triangles, allow_open=allow_open)
+    return evaluate(topology, points, order, progress=progress, max_memory=max_memory,
+                    threads=threads, unnormalised=unnormalised)
+
+
+def evaluate(
+    topology: CageTopology,
+    points,
+    order: int = 2,
+    *,
+    progress: Callable[[int, int], bool | None] | None = None,
+    max_memory: int = DEFAULT_MAX_MEMORY,
+    threads: int | None = None,
+    unnormalised: bool = False,
+) -> MeanValueCoordinates:
+    """mean_value_coordinates for an already prepared cage (see cage.prepare_cage)."""
+    if order not in (0, 1, 2):
+        raise ValueError(f"order must be 0, 1 or 2, got {order!r}")
+    points = as_points(points)
+    n_points = len(points)
+    n_vertices = len(topology.vertices)
+    threads = max(1, threads if threads is not None else (os.cpu_count() or 1))
+
+    per_point = memory_per_point(len(topology.triangles), order)
+    by_memory = max(1, int(max_memory // (threads * per_point)))
+    by_cache = max(1, _PAIRS_PER_CHUNK[order] // len(topology.triangles))
+    chunk = min(by_memory, by_cache, max(1, -(-n_points // threads)))
+
+    weights = np.empty((n_points, n_vertices))
+    gradients = np.empty((n_points, n_vertices, 3)) if order >= 1 else None
+    hessians = np.empty((n_points, n_vertices, 3, 3)) if order >= 2 else None
+    on_surface = np.zeros(n_points, dtype=bool)
+    raw = None
+    if unnormalised:
+        raw = (np.empty((n_points, n_vertices)),
+               np.empty((n_points, n_vertices, 3)) if order >= 1 else None,
+               np.empty((n_points, n_vertices, 3, 3)) if order >= 2 else None)
+    outputs = (weights, gradients, hessians, on_surface, raw)
+
+    cancelled = threading.Event()
+    slices = [slice(start, min(start + chunk, n_points)) for start in range(0, n_points, chunk)]
+
+    def work(piece: slice) -> int:
+        if not cancelled.is_set():
+            _evaluate_chunk(topology, points[piece], order, piece, outputs)
+        return piece.stop - piece.start
+
+    done = 0
+    if threads == 1 or len(slices) == 1:
+        for piece in slices:
+            done += work(piece)
+            if progress is not None and progress(done, n_points) is False:
+                raise ComputationCancelled("mean value coordinates cancelled")
+    else:
+        with ThreadPoolExecutor(max_workers=threads) as pool:
+            # Submit in a bounded window so that a cancel stops the work promptly.
+            pending = []
+            iterator = iter(slices)
+            try:
+                for piece in iterator:
+                    pending.append(pool.submit(work, piece))
+                    if len(pending) >= 2 * threads:
+                        done += pending.pop(0).result()
+                        if progress is not None and progress(done, n_points) is False:
+                            cancelled.set()
+                            raise ComputationCancelled("mean value coordinates cancelled")
+                for future in pending:
+                    done += future.result()
+                    if progress is not None and progress(done, n_points) is False:
+                        cancelled.set()
+                        raise ComputationCancelled("mean value coordinates cancelled")
+            finally:
+                cancelled.set()  # lets queued chunks return at once after an error
+    result = MeanValueCoordinates(weights, gradients, hessians, on_surface)
+    if raw is not None:
+        result.raw_weights, result.raw_gradients, result.raw_hessians = raw
+    return result
+
+
+# ---------------------------------------------------------------------------------------------
+# Per (point, edge) terms
+
+
+def _dot(a, b):
+    """Sum over the first axis of a * b (faster here than einsum for three components)."""
+    result = a[0] * b[0]
+    result += a[1] * b[1]
+    result += a[2] * b[2]
+    return result
+
+
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _skew(e):
+    """[e]_x as a nested tuple of (…) arrays: skew[k][l] (zeros as the float 0.0)."""
+    return ((0.0, -e[2], e[1]), (e[2], 0.0, -e[0]), (-e[1], e[0], 0.0))
+
+
+def _edge_terms(a, b, ra, rb, e, order):
+    """g = F N / 2 and its Jacobian and Hessian for the directed edge from a to b.
+
+    a, b : (3,...) vectors from the point to the edge's ends; ra, rb : (...) their norms;
+    e : (3,...) b - a (broadcastable).  Returns N (3,...), g (3,...), Jg (3,3,...) with
+    Jg[k, l] = d g_k / d eta_l and Hg (3,6,...) in _SYM storage; None for orders not asked for.
+    """
+    normal = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    n0, n1, n2 = normal
+    np.multiply(a[1], b[2], out=n0)
+    n0 -= a[2] * b[1]
+    np.multiply(a[2], b[0], out=n1)
+    n1 -= a[0] * b[2]
+    np.multiply(a[0], b[1], out=n2)
+    n2 -= a[1] * b[0]
+    c = _dot(a, b)
+    s = np.sqrt(_dot(normal, normal))
+    length = ra * rb
+    theta = np.arctan2(s, c)
+    # F = theta / |N| = eq2(theta) / L has no cancellation; only s = 0 (the point on the line
+    # through the edge) needs the limit 1/c, and there N = 0, so g = 0 whatever F is.
+    f = theta / (s + _TINY)
+    if order >= 1:
+        degenerate = s == 0.0
+        if degenerate.any():
+            f = np.where(degenerate, 1.0 / np.where(c == 0.0, 1.0, c), f)
+    half_f = np.multiply(f, 0.5, out=f)
+    g = normal * half_f
+    if order == 0:
+        return normal, g, None, None
+
+    inv_l2 = 1.0 / (length * length)
+    sin = s / length
+    cos = c / length
+    e1 = series.eq1(theta, sin, cos)
+    e1_l3 = e1 * inv_l2 / length
+    m = _cross((n0, n1, n2), e)
+    sum_ab = (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+    grad_f = [e1_l3 * m[k] + sum_ab[k] * inv_l2 for k in range(3)]
+    skew = _skew(e)
+    jg = np.empty((3, 3) + theta.shape)
+    for k in range(3):
+        half_n = 0.5 * normal[k]
+        for col in range(3):
+            jg[k, col] = half_n * grad_f[col]
+            if k != col:
+                jg[k, col] += half_f * skew[k][col]
+    if order == 1:
+        return normal, g, jg, None
+
+    e4 = series.eq4(theta, sin, cos)
+    inv_l4 = inv_l2 * inv_l2
+    c_mm = -e4 * inv_l4 / length
+    c_ms = -2.0 * inv_l4
+    c_ss = 2.0 * c * inv_l4
+    e_sq = e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
+    hg = np.empty((3, 6) + theta.shape)
+    for index, (p, r) in enumerate(_SYM):
+        hf = c_mm * m[p] * m[r] + c_ms * (m[p] * sum_ab[r] + sum_ab[p] * m[r])
+        hf += c_ss * sum_ab[p] * sum_ab[r]
+        hf -= e1_l3 * (e[p] * e[r])
+        if p == r:
+            hf += e1_l3 * e_sq - 2.0 * inv_l2
+        for k in range(3):
+            term = normal[k] * hf
+            if k != p:
+                term += skew[k][p] * grad_f[r]
+            if k != r:
+                term += skew[k][r] * grad_f[p]
+            hg[k, index] = 0.5 * term
+    return normal, g, jg, hg
+
+
+# ---------------------------------------------------------------------------------------------
+# Per (point, triangle) terms
+
+
+def _triangle_terms(normals, det, m, jm, hm, order):
+    """Corner contributions w_j^T and derivatives from the triangle's m and its derivatives.
+
+    normals : three (3,...,P) arrays N_j; det : (...,P) det(A_T); m : (3,...,P); jm : (3,3,...,P);
+    hm : (3,6,...,P).  Returns w (...,3,P), grad (3,...,3,P), hess (6,...,3,P): the corner j on
+    the second-to-last axis.
+    """
+    inv_det = 1.0 / det
+    lead, last = det.shape[:-1], det.shape[-1:]
+    w = np.empty(lead + (3,) + last)
+    for j, nj in enumerate(normals):
+        np.multiply(_dot(nj, m), inv_det, out=w[..., j, :])
+    if order == 0:
+        return w, None, None
+    w_total = w.sum(axis=-2)
+    grad = np.empty((3,) + lead + (3,) + last)
+    for j, nj in enumerate(normals):
+        for col in range(3):
+            value = np.einsum("k...,k...->...", nj, jm[:, col])
+            value += w_total * nj[col]
+            np.multiply(value, inv_det, out=grad[col, ..., j, :])
+    if order == 1:
+        return w, grad, None
+    grad_total = grad.sum(axis=-2)
+    hess = np.empty((6,) + lead + (3,) + last)
+    for j, nj in enumerate(normals):
+        for index, (p, r) in enumerate(_SYM):
+            value = np.einsum("k...,k...->...", nj, hm[:, index])
+            value += grad_total[r] * nj[p]
+            value += grad_total[p] * nj[r]
+            np.multiply(value, inv_det, out=hess[index, ..., j, :])
+    return w, grad, hess
+
+
+def _band_terms(topology, points, triangles, heights, distances, order):
+    """Contributions of (point, triangle) pairs near the triangle's support plane.
+
+    points : (K,3); triangles : (K,) int; heights : (K,) signed distance to the support plane;
+    distances : (K,) distance to the triangle.  Evaluates the closed forms at six heights off the
+    plane and interpolates (Lagrange) to the point's own height.  Returns like _triangle_terms with
+    (K,) trailing shape.
+    """
+    normal = topology.normals[triangles]  # (K,3)
+    step = BAND_KAPPA[order] * distances  # (K,)
+    foot = points - heights[:, None] * normal
+    offsets = _BAND_NODES[None, :, None] * step[:, None, None]
+    samples = foot[:, None, :] + offsets * normal[:, None]
+    corners = topology.vertices[topology.triangles[triangles]]  # (K,3 corners,3)
+    # u[k, K, node, corner] = p_corner - sample
+    u = np.moveaxis(corners[:, None, :, :] - samples[:, :, None, :], -1, 0)
+    r = np.sqrt((u * u).sum(axis=0))
+    m = jm = hm = 0.0
+    normals = []
+    for j in range(3):
+        start, end = (j + 1) % 3, (j + 2) % 3
+        a, b = u[:, :, :, start], u[:, :, :, end]
+        e = (corners[:, end] - corners[:, start]).T[:, :, None]
+        n, g, jg, hg = _edge_terms(a, b, r[..., start], r[..., end], e, order)
+        normals.append(n)
+        m = m + g
+        if order >= 1:
+            jm = jm + jg
+        if order >= 2:
+            hm = hm + hg
+    det = u[0, ..., 0] * normals[0][0] + u[1, ..., 0] * normals[0][1] + u[2, ..., 0] * normals[0][2]
+    w, grad, hess = _triangle_terms(normals, det, m, jm, hm, order)
+    # Lagrange basis at t = height / step over the nodes, (K, 6).
+    t = heights / step
+    basis = np.ones((len(t), len(_BAND_NODES)))
+    for i, node_i in enumerate(_BAND_NODES):
+        for k, node_k in enumerate(_BAND_NODES):
+            if k != i:
+                basis[:, i] *= (t - node_k) / (node_i - node_k)
+    # Corner axis second to last, nodes last: w (K,3,6), grad and hess (C,K,3,6).
+    w = np.einsum("kjn,kn->jk", w, basis)
+    grad = None if grad is None else np.einsum("ckjn,kn->cjk", grad, basis)
+    hess = None if hess is None else np.einsum("ckjn,kn->cjk", hess, basis)
+    return w, grad, hess
+
+
+# ---------------------------------------------------------------------------------------------
+# A chunk of points
+
+
+def _reduce_corners(topology, values):
+    """Sum corner contributions (...,F,3,P) (corner 3 f + j) into the used vertices: (...,U,P)."""
+    flat = values.reshape(values.shape[:-3] + (-1, values.shape[-1]))
+    ordered = np.take(flat, topology.corner_order, axis=-2)
+    return np.add.reduceat(ordered, topology.corner_starts, axis=-2)
+
+
+def _evaluate_chunk(topology: CageTopology, x: np.ndarray, order: int, piece: slice, outputs):
+    """Evaluate a chunk of points x (P,3) and write rows `piece` of the outputs.
+
+    Arrays are laid out with the points last, (..., V|E|F, P), so that every gather by vertex, edge
+    or triangle copies whole contiguous rows.
+    """
+    weights_out, gradients_out, hessians_out, on_surface_out, raw = outputs
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        vertices = topology.vertices
+        edges = topology.edges
+        tri = topology.triangles
+        te = topology.triangle_edges
+        # (3, V, P): vectors from the points to the cage vertices, and their norms (V, P).
+        u = vertices.T[:, :, None] - x.T[:, None, :]
+        r = np.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
+        e = (vertices[edges[:, 1]] - vertices[edges[:, 0]]).T[:, :, None]
+        normal, g, jg, hg = _edge_terms(u[:, edges[:, 0]], u[:, edges[:, 1]], r[edges[:, 0]],
+                                        r[edges[:, 1]], e, order)
+
+        def triangle_sum(values):
+            d = np.concatenate([values, -values], axis=-2)
+            return (np.take(d, te[:, 0], axis=-2) + np.take(d, te[:, 1], axis=-2)
+                    + np.take(d, te[:, 2], axis=-2))
+
+        normal_d = np.concatenate([normal, -normal], axis=-2)
+        normals = [np.take(normal_d, te[:, j], axis=-2) for j in range(3)]
+        m = triangle_sum(g)
+        jm = triangle_sum(jg) if order >= 1 else None
+        hm = triangle_sum(hg) if order >= 2 else None
+        det = _dot(u[:, tri[:, 0]], normals[0])  # (F,P)
+        w, grad, hess = _triangle_terms(normals, det, m, jm, hm, order)
+
+        # det = -2 area h, h the signed distance to the support plane.  Candidates for the band
+        # (|h| < kappa dist <= kappa |u_t0|) and for the surface (|h| <= tol) in one comparison.
+        surface_tol = SURFACE_DISTANCE * topology.diagonal
+        two_area = (2.0 * topology.areas)[:, None]
+        threshold = r[tri[:, 0]] * (BAND_KAPPA[order] * two_area) + surface_tol * two_area
+        triangle_index, point_index = np.nonzero(np.abs(det) < threshold)
+        on_surface = np.zeros(len(x), dtype=bool)
+        surface_bary = {}
+        if len(point_index):
+            height = det[triangle_index, point_index] / -two_area[triangle_index, 0]
+            corners = vertices[tri[triangle_index]]
+            dist, bary = closest_point_on_triangle(
+                x[point_index], corners[:, 0], corners[:, 1], corners[:, 2])
+            touching = dist <= surface_tol
+            for p, t, bc, d in zip(point_index[touching], triangle_index[touching],
+                                   bary[touching], dist[touching]):
+                if p not in surface_bary or d < surface_bary[p][0]:
+                    surface_bary[p] = (d, t, bc)
+            on_surface[point_index[touching]] = True
+            band = ~on_surface[point_index] & (np.abs(height) < BAND_KAPPA[order] * dist)
+            if band.any():
+                bp, bt = point_index[band], triangle_index[band]
+                bw, bg, bh = _band_terms(topology, x[bp], bt, height[band], dist[band], order)
+                # Separated advanced indices put the pair axis first: targets are (K, [C,] 3).
+                w[bt, :, bp] = bw.T
+                if order >= 1:
+                    grad[:, bt, :, bp] = bg.transpose(2, 0, 1)
+                if order >= 2:
+                    hess[:, bt, :, bp] = bh.transpose(2, 0, 1)
+
+        used = topology.used_vertices
+        w_v = _reduce_corners(topology, w)  # (U,P)
+        total = w_v.sum(axis=0)
+        inv_total = 1.0 / total
+        lam = w_v * inv_total
+        weights_out[piece] = 0.0
+        weights_out[piece, used] = lam.T
+        if raw is not None:
+            raw[0][piece] = 0.0
+            raw[0][piece, used] = w_v.T
+        if order >= 1:
+            gw = _reduce_corners(topology, grad)  # (3,U,P)
+            g_total = gw.sum(axis=1)  # (3,P)
+            g_lam = (gw - lam[None] * g_total[:, None, :]) * inv_total
+            gradients_out[piece] = 0.0
+            gradients_out[piece, used] = np.moveaxis(g_lam, 0, -1).transpose(1, 0, 2)
+            if raw is not None:
+                raw[1][piece] = 0.0
+                raw[1][piece, used] = np.moveaxis(gw, 0, -1).transpose(1, 0, 2)
+        if order >= 2:
+            hw = _reduce_corners(topology, hess)  # (6,U,P)
+            h_total = hw.sum(axis=1)  # (6,P)
+            h_lam = np.empty_like(hw)
+            for index, (p, q) in enumerate(_SYM):
+                value = hw[index] - lam * h_total[index]
+                value -= (gw[p] * g_total[q] + g_total[p] * gw[q]) * inv_total
+                value += 2.0 * lam * (g_total[p] * g_total[q] * inv_total)
+                h_lam[index] = value * inv_total
+            hessians_out[piece] = 0.0
+            hessians_out[piece, used] = np.moveaxis(h_lam[_SYM_INDEX], (0, 1), (-2, -1)).transpose(
+                1, 0, 2, 3)
+            if raw is not None:
+                raw[2][piece] = 0.0
+                raw[2][piece, used] = np.moveaxis(hw[_SYM_INDEX], (0, 1), (-2, -1)).transpose(
+                    1, 0, 2, 3)
+
+        if surface_bary:
+            rows = np.fromiter(surface_bary.keys(), dtype=np.int64)
+            global_rows = piece.start + rows
+            weights_out[global_rows] = 0.0
+            for row, (_, t, bc) in zip(global_rows, surface_bary.values()):
+                np.add.at(weights_out[row], tri[t], bc)
+            if raw is not None:
+                raw[0][global_rows] = np.nan
+            for array in (gradients_out, hessians_out) + ((raw[1], raw[2]) if raw else ()):
+                if array is not None:
+                    array[global_rows] = np.nan
+            on_surface_out[global_rows] = True

@@ -1,0 +1,27 @@
+"""Every numerical tolerance of the core, with where its value comes from.
+
+Lengths are relative to the cage's bounding-box diagonal unless said otherwise.
+"""
+
+#: A point closer than this to the cage surface is treated as lying on it: its coordinates are the
+#: exact linear interpolation of the face/edge/vertex and its derivatives are NaN.  At this distance
+#: the MVC differ from that interpolation by less than float64 resolves, and the derivatives would
+#: be dominated by the eps (L/d)^2 loss described in the errata (about 1e8 relative).
+SURFACE_DISTANCE = 1e-12
+
+#: Below this angle (radians) the eq_k helpers use their Taylor series.  The closed forms lose about
+#: eps/theta^2 (eq1) and eps/theta^4 (eq4): 9e-16 and 4e-15 at theta = 0.5.  Above it the series,
+#: with SERIES_TERMS terms in theta^2, is below 1e-17 relative (ratio of terms ~ theta^2/pi^2).
+SERIES_SWITCH_ANGLE = 0.5
+SERIES_TERMS = 14
+
+#: Support-plane band, per derivative order: a (point, triangle) pair whose distance h to the
+#: triangle's support plane is below BAND_KAPPA[order] * dist(point, triangle) has its contribution
+#: interpolated from six evaluations at heights +-1, 2, 3 BAND_KAPPA[order] * dist off the plane.
+#: The general closed forms lose eps/kappa^(order+1) (errata); interpolation with six equispaced
+#: nodes errs by about 36 kappa^6 (nearest complex singularity at distance dist).  Balanced:
+#: (round-off / truncation) order 0: 2e-12 / 4e-23, order 1: 2e-11 / 3e-14, order 2: 2e-10 / 4e-11.
+BAND_KAPPA = (1e-4, 3e-3, 1e-2)
+
+#: Relative size below which a triangle counts as degenerate (area / diagonal^2).
+DEGENERATE_AREA = 1e-14

@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# Set-up and entry points: `bash scripts/dev.sh test` (lint + whole test suite) and
+# `bash scripts/dev.sh demo` (the demo).  Creates .venv from requirements.txt when missing or stale.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+if [ ! -x .venv/bin/python ] || ! cmp -s requirements.txt .venv/requirements.installed; then
+  python3.11 -m venv .venv
+  .venv/bin/python -m pip install --quiet --disable-pip-version-check -r requirements.txt
+  cp requirements.txt .venv/requirements.installed
+fi
+command=${1:-test}
+shift || true
+case "$command" in
+  test)
+    .venv/bin/ruff check .
+    .venv/bin/python -m pytest -q tests "$@"
+    ;;
+  demo)
+    .venv/bin/python scripts/demo.py "$@"
+    ;;
+  *)
+    echo "usage: bash scripts/dev.sh test|demo [args]" >&2
+    exit 2
+    ;;
+esac

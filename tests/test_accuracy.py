@@ -1,0 +1,98 @@
+"""Agreement with 60-digit finite differences at points of every kind (errata's table)."""
+
+import numpy as np
+import pytest
+
+from mvc_cage_addon.core.mvc import mean_value_coordinates
+
+from cages import character, cube, jittered_sphere, ju_cage, l_shape
+from conftest import needs_ju_data
+from points import (
+    far_outside,
+    interior_points,
+    near_edge,
+    near_face,
+    near_vertex,
+    support_plane_points,
+)
+from reference import reference
+
+EPS = np.finfo(float).eps
+# The issue's targets on well-conditioned points (relative to max |reference| at the point).
+TARGET = {"weights": 1e-9, "gradients": 1e-7, "hessians": 1e-6}
+# Far outside (3x the cage size) the signed per-triangle contributions cancel in the sums over
+# the cage: measured Hessian errors range 1e-8 .. 3e-5 with the direction on the character cage.
+FAR_TARGET = {"weights": 1e-9, "gradients": 1e-7, "hessians": 1e-4}
+
+
+def near_surface_target(distance):
+    """Targets at `distance` (relative to the cage size) from the surface: a small factor (30)
+    over the intrinsic float64 loss, eps (L/d) for gradients and eps (L/d)^2 for Hessians."""
+    return {"weights": 1e-9, "gradients": max(1e-7, 30 * EPS / distance),
+            "hessians": max(1e-6, 30 * EPS / distance**2)}
+
+
+def check(vertices, triangles, points, targets):
+    c = mean_value_coordinates(vertices, triangles, points, order=2)
+    for array in (c.weights, c.gradients, c.hessians):
+        assert np.isfinite(array).all(), "NaN or inf off the surface"
+    for n, point in enumerate(points):
+        exact = dict(zip(("weights", "gradients", "hessians"),
+                         reference(vertices, triangles, point)))
+        for name, value in exact.items():
+            error = np.abs(getattr(c, name)[n] - value).max() / np.abs(value).max()
+            assert error < targets[name], (name, point, error)
+
+
+CAGES = {"cube": cube, "l_shape": l_shape, "jittered_sphere": jittered_sphere,
+         "character": character}
+
+
+@pytest.mark.parametrize("make_cage", list(CAGES.values()), ids=list(CAGES))
+def test_interior_and_far_points(make_cage, rng):
+    vertices, triangles = make_cage()
+    check(vertices, triangles, interior_points(vertices, triangles, 3, rng), TARGET)
+    check(vertices, triangles, far_outside(vertices, 2, rng, factor=3.0), FAR_TARGET)
+
+
+@pytest.mark.parametrize("distance", [1e-4, 1e-5, 1e-6, 1e-7])
+@pytest.mark.parametrize("where", [near_face, near_edge, near_vertex],
+                         ids=["face", "edge", "vertex"])
+@pytest.mark.parametrize("make_cage", [cube, jittered_sphere, character],
+                         ids=["cube", "sphere", "character"])
+def test_near_the_surface(make_cage, where, distance, rng):
+    vertices, triangles = make_cage()
+    check(vertices, triangles, where(vertices, triangles, distance, rng),
+          near_surface_target(distance))
+
+
+OFFSETS = [0.0, 1e-12, 1e-10, 1e-8, -1e-7, 1e-6]
+
+
+@pytest.mark.parametrize("make_cage", [l_shape, character], ids=["l_shape", "character"])
+def test_support_planes_inside_a_nonconvex_cage(make_cage, rng):
+    vertices, triangles = make_cage()
+    check(vertices, triangles, support_plane_points(vertices, triangles, OFFSETS, rng, True),
+          TARGET)
+
+
+@pytest.mark.parametrize("make_cage", [cube, l_shape, jittered_sphere],
+                         ids=["cube", "l_shape", "sphere"])
+def test_support_planes_outside(make_cage, rng):
+    vertices, triangles = make_cage()
+    check(vertices, triangles, support_plane_points(vertices, triangles, OFFSETS, rng, False),
+          TARGET)
+
+
+def test_exactly_on_axis_aligned_support_plane():
+    # x = 1 and y = 1 exactly are the planes of the L's two inner faces; these points are inside.
+    vertices, triangles = l_shape()
+    points = np.array([[1.0, 0.5, 0.5], [0.5, 1.0, 0.25], [1.0, 0.25, 0.75]])
+    check(vertices, triangles, points, TARGET)
+
+
+@needs_ju_data
+@pytest.mark.parametrize("name", ["horse", "armadillo"])
+def test_ju_cages(name, rng):
+    vertices, triangles = ju_cage(name)
+    check(vertices, triangles, interior_points(vertices, triangles, 2, rng), TARGET)

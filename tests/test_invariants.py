@@ -1,0 +1,121 @@
+"""Identities MVC satisfy exactly, checked to round-off at interior and exterior points."""
+
+import numpy as np
+import pytest
+
+from mvc_cage_addon.core.mvc import mean_value_coordinates
+
+from cages import character, cube, icosphere, jittered_sphere, ju_cage, l_shape
+from conftest import needs_ju_data
+from points import far_outside, interior_points
+
+# Round-off bounds relative to max |value| at a point (float64 reaches 1e-13 .. 1e-10, errata).
+WEIGHT_TOLERANCE = 1e-11
+GRADIENT_TOLERANCE = 1e-8
+HESSIAN_TOLERANCE = 1e-7
+
+CAGES = {
+    "cube": cube,
+    "l_shape": l_shape,
+    "jittered_sphere": jittered_sphere,
+    "character": character,
+    "horse": pytest.param(lambda: ju_cage("horse"), marks=needs_ju_data),
+    "armadillo": pytest.param(lambda: ju_cage("armadillo"), marks=needs_ju_data),
+}
+
+
+def sample_points(vertices, triangles, rng):
+    size = np.linalg.norm(np.ptp(vertices, axis=0))
+    exterior = far_outside(vertices, 10, rng, factor=0.8)
+    exterior = exterior[np.linalg.norm(exterior - vertices.mean(0), axis=1) > 0.3 * size]
+    return np.vstack([interior_points(vertices, triangles, 40, rng), exterior])
+
+
+def relative(error, scale):
+    return np.max(np.abs(error)) / np.max(np.abs(scale))
+
+
+@pytest.mark.parametrize("make_cage", list(CAGES.values()), ids=list(CAGES))
+def test_reproduction_identities(make_cage, rng):
+    vertices, triangles = make_cage()
+    points = sample_points(vertices, triangles, rng)
+    c = mean_value_coordinates(vertices, triangles, points, order=2)
+    assert not c.on_surface.any()
+    for n in range(len(points)):
+        lam, grad, hess = c.weights[n], c.gradients[n], c.hessians[n]
+        assert relative(lam.sum() - 1, lam) < WEIGHT_TOLERANCE
+        assert relative(lam @ vertices - points[n], vertices) < WEIGHT_TOLERANCE
+        assert relative(grad.sum(axis=0), grad) < GRADIENT_TOLERANCE
+        assert relative(vertices.T @ grad - np.eye(3), grad * np.abs(vertices).max()) \
+            < GRADIENT_TOLERANCE
+        assert relative(hess.sum(axis=0), hess) < HESSIAN_TOLERANCE
+        assert relative(np.einsum("vc,vab->cab", vertices, hess),
+                        hess * np.abs(vertices).max()) < HESSIAN_TOLERANCE
+        assert relative(hess - hess.transpose(0, 2, 1), hess) < HESSIAN_TOLERANCE
+
+
+def random_rotation(rng):
+    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
+    q *= np.sign(np.diag(r))
+    return q if np.linalg.det(q) > 0 else -q
+
+
+@pytest.mark.parametrize("make_cage", [l_shape, jittered_sphere], ids=["l_shape", "sphere"])
+def test_similarity_invariance(make_cage, rng):
+    vertices, triangles = make_cage()
+    points = sample_points(vertices, triangles, rng)
+    base = mean_value_coordinates(vertices, triangles, points, order=2)
+    rotation, scale, shift = random_rotation(rng), 2.5, np.array([10.0, -3.0, 7.0])
+    moved = mean_value_coordinates(scale * vertices @ rotation.T + shift, triangles,
+                                   scale * points @ rotation.T + shift, order=2)
+    np.testing.assert_allclose(moved.weights, base.weights, atol=1e-11 * np.abs(base.weights).max())
+    # Gradients transform as R grad / s, Hessians as R H R^t / s^2.
+    expected_grad = base.gradients @ rotation.T / scale
+    np.testing.assert_allclose(moved.gradients, expected_grad,
+                               atol=1e-8 * np.abs(expected_grad).max())
+    expected_hess = np.einsum("ia,nvab,jb->nvij", rotation, base.hessians, rotation) / scale**2
+    np.testing.assert_allclose(moved.hessians, expected_hess,
+                               atol=1e-7 * np.abs(expected_hess).max())
+
+
+def test_renumbering_and_inward_orientation(rng):
+    vertices, triangles = character()
+    points = sample_points(vertices, triangles, rng)
+    base = mean_value_coordinates(vertices, triangles, points, order=2)
+    permutation = rng.permutation(len(vertices))
+    inverse = np.argsort(permutation)
+    # New vertex k is old vertex permutation[k]; triangles shuffled and rotated in their corners.
+    renumbered = inverse[triangles][rng.permutation(len(triangles))]
+    renumbered = np.roll(renumbered, 1, axis=1)
+    moved = mean_value_coordinates(vertices[permutation], renumbered, points, order=2)
+    np.testing.assert_allclose(moved.weights, base.weights[:, permutation], atol=1e-12)
+    np.testing.assert_allclose(moved.gradients, base.gradients[:, permutation], atol=1e-9)
+    np.testing.assert_allclose(moved.hessians, base.hessians[:, permutation],
+                               atol=1e-8 * np.abs(base.hessians).max())
+    inward = mean_value_coordinates(vertices, triangles[:, ::-1], points, order=2)
+    np.testing.assert_allclose(inward.weights, base.weights, atol=1e-12)
+    np.testing.assert_allclose(inward.hessians, base.hessians,
+                               atol=1e-9 * np.abs(base.hessians).max())
+
+
+def test_unnormalised_weights_give_the_coordinates(rng):
+    vertices, triangles = l_shape()
+    points = sample_points(vertices, triangles, rng)
+    c = mean_value_coordinates(vertices, triangles, points, order=2, unnormalised=True)
+    total = c.raw_weights.sum(axis=1, keepdims=True)
+    np.testing.assert_allclose(c.raw_weights / total, c.weights, atol=1e-13)
+    grad_total = c.raw_gradients.sum(axis=1, keepdims=True)
+    expected = (c.raw_gradients - c.weights[..., None] * grad_total) / total[..., None]
+    np.testing.assert_allclose(c.gradients, expected, atol=1e-10 * np.abs(expected).max())
+
+
+
+def test_unnormalised_weights_follow_the_integral_convention():
+    # W = integral of 1/|p - x| over the unit sphere: 4 pi / R at the centre of a sphere of radius
+    # R (Ju et al.'s pseudo-code would give twice that).  A flat-faced icosphere is slightly inside
+    # its sphere, so W is slightly larger: within 1% at 1280 triangles.
+    vertices, triangles = icosphere(3)
+    c = mean_value_coordinates(2.0 * vertices, triangles, np.zeros((1, 3)), order=0,
+                               unnormalised=True)
+    total = c.raw_weights.sum()
+    assert 4 * np.pi / 2.0 < total < 1.01 * 4 * np.pi / 2.0
