@@ -487,3 +487,22 @@ def _evaluate_chunk(topology: CageTopology, x: np.ndarray, order: int, piece: sl
                 if array is not None:
                     array[global_rows] = np.nan
             on_surface_out[global_rows] = True
+
+
+def winding_numbers(topology: CageTopology, points: np.ndarray, chunk: int = 4096) -> np.ndarray:
+    """Generalised winding numbers (N,) of points (N,3): 1 inside a closed outward cage, 0 outside.
+
+    Sign-corrected for inward-oriented cages (Van Oosterom-Strackee solid angles).
+    """
+    points = as_points(points)
+    tri = topology.vertices[topology.triangles]  # (F,3,3)
+    result = np.empty(len(points))
+    for start in range(0, len(points), chunk):
+        x = points[start:start + chunk]
+        a, b, c = (tri[None, :, k] - x[:, None] for k in range(3))
+        la, lb, lc = (np.linalg.norm(v, axis=-1) for v in (a, b, c))
+        numerator = np.einsum("nfi,nfi->nf", a, np.cross(b, c))
+        denominator = (la * lb * lc + np.einsum("nfi,nfi->nf", a, b) * lc
+                       + np.einsum("nfi,nfi->nf", b, c) * la + np.einsum("nfi,nfi->nf", c, a) * lb)
+        result[start:start + chunk] = np.arctan2(numerator, denominator).sum(axis=1) / (2 * np.pi)
+    return result if topology.diagnostics.outward else -result

@@ -1,0 +1,235 @@
+"""Blender glue: settings, operators, the N-panel and the live-update handlers."""
+
+import bpy
+from bpy.app.handlers import persistent
+
+from . import binding, nodes
+
+
+def _is_cage_candidate(settings, obj):
+    return obj.type == "MESH" and obj != getattr(settings, "id_data", None)
+
+
+def _update_modifier(settings, context):
+    target = settings.id_data
+    modifier = target.modifiers.get(nodes.MODIFIER_NAME)
+    if modifier is None:
+        return
+    nodes.set_strength(modifier, settings.strength)
+    nodes.set_mask(modifier, settings.vertex_group, settings.invert_mask)
+    modifier.show_viewport = settings.show_viewport
+    modifier.show_render = settings.show_render
+    target.update_tag()
+
+
+class MVCCageSettings(bpy.types.PropertyGroup):
+    cage: bpy.props.PointerProperty(name="Cage", type=bpy.types.Object, poll=_is_cage_candidate,
+                                    description="Closed mesh that deforms this one")
+    allow_open: bpy.props.BoolProperty(name="Allow Open Cage", default=False,
+                                       description="Bind to a cage with holes (with a warning)")
+    strength: bpy.props.FloatProperty(name="Strength", default=1.0, min=0.0, max=1.0,
+                                      update=_update_modifier)
+    vertex_group: bpy.props.StringProperty(name="Vertex Group", update=_update_modifier,
+                                           description="Only deform these vertices")
+    invert_mask: bpy.props.BoolProperty(name="Invert", update=_update_modifier)
+    show_viewport: bpy.props.BoolProperty(name="Viewport", default=True, update=_update_modifier)
+    show_render: bpy.props.BoolProperty(name="Render", default=True, update=_update_modifier)
+
+
+class MVCCagePreferences(bpy.types.AddonPreferences):
+    bl_idname = __package__.rsplit(".", 1)[0]
+
+    memory_limit_mib: bpy.props.IntProperty(
+        name="Bind Memory Limit (MiB)", default=4096, min=16,
+        description="Refuse binds whose weights and temporaries would need more memory")
+
+    def draw(self, context):
+        self.layout.prop(self, "memory_limit_mib")
+
+
+def _memory_limit(context):
+    addon = context.preferences.addons.get(MVCCagePreferences.bl_idname)
+    mib = addon.preferences.memory_limit_mib if addon else 4096
+    return mib * 2**20
+
+
+class MVC_CAGE_OT_bind(bpy.types.Operator):
+    """Bind the active mesh to its cage with mean value coordinates"""
+
+    bl_idname = "mvc_cage.bind"
+    bl_label = "Bind"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return context.active_object is not None and context.active_object.type == "MESH"
+
+    def execute(self, context):
+        target = context.active_object
+        settings = target.mvc_cage
+        window_manager = context.window_manager
+        window_manager.progress_begin(0, 100)
+        background = bpy.app.background
+        last = [-1]
+
+        def progress(done, total):
+            percent = int(100 * done / max(total, 1))
+            window_manager.progress_update(percent)
+            if background and percent // 10 != last[0]:
+                last[0] = percent // 10
+                print(f"MVC bind: {percent}% ({done}/{total} vertices)", flush=True)
+            return None
+
+        try:
+            info = binding.bind(target, settings.cage, allow_open=settings.allow_open,
+                                memory_limit=_memory_limit(context), progress=progress)
+        except binding.BindError as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        finally:
+            window_manager.progress_end()
+        if settings.allow_open:
+            diagnostics = binding.cage_diagnostics(settings.cage, target,
+                                                   context.evaluated_depsgraph_get())
+            if diagnostics.get("boundary_edges"):
+                self.report({"WARNING"}, f"cage is open: {diagnostics['boundary_edges']} "
+                                         "boundary edges; the deformation may be uneven")
+        if info["outside"]:
+            self.report({"WARNING"}, f"{info['outside']} vertices lie outside the cage")
+        self.report({"INFO"}, f"bound {info['target_vertices']} vertices to "
+                              f"{info['cage_vertices']} cage vertices in "
+                              f"{info['bind_seconds']:.2f} s")
+        return {"FINISHED"}
+
+
+class MVC_CAGE_OT_unbind(bpy.types.Operator):
+    """Remove the binding and return the mesh to its own shape"""
+
+    bl_idname = "mvc_cage.unbind"
+    bl_label = "Unbind"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        obj = context.active_object
+        return obj is not None and obj.type == "MESH" and binding.stored(obj) is not None
+
+    def execute(self, context):
+        binding.unbind(context.active_object)
+        return {"FINISHED"}
+
+
+class MVC_CAGE_PT_panel(bpy.types.Panel):
+    bl_label = "MVC Cage"
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "MVC Cage"
+
+    @classmethod
+    def poll(cls, context):
+        return context.active_object is not None and context.active_object.type == "MESH"
+
+    def draw(self, context):
+        layout = self.layout
+        target = context.active_object
+        settings = target.mvc_cage
+        info = binding.binding_info(target)
+        layout.prop(settings, "cage")
+        layout.prop(settings, "allow_open")
+        row = layout.row(align=True)
+        row.operator(MVC_CAGE_OT_bind.bl_idname, text="Rebind" if info else "Bind")
+        row.operator(MVC_CAGE_OT_unbind.bl_idname)
+        if info is None:
+            if settings.cage is not None and settings.cage.type == "MESH":
+                d = binding.cage_diagnostics(settings.cage, target,
+                                             context.evaluated_depsgraph_get())
+                box = layout.box()
+                box.label(text=f"Cage: {d['faces']} triangles")
+                if d["faces"] >= 4:
+                    closed = not d["boundary_edges"] and not d["nonmanifold_edges"]
+                    box.label(text="closed" if closed else
+                              f"open: {d['boundary_edges']} boundary, "
+                              f"{d['nonmanifold_edges']} non-manifold edges",
+                              icon="CHECKMARK" if closed else "ERROR")
+                    box.label(text="orientation consistent" if not d["misoriented_edges"] else
+                              f"{d['misoriented_edges']} misoriented edges",
+                              icon="CHECKMARK" if not d["misoriented_edges"] else "ERROR")
+                    if d["degenerate_triangles"]:
+                        box.label(text=f"{d['degenerate_triangles']} zero-area faces",
+                                  icon="ERROR")
+            return
+        box = layout.box()
+        if info["status"]:
+            box.label(text=info["status"], icon="ERROR")
+        box.label(text=f"Target {info['target_vertices']} vertices")
+        box.label(text=f"Cage {info['cage_vertices']} vertices, {info['cage_triangles']} "
+                       "triangles")
+        box.label(text=f"Inside {info['inside']}, on {info['on_surface']}, "
+                       f"outside {info['outside']}")
+        box.label(text=f"Bind {info['bind_seconds']:.2f} s, "
+                       f"{info['memory_bytes'] / 2**20:.1f} MiB")
+        box.label(text=f"Linear precision residual {info['residual']:.1e}")
+        row = layout.row(align=True)
+        row.prop(settings, "show_viewport", toggle=True)
+        row.prop(settings, "show_render", toggle=True)
+        layout.prop(settings, "strength")
+        row = layout.row(align=True)
+        row.prop_search(settings, "vertex_group", target, "vertex_groups")
+        row.prop(settings, "invert_mask", text="", icon="ARROW_LEFTRIGHT")
+
+
+@persistent
+def _on_depsgraph_update(scene, depsgraph):
+    binding.update_all(scene, depsgraph)
+
+
+@persistent
+def _on_frame_change(scene, depsgraph):
+    binding.update_all(scene, depsgraph)
+
+
+@persistent
+def _on_load(_):
+    binding.clear_cache()
+
+
+@persistent
+def _on_undo(_scene, _=None):
+    # Undo restores ID data (including the stored binding) but not our cache.
+    binding.clear_cache()
+
+
+classes = (
+    MVCCageSettings,
+    MVCCagePreferences,
+    MVC_CAGE_OT_bind,
+    MVC_CAGE_OT_unbind,
+    MVC_CAGE_PT_panel,
+)
+
+_HANDLERS = (
+    (bpy.app.handlers.depsgraph_update_post, _on_depsgraph_update),
+    (bpy.app.handlers.frame_change_post, _on_frame_change),
+    (bpy.app.handlers.load_post, _on_load),
+    (bpy.app.handlers.undo_post, _on_undo),
+    (bpy.app.handlers.redo_post, _on_undo),
+)
+
+
+def register():
+    for cls in classes:
+        bpy.utils.register_class(cls)
+    bpy.types.Object.mvc_cage = bpy.props.PointerProperty(type=MVCCageSettings)
+    for handlers, function in _HANDLERS:
+        if function not in handlers:
+            handlers.append(function)
+
+
+def unregister():
+    for handlers, function in _HANDLERS:
+        if function in handlers:
+            handlers.remove(function)
+    del bpy.types.Object.mvc_cage
+    for cls in reversed(classes):
+        bpy.utils.unregister_class(cls)
+    binding.clear_cache()

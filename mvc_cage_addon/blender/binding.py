@@ -1,0 +1,274 @@
+"""Bind a mesh to a cage, store the binding in the .blend, and deform live from it.
+
+The binding lives in the target object's ID property "mvc_cage_binding" (weights as a float32
+array with their shape, a format version and fingerprints), so a saved file deforms on reopening
+with no recompute.  A per-session cache holds the weights as a numpy (N, V) float32 array.
+"""
+
+import hashlib
+import time
+
+import bpy
+import numpy as np
+
+from ..core.cage import prepare_cage
+from ..core.errors import CageError, ComputationCancelled
+from ..core.mvc import evaluate, memory_per_point
+from . import nodes
+
+PROPERTY = "mvc_cage_binding"
+FORMAT_VERSION = 1
+
+
+class BindError(Exception):
+    """A bind that cannot be done, with a message for the user."""
+
+
+# target.session_uid -> {"weights": (N,V) float32, "state": bytes | None, "status": str}
+_cache: dict[int, dict] = {}
+
+
+def clear_cache() -> None:
+    _cache.clear()
+
+
+def _fingerprint(*arrays: np.ndarray) -> str:
+    digest = hashlib.sha1()
+    for array in arrays:
+        digest.update(np.ascontiguousarray(array).tobytes())
+        digest.update(str(array.shape).encode())
+    return digest.hexdigest()
+
+
+def mesh_vertices(mesh: bpy.types.Mesh) -> np.ndarray:
+    """(n,3) float64 vertex positions of a mesh, read with foreach_get."""
+    buffer = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+    mesh.vertices.foreach_get("co", buffer)
+    return buffer.reshape(-1, 3).astype(np.float64)
+
+
+def _transform(matrix, points: np.ndarray) -> np.ndarray:
+    m = np.array(matrix, dtype=np.float64)
+    return points @ m[:3, :3].T + m[:3, 3]
+
+
+def evaluated_cage(cage: bpy.types.Object, target: bpy.types.Object, depsgraph,
+                   triangulate: bool = False):
+    """The cage's evaluated vertices in the target's object space, (V,3), and (F,3) triangles."""
+    cage_eval = cage.evaluated_get(depsgraph)
+    target_eval = target.evaluated_get(depsgraph)
+    mesh = cage_eval.to_mesh()
+    try:
+        vertices = mesh_vertices(mesh)
+        triangles = None
+        if triangulate:
+            mesh.calc_loop_triangles()
+            triangles = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int32)
+            mesh.loop_triangles.foreach_get("vertices", triangles)
+            triangles = triangles.reshape(-1, 3).astype(np.int64)
+    finally:
+        cage_eval.to_mesh_clear()
+    relative = target_eval.matrix_world.inverted() @ cage_eval.matrix_world
+    return _transform(relative, vertices), triangles
+
+
+def stored(target: bpy.types.Object):
+    """The ID property group of a bound target, or None."""
+    return target.get(PROPERTY) if target.type == "MESH" else None
+
+
+def cage_diagnostics(cage: bpy.types.Object, target: bpy.types.Object, depsgraph) -> dict:
+    """Counts of what would stop a bind: boundary, non-manifold, misoriented edges, zero-area."""
+    from ..core.cage import diagnose_cage
+
+    vertices, triangles = evaluated_cage(cage, target, depsgraph, triangulate=True)
+    if len(triangles) < 4:
+        return {"faces": len(triangles)}
+    d = diagnose_cage(vertices, triangles)
+    return {"faces": len(triangles), "boundary_edges": len(d.boundary_edges),
+            "nonmanifold_edges": len(d.nonmanifold_edges),
+            "misoriented_edges": len(d.misoriented_edges),
+            "degenerate_triangles": len(d.degenerate_triangles),
+            "outward": d.outward}
+
+
+def bind(target, cage, *, allow_open=False, memory_limit=None, progress=None) -> dict:
+    """Compute and store the binding of target to cage; returns binding_info(target).
+
+    Raises BindError with a user-facing message; leaves the target untouched then.
+    """
+    if target is None or target.type != "MESH":
+        raise BindError("the target must be a mesh object")
+    if cage is None:
+        raise BindError("choose a cage object first")
+    if cage == target:
+        raise BindError("the cage cannot be the target itself")
+    if cage.type != "MESH":
+        raise BindError(f"the cage '{cage.name}' is not a mesh object")
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    start = time.perf_counter()
+    cage_vertices, triangles = evaluated_cage(cage, target, depsgraph, triangulate=True)
+    if len(triangles) == 0:
+        raise BindError(f"the cage '{cage.name}' has no faces")
+    try:
+        topology = prepare_cage(cage_vertices, triangles, allow_open=allow_open)
+    except CageError as error:
+        raise BindError(f"cage '{cage.name}': {error}") from None
+    points = mesh_vertices(target.data)
+    if len(points) == 0:
+        raise BindError(f"the target '{target.name}' has no vertices")
+    weights_bytes = len(points) * len(cage_vertices) * 4
+    needed = weights_bytes + memory_per_point(len(triangles), 0) * min(len(points), 4096)
+    if memory_limit is not None and needed > memory_limit:
+        raise BindError(f"binding needs about {needed / 2**20:.0f} MiB, over the limit of "
+                        f"{memory_limit / 2**20:.0f} MiB set in the add-on's preferences")
+    try:
+        result = evaluate(topology, points, order=0, progress=progress)
+    except ComputationCancelled:
+        raise BindError("bind cancelled") from None
+    weights = result.weights.astype(np.float32)
+    residual = float(np.abs(result.weights @ cage_vertices - points).max())
+    from ..core.mvc import winding_numbers
+
+    inside = winding_numbers(topology, points) > 0.5
+    on = result.on_surface
+    seconds = time.perf_counter() - start
+
+    rest_vertices = mesh_vertices(target.data)
+    target[PROPERTY] = {
+        "version": FORMAT_VERSION,
+        "weights": weights.ravel(),
+        "shape": list(weights.shape),
+        "triangles": triangles.astype(np.int32).ravel(),
+        "cage_name": cage.name,
+        "target_fingerprint": _fingerprint(rest_vertices.astype(np.float32)),
+        "cage_fingerprint": _fingerprint(triangles.astype(np.int32),
+                                         cage_vertices.astype(np.float32)),
+        "bind_seconds": seconds,
+        "residual": residual,
+        "inside": int((inside & ~on).sum()),
+        "on_surface": int(on.sum()),
+        "outside": int((~inside & ~on).sum()),
+        "triangle_count": len(triangles),
+    }
+    target.mvc_cage.cage = cage
+    _cache[target.session_uid] = {"weights": weights, "state": None, "status": ""}
+    _ensure_attribute(target)
+    modifier = nodes.ensure_modifier(target)
+    settings = target.mvc_cage
+    nodes.set_strength(modifier, settings.strength)
+    nodes.set_mask(modifier, settings.vertex_group, settings.invert_mask)
+    update_target(target, depsgraph, force=True)
+    return binding_info(target)
+
+
+def _ensure_attribute(target):
+    attributes = target.data.attributes
+    attribute = attributes.get(nodes.POSITION_ATTRIBUTE)
+    if attribute is None:
+        attributes.new(nodes.POSITION_ATTRIBUTE, "FLOAT_VECTOR", "POINT")
+
+
+def unbind(target) -> bool:
+    """Remove the binding, the modifier and the attribute; True when there was one."""
+    had = stored(target) is not None
+    if had:
+        del target[PROPERTY]
+    modifier = target.modifiers.get(nodes.MODIFIER_NAME)
+    if modifier is not None:
+        target.modifiers.remove(modifier)
+    attribute = target.data.attributes.get(nodes.POSITION_ATTRIBUTE)
+    if attribute is not None:
+        target.data.attributes.remove(attribute)
+    _cache.pop(target.session_uid, None)
+    target.data.update()
+    return had
+
+
+def _entry(target):
+    """The cached binding of target, loading it from the ID property when needed."""
+    entry = _cache.get(target.session_uid)
+    if entry is not None:
+        return entry
+    data = stored(target)
+    if data is None:
+        return None
+    version = data.get("version")
+    if version != FORMAT_VERSION:
+        entry = {"weights": None, "state": None,
+                 "status": f"bind data of unknown format version {version}: rebind"}
+    else:
+        shape = tuple(data["shape"])
+        weights = np.array(data["weights"], dtype=np.float32).reshape(shape)
+        entry = {"weights": weights, "state": None, "status": ""}
+    _cache[target.session_uid] = entry
+    return entry
+
+
+def update_target(target, depsgraph, force: bool = False) -> None:
+    """Write lambda(rest) @ cage_now into the target's position attribute if the cage changed."""
+    entry = _entry(target)
+    if entry is None or entry["weights"] is None:
+        return
+    weights = entry["weights"]
+    cage = target.mvc_cage.cage
+    if cage is None:
+        entry["status"] = "the cage was deleted: frozen at the last shape, choose a cage and rebind"
+        return
+    if len(target.data.vertices) != weights.shape[0]:
+        entry["status"] = (f"the target has {len(target.data.vertices)} vertices, bound with "
+                           f"{weights.shape[0]}: frozen, rebind")
+        return
+    try:
+        cage_now, _ = evaluated_cage(cage, target, depsgraph)
+    except (ReferenceError, RuntimeError) as error:
+        entry["status"] = f"cannot read the cage: {error}"
+        return
+    if len(cage_now) != weights.shape[1]:
+        entry["status"] = (f"the cage has {len(cage_now)} vertices, bound with {weights.shape[1]}: "
+                           "frozen at the last good shape, rebind")
+        return
+    cage32 = cage_now.astype(np.float32)
+    state = cage32.tobytes()
+    if not force and state == entry["state"]:
+        return
+    entry["state"] = state
+    entry["status"] = ""
+    attribute = target.data.attributes.get(nodes.POSITION_ATTRIBUTE)
+    if attribute is None:
+        _ensure_attribute(target)
+        attribute = target.data.attributes[nodes.POSITION_ATTRIBUTE]
+    deformed = weights @ cage32
+    attribute.data.foreach_set("vector", deformed.ravel())
+    target.data.update()
+
+
+def update_all(scene, depsgraph) -> None:
+    for obj in scene.objects:
+        if obj.type == "MESH" and PROPERTY in obj.keys():
+            update_target(obj, depsgraph)
+
+
+def binding_info(target) -> dict | None:
+    """What the panel shows about a binding, or None when the target is not bound."""
+    if target is None or target.type != "MESH":
+        return None
+    data = stored(target)
+    if data is None:
+        return None
+    entry = _entry(target)
+    shape = tuple(data.get("shape", (0, 0)))
+    return {
+        "version": data.get("version"),
+        "cage": target.mvc_cage.cage.name if target.mvc_cage.cage else None,
+        "target_vertices": shape[0],
+        "cage_vertices": shape[1],
+        "cage_triangles": data.get("triangle_count"),
+        "inside": data.get("inside"),
+        "on_surface": data.get("on_surface"),
+        "outside": data.get("outside"),
+        "bind_seconds": data.get("bind_seconds"),
+        "memory_bytes": shape[0] * shape[1] * 4,
+        "residual": data.get("residual"),
+        "status": entry["status"] if entry else "",
+    }
