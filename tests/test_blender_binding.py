@@ -1,0 +1,180 @@
+"""Binding under the bpy module: live deformation, unbind, strength, mask, sharing a cage."""
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from blender_helpers import (evaluated_positions, mesh_object, own_positions,  # noqa: E402
+                             set_vertices)
+from cages import character, icosphere  # noqa: E402
+
+from mvc_cage_addon import api  # noqa: E402
+from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
+
+# Positions go through float32 weights and attributes: 1e-5 of the mesh size (the issue's bound).
+POSITION_TOLERANCE = 1e-5
+
+
+def sphere_target(name="Target", radius=0.6, subdivisions=2):
+    vertices, faces = icosphere(subdivisions)
+    return mesh_object(name, radius * vertices, faces)
+
+
+def box_cage(name="Cage", size=2.0):
+    v = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * size / 2
+    quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+    return mesh_object(name, v, quads)
+
+
+def size_of(points):
+    return float(np.linalg.norm(np.ptp(points, axis=0)))
+
+
+def test_bind_leaves_the_mesh_in_place_and_reports(scene):
+    target, cage = sphere_target(), box_cage()
+    info = api.bind(target, cage)
+    assert info["target_vertices"] == len(target.data.vertices)
+    assert info["cage_vertices"] == 8 and info["cage_triangles"] == 12
+    assert info["inside"] == len(target.data.vertices) and info["outside"] == 0
+    assert info["residual"] < 1e-12
+    assert info["memory_bytes"] == len(target.data.vertices) * 8 * 4
+    bpy.context.view_layer.update()
+    rest = own_positions(target)
+    np.testing.assert_allclose(evaluated_positions(target), rest, atol=1e-6)
+    assert target.modifiers["MVC Cage"].type == "NODES"
+
+
+def test_affine_cage_motion_moves_the_target_affinely(scene):
+    target, cage = sphere_target(), box_cage()
+    api.bind(target, cage)
+    rest = own_positions(target).astype(float)
+    rng = np.random.default_rng(1)
+    linear = np.eye(3) + 0.3 * rng.normal(size=(3, 3))
+    shift = np.array([0.5, -1.0, 2.0])
+    cage_rest = own_positions(cage).astype(float)
+    set_vertices(cage, cage_rest @ linear.T + shift)
+    bpy.context.view_layer.update()
+    expected = rest @ linear.T + shift
+    error = np.abs(evaluated_positions(target) - expected).max()
+    assert error < POSITION_TOLERANCE * size_of(rest)
+    # The mesh's own positions never change.
+    np.testing.assert_array_equal(own_positions(target), rest.astype(np.float32))
+
+
+def test_object_transforms_and_parenting(scene):
+    target, cage = sphere_target(), box_cage()
+    api.bind(target, cage)
+    rest = own_positions(target).astype(float)
+    cage.location = (1.0, 0.0, 0.0)
+    bpy.context.view_layer.update()
+    moved = evaluated_positions(target)
+    np.testing.assert_allclose(moved, rest + [1.0, 0.0, 0.0], atol=POSITION_TOLERANCE)
+    # Cage parented to the target: moving and rotating the target moves both rigidly.
+    cage.location = (0.0, 0.0, 0.0)
+    cage.parent = target
+    target.location = (3.0, 2.0, 1.0)
+    target.rotation_euler = (0.3, 0.2, 0.1)
+    bpy.context.view_layer.update()
+    np.testing.assert_allclose(evaluated_positions(target), rest, atol=POSITION_TOLERANCE)
+
+
+def test_unbind_restores_exactly(scene):
+    target, cage = sphere_target(), box_cage()
+    before = own_positions(target).copy()
+    attributes_before = sorted(a.name for a in target.data.attributes)
+    api.bind(target, cage)
+    cage.scale = (1.5, 1.0, 0.7)
+    bpy.context.view_layer.update()
+    assert np.abs(evaluated_positions(target) - before).max() > 0.05
+    assert api.unbind(target)
+    bpy.context.view_layer.update()
+    assert api.binding_info(target) is None
+    assert len(target.modifiers) == 0
+    assert sorted(a.name for a in target.data.attributes) == attributes_before
+    np.testing.assert_array_equal(evaluated_positions(target).astype(np.float32), before)
+    np.testing.assert_array_equal(own_positions(target), before)
+
+
+def test_animated_cage_deforms_at_every_frame(scene):
+    target, cage = sphere_target(), box_cage()
+    api.bind(target, cage)
+    rest = own_positions(target).astype(float)
+    for frame, x in ((1, 0.0), (10, 2.0), (20, -1.0)):
+        cage.location = (x, 0.0, 0.0)
+        cage.keyframe_insert("location", frame=frame)
+    scene_ = bpy.context.scene
+    for frame, x in ((20, -1.0), (1, 0.0), (10, 2.0)):
+        scene_.frame_set(frame)
+        np.testing.assert_allclose(evaluated_positions(target), rest + [x, 0.0, 0.0],
+                                   atol=POSITION_TOLERANCE)
+
+
+def test_edit_of_cage_mesh_and_shape_keys(scene):
+    target, cage = sphere_target(), box_cage()
+    api.bind(target, cage)
+    rest = own_positions(target).astype(float)
+    cage.shape_key_add(name="Basis")
+    key = cage.shape_key_add(name="Stretch")
+    for point in key.data:
+        point.co.z *= 2.0
+    key.value = 1.0
+    bpy.context.view_layer.update()
+    expected = rest * [1.0, 1.0, 2.0]
+    np.testing.assert_allclose(evaluated_positions(target), expected, atol=POSITION_TOLERANCE)
+
+
+def test_strength_and_mask(scene):
+    target, cage = sphere_target(), box_cage()
+    api.bind(target, cage)
+    rest = own_positions(target).astype(float)
+    cage.location = (1.0, 0.0, 0.0)
+    target.mvc_cage.strength = 0.25
+    bpy.context.view_layer.update()
+    np.testing.assert_allclose(evaluated_positions(target), rest + [0.25, 0, 0],
+                               atol=POSITION_TOLERANCE)
+    target.mvc_cage.strength = 1.0
+    group = target.vertex_groups.new(name="Top")
+    top = [i for i, p in enumerate(rest) if p[2] > 0]
+    group.add(top, 1.0, "REPLACE")
+    target.mvc_cage.vertex_group = "Top"
+    bpy.context.view_layer.update()
+    moved = evaluated_positions(target) - rest
+    is_top = rest[:, 2] > 0
+    np.testing.assert_allclose(moved[is_top], [[1.0, 0, 0]] * is_top.sum(), atol=1e-5)
+    np.testing.assert_allclose(moved[~is_top], 0.0, atol=1e-6)
+    target.mvc_cage.invert_mask = True
+    bpy.context.view_layer.update()
+    moved = evaluated_positions(target) - rest
+    np.testing.assert_allclose(moved[is_top], 0.0, atol=1e-6)
+    np.testing.assert_allclose(moved[~is_top], [[1.0, 0, 0]] * (~is_top).sum(), atol=1e-5)
+
+
+def test_several_targets_share_a_cage_and_several_cages(scene):
+    cage_a, cage_b = box_cage("CageA"), box_cage("CageB", size=3.0)
+    first, second = sphere_target("First"), sphere_target("Second", radius=0.4)
+    third = sphere_target("Third", radius=0.5, subdivisions=1)
+    for target, cage in ((first, cage_a), (second, cage_a), (third, cage_b)):
+        api.bind(target, cage)
+    rests = {t.name: own_positions(t).astype(float) for t in (first, second, third)}
+    cage_a.location = (0.0, 1.0, 0.0)
+    cage_b.location = (0.0, 0.0, -2.0)
+    bpy.context.view_layer.update()
+    for target, shift in ((first, [0, 1, 0]), (second, [0, 1, 0]), (third, [0, 0, -2])):
+        np.testing.assert_allclose(evaluated_positions(target), rests[target.name] + shift,
+                                   atol=POSITION_TOLERANCE)
+
+
+def test_quad_cage_with_nonconvex_shape_matches_the_core(scene):
+    vertices, triangles = character()
+    cage = mesh_object("Character", vertices, triangles)
+    rng = np.random.default_rng(3)
+    points = rng.uniform(vertices.min(0), vertices.max(0), (300, 3))
+    target = mesh_object("Cloud", points)
+    api.bind(target, cage)
+    posed = vertices + rng.normal(scale=0.1, size=vertices.shape)
+    set_vertices(cage, posed)
+    bpy.context.view_layer.update()
+    expected = mean_value_coordinates(vertices, triangles, points, order=0).weights @ posed
+    error = np.abs(evaluated_positions(target) - expected).max()
+    assert error < POSITION_TOLERANCE * size_of(posed)
