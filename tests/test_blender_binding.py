@@ -5,12 +5,12 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from blender_helpers import (evaluated_positions, mesh_object, own_positions,  # noqa: E402
-                             set_vertices)
-from cages import character, icosphere  # noqa: E402
+from blender_helpers import evaluated_positions, mesh_object, own_positions, set_vertices  # noqa: E402
 
 from mvc_cage_addon import api  # noqa: E402
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
+
+from cages import character, icosphere  # noqa: E402
 
 # Positions go through float32 weights and attributes: 1e-5 of the mesh size (the bound).
 POSITION_TOLERANCE = 1e-5

@@ -1,0 +1,233 @@
+"""Bad input gives a clear message and leaves everything intact; bindings survive save/reopen."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from blender_helpers import evaluated_positions, mesh_object, own_positions, set_vertices  # noqa: E402
+from test_blender_binding import POSITION_TOLERANCE, box_cage, sphere_target  # noqa: E402
+
+from mvc_cage_addon import api  # noqa: E402
+from mvc_cage_addon.blender import binding  # noqa: E402
+from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
+
+from cages import DATA, read_obj  # noqa: E402
+from conftest import ROOT, needs_ju_data  # noqa: E402
+
+
+def run_bind_operator(target):
+    """Run mvc_cage.bind on target: its result set, or the error it reported.
+
+    From Python, Blender turns an operator's ERROR report into a RuntimeError with the message.
+    """
+    with bpy.context.temp_override(object=target, active_object=target,
+                                   selected_objects=[target]):
+        try:
+            return bpy.ops.mvc_cage.bind()
+        except RuntimeError as error:
+            return str(error)
+
+
+def assert_untouched(target, before):
+    assert api.binding_info(target) is None
+    assert "MVC Cage" not in target.modifiers
+    np.testing.assert_array_equal(own_positions(target), before)
+
+
+@pytest.mark.parametrize("case", ["self", "not mesh", "no faces", "open", "misoriented",
+                                  "zero area", "no cage"])
+def test_bad_cages_report_and_change_nothing(scene, case, capfd):
+    target = sphere_target()
+    before = own_positions(target).copy()
+    cage = box_cage()
+    expected = {
+        "self": "cannot be the target", "not mesh": "not a mesh", "no faces": "no faces",
+        "open": "open: 2 boundary edges", "misoriented": "inconsistently oriented",
+        "zero area": "zero area", "no cage": "choose a cage",
+    }[case]
+    if case == "self":
+        cage = target
+    elif case == "not mesh":
+        cage = bpy.data.objects.new("Empty", None)
+        bpy.context.scene.collection.objects.link(cage)
+    elif case == "no faces":
+        cage = mesh_object("Points", [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    elif case == "open":
+        v = own_positions(cage)
+        cage = mesh_object("Open", v, [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6),
+                                       (0, 2, 6, 4)])
+        expected = "open: 4 boundary edges"
+    elif case == "misoriented":
+        v = own_positions(cage)
+        cage = mesh_object("Flip", v, [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6),
+                                       (0, 2, 6, 4), (1, 3, 7, 5)])
+    elif case == "zero area":
+        v = own_positions(cage).copy()
+        v[1] = v[0]
+        cage = mesh_object("Flat", v, [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6),
+                                       (0, 2, 6, 4), (1, 5, 7, 3)])
+    elif case == "no cage":
+        cage = None
+    with pytest.raises(api.BindError, match=expected):
+        api.bind(target, cage)
+    assert_untouched(target, before)
+    # The operator reports the same message instead of raising.
+    if case not in ("self", "not mesh"):  # the cage picker's poll refuses those two
+        target.mvc_cage.cage = cage
+        result = run_bind_operator(target)
+        assert isinstance(result, str) and expected in result, result
+        assert_untouched(target, before)
+
+
+def test_open_cage_allowed_binds_with_warning(scene, capfd):
+    v = own_positions(box_cage())
+    cage = mesh_object("Open", v, [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6),
+                                   (0, 2, 6, 4)])
+    target = sphere_target(radius=0.3)
+    target.mvc_cage.cage = cage
+    target.mvc_cage.allow_open = True
+    assert run_bind_operator(target) == {"FINISHED"}
+    assert "boundary edges" in capfd.readouterr().out
+    assert api.binding_info(target) is not None
+
+
+def test_memory_limit_refuses_the_bind(scene):
+    target, cage = sphere_target(), box_cage()
+    with pytest.raises(api.BindError, match="over the limit"):
+        api.bind(target, cage, memory_limit=1000)
+    assert api.binding_info(target) is None
+
+
+def test_outside_vertices_are_counted(scene):
+    points = [[0, 0, 0], [0.5, 0.2, 0.1], [1.5, 0, 0], [0, -2, 0], [1.0, 0.3, 0.2]]
+    target = mesh_object("Points", points)  # two outside the 2-unit box, one on its face
+    info = api.bind(target, box_cage())
+    assert (info["inside"], info["on_surface"], info["outside"]) == (2, 1, 2)
+
+
+def test_cage_deleted_renamed_or_edited_freezes_without_errors(scene):
+    target, cage = sphere_target(), box_cage()
+    api.bind(target, cage)
+    cage.location = (0.5, 0, 0)
+    bpy.context.view_layer.update()
+    good = evaluated_positions(target)
+    cage.name = "Renamed"
+    cage.location = (0.25, 0, 0)
+    bpy.context.view_layer.update()
+    assert api.binding_info(target)["cage"] == "Renamed"
+    good = evaluated_positions(target)
+    np.testing.assert_allclose(good, own_positions(target) + [0.25, 0, 0], atol=1e-5)
+    # Cage topology changed: frozen at the last good shape, status says so.
+    bpy.context.view_layer.objects.active = cage
+    import bmesh
+
+    mesh = bmesh.new()
+    mesh.from_mesh(cage.data)
+    bmesh.ops.subdivide_edges(mesh, edges=mesh.edges[:1], cuts=1)
+    mesh.to_mesh(cage.data)
+    mesh.free()
+    cage.data.update()
+    bpy.context.view_layer.update()
+    assert "rebind" in api.binding_info(target)["status"]
+    np.testing.assert_allclose(evaluated_positions(target), good, atol=1e-6)
+    # Rebinding clears the status.
+    api.bind(target, cage)
+    assert api.binding_info(target)["status"] == ""
+    # Cage deleted: frozen, status says so.
+    bpy.data.objects.remove(cage)
+    bpy.context.view_layer.update()
+    assert "deleted" in api.binding_info(target)["status"]
+
+
+def test_target_vertex_count_change_freezes(scene):
+    target, cage = sphere_target(), box_cage()
+    api.bind(target, cage)
+    target.data.vertices.add(1)
+    target.data.update()
+    bpy.context.view_layer.update()
+    info = api.binding_info(target)
+    assert "vertices" in info["status"] and "rebind" in info["status"]
+    positions = evaluated_positions(target)
+    assert np.isfinite(positions).all()
+    np.testing.assert_allclose(positions[:-1], own_positions(target)[:-1], atol=1e-5)
+
+
+def test_unknown_format_version_is_reported(scene):
+    target, cage = sphere_target(), box_cage()
+    api.bind(target, cage)
+    target[binding.PROPERTY]["version"] = 999
+    binding.clear_cache()
+    cage.location = (1, 0, 0)
+    bpy.context.view_layer.update()
+    assert "unknown format version 999" in api.binding_info(target)["status"]
+
+
+REOPEN_SCRIPT = r"""
+import sys
+sys.path.insert(0, {root!r})
+import bpy, numpy as np
+import mvc_cage_addon
+mvc_cage_addon.register()
+import mvc_cage_addon.core.mvc as core
+def refuse(*a, **k):
+    raise AssertionError("recomputed the coordinates on reopening")
+core.evaluate = refuse
+core.mean_value_coordinates = refuse
+bpy.ops.wm.open_mainfile(filepath={path!r})
+scene = bpy.context.scene
+scene.frame_set(5)
+target = bpy.data.objects["Target"]
+evaluated = target.evaluated_get(bpy.context.evaluated_depsgraph_get())
+mesh = evaluated.to_mesh()
+out = np.empty(len(mesh.vertices) * 3, np.float32)
+mesh.vertices.foreach_get("co", out)
+np.save({out_path!r}, out.reshape(-1, 3))
+"""
+
+
+def test_save_and_reopen_in_a_fresh_process(scene, tmp_path):
+    target, cage = sphere_target(), box_cage()
+    api.bind(target, cage)
+    for frame, z in ((1, 0.0), (10, 1.0)):
+        cage.location = (0.0, 0.0, z)
+        cage.keyframe_insert("location", frame=frame)
+    bpy.context.scene.frame_set(5)
+    expected = evaluated_positions(target)
+    assert np.abs(expected - own_positions(target)).max() > 0.1
+    path = str(tmp_path / "bound.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    out_path = str(tmp_path / "positions.npy")
+    script = REOPEN_SCRIPT.format(root=str(ROOT), path=path, out_path=out_path)
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stdout + done.stderr
+    np.testing.assert_allclose(np.load(out_path), expected, atol=1e-6)
+
+
+@needs_ju_data
+@pytest.mark.parametrize("model, rest, poses", [
+    ("horse", "horse/bounding_meshb.obj",
+     ["horse/deformed_bounding_mesh1b.obj", "horse/deformed_bounding_mesh3b.obj"]),
+    ("armadillo", "armadillo/bounding_mesh.obj",
+     ["armadillo/deformed_fixed_1.obj", "armadillo/deformed_bounding_mesh4.obj"]),
+])
+def test_ju_models_match_the_core(scene, model, rest, poses):
+    mesh_file = {"horse": "horse/horse.obj", "armadillo": "armadillo/armadilloman.obj"}[model]
+    points, faces = read_obj(DATA / mesh_file)
+    cage_vertices, cage_faces = read_obj(DATA / rest)
+    target = mesh_object(model, points, faces)
+    cage = mesh_object(model + "_cage", cage_vertices, cage_faces)
+    api.bind(target, cage)
+    weights = mean_value_coordinates(cage_vertices, cage_faces, own_positions(target),
+                                     order=0).weights
+    size = float(np.linalg.norm(np.ptp(points, axis=0)))
+    for pose in poses:
+        posed, _ = read_obj(DATA / pose)
+        set_vertices(cage, posed)
+        bpy.context.view_layer.update()
+        error = np.abs(evaluated_positions(target) - weights @ posed).max()
+        assert error < POSITION_TOLERANCE * size, (pose, error)
