@@ -1,0 +1,56 @@
+"""A Workbench render of a deformed frame differs from the rest frame where the cage moved."""
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from test_blender_binding import box_cage, sphere_target  # noqa: E402
+
+from mvc_cage_addon import api  # noqa: E402
+
+
+def render(path):
+    scene = bpy.context.scene
+    scene.render.engine = "BLENDER_WORKBENCH"
+    scene.render.resolution_x, scene.render.resolution_y = 160, 120
+    scene.render.resolution_percentage = 100
+    scene.render.filepath = str(path)
+    bpy.ops.render.render(write_still=True)
+    image = bpy.data.images.load(str(path))
+    pixels = np.array(image.pixels[:]).reshape(120, 160, 4)
+    bpy.data.images.remove(image)
+    return pixels
+
+
+def silhouette_columns(pixels):
+    background = pixels[0, 0, :3]
+    columns = np.flatnonzero((np.abs(pixels[..., :3] - background).sum(axis=2) > 0.1).any(axis=0))
+    return columns.min(), columns.max()
+
+
+def test_render_shows_the_deformation(scene, tmp_path):
+    target, cage = sphere_target(), box_cage()
+    cage.hide_render = True
+    api.bind(target, cage)
+    camera = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    bpy.context.scene.collection.objects.link(camera)
+    camera.location = (0.0, -5.0, 0.0)
+    camera.rotation_euler = (np.pi / 2, 0.0, 0.0)
+    bpy.context.scene.camera = camera
+    before = render(tmp_path / "rest.png")
+    # Move the cage's right half: the sphere's right side should bulge out to +x.
+    for vertex in cage.data.vertices:
+        if vertex.co.x > 0:
+            vertex.co.x += 1.0
+    cage.data.update()
+    bpy.context.view_layer.update()
+    after = render(tmp_path / "posed.png")
+    difference = np.abs(after[..., :3] - before[..., :3]).sum(axis=2) > 0.05
+    assert difference.sum() > 100, "the deformation does not show in the render"
+    # The sphere's silhouette (pixels unlike the background corner) stretches to the right: its
+    # right edge moves much further than its left edge, as the cage's right half moved.
+    left_before, right_before = silhouette_columns(before)
+    left_after, right_after = silhouette_columns(after)
+    assert right_after - right_before > 10
+    assert abs(left_after - left_before) < (right_after - right_before) / 2
