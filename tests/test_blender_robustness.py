@@ -231,3 +231,40 @@ def test_ju_models_match_the_core(scene, model, rest, poses):
         bpy.context.view_layer.update()
         error = np.abs(evaluated_positions(target) - weights @ posed).max()
         assert error < POSITION_TOLERANCE * size, (pose, error)
+
+
+def test_cancelled_bind_leaves_the_target_untouched(scene, monkeypatch):
+    target, cage = sphere_target(subdivisions=3), box_cage()
+    before = own_positions(target).copy()
+    calls = []
+    monkeypatch.setattr(binding, "STEP_BYTES", 8 * 8 * 100)  # 100 points per step
+    # The job computes in steps; abandoning it after the first leaves nothing behind.
+    job = binding.BindJob(target, cage)
+    assert not job.step()
+    del job
+    assert_untouched(target, before)
+    with pytest.raises(api.BindError, match="cancelled"):
+        api.bind(target, cage, progress=lambda done, total: calls.append(done) or False)
+    assert_untouched(target, before)
+
+
+def test_bind_prints_progress_in_background(scene, capfd, monkeypatch):
+    target, cage = sphere_target(subdivisions=3), box_cage()
+    monkeypatch.setattr(binding, "STEP_BYTES", 8 * 8 * 64)  # 64 points per step
+    target.mvc_cage.cage = cage
+    assert run_bind_operator(target) == {"FINISHED"}
+    out = capfd.readouterr().out
+    lines = [line for line in out.splitlines() if line.startswith("MVC bind:")]
+    assert lines[0] == "MVC bind: 0% (0/642 vertices)" and len(lines) >= 10
+    assert "bound 642 vertices to 8 cage vertices" in out
+
+
+def test_binding_holds_one_float32_copy_of_the_weights(scene):
+    target, cage = sphere_target(), box_cage()
+    info = api.bind(target, cage)
+    stored = target[binding.PROPERTY]["weights"]
+    assert stored.typecode == "f" and len(stored) == info["target_vertices"] * 8
+    view = binding.weights_view(target)
+    assert view.dtype == np.float32 and view.shape == (info["target_vertices"], 8)
+    assert np.shares_memory(view, np.frombuffer(memoryview(stored), dtype=np.float32))
+    assert all("weights" not in entry for entry in binding._cache.values())

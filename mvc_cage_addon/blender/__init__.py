@@ -1,5 +1,7 @@
 """Blender glue: settings, operators, the N-panel and the live-update handlers."""
 
+import time
+
 import bpy
 from bpy.app.handlers import persistent
 
@@ -54,40 +56,39 @@ def _memory_limit(context):
 
 
 class MVC_CAGE_OT_bind(bpy.types.Operator):
-    """Bind the active mesh to its cage with mean value coordinates"""
+    """Bind the active mesh to its cage with mean value coordinates (Esc cancels)"""
 
     bl_idname = "mvc_cage.bind"
     bl_label = "Bind"
     bl_options = {"REGISTER", "UNDO"}
 
+    # Seconds of work between two looks at the event queue in the interactive bind.
+    STEP_SECONDS = 0.1
+
     @classmethod
     def poll(cls, context):
         return context.active_object is not None and context.active_object.type == "MESH"
 
-    def execute(self, context):
+    def _start(self, context):
         target = context.active_object
         settings = target.mvc_cage
-        window_manager = context.window_manager
-        window_manager.progress_begin(0, 100)
-        background = bpy.app.background
-        last = [-1]
+        self._job = binding.BindJob(target, settings.cage, allow_open=settings.allow_open,
+                                    memory_limit=_memory_limit(context))
+        self._points_per_step = 256
+        context.window_manager.progress_begin(0, 100)
 
-        def progress(done, total):
-            percent = int(100 * done / max(total, 1))
-            window_manager.progress_update(percent)
-            if background and percent // 10 != last[0]:
-                last[0] = percent // 10
-                print(f"MVC bind: {percent}% ({done}/{total} vertices)", flush=True)
-            return None
+    def _progress(self, context):
+        job = self._job
+        percent = int(100 * job.done / max(job.total, 1))
+        context.window_manager.progress_update(percent)
+        return percent
 
-        try:
-            info = binding.bind(target, settings.cage, allow_open=settings.allow_open,
-                                memory_limit=_memory_limit(context), progress=progress)
-        except binding.BindError as error:
-            self.report({"ERROR"}, str(error))
-            return {"CANCELLED"}
-        finally:
-            window_manager.progress_end()
+    def _finish(self, context):
+        context.window_manager.progress_end()
+        target = self._job.target
+        info = self._job.finish()
+        self._job = None
+        settings = target.mvc_cage
         if settings.allow_open:
             diagnostics = binding.cage_diagnostics(settings.cage, target,
                                                    context.evaluated_depsgraph_get())
@@ -100,6 +101,65 @@ class MVC_CAGE_OT_bind(bpy.types.Operator):
                               f"{info['cage_vertices']} cage vertices in "
                               f"{info['bind_seconds']:.2f} s")
         return {"FINISHED"}
+
+    def execute(self, context):
+        try:
+            self._start(context)
+        except binding.BindError as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        last = -1
+        if bpy.app.background:
+            print(f"MVC bind: 0% (0/{self._job.total} vertices)", flush=True)
+        while not self._job.step():
+            percent = self._progress(context)
+            if bpy.app.background and percent // 10 != last:
+                last = percent // 10
+                print(f"MVC bind: {percent}% ({self._job.done}/{self._job.total} vertices)",
+                      flush=True)
+        return self._finish(context)
+
+    def invoke(self, context, event):
+        if bpy.app.background or context.window is None:
+            return self.execute(context)
+        try:
+            self._start(context)
+        except binding.BindError as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        window_manager = context.window_manager
+        self._timer = window_manager.event_timer_add(0.01, window=context.window)
+        window_manager.modal_handler_add(self)
+        return {"RUNNING_MODAL"}
+
+    def _stop_modal(self, context):
+        context.window_manager.event_timer_remove(self._timer)
+        self._timer = None
+
+    def modal(self, context, event):
+        if event.type == "ESC":
+            self._stop_modal(context)
+            context.window_manager.progress_end()
+            self._job = None  # nothing was stored yet: the target is as it was
+            self.report({"WARNING"}, "bind cancelled")
+            return {"CANCELLED"}
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        start = time.perf_counter()
+        finished = self._job.step(self._points_per_step)
+        elapsed = time.perf_counter() - start
+        # Aim each step at STEP_SECONDS so Esc stays responsive.
+        scale = self.STEP_SECONDS / max(elapsed, 1e-4)
+        self._points_per_step = int(min(max(self._points_per_step * scale, 64), 1 << 20))
+        self._progress(context)
+        if finished:
+            self._stop_modal(context)
+            try:
+                return self._finish(context)
+            except binding.BindError as error:
+                self.report({"ERROR"}, str(error))
+                return {"CANCELLED"}
+        return {"RUNNING_MODAL"}
 
 
 class MVC_CAGE_OT_unbind(bpy.types.Operator):

@@ -12,19 +12,21 @@ import bpy
 import numpy as np
 
 from ..core.cage import prepare_cage
-from ..core.errors import CageError, ComputationCancelled
-from ..core.mvc import evaluate, memory_per_point
+from ..core.errors import CageError
+from ..core.mvc import evaluate, memory_per_point, winding_numbers
 from . import nodes
 
 PROPERTY = "mvc_cage_binding"
 FORMAT_VERSION = 1
+# Points per bind step: their float64 weights take at most this many bytes before the float32 copy.
+STEP_BYTES = 32 * 2**20
 
 
 class BindError(Exception):
     """A bind that cannot be done, with a message for the user."""
 
 
-# target.session_uid -> {"weights": (N,V) float32, "state": bytes | None, "status": str}
+# target.session_uid -> {"state": bytes | None (the cage positions last written), "status": str}
 _cache: dict[int, dict] = {}
 
 
@@ -92,74 +94,108 @@ def cage_diagnostics(cage: bpy.types.Object, target: bpy.types.Object, depsgraph
             "outward": d.outward}
 
 
+class BindJob:
+    """A bind computed in steps (for progress and cancelling); nothing is stored until finish().
+
+    Raises BindError on construction for anything that makes the bind impossible.
+    """
+
+    def __init__(self, target, cage, *, allow_open=False, memory_limit=None):
+        if target is None or target.type != "MESH":
+            raise BindError("the target must be a mesh object")
+        if cage is None:
+            raise BindError("choose a cage object first")
+        if cage == target:
+            raise BindError("the cage cannot be the target itself")
+        if cage.type != "MESH":
+            raise BindError(f"the cage '{cage.name}' is not a mesh object")
+        self.start = time.perf_counter()
+        self.target, self.cage = target, cage
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+        self.cage_vertices, self.triangles = evaluated_cage(cage, target, depsgraph,
+                                                            triangulate=True)
+        if len(self.triangles) == 0:
+            raise BindError(f"the cage '{cage.name}' has no faces")
+        try:
+            self.topology = prepare_cage(self.cage_vertices, self.triangles, allow_open=allow_open)
+        except CageError as error:
+            raise BindError(f"cage '{cage.name}': {error}") from None
+        self.points = mesh_vertices(target.data)
+        if len(self.points) == 0:
+            raise BindError(f"the target '{target.name}' has no vertices")
+        n, v = len(self.points), len(self.cage_vertices)
+        self.chunk = max(64, STEP_BYTES // (8 * v))
+        needed = n * v * 4 + self.chunk * v * 8 + memory_per_point(len(self.triangles), 0) * min(
+            n, self.chunk)
+        if memory_limit is not None and needed > memory_limit:
+            raise BindError(f"binding needs about {needed / 2**20:.0f} MiB, over the limit of "
+                            f"{memory_limit / 2**20:.0f} MiB set in the add-on's preferences")
+        self.weights = np.empty((n, v), dtype=np.float32)
+        self.on_surface = np.zeros(n, dtype=bool)
+        self.residual = 0.0
+        self.done = 0
+
+    @property
+    def total(self) -> int:
+        return len(self.points)
+
+    def step(self, max_points: int | None = None) -> bool:
+        """Compute the next points (at most max_points); True when all are done."""
+        count = min(max_points or self.chunk, self.chunk, self.total - self.done)
+        piece = slice(self.done, self.done + count)
+        result = evaluate(self.topology, self.points[piece], order=0)
+        self.weights[piece] = result.weights
+        self.on_surface[piece] = result.on_surface
+        residual = np.abs(result.weights @ self.cage_vertices - self.points[piece]).max()
+        self.residual = max(self.residual, float(residual))
+        self.done += count
+        return self.done >= self.total
+
+    def finish(self) -> dict:
+        """Store the binding on the target, add the modifier and deform; returns binding_info."""
+        target, cage = self.target, self.cage
+        inside = winding_numbers(self.topology, self.points) > 0.5
+        on = self.on_surface
+        target[PROPERTY] = {
+            "version": FORMAT_VERSION,
+            "weights": self.weights.ravel(),
+            "shape": list(self.weights.shape),
+            "triangles": self.triangles.astype(np.int32).ravel(),
+            "target_fingerprint": _fingerprint(self.points.astype(np.float32)),
+            "cage_fingerprint": _fingerprint(self.triangles.astype(np.int32),
+                                             self.cage_vertices.astype(np.float32)),
+            "bind_seconds": time.perf_counter() - self.start,
+            "residual": self.residual,
+            "inside": int((inside & ~on).sum()),
+            "on_surface": int(on.sum()),
+            "outside": int((~inside & ~on).sum()),
+            "triangle_count": len(self.triangles),
+        }
+        self.weights = None  # the ID property holds the only copy from now on
+        target.mvc_cage.cage = cage
+        _cache[target.session_uid] = {"state": None, "status": ""}
+        _ensure_attribute(target)
+        modifier = nodes.ensure_modifier(target)
+        settings = target.mvc_cage
+        nodes.set_strength(modifier, settings.strength)
+        nodes.set_mask(modifier, settings.vertex_group, settings.invert_mask)
+        update_target(target, bpy.context.evaluated_depsgraph_get(), force=True)
+        return binding_info(target)
+
+
 def bind(target, cage, *, allow_open=False, memory_limit=None, progress=None) -> dict:
     """Compute and store the binding of target to cage; returns binding_info(target).
 
-    Raises BindError with a user-facing message; leaves the target untouched then.
+    progress(done, total) may return False to cancel.  Raises BindError with a user-facing
+    message (also when cancelled); the target is untouched then.
     """
-    if target is None or target.type != "MESH":
-        raise BindError("the target must be a mesh object")
-    if cage is None:
-        raise BindError("choose a cage object first")
-    if cage == target:
-        raise BindError("the cage cannot be the target itself")
-    if cage.type != "MESH":
-        raise BindError(f"the cage '{cage.name}' is not a mesh object")
-    depsgraph = bpy.context.evaluated_depsgraph_get()
-    start = time.perf_counter()
-    cage_vertices, triangles = evaluated_cage(cage, target, depsgraph, triangulate=True)
-    if len(triangles) == 0:
-        raise BindError(f"the cage '{cage.name}' has no faces")
-    try:
-        topology = prepare_cage(cage_vertices, triangles, allow_open=allow_open)
-    except CageError as error:
-        raise BindError(f"cage '{cage.name}': {error}") from None
-    points = mesh_vertices(target.data)
-    if len(points) == 0:
-        raise BindError(f"the target '{target.name}' has no vertices")
-    weights_bytes = len(points) * len(cage_vertices) * 4
-    needed = weights_bytes + memory_per_point(len(triangles), 0) * min(len(points), 4096)
-    if memory_limit is not None and needed > memory_limit:
-        raise BindError(f"binding needs about {needed / 2**20:.0f} MiB, over the limit of "
-                        f"{memory_limit / 2**20:.0f} MiB set in the add-on's preferences")
-    try:
-        result = evaluate(topology, points, order=0, progress=progress)
-    except ComputationCancelled:
-        raise BindError("bind cancelled") from None
-    weights = result.weights.astype(np.float32)
-    residual = float(np.abs(result.weights @ cage_vertices - points).max())
-    from ..core.mvc import winding_numbers
-
-    inside = winding_numbers(topology, points) > 0.5
-    on = result.on_surface
-    seconds = time.perf_counter() - start
-
-    rest_vertices = mesh_vertices(target.data)
-    target[PROPERTY] = {
-        "version": FORMAT_VERSION,
-        "weights": weights.ravel(),
-        "shape": list(weights.shape),
-        "triangles": triangles.astype(np.int32).ravel(),
-        "cage_name": cage.name,
-        "target_fingerprint": _fingerprint(rest_vertices.astype(np.float32)),
-        "cage_fingerprint": _fingerprint(triangles.astype(np.int32),
-                                         cage_vertices.astype(np.float32)),
-        "bind_seconds": seconds,
-        "residual": residual,
-        "inside": int((inside & ~on).sum()),
-        "on_surface": int(on.sum()),
-        "outside": int((~inside & ~on).sum()),
-        "triangle_count": len(triangles),
-    }
-    target.mvc_cage.cage = cage
-    _cache[target.session_uid] = {"weights": weights, "state": None, "status": ""}
-    _ensure_attribute(target)
-    modifier = nodes.ensure_modifier(target)
-    settings = target.mvc_cage
-    nodes.set_strength(modifier, settings.strength)
-    nodes.set_mask(modifier, settings.vertex_group, settings.invert_mask)
-    update_target(target, depsgraph, force=True)
-    return binding_info(target)
+    job = BindJob(target, cage, allow_open=allow_open, memory_limit=memory_limit)
+    while not job.step():
+        if progress is not None and progress(job.done, job.total) is False:
+            raise BindError("bind cancelled")
+    if progress is not None:
+        progress(job.done, job.total)
+    return job.finish()
 
 
 def _ensure_attribute(target):
@@ -186,36 +222,44 @@ def unbind(target) -> bool:
 
 
 def _entry(target):
-    """The cached binding of target, loading it from the ID property when needed."""
+    """The session state of a bound target (created on first use), or None when unbound."""
     entry = _cache.get(target.session_uid)
-    if entry is not None:
-        return entry
-    data = stored(target)
-    if data is None:
-        return None
-    version = data.get("version")
-    if version != FORMAT_VERSION:
-        entry = {"weights": None, "state": None,
-                 "status": f"bind data of unknown format version {version}: rebind"}
-    else:
-        shape = tuple(data["shape"])
-        weights = np.array(data["weights"], dtype=np.float32).reshape(shape)
-        entry = {"weights": weights, "state": None, "status": ""}
-    _cache[target.session_uid] = entry
+    if entry is None and stored(target) is not None:
+        entry = _cache[target.session_uid] = {"state": None, "status": ""}
     return entry
+
+
+def weights_view(target) -> np.ndarray | None:
+    """(N,V) float32 view of the stored weights (no copy), or None.
+
+    Take a new view for each use: the ID property's memory may move (undo, file reload).
+    """
+    data = stored(target)
+    if data is None or data.get("version") != FORMAT_VERSION:
+        return None
+    shape = tuple(data["shape"])
+    return np.frombuffer(memoryview(data["weights"]), dtype=np.float32).reshape(shape)
 
 
 def update_target(target, depsgraph, force: bool = False) -> None:
     """Write lambda(rest) @ cage_now into the target's position attribute if the cage changed."""
     entry = _entry(target)
-    if entry is None or entry["weights"] is None:
+    if entry is None:
         return
-    weights = entry["weights"]
+    data = stored(target)
+    version = data.get("version")
+    if version != FORMAT_VERSION:
+        entry["status"] = f"bind data of unknown format version {version}: rebind"
+        return
+    weights = weights_view(target)
     cage = target.mvc_cage.cage
     if cage is None:
         entry["status"] = "the cage was deleted: frozen at the last shape, choose a cage and rebind"
         return
     if len(target.data.vertices) != weights.shape[0]:
+        if not entry["status"]:
+            # New vertices would read an unset attribute: write the mesh's own positions.
+            _write_positions(target, mesh_vertices(target.data).astype(np.float32))
         entry["status"] = (f"the target has {len(target.data.vertices)} vertices, bound with "
                            f"{weights.shape[0]}: frozen, rebind")
         return
@@ -230,16 +274,19 @@ def update_target(target, depsgraph, force: bool = False) -> None:
         return
     cage32 = cage_now.astype(np.float32)
     state = cage32.tobytes()
-    if not force and state == entry["state"]:
+    if not force and state == entry["state"] and not entry["status"]:
         return
     entry["state"] = state
     entry["status"] = ""
+    _write_positions(target, weights @ cage32)
+
+
+def _write_positions(target, positions: np.ndarray) -> None:
     attribute = target.data.attributes.get(nodes.POSITION_ATTRIBUTE)
     if attribute is None:
         _ensure_attribute(target)
         attribute = target.data.attributes[nodes.POSITION_ATTRIBUTE]
-    deformed = weights @ cage32
-    attribute.data.foreach_set("vector", deformed.ravel())
+    attribute.data.foreach_set("vector", positions.ravel())
     target.data.update()
 
 
