@@ -54,3 +54,34 @@ def test_render_shows_the_deformation(scene, tmp_path):
     left_after, right_after = silhouette_columns(after)
     assert right_after - right_before > 10
     assert abs(left_after - left_before) < (right_after - right_before) / 2
+
+
+def test_animation_render_with_a_cage_hidden_from_renders(scene, tmp_path):
+    """The render depsgraph evaluates the hidden, animated cage (the modifier depends on it)."""
+    target, cage = sphere_target(), box_cage()
+    cage.hide_render = True
+    api.bind(target, cage)
+    for frame, x in ((1, 0.0), (3, 1.0)):
+        cage.location = (x, 0.0, 0.0)
+        cage.keyframe_insert("location", frame=frame)
+    camera = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    bpy.context.scene.collection.objects.link(camera)
+    camera.location = (0.0, -5.0, 0.0)
+    camera.rotation_euler = (np.pi / 2, 0.0, 0.0)
+    scene_ = bpy.context.scene
+    scene_.camera = camera
+    scene_.frame_set(1)
+    # F12 of the current frame, then an animation render of frames 1..3 (as `blender -b -a`).
+    still = render(tmp_path / "still.png")
+    scene_.frame_start, scene_.frame_end = 1, 3
+    scene_.render.filepath = str(tmp_path / "frame_####")
+    bpy.ops.render.render(animation=True)
+    images = []
+    for frame in (1, 3):
+        image = bpy.data.images.load(str(tmp_path / f"frame_{frame:04d}.png"))
+        images.append(np.array(image.pixels[:]).reshape(120, 160, 4))
+        bpy.data.images.remove(image)
+    first, last = (silhouette_columns(image) for image in images)
+    assert silhouette_columns(still) == first
+    # One unit to the right at frame 3: the whole silhouette shifts right.
+    assert last[0] - first[0] > 10 and last[1] - first[1] > 10

@@ -179,6 +179,7 @@ class BindJob:
         settings = target.mvc_cage
         nodes.set_strength(modifier, settings.strength)
         nodes.set_mask(modifier, settings.vertex_group, settings.invert_mask)
+        nodes.set_cage(modifier, cage)
         update_target(target, bpy.context.evaluated_depsgraph_get(), force=True)
         return binding_info(target)
 

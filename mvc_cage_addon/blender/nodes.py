@@ -5,6 +5,8 @@ import bpy
 GROUP_NAME = "MVC Cage"
 POSITION_ATTRIBUTE = "mvc_cage_position"
 MODIFIER_NAME = "MVC Cage"
+# Bumped when the group's sockets change: files with an older group get a new one.
+VERSION = 2
 
 
 def _build_group() -> bpy.types.NodeTree:
@@ -16,6 +18,9 @@ def _build_group() -> bpy.types.NodeTree:
     mask = interface.new_socket("Mask", in_out="INPUT", socket_type="NodeSocketFloat")
     mask.default_value, mask.min_value, mask.max_value = 1.0, 0.0, 1.0
     interface.new_socket("Invert Mask", in_out="INPUT", socket_type="NodeSocketBool")
+    # Not used by the nodes: an object input makes the depsgraph evaluate the cage before the
+    # target in every depsgraph, the render's too, even when the cage is hidden from renders.
+    interface.new_socket("Cage", in_out="INPUT", socket_type="NodeSocketObject")
     interface.new_socket("Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
 
     nodes, links = group.nodes, group.links
@@ -57,8 +62,11 @@ def _build_group() -> bpy.types.NodeTree:
 def node_group() -> bpy.types.NodeTree:
     """The shared node group, built on first use."""
     group = bpy.data.node_groups.get(GROUP_NAME)
-    if group is None or group.bl_idname != "GeometryNodeTree":
+    if group is None or group.bl_idname != "GeometryNodeTree" or group.get("version") != VERSION:
+        if group is not None:
+            group.name = GROUP_NAME + " (old)"
         group = _build_group()
+        group["version"] = VERSION
     return group
 
 
@@ -84,6 +92,10 @@ def set_mask(modifier: bpy.types.Modifier, vertex_group: str, invert: bool) -> N
     modifier[identifier + "_use_attribute"] = bool(vertex_group)
     modifier[identifier + "_attribute_name"] = vertex_group
     modifier[socket_identifier("Invert Mask")] = bool(invert)
+
+
+def set_cage(modifier: bpy.types.Modifier, cage: bpy.types.Object | None) -> None:
+    modifier[socket_identifier("Cage")] = cage
 
 
 def set_strength(modifier: bpy.types.Modifier, strength: float) -> None:
