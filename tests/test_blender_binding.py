@@ -83,6 +83,7 @@ def test_unbind_restores_exactly(scene):
     target, cage = sphere_target(), box_cage()
     before = own_positions(target).copy()
     attributes_before = sorted(a.name for a in target.data.attributes)
+    ids_before = (len(bpy.data.objects), len(bpy.data.meshes))
     api.bind(target, cage)
     cage.scale = (1.5, 1.0, 0.7)
     bpy.context.view_layer.update()
@@ -92,6 +93,7 @@ def test_unbind_restores_exactly(scene):
     assert api.binding_info(target) is None
     assert len(target.modifiers) == 0
     assert sorted(a.name for a in target.data.attributes) == attributes_before
+    assert (len(bpy.data.objects), len(bpy.data.meshes)) == ids_before  # no carrier left
     np.testing.assert_array_equal(evaluated_positions(target).astype(np.float32), before)
     np.testing.assert_array_equal(own_positions(target), before)
 
@@ -178,3 +180,25 @@ def test_quad_cage_with_nonconvex_shape_matches_the_core(scene):
     expected = mean_value_coordinates(vertices, triangles, points, order=0).weights @ posed
     error = np.abs(evaluated_positions(target) - expected).max()
     assert error < POSITION_TOLERANCE * size_of(posed)
+
+
+def test_single_vertex_edits_update_incrementally_and_exactly(scene):
+    from mvc_cage_addon.blender import binding
+
+    vertices, triangles = character()
+    cage = mesh_object("Character", vertices, triangles)
+    rng = np.random.default_rng(5)
+    target = mesh_object("Cloud", rng.uniform(vertices.min(0), vertices.max(0), (400, 3)))
+    api.bind(target, cage)
+    weights = binding.weights_view(target).T.astype(np.float64)
+    posed = vertices.copy()
+    increments = []
+    for step in range(40):  # past INCREMENTAL_LIMIT, so a full update comes in between
+        k = rng.integers(len(vertices))
+        posed[k] += rng.normal(scale=0.05, size=3)
+        set_vertices(cage, posed)
+        bpy.context.view_layer.update()
+        increments.append(binding._cache[target.session_uid]["increments"])
+        error = np.abs(evaluated_positions(target) - weights @ posed).max()
+        assert error < POSITION_TOLERANCE * size_of(posed), (step, error)
+    assert max(increments) == binding.INCREMENTAL_LIMIT and 0 in increments[1:]

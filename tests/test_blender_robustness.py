@@ -264,7 +264,11 @@ def test_binding_holds_one_float32_copy_of_the_weights(scene):
     info = api.bind(target, cage)
     stored = target[binding.PROPERTY]["weights"]
     assert stored.typecode == "f" and len(stored) == info["target_vertices"] * 8
-    view = binding.weights_view(target)
-    assert view.dtype == np.float32 and view.shape == (info["target_vertices"], 8)
+    view = binding.weights_view(target)  # cage-major: one row per cage vertex
+    assert view.dtype == np.float32 and view.shape == (8, info["target_vertices"])
     assert np.shares_memory(view, np.frombuffer(memoryview(stored), dtype=np.float32))
     assert all("weights" not in entry for entry in binding._cache.values())
+    # The session cache holds the last cage and deformed positions only: (V + N) x 3 floats.
+    entry = binding._cache[target.session_uid]
+    assert entry["cage"].shape == (8, 3)
+    assert entry["deformed"].shape == (len(target.data.vertices), 3)

@@ -27,6 +27,9 @@ def _update_modifier(settings, context):
 class MVCCageSettings(bpy.types.PropertyGroup):
     cage: bpy.props.PointerProperty(name="Cage", type=bpy.types.Object, poll=_is_cage_candidate,
                                     description="Closed mesh that deforms this one")
+    carrier: bpy.props.PointerProperty(
+        name="Positions", type=bpy.types.Object,
+        description="Faces-free mesh holding the deformed positions (managed by the add-on)")
     allow_open: bpy.props.BoolProperty(name="Allow Open Cage", default=False,
                                        description="Bind to a cage with holes (with a warning)")
     strength: bpy.props.FloatProperty(name="Strength", default=1.0, min=0.0, max=1.0,

@@ -1,12 +1,19 @@
 """Bind a mesh to a cage, store the binding in the .blend, and deform live from it.
 
-The binding lives in the target object's ID property "mvc_cage_binding" (weights as a float32
-array with their shape, a format version and fingerprints), so a saved file deforms on reopening
-with no recompute.  A per-session cache holds the weights as a numpy (N, V) float32 array.
+The binding lives in the target object's ID property "mvc_cage_binding": the weights as one
+float32 array, cage-major ((V, N): each cage vertex's weights contiguous, so that a full update
+reads them once in order and an edit of k cage vertices reads only k rows), with their shape, a
+format version and fingerprints.  A saved file deforms on reopening with no recompute; the
+weights are read through a zero-copy view, so the binding holds them once.
+
+Deformed positions go into a faces-free carrier mesh that the "MVC Cage" node group samples (see
+nodes.py).  Per session, a cache keeps the last cage positions and deformed positions, for the
+change test and incremental updates.
 """
 
 import hashlib
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import bpy
 import numpy as np
@@ -26,8 +33,17 @@ class BindError(Exception):
     """A bind that cannot be done, with a message for the user."""
 
 
-# target.session_uid -> {"state": bytes | None (the cage positions last written), "status": str}
+# An edit of at most this fraction of the cage's vertices updates incrementally; after this many
+# incremental updates a full one clears the float32 round-off they accumulate.
+INCREMENTAL_FRACTION = 1 / 8
+INCREMENTAL_LIMIT = 32
+# Threads for the full product (memory-bound: 38 ms with 2 against 50 ms with 1, 130k x 642).
+UPDATE_THREADS = 2
+
+# target.session_uid -> {"cage": (V,3) float32 | None, "deformed": (N,3) float32 | None,
+#                        "increments": int, "status": str}
 _cache: dict[int, dict] = {}
+_pool = ThreadPoolExecutor(max_workers=UPDATE_THREADS, thread_name_prefix="mvc-update")
 
 
 def clear_cache() -> None:
@@ -158,7 +174,7 @@ class BindJob:
         on = self.on_surface
         target[PROPERTY] = {
             "version": FORMAT_VERSION,
-            "weights": self.weights.ravel(),
+            "weights": np.ascontiguousarray(self.weights.T).ravel(),
             "shape": list(self.weights.shape),
             "triangles": self.triangles.astype(np.int32).ravel(),
             "target_fingerprint": _fingerprint(self.points.astype(np.float32)),
@@ -173,13 +189,13 @@ class BindJob:
         }
         self.weights = None  # the ID property holds the only copy from now on
         target.mvc_cage.cage = cage
-        _cache[target.session_uid] = {"state": None, "status": ""}
-        _ensure_attribute(target)
+        _cache.pop(target.session_uid, None)
+        carrier = _ensure_carrier(target)
         modifier = nodes.ensure_modifier(target)
         settings = target.mvc_cage
         nodes.set_strength(modifier, settings.strength)
         nodes.set_mask(modifier, settings.vertex_group, settings.invert_mask)
-        nodes.set_cage(modifier, cage)
+        nodes.set_objects(modifier, cage, carrier)
         update_target(target, bpy.context.evaluated_depsgraph_get(), force=True)
         return binding_info(target)
 
@@ -199,26 +215,37 @@ def bind(target, cage, *, allow_open=False, memory_limit=None, progress=None) ->
     return job.finish()
 
 
-def _ensure_attribute(target):
-    attributes = target.data.attributes
-    attribute = attributes.get(nodes.POSITION_ATTRIBUTE)
-    if attribute is None:
-        attributes.new(nodes.POSITION_ATTRIBUTE, "FLOAT_VECTOR", "POINT")
+def _ensure_carrier(target) -> bpy.types.Object:
+    """The target's carrier object (created when missing), linked to no collection."""
+    carrier = target.mvc_cage.carrier
+    if carrier is None or carrier.type != "MESH":
+        mesh = bpy.data.meshes.new(f"{target.name} MVC positions")
+        carrier = bpy.data.objects.new(mesh.name, mesh)
+        target.mvc_cage.carrier = carrier
+    return carrier
+
+
+def _remove_carrier(target) -> None:
+    carrier = target.mvc_cage.carrier
+    target.mvc_cage.carrier = None
+    if carrier is not None:
+        mesh = carrier.data
+        bpy.data.objects.remove(carrier)
+        if mesh is not None and mesh.users == 0:
+            bpy.data.meshes.remove(mesh)
 
 
 def unbind(target) -> bool:
-    """Remove the binding, the modifier and the attribute; True when there was one."""
+    """Remove the binding, the modifier and the carrier; True when there was one."""
     had = stored(target) is not None
     if had:
         del target[PROPERTY]
     modifier = target.modifiers.get(nodes.MODIFIER_NAME)
     if modifier is not None:
         target.modifiers.remove(modifier)
-    attribute = target.data.attributes.get(nodes.POSITION_ATTRIBUTE)
-    if attribute is not None:
-        target.data.attributes.remove(attribute)
+    _remove_carrier(target)
     _cache.pop(target.session_uid, None)
-    target.data.update()
+    target.update_tag()
     return had
 
 
@@ -226,24 +253,40 @@ def _entry(target):
     """The session state of a bound target (created on first use), or None when unbound."""
     entry = _cache.get(target.session_uid)
     if entry is None and stored(target) is not None:
-        entry = _cache[target.session_uid] = {"state": None, "status": ""}
+        entry = _cache[target.session_uid] = {"cage": None, "deformed": None, "increments": 0,
+                                              "status": ""}
     return entry
 
 
 def weights_view(target) -> np.ndarray | None:
-    """(N,V) float32 view of the stored weights (no copy), or None.
+    """(V,N) float32 cage-major view of the stored weights (no copy), or None.
 
     Take a new view for each use: the ID property's memory may move (undo, file reload).
     """
     data = stored(target)
     if data is None or data.get("version") != FORMAT_VERSION:
         return None
-    shape = tuple(data["shape"])
-    return np.frombuffer(memoryview(data["weights"]), dtype=np.float32).reshape(shape)
+    n, v = data["shape"]
+    return np.frombuffer(memoryview(data["weights"]), dtype=np.float32).reshape(v, n)
+
+
+def deform(weights_t: np.ndarray, cage: np.ndarray) -> np.ndarray:
+    """Deformed positions (N,3) float32 = lambda @ cage, from cage-major weights (V,N) float32."""
+    n = weights_t.shape[1]
+    cage_t = np.ascontiguousarray(cage.T, dtype=np.float32)
+    out = np.empty((3, n), dtype=np.float32)
+    bounds = np.linspace(0, n, UPDATE_THREADS + 1).astype(int)
+
+    def part(i):
+        a, b = bounds[i], bounds[i + 1]
+        np.matmul(cage_t, weights_t[:, a:b], out=out[:, a:b])
+
+    list(_pool.map(part, range(UPDATE_THREADS)))
+    return np.ascontiguousarray(out.T)
 
 
 def update_target(target, depsgraph, force: bool = False) -> None:
-    """Write lambda(rest) @ cage_now into the target's position attribute if the cage changed."""
+    """Write lambda(rest) @ cage_now into the target's carrier if the cage changed."""
     entry = _entry(target)
     if entry is None:
         return
@@ -252,43 +295,59 @@ def update_target(target, depsgraph, force: bool = False) -> None:
     if version != FORMAT_VERSION:
         entry["status"] = f"bind data of unknown format version {version}: rebind"
         return
-    weights = weights_view(target)
+    weights_t = weights_view(target)
+    v, n = weights_t.shape
     cage = target.mvc_cage.cage
     if cage is None:
         entry["status"] = "the cage was deleted: frozen at the last shape, choose a cage and rebind"
         return
-    if len(target.data.vertices) != weights.shape[0]:
+    if len(target.data.vertices) != n:
         if not entry["status"]:
-            # New vertices would read an unset attribute: write the mesh's own positions.
-            _write_positions(target, mesh_vertices(target.data).astype(np.float32))
+            # The vertices no longer match the weights: show the mesh's own shape.
+            _write_positions(target, np.empty((0, 3), np.float32))
+            entry["cage"] = entry["deformed"] = None
         entry["status"] = (f"the target has {len(target.data.vertices)} vertices, bound with "
-                           f"{weights.shape[0]}: frozen, rebind")
+                           f"{n}: frozen, rebind")
         return
     try:
         cage_now, _ = evaluated_cage(cage, target, depsgraph)
     except (ReferenceError, RuntimeError) as error:
         entry["status"] = f"cannot read the cage: {error}"
         return
-    if len(cage_now) != weights.shape[1]:
-        entry["status"] = (f"the cage has {len(cage_now)} vertices, bound with {weights.shape[1]}: "
+    if len(cage_now) != v:
+        entry["status"] = (f"the cage has {len(cage_now)} vertices, bound with {v}: "
                            "frozen at the last good shape, rebind")
         return
     cage32 = cage_now.astype(np.float32)
-    state = cage32.tobytes()
-    if not force and state == entry["state"] and not entry["status"]:
-        return
-    entry["state"] = state
+    last, deformed = entry["cage"], entry["deformed"]
+    carrier = target.mvc_cage.carrier
+    carrier_ok = carrier is not None and len(carrier.data.vertices) == n
+    if last is not None and carrier_ok and not force and not entry["status"]:
+        changed = np.flatnonzero((cage32 != last).any(axis=1))
+        if len(changed) == 0:
+            return
+        if len(changed) <= INCREMENTAL_FRACTION * v and entry["increments"] < INCREMENTAL_LIMIT:
+            delta = cage32[changed] - last[changed]
+            deformed += weights_t[changed].T @ delta
+            entry["increments"] += 1
+            entry["cage"] = cage32
+            _write_positions(target, deformed)
+            return
     entry["status"] = ""
-    _write_positions(target, weights @ cage32)
+    entry["cage"] = cage32
+    entry["deformed"] = deform(weights_t, cage32)
+    entry["increments"] = 0
+    _write_positions(target, entry["deformed"])
 
 
 def _write_positions(target, positions: np.ndarray) -> None:
-    attribute = target.data.attributes.get(nodes.POSITION_ATTRIBUTE)
-    if attribute is None:
-        _ensure_attribute(target)
-        attribute = target.data.attributes[nodes.POSITION_ATTRIBUTE]
-    attribute.data.foreach_set("vector", positions.ravel())
-    target.data.update()
+    carrier = _ensure_carrier(target)
+    mesh = carrier.data
+    if len(mesh.vertices) != len(positions):
+        mesh.clear_geometry()
+        mesh.vertices.add(len(positions))
+    mesh.vertices.foreach_set("co", positions.ravel())
+    mesh.update()
 
 
 def update_all(scene, depsgraph) -> None:

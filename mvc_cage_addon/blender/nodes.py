@@ -1,12 +1,16 @@
-"""The "MVC Cage" Geometry Nodes group: positions from the attribute the add-on writes."""
+"""The "MVC Cage" Geometry Nodes group: target positions sampled from the add-on's carrier mesh.
+
+The add-on writes the deformed positions into a small faces-free mesh (the carrier) instead of the
+target's own mesh: tagging the target's mesh would make Blender copy all of it again on every
+update (about 250 ms for 130k vertices here, against 28 ms for the carrier).
+"""
 
 import bpy
 
 GROUP_NAME = "MVC Cage"
-POSITION_ATTRIBUTE = "mvc_cage_position"
 MODIFIER_NAME = "MVC Cage"
 # Bumped when the group's sockets change: files with an older group get a new one.
-VERSION = 2
+VERSION = 3
 
 
 def _build_group() -> bpy.types.NodeTree:
@@ -18,6 +22,8 @@ def _build_group() -> bpy.types.NodeTree:
     mask = interface.new_socket("Mask", in_out="INPUT", socket_type="NodeSocketFloat")
     mask.default_value, mask.min_value, mask.max_value = 1.0, 0.0, 1.0
     interface.new_socket("Invert Mask", in_out="INPUT", socket_type="NodeSocketBool")
+    # The deformed positions, one point per target vertex, in the target's object space.
+    interface.new_socket("Positions", in_out="INPUT", socket_type="NodeSocketObject")
     # Not used by the nodes: an object input makes the depsgraph evaluate the cage before the
     # target in every depsgraph, the render's too, even when the cage is hidden from renders.
     interface.new_socket("Cage", in_out="INPUT", socket_type="NodeSocketObject")
@@ -26,9 +32,17 @@ def _build_group() -> bpy.types.NodeTree:
     nodes, links = group.nodes, group.links
     group_in = nodes.new("NodeGroupInput")
     group_out = nodes.new("NodeGroupOutput")
-    attribute = nodes.new("GeometryNodeInputNamedAttribute")
-    attribute.data_type = "FLOAT_VECTOR"
-    attribute.inputs["Name"].default_value = POSITION_ATTRIBUTE
+    carrier = nodes.new("GeometryNodeObjectInfo")
+    carrier.transform_space = "ORIGINAL"
+    sample = nodes.new("GeometryNodeSampleIndex")
+    sample.data_type = "FLOAT_VECTOR"
+    sample.domain = "POINT"
+    carrier_position = nodes.new("GeometryNodeInputPosition")
+    index = nodes.new("GeometryNodeInputIndex")
+    count = nodes.new("GeometryNodeAttributeDomainSize")
+    count.component = "MESH"
+    in_range = nodes.new("ShaderNodeMath")
+    in_range.operation = "LESS_THAN"
     position = nodes.new("GeometryNodeInputPosition")
     # factor = strength * (invert ? 1 - mask : mask); positions = mix(rest, deformed, factor).
     inverted = nodes.new("ShaderNodeMath")
@@ -42,6 +56,15 @@ def _build_group() -> bpy.types.NodeTree:
     mix.data_type = "VECTOR"
     set_position = nodes.new("GeometryNodeSetPosition")
 
+    links.new(group_in.outputs["Positions"], carrier.inputs["Object"])
+    links.new(carrier.outputs["Geometry"], sample.inputs["Geometry"])
+    links.new(carrier_position.outputs["Position"], sample.inputs["Value"])
+    links.new(index.outputs["Index"], sample.inputs["Index"])
+    # Only vertices the carrier has a point for move (none while the binding is frozen).
+    links.new(carrier.outputs["Geometry"], count.inputs["Geometry"])
+    links.new(index.outputs["Index"], in_range.inputs[0])
+    links.new(count.outputs["Point Count"], in_range.inputs[1])
+    links.new(in_range.outputs[0], set_position.inputs["Selection"])
     links.new(group_in.outputs["Mask"], inverted.inputs[1])
     links.new(group_in.outputs["Invert Mask"], switch.inputs["Switch"])
     links.new(group_in.outputs["Mask"], switch.inputs["False"])
@@ -50,9 +73,7 @@ def _build_group() -> bpy.types.NodeTree:
     links.new(group_in.outputs["Strength"], factor.inputs[1])
     links.new(factor.outputs[0], mix.inputs["Factor"])
     links.new(position.outputs["Position"], mix.inputs["A"])
-    links.new(attribute.outputs["Attribute"], mix.inputs["B"])
-    # Points without the attribute (it exists on every bound vertex) keep their position.
-    links.new(attribute.outputs["Exists"], set_position.inputs["Selection"])
+    links.new(sample.outputs[0], mix.inputs["B"])
     links.new(group_in.outputs["Geometry"], set_position.inputs["Geometry"])
     links.new(mix.outputs["Result"], set_position.inputs["Position"])
     links.new(set_position.outputs["Geometry"], group_out.inputs["Geometry"])
@@ -94,8 +115,9 @@ def set_mask(modifier: bpy.types.Modifier, vertex_group: str, invert: bool) -> N
     modifier[socket_identifier("Invert Mask")] = bool(invert)
 
 
-def set_cage(modifier: bpy.types.Modifier, cage: bpy.types.Object | None) -> None:
+def set_objects(modifier: bpy.types.Modifier, cage, carrier) -> None:
     modifier[socket_identifier("Cage")] = cage
+    modifier[socket_identifier("Positions")] = carrier
 
 
 def set_strength(modifier: bpy.types.Modifier, strength: float) -> None:
