@@ -33,8 +33,10 @@ def near_surface_target(distance):
 
 
 def check(vertices, triangles, points, targets):
+    """Order 2 (vector path) and order 0 (scalar path and its fall-backs) against the reference."""
     c = mean_value_coordinates(vertices, triangles, points, order=2)
-    for array in (c.weights, c.gradients, c.hessians):
+    weights_only = mean_value_coordinates(vertices, triangles, points, order=0)
+    for array in (c.weights, c.gradients, c.hessians, weights_only.weights):
         assert np.isfinite(array).all(), "NaN or inf off the surface"
     for n, point in enumerate(points):
         exact = dict(zip(("weights", "gradients", "hessians"),
@@ -42,6 +44,8 @@ def check(vertices, triangles, points, targets):
         for name, value in exact.items():
             error = np.abs(getattr(c, name)[n] - value).max() / np.abs(value).max()
             assert error < targets[name], (name, point, error)
+        error = np.abs(weights_only.weights[n] - exact["weights"]).max()
+        assert error / np.abs(exact["weights"]).max() < targets["weights"], ("order 0", point)
 
 
 CAGES = {"cube": cube, "l_shape": l_shape, "jittered_sphere": jittered_sphere,

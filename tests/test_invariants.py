@@ -7,7 +7,7 @@ from mvc_cage_addon.core.mvc import mean_value_coordinates
 
 from cages import character, cube, icosphere, jittered_sphere, ju_cage, l_shape
 from conftest import needs_ju_data
-from points import far_outside, interior_points
+from points import far_outside, interior_points, winding_number
 
 # Round-off bounds relative to max |value| at a point (float64 reaches 1e-13 .. 1e-10, errata).
 WEIGHT_TOLERANCE = 1e-11
@@ -119,3 +119,29 @@ def test_unnormalised_weights_follow_the_integral_convention():
                                unnormalised=True)
     total = c.raw_weights.sum()
     assert 4 * np.pi / 2.0 < total < 1.01 * 4 * np.pi / 2.0
+
+
+@pytest.mark.parametrize("make_cage", list(CAGES.values()), ids=list(CAGES))
+def test_scalar_order_zero_path_matches_the_vector_path(make_cage, rng):
+    # Order 0 uses dot-product identities for points away from vertices, edges and the outside;
+    # order 1 computes the same weights from the vector formulas.
+    vertices, triangles = make_cage()
+    points = np.vstack([interior_points(vertices, triangles, 300, rng),
+                        rng.uniform(vertices.min(0), vertices.max(0), (300, 3))])
+    scalar = mean_value_coordinates(vertices, triangles, points, order=0)
+    vector = mean_value_coordinates(vertices, triangles, points, order=1)
+    error = np.abs(scalar.weights - vector.weights).max(axis=1) / np.abs(vector.weights).max(1)
+    assert error.max() < 1e-11
+    np.testing.assert_array_equal(scalar.inside, vector.inside)
+
+
+@pytest.mark.parametrize("inward", [False, True])
+def test_inside_flag_matches_the_winding_number(inward, rng):
+    vertices, triangles = character()
+    triangles = triangles[:, ::-1] if inward else triangles
+    points = rng.uniform(vertices.min(0) - 0.5, vertices.max(0) + 0.5, (500, 3))
+    c = mean_value_coordinates(vertices, triangles, points, order=0)
+    winding = winding_number(vertices, triangles, points)
+    expected = winding > 0.5 if not inward else winding < -0.5
+    np.testing.assert_array_equal(c.inside, expected)
+    assert 50 < c.inside.sum() < 450

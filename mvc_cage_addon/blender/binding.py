@@ -20,7 +20,7 @@ import numpy as np
 
 from ..core.cage import prepare_cage
 from ..core.errors import CageError
-from ..core.mvc import evaluate, memory_per_point, winding_numbers
+from ..core.mvc import evaluate, memory_per_point
 from . import nodes
 
 PROPERTY = "mvc_cage_binding"
@@ -148,6 +148,7 @@ class BindJob:
                             f"{memory_limit / 2**20:.0f} MiB set in the add-on's preferences")
         self.weights = np.empty((n, v), dtype=np.float32)
         self.on_surface = np.zeros(n, dtype=bool)
+        self.inside = np.zeros(n, dtype=bool)
         self.residual = 0.0
         self.done = 0
 
@@ -162,6 +163,7 @@ class BindJob:
         result = evaluate(self.topology, self.points[piece], order=0)
         self.weights[piece] = result.weights
         self.on_surface[piece] = result.on_surface
+        self.inside[piece] = result.inside
         residual = np.abs(result.weights @ self.cage_vertices - self.points[piece]).max()
         self.residual = max(self.residual, float(residual))
         self.done += count
@@ -170,8 +172,7 @@ class BindJob:
     def finish(self) -> dict:
         """Store the binding on the target, add the modifier and deform; returns binding_info."""
         target, cage = self.target, self.cage
-        inside = winding_numbers(self.topology, self.points) > 0.5
-        on = self.on_surface
+        inside, on = self.inside, self.on_surface
         target[PROPERTY] = {
             "version": FORMAT_VERSION,
             "weights": np.ascontiguousarray(self.weights.T).ravel(),

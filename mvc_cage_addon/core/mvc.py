@@ -32,7 +32,13 @@ from . import series
 from .cage import CageTopology, as_points, prepare_cage
 from .errors import ComputationCancelled
 from .geometry import closest_point_on_triangle
-from .tolerances import BAND_KAPPA, SURFACE_DISTANCE
+from .tolerances import (
+    BAND_KAPPA,
+    SCALAR_FAR,
+    SCALAR_NEAR_EDGE,
+    SCALAR_NEAR_VERTEX,
+    SURFACE_DISTANCE,
+)
 
 __all__ = [
     "MeanValueCoordinates",
@@ -69,6 +75,7 @@ class MeanValueCoordinates:
     gradients : (N,V,3) d lambda_i / d x_a, or None (order < 1).
     hessians : (N,V,3,3) d2 lambda_i / dx_a dx_b, or None (order < 2).
     on_surface : (N,) bool, points on the cage (derivatives NaN there).
+    inside : (N,) bool, points strictly inside a closed cage (from the sign of the raw weights).
     raw_weights, raw_gradients, raw_hessians : the unnormalised w_i of the note's integral
         convention (half of Ju et al.'s pseudo-code weights) and their derivatives, when asked for.
     """
@@ -77,6 +84,7 @@ class MeanValueCoordinates:
     gradients: np.ndarray | None
     hessians: np.ndarray | None
     on_surface: np.ndarray
+    inside: np.ndarray
     raw_weights: np.ndarray | None = None
     raw_gradients: np.ndarray | None = None
     raw_hessians: np.ndarray | None = None
@@ -137,23 +145,15 @@ def evaluate(
     by_cache = max(1, _PAIRS_PER_CHUNK[order] // len(topology.triangles))
     chunk = min(by_memory, by_cache, max(1, -(-n_points // threads)))
 
-    weights = np.empty((n_points, n_vertices))
-    gradients = np.empty((n_points, n_vertices, 3)) if order >= 1 else None
-    hessians = np.empty((n_points, n_vertices, 3, 3)) if order >= 2 else None
-    on_surface = np.zeros(n_points, dtype=bool)
-    raw = None
-    if unnormalised:
-        raw = (np.empty((n_points, n_vertices)),
-               np.empty((n_points, n_vertices, 3)) if order >= 1 else None,
-               np.empty((n_points, n_vertices, 3, 3)) if order >= 2 else None)
-    outputs = (weights, gradients, hessians, on_surface, raw)
+    outputs = _allocate(n_points, n_vertices, order, unnormalised)
+    tables = _scalar_tables(topology) if order == 0 else None
 
     cancelled = threading.Event()
     slices = [slice(start, min(start + chunk, n_points)) for start in range(0, n_points, chunk)]
 
     def work(piece: slice) -> int:
         if not cancelled.is_set():
-            _evaluate_chunk(topology, points[piece], order, piece, outputs)
+            _evaluate_chunk(topology, points[piece], order, piece, outputs, tables)
         return piece.stop - piece.start
 
     done = 0
@@ -182,7 +182,8 @@ def evaluate(
                         raise ComputationCancelled("mean value coordinates cancelled")
             finally:
                 cancelled.set()  # lets queued chunks return at once after an error
-    result = MeanValueCoordinates(weights, gradients, hessians, on_surface)
+    weights, gradients, hessians, on_surface, raw, inside = outputs
+    result = MeanValueCoordinates(weights, gradients, hessians, on_surface, inside)
     if raw is not None:
         result.raw_weights, result.raw_gradients, result.raw_hessians = raw
     return result
@@ -377,132 +378,299 @@ def _reduce_corners(topology, values):
     return np.add.reduceat(ordered, topology.corner_starts, axis=-2)
 
 
-def _evaluate_chunk(topology: CageTopology, x: np.ndarray, order: int, piece: slice, outputs):
+def _evaluate_chunk(topology: CageTopology, x: np.ndarray, order: int, piece: slice, outputs,
+                    tables: _ScalarTables | None = None):
     """Evaluate a chunk of points x (P,3) and write rows `piece` of the outputs.
 
     Arrays are laid out with the points last, (..., V|E|F, P), so that every gather by vertex, edge
-    or triangle copies whole contiguous rows.
+    or triangle copies whole contiguous rows.  Order 0 with tables uses the scalar path for the
+    points it is accurate for and the vector path for the others.
     """
-    weights_out, gradients_out, hessians_out, on_surface_out, raw = outputs
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        vertices = topology.vertices
-        edges = topology.edges
-        tri = topology.triangles
-        te = topology.triangle_edges
-        # (3, V, P): vectors from the points to the cage vertices, and their norms (V, P).
-        u = vertices.T[:, :, None] - x.T[:, None, :]
-        r = np.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
-        e = (vertices[edges[:, 1]] - vertices[edges[:, 0]]).T[:, :, None]
-        normal, g, jg, hg = _edge_terms(u[:, edges[:, 0]], u[:, edges[:, 1]], r[edges[:, 0]],
-                                        r[edges[:, 1]], e, order)
-
-        def triangle_sum(values):
-            d = np.concatenate([values, -values], axis=-2)
-            return (np.take(d, te[:, 0], axis=-2) + np.take(d, te[:, 1], axis=-2)
-                    + np.take(d, te[:, 2], axis=-2))
-
-        normal_d = np.concatenate([normal, -normal], axis=-2)
-        normals = [np.take(normal_d, te[:, j], axis=-2) for j in range(3)]
-        m = triangle_sum(g)
-        jm = triangle_sum(jg) if order >= 1 else None
-        hm = triangle_sum(hg) if order >= 2 else None
-        det = _dot(u[:, tri[:, 0]], normals[0])  # (F,P)
-        w, grad, hess = _triangle_terms(normals, det, m, jm, hm, order)
-
-        # det = -2 area h, h the signed distance to the support plane.  Candidates for the band
-        # (|h| < kappa dist <= kappa |u_t0|) and for the surface (|h| <= tol) in one comparison.
-        surface_tol = SURFACE_DISTANCE * topology.diagonal
-        two_area = (2.0 * topology.areas)[:, None]
-        threshold = r[tri[:, 0]] * (BAND_KAPPA[order] * two_area) + surface_tol * two_area
-        triangle_index, point_index = np.nonzero(np.abs(det) < threshold)
-        on_surface = np.zeros(len(x), dtype=bool)
-        surface_bary = {}
-        if len(point_index):
-            height = det[triangle_index, point_index] / -two_area[triangle_index, 0]
-            corners = vertices[tri[triangle_index]]
-            dist, bary = closest_point_on_triangle(
-                x[point_index], corners[:, 0], corners[:, 1], corners[:, 2])
-            touching = dist <= surface_tol
-            for p, t, bc, d in zip(point_index[touching], triangle_index[touching],
-                                   bary[touching], dist[touching]):
-                if p not in surface_bary or d < surface_bary[p][0]:
-                    surface_bary[p] = (d, t, bc)
-            on_surface[point_index[touching]] = True
-            band = ~on_surface[point_index] & (np.abs(height) < BAND_KAPPA[order] * dist)
-            if band.any():
-                bp, bt = point_index[band], triangle_index[band]
-                bw, bg, bh = _band_terms(topology, x[bp], bt, height[band], dist[band], order)
-                # Separated advanced indices put the pair axis first: targets are (K, [C,] 3).
-                w[bt, :, bp] = bw.T
-                if order >= 1:
-                    grad[:, bt, :, bp] = bg.transpose(2, 0, 1)
-                if order >= 2:
-                    hess[:, bt, :, bp] = bh.transpose(2, 0, 1)
-
-        used = topology.used_vertices
-        w_v = _reduce_corners(topology, w)  # (U,P)
-        total = w_v.sum(axis=0)
-        inv_total = 1.0 / total
-        lam = w_v * inv_total
-        weights_out[piece] = 0.0
-        weights_out[piece, used] = lam.T
-        if raw is not None:
-            raw[0][piece] = 0.0
-            raw[0][piece, used] = w_v.T
-        if order >= 1:
-            gw = _reduce_corners(topology, grad)  # (3,U,P)
-            g_total = gw.sum(axis=1)  # (3,P)
-            g_lam = (gw - lam[None] * g_total[:, None, :]) * inv_total
-            gradients_out[piece] = 0.0
-            gradients_out[piece, used] = np.moveaxis(g_lam, 0, -1).transpose(1, 0, 2)
-            if raw is not None:
-                raw[1][piece] = 0.0
-                raw[1][piece, used] = np.moveaxis(gw, 0, -1).transpose(1, 0, 2)
-        if order >= 2:
-            hw = _reduce_corners(topology, hess)  # (6,U,P)
-            h_total = hw.sum(axis=1)  # (6,P)
-            h_lam = np.empty_like(hw)
-            for index, (p, q) in enumerate(_SYM):
-                value = hw[index] - lam * h_total[index]
-                value -= (gw[p] * g_total[q] + g_total[p] * gw[q]) * inv_total
-                value += 2.0 * lam * (g_total[p] * g_total[q] * inv_total)
-                h_lam[index] = value * inv_total
-            hessians_out[piece] = 0.0
-            hessians_out[piece, used] = np.moveaxis(h_lam[_SYM_INDEX], (0, 1), (-2, -1)).transpose(
-                1, 0, 2, 3)
-            if raw is not None:
-                raw[2][piece] = 0.0
-                raw[2][piece, used] = np.moveaxis(hw[_SYM_INDEX], (0, 1), (-2, -1)).transpose(
-                    1, 0, 2, 3)
-
-        if surface_bary:
-            rows = np.fromiter(surface_bary.keys(), dtype=np.int64)
-            global_rows = piece.start + rows
-            weights_out[global_rows] = 0.0
-            for row, (_, t, bc) in zip(global_rows, surface_bary.values()):
-                np.add.at(weights_out[row], tri[t], bc)
-            if raw is not None:
-                raw[0][global_rows] = np.nan
-            for array in (gradients_out, hessians_out) + ((raw[1], raw[2]) if raw else ()):
-                if array is not None:
-                    array[global_rows] = np.nan
-            on_surface_out[global_rows] = True
+        if order == 0 and tables is not None:
+            w, det, r_t0, slow = _scalar_corner_weights(topology, tables, x)
+            grad = hess = None
+        else:
+            w, grad, hess, det, r_t0 = _vector_corner_terms(topology, x, order)
+            slow = None
+        surface_bary = _surface_and_band(topology, x, det, r_t0, order, w, grad, hess)
+        _write_rows(topology, order, w, grad, hess, surface_bary, piece, outputs)
+    if slow is not None:
+        # Outside the cage the sum over triangles cancels: the scalar path's round-off grows.
+        slow |= ~outputs[5][piece] & ~outputs[3][piece]
+    if slow is not None and slow.any():
+        rows = np.flatnonzero(slow)
+        sub = _allocate(len(rows), len(topology.vertices), 0, outputs[4] is not None)
+        _evaluate_chunk(topology, x[rows], 0, slice(0, len(rows)), sub)
+        global_rows = piece.start + rows
+        for target, source in zip(outputs[:4], sub[:4]):
+            if target is not None:
+                target[global_rows] = source
+        if outputs[4] is not None:
+            outputs[4][0][global_rows] = sub[4][0]
+        outputs[5][global_rows] = sub[5]
 
 
-def winding_numbers(topology: CageTopology, points: np.ndarray, chunk: int = 4096) -> np.ndarray:
-    """Generalised winding numbers (N,) of points (N,3): 1 inside a closed outward cage, 0 outside.
+def _allocate(n_points: int, n_vertices: int, order: int, unnormalised: bool):
+    """Output arrays: (weights, gradients, hessians, on_surface, inside, raw)."""
+    raw = None
+    if unnormalised:
+        raw = (np.empty((n_points, n_vertices)),
+               np.empty((n_points, n_vertices, 3)) if order >= 1 else None,
+               np.empty((n_points, n_vertices, 3, 3)) if order >= 2 else None)
+    return (np.empty((n_points, n_vertices)),
+            np.empty((n_points, n_vertices, 3)) if order >= 1 else None,
+            np.empty((n_points, n_vertices, 3, 3)) if order >= 2 else None,
+            np.zeros(n_points, dtype=bool),
+            raw,
+            np.zeros(n_points, dtype=bool))
 
-    Sign-corrected for inward-oriented cages (Van Oosterom-Strackee solid angles).
+
+def _vector_corner_terms(topology: CageTopology, x: np.ndarray, order: int):
+    """Corner contributions by the vector formulas: w (F,3,P), grad, hess, det (F,P), r_t0."""
+    vertices = topology.vertices
+    edges = topology.edges
+    tri = topology.triangles
+    te = topology.triangle_edges
+    # (3, V, P): vectors from the points to the cage vertices, and their norms (V, P).
+    u = vertices.T[:, :, None] - x.T[:, None, :]
+    r = np.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
+    e = (vertices[edges[:, 1]] - vertices[edges[:, 0]]).T[:, :, None]
+    normal, g, jg, hg = _edge_terms(u[:, edges[:, 0]], u[:, edges[:, 1]], r[edges[:, 0]],
+                                    r[edges[:, 1]], e, order)
+
+    def triangle_sum(values):
+        d = np.concatenate([values, -values], axis=-2)
+        return (np.take(d, te[:, 0], axis=-2) + np.take(d, te[:, 1], axis=-2)
+                + np.take(d, te[:, 2], axis=-2))
+
+    normal_d = np.concatenate([normal, -normal], axis=-2)
+    normals = [np.take(normal_d, te[:, j], axis=-2) for j in range(3)]
+    m = triangle_sum(g)
+    jm = triangle_sum(jg) if order >= 1 else None
+    hm = triangle_sum(hg) if order >= 2 else None
+    det = _dot(u[:, tri[:, 0]], normals[0])  # (F,P)
+    w, grad, hess = _triangle_terms(normals, det, m, jm, hm, order)
+    return w, grad, hess, det, r[tri[:, 0]]
+
+
+@dataclass(frozen=True)
+class _ScalarTables:
+    """Constant tables of the scalar order-0 path (see _scalar_corner_weights).
+
+    linear : (V+E+F, 5) rows giving |u_i|^2, u_a . u_b and det(A_T) as linear forms of
+    [x, 1, |x|^2] (coordinates centred on the cage).  centre : (3,).
     """
-    points = as_points(points)
-    tri = topology.vertices[topology.triangles]  # (F,3,3)
-    result = np.empty(len(points))
-    for start in range(0, len(points), chunk):
-        x = points[start:start + chunk]
-        a, b, c = (tri[None, :, k] - x[:, None] for k in range(3))
-        la, lb, lc = (np.linalg.norm(v, axis=-1) for v in (a, b, c))
-        numerator = np.einsum("nfi,nfi->nf", a, np.cross(b, c))
-        denominator = (la * lb * lc + np.einsum("nfi,nfi->nf", a, b) * lc
-                       + np.einsum("nfi,nfi->nf", b, c) * la + np.einsum("nfi,nfi->nf", c, a) * lb)
-        result[start:start + chunk] = np.arctan2(numerator, denominator).sum(axis=1) / (2 * np.pi)
-    return result if topology.diagnostics.outward else -result
+
+    centre: np.ndarray
+    linear: np.ndarray
+    undirected: np.ndarray  # (F,3) edge index opposite each corner
+    near_vertex_sq: float
+    far_sq: float
+
+
+def _scalar_tables(topology: CageTopology) -> _ScalarTables:
+    centre = topology.vertices.mean(axis=0)
+    p = topology.vertices - centre
+    a, b = p[topology.edges[:, 0]], p[topology.edges[:, 1]]
+    t0, t1, t2 = (p[topology.triangles[:, k]] for k in range(3))
+    m = np.cross(t1 - t0, t2 - t0)
+    ones_v, ones_e = np.ones((len(p), 1)), np.ones((len(a), 1))
+    rows = [
+        np.hstack([-2.0 * p, (p * p).sum(1, keepdims=True), ones_v]),  # |p - x|^2
+        np.hstack([-(a + b), (a * b).sum(1, keepdims=True), ones_e]),  # (a - x) . (b - x)
+        np.hstack([-m, (t0 * m).sum(1, keepdims=True), np.zeros((len(m), 1))]),  # det(A_T)
+    ]
+    diagonal = topology.diagonal
+    return _ScalarTables(centre=centre, linear=np.ascontiguousarray(np.vstack(rows)),
+                         undirected=topology.triangle_edges % len(topology.edges),
+                         near_vertex_sq=(SCALAR_NEAR_VERTEX * diagonal) ** 2,
+                         far_sq=(SCALAR_FAR * diagonal) ** 2)
+
+
+class _Workspace(threading.local):
+    """Per-thread scratch arrays reused across chunks.
+
+    Fresh temporaries of a chunk's size (~1 MB) come from mmap here and page-fault on first
+    touch: reusing them made the scalar path 2.5x faster on one thread (scripts/benchmark.py).
+    """
+
+    def __init__(self):
+        self.arrays: dict = {}
+
+    def get(self, name: str, shape: tuple) -> np.ndarray:
+        array = self.arrays.get(name)
+        if array is None or array.shape != shape:
+            array = self.arrays[name] = np.empty(shape)
+        return array
+
+
+_workspace = _Workspace()
+
+
+def _scalar_corner_weights(topology: CageTopology, tables: _ScalarTables, x: np.ndarray):
+    """Order-0 corner weights from dot products only: w (F,3,P), det (F,P), r_t0, slow (P,).
+
+    With R_k = |u_k|^2 and c_j = u_{j+1} . u_{j+2}: |N_j|^2 = R_{j+1} R_{j+2} - c_j^2 (Lagrange)
+    and N_j . N_k = c_j c_k - c_l R_l (Binet-Cauchy), so w_j = sum_k h_k N_j . N_k / det with
+    h_k = theta_k / (2 |N_k|).  These cancel near a vertex, near an edge's segment and far away:
+    such points are flagged `slow` for the vector path.  The returned arrays are scratch space of
+    this thread, valid until its next call.
+    """
+    ws = _workspace
+    n_vertices, n_edges, n_triangles = (len(topology.vertices), len(topology.edges),
+                                        len(topology.triangles))
+    n = len(x)
+    xc = x - tables.centre
+    augmented = ws.get("augmented", (5, n))
+    augmented[:3] = xc.T
+    augmented[3] = 1.0
+    np.einsum("ij,ij->i", xc, xc, out=augmented[4])
+    linear = ws.get("linear", (len(tables.linear), n))
+    np.matmul(tables.linear, augmented, out=linear)
+    r_sq = linear[:n_vertices]
+    c = linear[n_vertices:n_vertices + n_edges]
+    det = linear[n_vertices + n_edges:]
+    edges = topology.edges
+
+    shape_e = (n_edges, n)
+    ra_rb = np.take(r_sq, edges[:, 0], axis=0, out=ws.get("ra_rb", shape_e))
+    scratch = np.take(r_sq, edges[:, 1], axis=0, out=ws.get("scratch_e", shape_e))
+    ra_rb *= scratch
+    q = np.multiply(c, c, out=ws.get("q", shape_e))
+    np.subtract(ra_rb, q, out=q)
+    np.maximum(q, 0.0, out=q)
+    s = np.sqrt(q, out=ws.get("s", shape_e))
+    h = np.arctan2(s, c, out=ws.get("h", shape_e))
+    s += _TINY
+    h /= s
+    h *= 0.5
+    hq = np.multiply(h, q, out=s)  # s is no longer needed
+    ra_rb *= SCALAR_NEAR_EDGE**2
+    near = q < ra_rb
+    near &= c < 0.0
+    slow = near.any(axis=0)
+    slow |= (r_sq < tables.near_vertex_sq).any(axis=0)
+    slow |= (r_sq > tables.far_sq).all(axis=0)
+
+    tri, te = topology.triangles, tables.undirected
+    shape_f = (n_triangles, n)
+    c0, c1, c2 = (np.take(c, te[:, j], axis=0, out=ws.get(f"c{j}", shape_f)) for j in range(3))
+    r0, r1, r2 = (np.take(r_sq, tri[:, k], axis=0, out=ws.get(f"r{k}", shape_f))
+                  for k in range(3))
+    h0, h1, h2 = (np.take(h, te[:, j], axis=0, out=ws.get(f"h{j}", shape_f)) for j in range(3))
+    tmp = ws.get("tmp_f", shape_f)
+    g01 = np.multiply(c0, c1, out=ws.get("g01", shape_f))
+    g01 -= np.multiply(c2, r2, out=tmp)
+    g12 = np.multiply(c1, c2, out=ws.get("g12", shape_f))
+    g12 -= np.multiply(c0, r0, out=tmp)
+    g20 = np.multiply(c2, c0, out=c2)  # c2 is no longer needed after this
+    g20 -= np.multiply(c1, r1, out=tmp)
+    inv_det = np.divide(1.0, det, out=ws.get("inv_det", shape_f))
+    w = ws.get("w", (n_triangles, 3, n))
+    for j, (ha, ga, hb, gb) in enumerate(((h1, g01, h2, g20), (h0, g01, h2, g12),
+                                          (h0, g20, h1, g12))):
+        value = np.take(hq, te[:, j], axis=0, out=ws.get("value", shape_f))
+        value += np.multiply(ha, ga, out=tmp)
+        value += np.multiply(hb, gb, out=tmp)
+        np.multiply(value, inv_det, out=w[:, j])
+    np.maximum(r0, 0.0, out=r0)
+    return w, det, np.sqrt(r0, out=r0), slow
+
+
+def _surface_and_band(topology, x, det, r_t0, order, w, grad, hess) -> dict:
+    """Detect points on the surface and fix support-plane pairs in place; {point: (d, f, bary)}.
+
+    det = -2 area h, h the signed distance to the support plane.  Candidates for the band
+    (|h| < kappa dist <= kappa |u_t0|) and for the surface (|h| <= tol) in one comparison.
+    """
+    tri = topology.triangles
+    surface_tol = SURFACE_DISTANCE * topology.diagonal
+    two_area = (2.0 * topology.areas)[:, None]
+    threshold = r_t0 * (BAND_KAPPA[order] * two_area)
+    threshold += surface_tol * two_area
+    triangle_index, point_index = np.nonzero(np.abs(det) < threshold)
+    surface_bary: dict = {}
+    if not len(point_index):
+        return surface_bary
+    height = det[triangle_index, point_index] / -two_area[triangle_index, 0]
+    corners = topology.vertices[tri[triangle_index]]
+    dist, bary = closest_point_on_triangle(
+        x[point_index], corners[:, 0], corners[:, 1], corners[:, 2])
+    touching = dist <= surface_tol
+    for p, t, bc, d in zip(point_index[touching], triangle_index[touching],
+                           bary[touching], dist[touching]):
+        if p not in surface_bary or d < surface_bary[p][0]:
+            surface_bary[p] = (d, t, bc)
+    on_surface = np.zeros(len(x), dtype=bool)
+    on_surface[point_index[touching]] = True
+    band = ~on_surface[point_index] & (np.abs(height) < BAND_KAPPA[order] * dist)
+    if band.any():
+        bp, bt = point_index[band], triangle_index[band]
+        bw, bg, bh = _band_terms(topology, x[bp], bt, height[band], dist[band], order)
+        # Separated advanced indices put the pair axis first: targets are (K, [C,] 3).
+        w[bt, :, bp] = bw.T
+        if order >= 1:
+            grad[:, bt, :, bp] = bg.transpose(2, 0, 1)
+        if order >= 2:
+            hess[:, bt, :, bp] = bh.transpose(2, 0, 1)
+    return surface_bary
+
+
+def _write_rows(topology, order, w, grad, hess, surface_bary, piece, outputs) -> None:
+    """Sum corners into vertices, normalise, and write rows `piece` of the outputs."""
+    weights_out, gradients_out, hessians_out, on_surface_out, raw, inside_out = outputs
+    tri = topology.triangles
+    used = topology.used_vertices
+    w_v = _reduce_corners(topology, w)  # (U,P)
+    total = w_v.sum(axis=0)
+    # Outside a closed cage the sum of the raw weights is negative (the nearest crossing of each
+    # ray enters the cage and weighs most); inward orientation flips every sign.
+    orientation = 1.0 if topology.diagnostics.outward else -1.0
+    inside_out[piece] = total * orientation > 0
+    inv_total = 1.0 / total
+    lam = w_v * inv_total
+    weights_out[piece] = 0.0
+    weights_out[piece, used] = lam.T
+    if raw is not None:
+        raw[0][piece] = 0.0
+        raw[0][piece, used] = w_v.T
+    if order >= 1:
+        gw = _reduce_corners(topology, grad)  # (3,U,P)
+        g_total = gw.sum(axis=1)  # (3,P)
+        g_lam = (gw - lam[None] * g_total[:, None, :]) * inv_total
+        gradients_out[piece] = 0.0
+        gradients_out[piece, used] = np.moveaxis(g_lam, 0, -1).transpose(1, 0, 2)
+        if raw is not None:
+            raw[1][piece] = 0.0
+            raw[1][piece, used] = np.moveaxis(gw, 0, -1).transpose(1, 0, 2)
+    if order >= 2:
+        hw = _reduce_corners(topology, hess)  # (6,U,P)
+        h_total = hw.sum(axis=1)  # (6,P)
+        h_lam = np.empty_like(hw)
+        for index, (p, q) in enumerate(_SYM):
+            value = hw[index] - lam * h_total[index]
+            value -= (gw[p] * g_total[q] + g_total[p] * gw[q]) * inv_total
+            value += 2.0 * lam * (g_total[p] * g_total[q] * inv_total)
+            h_lam[index] = value * inv_total
+        hessians_out[piece] = 0.0
+        hessians_out[piece, used] = np.moveaxis(h_lam[_SYM_INDEX], (0, 1), (-2, -1)).transpose(
+            1, 0, 2, 3)
+        if raw is not None:
+            raw[2][piece] = 0.0
+            raw[2][piece, used] = np.moveaxis(hw[_SYM_INDEX], (0, 1), (-2, -1)).transpose(
+                1, 0, 2, 3)
+
+    if surface_bary:
+        rows = np.fromiter(surface_bary.keys(), dtype=np.int64)
+        global_rows = piece.start + rows
+        weights_out[global_rows] = 0.0
+        for row, (_, t, bc) in zip(global_rows, surface_bary.values()):
+            np.add.at(weights_out[row], tri[t], bc)
+        if raw is not None:
+            raw[0][global_rows] = np.nan
+        for array in (gradients_out, hessians_out) + ((raw[1], raw[2]) if raw else ()):
+            if array is not None:
+                array[global_rows] = np.nan
+        on_surface_out[global_rows] = True
+        inside_out[global_rows] = False

@@ -25,3 +25,13 @@ BAND_KAPPA = (1e-4, 3e-3, 1e-2)
 
 #: Relative size below which a triangle counts as degenerate (area / diagonal^2).
 DEGENERATE_AREA = 1e-14
+
+#: The scalar order-0 path (dot products, Lagrange and Binet-Cauchy identities) loses about
+#: eps (L/d)^2 within d of a vertex, eps / sin^2(theta) beside an edge's segment and
+#: eps (D/l)^2 at distance D from triangles of size l.  Points within SCALAR_NEAR_VERTEX (of the
+#: diagonal) of a vertex, with sin(theta) < SCALAR_NEAR_EDGE for an edge seen from its inner side,
+#: or farther than SCALAR_FAR from every vertex take the vector path: the loss stays below
+#: about 1e4 eps = 2e-12 relative.
+SCALAR_NEAR_VERTEX = 1e-2
+SCALAR_NEAR_EDGE = 1e-2
+SCALAR_FAR = 1.0
