@@ -1,8 +1,13 @@
-"""Benchmark the MVC core against a straightforward single-threaded eq. 10 in the same run.
+"""Benchmarks, each against a baseline measured in the same run.
 
-Runs as `python scripts/benchmark.py [--quick]` or `blender -b --python scripts/benchmark.py --`.
-Prints ns per (point, triangle) pair for orders 0, 1, 2, the peak memory of temporaries, and the
-speed-up over the baseline.
+    python scripts/benchmark.py [--quick] [--only core|blender]
+    blender -b --python scripts/benchmark.py -- [--quick] [--only core|blender]
+
+core:    ns per (point, triangle) pair for orders 0, 1, 2 and the peak memory of temporaries,
+         against a straightforward single-threaded eq. 10.
+blender: bind time against Blender's Mesh Deform at precision 5 and 6 on the Ju armadillo and
+         horse; live update (cage change to evaluated target mesh) against Mesh Deform's
+         evaluation, 130k-vertex target in a 642-vertex cage; memory the binding holds.
 """
 
 import argparse
@@ -75,7 +80,8 @@ def case(name, vertices, triangles, points, orders_points):
         ns = seconds / (count * len(triangles)) * 1e9
         order0_ns = ns if order == 0 else order0_ns
         if order == 0:
-            agreement = np.abs(result.weights[:n_base] - base).max()
+            compared = min(n_base, count)
+            agreement = np.abs(result.weights[:compared] - base[:compared]).max()
             extra = f"x{base_ns / ns:5.1f} faster than baseline, max |diff| {agreement:.1e}"
         else:
             extra = f"{ns / order0_ns:4.1f}x order 0"
@@ -83,11 +89,8 @@ def case(name, vertices, triangles, points, orders_points):
               f"temporaries peak {(peak - outputs) / 2**20:7.1f} MiB  {extra}")
 
 
-def main(argv):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="fewer points (a smoke run)")
-    args = parser.parse_args(argv)
-    scale = 10 if args.quick else 1
+def core_benchmarks(quick: bool) -> None:
+    scale = 10 if quick else 1
     horse = DATA / "horse"
     if horse.is_dir():
         cage_v, cage_f = read_obj(horse / "bounding_meshb.obj")
@@ -100,6 +103,116 @@ def main(argv):
     points = np.random.default_rng(0).uniform(-0.55, 0.55, (100_000 // scale, 3))
     case("100k points in a 1280-triangle icosphere", cage_v, cage_f, points,
          [(0, len(points)), (1, 5000 // scale), (2, 5000 // scale)])
+
+
+def blender_benchmarks(quick: bool) -> None:
+    import bpy
+
+    import mvc_cage_addon
+
+    if not hasattr(bpy.types.Object, "mvc_cage"):
+        mvc_cage_addon.register()
+    from blender_helpers import evaluated_positions, mesh_object, reset_scene, set_vertices
+
+    from mvc_cage_addon import api
+    from mvc_cage_addon.blender import binding
+
+    def mesh_deform_bind(target, cage, precision):
+        modifier = target.modifiers.new("MeshDeform", "MESH_DEFORM")
+        modifier.object, modifier.precision = cage, precision
+        start = time.perf_counter()
+        with bpy.context.temp_override(object=target, active_object=target):
+            bpy.ops.object.meshdeform_bind(modifier=modifier.name)
+        return time.perf_counter() - start, modifier
+
+    print("\nBind time (Ju models): MVC (exact) against Mesh Deform (MD)")
+    models = [("armadillo", "armadillo/armadilloman.obj", "armadillo/bounding_mesh.obj"),
+              ("horse", "horse/horse.obj", "horse/bounding_meshb.obj")]
+    for name, mesh_file, cage_file in models:
+        if not (DATA / mesh_file).exists():
+            print(f"  ({name} skipped: {DATA / mesh_file} not found)")
+            continue
+        reset_scene()
+        points, faces = read_obj(DATA / mesh_file)
+        cage_v, cage_f = read_obj(DATA / cage_file)
+        cage = mesh_object(name + "_cage", cage_v, cage_f)
+        target = mesh_object(name, points, faces)
+        start = time.perf_counter()
+        api.bind(target, cage)
+        mvc_seconds = time.perf_counter() - start
+        api.unbind(target)
+        timings = {}
+        for precision in ((5,) if quick else (5, 6)):
+            timings[precision], modifier = mesh_deform_bind(target, cage, precision)
+            target.modifiers.remove(modifier)
+        line = f"  {name:10s} {len(points):6d} x {len(cage_f):3d} triangles: "
+        line += f"MVC {mvc_seconds:6.2f} s"
+        for precision, seconds in timings.items():
+            ratio = seconds / mvc_seconds
+            line += f" | MD p{precision} {seconds:6.2f} s (MVC x{ratio:5.1f} faster)"
+        print(line)
+
+    print("\nLive update: cage change -> evaluated target mesh (best of 5)")
+    reset_scene()
+    rings = 64 if quick else 256
+    bpy.ops.mesh.primitive_uv_sphere_add(segments=2 * rings, ring_count=rings, radius=0.8)
+    target = bpy.context.active_object
+    cage_v, cage_f = icosphere(3)
+    cage = mesh_object("Cage", cage_v, cage_f)
+    md_target = target.copy()
+    md_target.data = target.data.copy()
+    bpy.context.scene.collection.objects.link(md_target)
+    md_seconds, _ = mesh_deform_bind(md_target, cage, 5)
+    start = time.perf_counter()
+    info = api.bind(target, cage)
+    mvc_bind = time.perf_counter() - start
+    rng = np.random.default_rng(0)
+
+    def live(obj, moved_vertices=None):
+        times = []
+        for _ in range(5):
+            posed = cage_v.copy()
+            rows = slice(None) if moved_vertices is None else rng.choice(len(cage_v),
+                                                                         moved_vertices)
+            posed[rows] *= 1 + 0.05 * rng.standard_normal((len(posed[rows]), 1))
+            set_vertices(cage, posed)
+            start = time.perf_counter()
+            bpy.context.view_layer.update()
+            evaluated_positions(obj)
+            times.append(time.perf_counter() - start)
+        return min(times)
+
+    md_target.hide_viewport = True
+    mvc_all, mvc_one = live(target), live(target, 1)
+    md_target.hide_viewport, target.hide_viewport = False, True
+    md_all = live(md_target)
+    n, v = info["target_vertices"], info["cage_vertices"]
+    print(f"  {n} vertices in a {v}-vertex cage (bind: MVC {mvc_bind:.1f} s, "
+          f"MD p5 {md_seconds:.1f} s)")
+    print(f"  all cage vertices moved: MVC {mvc_all * 1e3:6.1f} ms | MD {md_all * 1e3:6.1f} ms "
+          f"(MVC x{md_all / mvc_all:4.1f} faster)")
+    print(f"  one cage vertex moved:   MVC {mvc_one * 1e3:6.1f} ms (incremental update)")
+
+    held = target[binding.PROPERTY]["weights"]
+    weights_bytes = len(held) * 4
+    entry = binding._cache[target.session_uid]
+    cache_bytes = entry["cage"].nbytes + entry["deformed"].nbytes
+    carrier_bytes = len(target.mvc_cage.carrier.data.vertices) * 12
+    total = weights_bytes + cache_bytes + carrier_bytes
+    print(f"  memory held: weights {weights_bytes / 2**20:.1f} MiB + cache "
+          f"{cache_bytes / 2**20:.1f} MiB + carrier {carrier_bytes / 2**20:.1f} MiB = "
+          f"{total / (n * v * 4):.3f} x (N x V x 4 bytes)")
+
+
+def main(argv):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="smaller problems (a smoke run)")
+    parser.add_argument("--only", choices=["core", "blender"], help="run one part only")
+    args = parser.parse_args(argv)
+    if args.only in (None, "core"):
+        core_benchmarks(args.quick)
+    if args.only in (None, "blender"):
+        blender_benchmarks(args.quick)
 
 
 if __name__ == "__main__":

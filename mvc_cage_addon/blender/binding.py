@@ -146,7 +146,8 @@ class BindJob:
         if memory_limit is not None and needed > memory_limit:
             raise BindError(f"binding needs about {needed / 2**20:.0f} MiB, over the limit of "
                             f"{memory_limit / 2**20:.0f} MiB set in the add-on's preferences")
-        self.weights = np.empty((n, v), dtype=np.float32)
+        # Cage-major from the start: storing it then makes one copy, not two.
+        self.weights = np.empty((v, n), dtype=np.float32)
         self.on_surface = np.zeros(n, dtype=bool)
         self.inside = np.zeros(n, dtype=bool)
         self.residual = 0.0
@@ -161,7 +162,7 @@ class BindJob:
         count = min(max_points or self.chunk, self.chunk, self.total - self.done)
         piece = slice(self.done, self.done + count)
         result = evaluate(self.topology, self.points[piece], order=0)
-        self.weights[piece] = result.weights
+        self.weights[:, piece] = result.weights.T
         self.on_surface[piece] = result.on_surface
         self.inside[piece] = result.inside
         residual = np.abs(result.weights @ self.cage_vertices - self.points[piece]).max()
@@ -175,8 +176,8 @@ class BindJob:
         inside, on = self.inside, self.on_surface
         target[PROPERTY] = {
             "version": FORMAT_VERSION,
-            "weights": np.ascontiguousarray(self.weights.T).ravel(),
-            "shape": list(self.weights.shape),
+            "weights": self.weights.ravel(),
+            "shape": [self.total, len(self.cage_vertices)],
             "triangles": self.triangles.astype(np.int32).ravel(),
             "target_fingerprint": _fingerprint(self.points.astype(np.float32)),
             "cage_fingerprint": _fingerprint(self.triangles.astype(np.int32),
