@@ -272,3 +272,16 @@ def test_binding_holds_one_float32_copy_of_the_weights(scene):
     entry = binding._cache[target.session_uid]
     assert entry["cage"].shape == (8, 3)
     assert entry["deformed"].shape == (len(target.data.vertices), 3)
+
+
+def test_cage_diagnostics_shown_before_binding(scene):
+    target = sphere_target()
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    closed = binding.cage_diagnostics(box_cage(), target, depsgraph)
+    assert closed == {"faces": 12, "boundary_edges": 0, "nonmanifold_edges": 0,
+                      "misoriented_edges": 0, "degenerate_triangles": 0, "outward": True}
+    v = own_positions(box_cage("Other"))
+    flipped = mesh_object("Flip", v, [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6),
+                                      (0, 2, 6, 4)])
+    diagnostics = binding.cage_diagnostics(flipped, target, bpy.context.evaluated_depsgraph_get())
+    assert diagnostics["faces"] == 10 and diagnostics["boundary_edges"] == 4
