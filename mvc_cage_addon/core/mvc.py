@@ -151,9 +151,11 @@ def evaluate(
     cancelled = threading.Event()
     slices = [slice(start, min(start + chunk, n_points)) for start in range(0, n_points, chunk)]
 
+    found: list = []  # candidate pairs of every chunk, fixed once all chunks are done
+
     def work(piece: slice) -> int:
         if not cancelled.is_set():
-            _evaluate_chunk(topology, points[piece], order, piece, outputs, tables)
+            found.append(_evaluate_chunk(topology, points[piece], order, piece, outputs, tables))
         return piece.stop - piece.start
 
     done = 0
@@ -182,6 +184,7 @@ def evaluate(
                         raise ComputationCancelled("mean value coordinates cancelled")
             finally:
                 cancelled.set()  # lets queued chunks return at once after an error
+    _fix_and_normalise(topology, points, order, outputs, found, threads)
     weights, gradients, hessians, on_surface, raw, inside = outputs
     result = MeanValueCoordinates(weights, gradients, hessians, on_surface, inside)
     if raw is not None:
@@ -379,12 +382,13 @@ def _reduce_corners(topology, values):
 
 
 def _evaluate_chunk(topology: CageTopology, x: np.ndarray, order: int, piece: slice, outputs,
-                    tables: _ScalarTables | None = None):
-    """Evaluate a chunk of points x (P,3) and write rows `piece` of the outputs.
+                    tables: _ScalarTables | None = None) -> _Candidates:
+    """Write the raw (unnormalised) rows `piece` of the outputs for the points x (P,3).
 
-    Arrays are laid out with the points last, (..., V|E|F, P), so that every gather by vertex, edge
-    or triangle copies whole contiguous rows.  Order 0 with tables uses the scalar path for the
-    points it is accurate for and the vector path for the others.
+    Returns the (point, triangle) pairs near a support plane or on the surface, for
+    _fix_and_normalise.  Arrays are laid out with the points last, (..., V|E|F, P), so that every
+    gather by vertex, edge or triangle copies whole contiguous rows.  Order 0 with tables uses the
+    scalar path for the points it is accurate for and the vector path for the others.
     """
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         if order == 0 and tables is not None:
@@ -393,22 +397,84 @@ def _evaluate_chunk(topology: CageTopology, x: np.ndarray, order: int, piece: sl
         else:
             w, grad, hess, det, r_t0 = _vector_corner_terms(topology, x, order)
             slow = None
-        surface_bary = _surface_and_band(topology, x, det, r_t0, order, w, grad, hess)
-        _write_rows(topology, order, w, grad, hess, surface_bary, piece, outputs)
+        candidates = _Candidates.find(topology, x, det, r_t0, order, w, grad, hess, piece.start)
+        total = _write_raw_rows(topology, order, w, grad, hess, piece, outputs)
     if slow is not None:
         # Outside the cage the sum over triangles cancels: the scalar path's round-off grows.
-        slow |= ~outputs[5][piece] & ~outputs[3][piece]
-    if slow is not None and slow.any():
-        rows = np.flatnonzero(slow)
-        sub = _allocate(len(rows), len(topology.vertices), 0, outputs[4] is not None)
-        _evaluate_chunk(topology, x[rows], 0, slice(0, len(rows)), sub)
-        global_rows = piece.start + rows
-        for target, source in zip(outputs[:4], sub[:4]):
-            if target is not None:
-                target[global_rows] = source
-        if outputs[4] is not None:
-            outputs[4][0][global_rows] = sub[4][0]
-        outputs[5][global_rows] = sub[5]
+        orientation = 1.0 if topology.diagnostics.outward else -1.0
+        slow |= ~(total * orientation > 0)
+        if slow.any():
+            rows = np.flatnonzero(slow)
+            global_rows = piece.start + rows
+            sub = _allocate(len(rows), len(topology.vertices), 0, False)
+            vector = _evaluate_chunk(topology, x[rows], 0, slice(0, len(rows)), sub)
+            outputs[0][global_rows] = sub[0]
+            candidates = candidates.without(global_rows).merge(vector.shifted(global_rows))
+    return candidates
+
+
+@dataclass
+class _Candidates:
+    """(point, triangle) pairs near a support plane or on the surface, with their current
+    contributions (so that a fix can add the difference to the raw vertex sums).
+
+    points : (K,) global rows; triangles : (K,) int; heights : (K,) signed distance to the
+    support plane; w : (K,3) corner weights; grad : (K,3,3) [pair, component, corner] or None;
+    hess : (K,6,3) or None.
+    """
+
+    points: np.ndarray
+    triangles: np.ndarray
+    heights: np.ndarray
+    w: np.ndarray
+    grad: np.ndarray | None
+    hess: np.ndarray | None
+
+    @classmethod
+    def find(cls, topology, x, det, r_t0, order, w, grad, hess, offset) -> _Candidates:
+        # det = -2 area h, h the signed distance to the support plane.  Candidates for the band
+        # (|h| < kappa dist <= kappa |u_t0|) and for the surface (|h| <= tol) in one comparison.
+        two_area = (2.0 * topology.areas)[:, None]
+        threshold = r_t0 * (BAND_KAPPA[order] * two_area)
+        threshold += SURFACE_DISTANCE * topology.diagonal * two_area
+        triangle_index, point_index = np.nonzero(np.abs(det) < threshold)
+        heights = det[triangle_index, point_index] / -two_area[triangle_index, 0]
+        # Separated advanced indices put the pair axis first: (K, [C,] 3).  The pairs are taken
+        # out of the sums (they may be 0/0 on a plane) and put back, fixed or not, later.
+        found = cls(offset + point_index, triangle_index, heights,
+                    w[triangle_index, :, point_index],
+                    None if grad is None else grad[:, triangle_index, :, point_index],
+                    None if hess is None else hess[:, triangle_index, :, point_index])
+        w[triangle_index, :, point_index] = 0.0
+        if grad is not None:
+            grad[:, triangle_index, :, point_index] = 0.0
+        if hess is not None:
+            hess[:, triangle_index, :, point_index] = 0.0
+        return found
+
+    def select(self, keep) -> _Candidates:
+        return _Candidates(self.points[keep], self.triangles[keep], self.heights[keep],
+                           self.w[keep], None if self.grad is None else self.grad[keep],
+                           None if self.hess is None else self.hess[keep])
+
+    def without(self, rows) -> _Candidates:
+        return self.select(~np.isin(self.points, rows))
+
+    def shifted(self, rows) -> _Candidates:
+        """Local rows 0..n-1 of a sub-evaluation mapped to global rows."""
+        moved = self.select(slice(None))
+        moved.points = rows[self.points]
+        return moved
+
+    def merge(self, other) -> _Candidates:
+        def join(a, b):
+            return None if a is None else np.concatenate([a, b])
+
+        return _Candidates(np.concatenate([self.points, other.points]),
+                           np.concatenate([self.triangles, other.triangles]),
+                           np.concatenate([self.heights, other.heights]),
+                           np.concatenate([self.w, other.w]), join(self.grad, other.grad),
+                           join(self.hess, other.hess))
 
 
 def _allocate(n_points: int, n_vertices: int, order: int, unnormalised: bool):
@@ -578,99 +644,128 @@ def _scalar_corner_weights(topology: CageTopology, tables: _ScalarTables, x: np.
     return w, det, np.sqrt(r0, out=r0), slow
 
 
-def _surface_and_band(topology, x, det, r_t0, order, w, grad, hess) -> dict:
-    """Detect points on the surface and fix support-plane pairs in place; {point: (d, f, bary)}.
-
-    det = -2 area h, h the signed distance to the support plane.  Candidates for the band
-    (|h| < kappa dist <= kappa |u_t0|) and for the surface (|h| <= tol) in one comparison.
-    """
-    tri = topology.triangles
-    surface_tol = SURFACE_DISTANCE * topology.diagonal
-    two_area = (2.0 * topology.areas)[:, None]
-    threshold = r_t0 * (BAND_KAPPA[order] * two_area)
-    threshold += surface_tol * two_area
-    triangle_index, point_index = np.nonzero(np.abs(det) < threshold)
-    surface_bary: dict = {}
-    if not len(point_index):
-        return surface_bary
-    height = det[triangle_index, point_index] / -two_area[triangle_index, 0]
-    corners = topology.vertices[tri[triangle_index]]
-    dist, bary = closest_point_on_triangle(
-        x[point_index], corners[:, 0], corners[:, 1], corners[:, 2])
-    touching = dist <= surface_tol
-    for p, t, bc, d in zip(point_index[touching], triangle_index[touching],
-                           bary[touching], dist[touching]):
-        if p not in surface_bary or d < surface_bary[p][0]:
-            surface_bary[p] = (d, t, bc)
-    on_surface = np.zeros(len(x), dtype=bool)
-    on_surface[point_index[touching]] = True
-    band = ~on_surface[point_index] & (np.abs(height) < BAND_KAPPA[order] * dist)
-    if band.any():
-        bp, bt = point_index[band], triangle_index[band]
-        bw, bg, bh = _band_terms(topology, x[bp], bt, height[band], dist[band], order)
-        # Separated advanced indices put the pair axis first: targets are (K, [C,] 3).
-        w[bt, :, bp] = bw.T
-        if order >= 1:
-            grad[:, bt, :, bp] = bg.transpose(2, 0, 1)
-        if order >= 2:
-            hess[:, bt, :, bp] = bh.transpose(2, 0, 1)
-    return surface_bary
-
-
-def _write_rows(topology, order, w, grad, hess, surface_bary, piece, outputs) -> None:
-    """Sum corners into vertices, normalise, and write rows `piece` of the outputs."""
-    weights_out, gradients_out, hessians_out, on_surface_out, raw, inside_out = outputs
-    tri = topology.triangles
+def _write_raw_rows(topology, order, w, grad, hess, piece, outputs) -> np.ndarray:
+    """Sum corners into vertices and write the raw rows `piece`; returns their totals (P,)."""
+    weights_out, gradients_out, hessians_out = outputs[:3]
     used = topology.used_vertices
+    all_used = len(used) == weights_out.shape[1]
     w_v = _reduce_corners(topology, w)  # (U,P)
-    total = w_v.sum(axis=0)
-    # Outside a closed cage the sum of the raw weights is negative (the nearest crossing of each
-    # ray enters the cage and weighs most); inward orientation flips every sign.
-    orientation = 1.0 if topology.diagnostics.outward else -1.0
-    inside_out[piece] = total * orientation > 0
-    inv_total = 1.0 / total
-    lam = w_v * inv_total
-    weights_out[piece] = 0.0
-    weights_out[piece, used] = lam.T
-    if raw is not None:
-        raw[0][piece] = 0.0
-        raw[0][piece, used] = w_v.T
+    if all_used:
+        weights_out[piece] = w_v.T
+    else:
+        weights_out[piece] = 0.0
+        weights_out[piece, used] = w_v.T
     if order >= 1:
-        gw = _reduce_corners(topology, grad)  # (3,U,P)
-        g_total = gw.sum(axis=1)  # (3,P)
-        g_lam = (gw - lam[None] * g_total[:, None, :]) * inv_total
-        gradients_out[piece] = 0.0
-        gradients_out[piece, used] = np.moveaxis(g_lam, 0, -1).transpose(1, 0, 2)
-        if raw is not None:
-            raw[1][piece] = 0.0
-            raw[1][piece, used] = np.moveaxis(gw, 0, -1).transpose(1, 0, 2)
+        gw = np.moveaxis(_reduce_corners(topology, grad), 0, -1).transpose(1, 0, 2)  # (P,U,3)
+        if all_used:
+            gradients_out[piece] = gw
+        else:
+            gradients_out[piece] = 0.0
+            gradients_out[piece, used] = gw
     if order >= 2:
         hw = _reduce_corners(topology, hess)  # (6,U,P)
-        h_total = hw.sum(axis=1)  # (6,P)
-        h_lam = np.empty_like(hw)
-        for index, (p, q) in enumerate(_SYM):
-            value = hw[index] - lam * h_total[index]
-            value -= (gw[p] * g_total[q] + g_total[p] * gw[q]) * inv_total
-            value += 2.0 * lam * (g_total[p] * g_total[q] * inv_total)
-            h_lam[index] = value * inv_total
-        hessians_out[piece] = 0.0
-        hessians_out[piece, used] = np.moveaxis(h_lam[_SYM_INDEX], (0, 1), (-2, -1)).transpose(
-            1, 0, 2, 3)
-        if raw is not None:
-            raw[2][piece] = 0.0
-            raw[2][piece, used] = np.moveaxis(hw[_SYM_INDEX], (0, 1), (-2, -1)).transpose(
-                1, 0, 2, 3)
+        full = np.moveaxis(hw[_SYM_INDEX], (0, 1), (-2, -1)).transpose(1, 0, 2, 3)
+        if all_used:
+            hessians_out[piece] = full
+        else:
+            hessians_out[piece] = 0.0
+            hessians_out[piece, used] = full
+    return w_v.sum(axis=0)
 
-    if surface_bary:
-        rows = np.fromiter(surface_bary.keys(), dtype=np.int64)
-        global_rows = piece.start + rows
-        weights_out[global_rows] = 0.0
-        for row, (_, t, bc) in zip(global_rows, surface_bary.values()):
-            np.add.at(weights_out[row], tri[t], bc)
+
+def _fix_and_normalise(topology, points, order, outputs, found, threads) -> None:
+    """Fix support-plane pairs and surface points in the raw rows, then normalise every row."""
+    weights, gradients, hessians, on_surface, raw, inside = outputs
+    tri = topology.triangles
+    found = [c for c in found if c is not None and len(c.points)]
+    surface: dict = {}
+    if found:
+        candidates = found[0]
+        for other in found[1:]:
+            candidates = candidates.merge(other)
+        corners = topology.vertices[tri[candidates.triangles]]
+        dist, bary = closest_point_on_triangle(points[candidates.points], corners[:, 0],
+                                               corners[:, 1], corners[:, 2])
+        touching = np.flatnonzero(dist <= SURFACE_DISTANCE * topology.diagonal)
+        for k in touching:
+            p = candidates.points[k]
+            if p not in surface or dist[k] < surface[p][0]:
+                surface[p] = (dist[k], candidates.triangles[k], bary[k])
+        on_surface[candidates.points[touching]] = True
+        band = ~on_surface[candidates.points] & (np.abs(candidates.heights)
+                                                  < BAND_KAPPA[order] * dist)
+        # Put every candidate's contribution back into the sums: the band's interpolated one,
+        # or the closed form's where the pair is off the band (surface rows are replaced below).
+        if band.any():
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+                bw, bg, bh = _band_terms(topology, points[candidates.points[band]],
+                                         candidates.triangles[band], candidates.heights[band],
+                                         dist[band], order)
+            candidates.w[band] = bw.T
+            if order >= 1:
+                candidates.grad[band] = bg.transpose(2, 0, 1)
+            if order >= 2:
+                candidates.hess[band] = bh.transpose(2, 0, 1)
+        keep = ~on_surface[candidates.points]
+        rows = np.repeat(candidates.points[keep], 3)
+        columns = tri[candidates.triangles[keep]].ravel()
+        np.add.at(weights, (rows, columns), candidates.w[keep].ravel())
+        if order >= 1:  # (K, component, corner) -> (K, corner, component)
+            np.add.at(gradients, (rows, columns),
+                      candidates.grad[keep].transpose(0, 2, 1).reshape(-1, 3))
+        if order >= 2:
+            full = candidates.hess[keep].transpose(0, 2, 1)[..., _SYM_INDEX]
+            np.add.at(hessians, (rows, columns), full.reshape(-1, 3, 3))
+    if raw is not None:
+        for target, source in zip(raw, (weights, gradients, hessians)):
+            if target is not None:
+                target[:] = source
+
+    orientation = 1.0 if topology.diagnostics.outward else -1.0
+    row_bytes = weights.shape[1] * 8 * (1 + 3 * (order >= 1) + 9 * (order >= 2)) * 4
+    block = max(1, (8 * 2**20) // row_bytes)
+
+    def normalise(piece: slice) -> None:
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            total = weights[piece].sum(axis=1)
+            inside[piece] = total * orientation > 0
+            inv_total = (1.0 / total)[:, None]
+            lam = weights[piece]
+            lam *= inv_total
+            if order >= 1:
+                g = gradients[piece]
+                g_total = g.sum(axis=1)[:, None, :]  # (P,1,3)
+            if order >= 2:
+                h = hessians[piece]
+                h_total = h.sum(axis=1)[:, None]  # (P,1,3,3)
+                scale = inv_total[..., None, None]
+                outer = g[..., :, None] * g_total[..., None, :]
+                outer += np.swapaxes(outer, -1, -2)
+                h -= lam[..., None, None] * h_total
+                h -= outer * scale
+                h += (2.0 * lam)[..., None, None] * (g_total[..., :, None]
+                                                     * g_total[..., None, :]) * scale
+                h *= scale
+            if order >= 1:
+                g -= lam[..., None] * g_total
+                g *= inv_total[..., None]
+
+    blocks = [slice(a, min(a + block, len(weights))) for a in range(0, len(weights), block)]
+    if threads > 1 and len(blocks) > 1:
+        with ThreadPoolExecutor(max_workers=threads) as pool:
+            list(pool.map(normalise, blocks))
+    else:
+        for piece in blocks:
+            normalise(piece)
+
+    if surface:
+        rows = np.fromiter(surface.keys(), dtype=np.int64)
+        weights[rows] = 0.0
+        for row, (_, t, bc) in zip(rows, surface.values()):
+            np.add.at(weights[row], tri[t], bc)
         if raw is not None:
-            raw[0][global_rows] = np.nan
-        for array in (gradients_out, hessians_out) + ((raw[1], raw[2]) if raw else ()):
+            raw[0][rows] = np.nan
+        for array in (gradients, hessians) + ((raw[1], raw[2]) if raw else ()):
             if array is not None:
-                array[global_rows] = np.nan
-        on_surface_out[global_rows] = True
-        inside_out[global_rows] = False
+                array[rows] = np.nan
+        inside[rows] = False
