@@ -52,12 +52,23 @@ def baseline_weights(vertices, triangles, points, chunk=200):
     return result / result.sum(axis=1, keepdims=True)
 
 
+REPEATS = 3  # timings are the best of this many runs: this machine's timings vary by 10-30%
+
+
+def best_time(function, *args, **kwargs):
+    """(value, best seconds over REPEATS runs)."""
+    best = float("inf")
+    for _ in range(REPEATS):
+        start = time.perf_counter()
+        value = function(*args, **kwargs)
+        best = min(best, time.perf_counter() - start)
+    return value, best
+
+
 def timed(function, *args, **kwargs):
     """(value, seconds, peak traced bytes); timed and traced in separate calls, since tracing
     allocations slows numpy down."""
-    start = time.perf_counter()
-    value = function(*args, **kwargs)
-    seconds = time.perf_counter() - start
+    value, seconds = best_time(function, *args, **kwargs)
     tracemalloc.start()
     function(*args, **kwargs)
     peak = tracemalloc.get_traced_memory()[1]
@@ -68,7 +79,7 @@ def timed(function, *args, **kwargs):
 def case(name, vertices, triangles, points, orders_points):
     print(f"\n{name}: cage {len(vertices)} vertices / {len(triangles)} triangles")
     n_base = min(len(points), 5000)
-    base, base_seconds, _ = timed(baseline_weights, vertices, triangles, points[:n_base])
+    base, base_seconds = best_time(baseline_weights, vertices, triangles, points[:n_base])
     base_ns = base_seconds / (n_base * len(triangles)) * 1e9
     print(f"  baseline eq. 10 (1 thread, {n_base} points): {base_ns:8.1f} ns/pair")
     order0_ns = None
@@ -125,7 +136,8 @@ def blender_benchmarks(quick: bool) -> None:
             bpy.ops.object.meshdeform_bind(modifier=modifier.name)
         return time.perf_counter() - start, modifier
 
-    print("\nBind time (Ju models): MVC (exact) against Mesh Deform (MD)")
+    print(f"\nBind time (Ju models; best of {REPEATS}, MD p6 once): MVC (exact) against "
+          "Mesh Deform (MD)")
     models = [("armadillo", "armadillo/armadilloman.obj", "armadillo/bounding_mesh.obj"),
               ("horse", "horse/horse.obj", "horse/bounding_meshb.obj")]
     for name, mesh_file, cage_file in models:
@@ -137,14 +149,19 @@ def blender_benchmarks(quick: bool) -> None:
         cage_v, cage_f = read_obj(DATA / cage_file)
         cage = mesh_object(name + "_cage", cage_v, cage_f)
         target = mesh_object(name, points, faces)
-        start = time.perf_counter()
-        api.bind(target, cage)
-        mvc_seconds = time.perf_counter() - start
-        api.unbind(target)
+        mvc_seconds = float("inf")
+        for _ in range(REPEATS):
+            start = time.perf_counter()
+            api.bind(target, cage)
+            mvc_seconds = min(mvc_seconds, time.perf_counter() - start)
+            api.unbind(target)
         timings = {}
         for precision in ((5,) if quick else (5, 6)):
-            timings[precision], modifier = mesh_deform_bind(target, cage, precision)
-            target.modifiers.remove(modifier)
+            timings[precision] = float("inf")
+            for _ in range(REPEATS if precision == 5 else 1):
+                seconds, modifier = mesh_deform_bind(target, cage, precision)
+                target.modifiers.remove(modifier)
+                timings[precision] = min(timings[precision], seconds)
         line = f"  {name:10s} {len(points):6d} x {len(cage_f):3d} triangles: "
         line += f"MVC {mvc_seconds:6.2f} s"
         for precision, seconds in timings.items():
