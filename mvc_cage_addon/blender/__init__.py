@@ -8,6 +8,10 @@ from bpy.app.handlers import persistent
 from . import binding, nodes
 
 
+def _active_mesh(context) -> bool:
+    return context.active_object is not None and context.active_object.type == "MESH"
+
+
 def _is_cage_candidate(settings, obj):
     return obj.type == "MESH" and obj != getattr(settings, "id_data", None)
 
@@ -70,7 +74,7 @@ class MVC_CAGE_OT_bind(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return context.active_object is not None and context.active_object.type == "MESH"
+        return _active_mesh(context)
 
     def _start(self, context):
         target = context.active_object
@@ -174,8 +178,7 @@ class MVC_CAGE_OT_unbind(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        obj = context.active_object
-        return obj is not None and obj.type == "MESH" and binding.stored(obj) is not None
+        return _active_mesh(context) and binding.stored(context.active_object) is not None
 
     def execute(self, context):
         binding.unbind(context.active_object)
@@ -190,7 +193,7 @@ class MVC_CAGE_PT_panel(bpy.types.Panel):
 
     @classmethod
     def poll(cls, context):
-        return context.active_object is not None and context.active_object.type == "MESH"
+        return _active_mesh(context)
 
     def draw(self, context):
         layout = self.layout

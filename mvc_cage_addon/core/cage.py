@@ -80,11 +80,20 @@ def as_points(points, name: str = "points") -> np.ndarray:
     return array
 
 
-def diagnose_cage(vertices, triangles) -> CageDiagnostics:
-    """Check shapes and indices (raising CageError) and report the cage's topological defects.
+@dataclass(frozen=True)
+class _Checked:
+    """Validated arrays and the tables both diagnose_cage and prepare_cage need."""
 
-    vertices : (V,3) float; triangles : (F,3) int.
-    """
+    vertices: np.ndarray  # (V,3) float64
+    triangles: np.ndarray  # (F,3) int64
+    cross: np.ndarray  # (F,3) (p1 - p0) x (p2 - p0)
+    edges: np.ndarray  # (E,2) undirected, low < high
+    corner_edge: np.ndarray  # (F,3) edge index of the edge opposite each corner
+    reversed_edge: np.ndarray  # (F,3) bool, the triangle runs that edge high -> low
+    diagnostics: CageDiagnostics
+
+
+def _check(vertices, triangles) -> _Checked:
     vertices = as_points(vertices, "cage_vertices")
     triangles = np.asarray(triangles)
     if triangles.dtype.kind not in "iu":
@@ -113,30 +122,37 @@ def diagnose_cage(vertices, triangles) -> CageDiagnostics:
     )
     degenerate = np.flatnonzero(repeated | (areas <= DEGENERATE_AREA * diagonal**2))
 
-    starts = triangles[:, [1, 2, 0]].ravel()
-    ends = triangles[:, [2, 0, 1]].ravel()
+    # The edge opposite corner j runs from t[j+1] to t[j+2].
+    starts = triangles[:, [1, 2, 0]]
+    ends = triangles[:, [2, 0, 1]]
     low = np.minimum(starts, ends)
     high = np.maximum(starts, ends)
-    keys, inverse, counts = np.unique(low * n_vertices + high, return_inverse=True,
+    keys, inverse, counts = np.unique((low * n_vertices + high).ravel(), return_inverse=True,
                                       return_counts=True)
-    direction = np.where(starts == low, 1.0, -1.0)
-    direction_sum = np.bincount(inverse, weights=direction, minlength=len(keys))
+    reversed_edge = starts != low
+    direction = np.where(reversed_edge.ravel(), -1.0, 1.0)
+    direction_sum = np.bincount(inverse.ravel(), weights=direction, minlength=len(keys))
     edge_pairs = np.stack([keys // n_vertices, keys % n_vertices], axis=1)
-    boundary = edge_pairs[counts == 1]
-    nonmanifold = edge_pairs[counts > 2]
-    misoriented = edge_pairs[(counts == 2) & (direction_sum != 0)]
-    unused = np.setdiff1d(np.arange(n_vertices), triangles.ravel())
-    signed_volume = float(np.einsum("ij,ij->", p0, np.cross(p1, p2)) / 6.0)
-    return CageDiagnostics(
+    diagnostics = CageDiagnostics(
         vertex_count=n_vertices,
         triangle_count=len(triangles),
-        boundary_edges=boundary,
-        nonmanifold_edges=nonmanifold,
-        misoriented_edges=misoriented,
+        boundary_edges=edge_pairs[counts == 1],
+        nonmanifold_edges=edge_pairs[counts > 2],
+        misoriented_edges=edge_pairs[(counts == 2) & (direction_sum != 0)],
         degenerate_triangles=degenerate,
-        unused_vertices=unused,
-        signed_volume=signed_volume,
+        unused_vertices=np.setdiff1d(np.arange(n_vertices), triangles.ravel()),
+        signed_volume=float(np.einsum("ij,ij->", p0, np.cross(p1, p2)) / 6.0),
     )
+    return _Checked(vertices, triangles, cross, edge_pairs, inverse.reshape(-1, 3),
+                    reversed_edge, diagnostics)
+
+
+def diagnose_cage(vertices, triangles) -> CageDiagnostics:
+    """Check shapes and indices (raising CageError) and report the cage's topological defects.
+
+    vertices : (V,3) float; triangles : (F,3) int.
+    """
+    return _check(vertices, triangles).diagnostics
 
 
 def prepare_cage(vertices, triangles, allow_open: bool = False) -> CageTopology:
@@ -145,9 +161,8 @@ def prepare_cage(vertices, triangles, allow_open: bool = False) -> CageTopology:
     vertices : (V,3) float; triangles : (F,3) int, consistently oriented (outward or inward).
     allow_open : accept boundary and non-manifold edges.
     """
-    diagnostics = diagnose_cage(vertices, triangles)
-    vertices = as_points(vertices, "cage_vertices")
-    triangles = np.asarray(triangles).astype(np.int64)
+    checked = _check(vertices, triangles)
+    diagnostics = checked.diagnostics
     if len(diagnostics.degenerate_triangles):
         raise CageError(
             f"{len(diagnostics.degenerate_triangles)} cage triangles have zero area: "
@@ -171,23 +186,12 @@ def prepare_cage(vertices, triangles, allow_open: bool = False) -> CageTopology:
             f"e.g. {_format_items(diagnostics.misoriented_edges)}"
         )
 
-    n_vertices = len(vertices)
-    starts = triangles[:, [1, 2, 0]]
-    ends = triangles[:, [2, 0, 1]]
-    low = np.minimum(starts, ends)
-    high = np.maximum(starts, ends)
-    keys, inverse = np.unique((low * n_vertices + high).ravel(), return_inverse=True)
-    edges = np.stack([keys // n_vertices, keys % n_vertices], axis=1)
-    reversed_edge = (starts != low).ravel()
-    triangle_edges = (inverse.reshape(-1) + len(edges) * reversed_edge).reshape(-1, 3)
-
+    vertices, triangles, edges = checked.vertices, checked.triangles, checked.edges
+    triangle_edges = checked.corner_edge + len(edges) * checked.reversed_edge
     corner_vertex = triangles.ravel()
     corner_order = np.argsort(corner_vertex, kind="stable")
     used, corner_starts = np.unique(corner_vertex[corner_order], return_index=True)
-
-    p0, p1, p2 = (vertices[triangles[:, k]] for k in range(3))
-    cross = np.cross(p1 - p0, p2 - p0)
-    norms = np.linalg.norm(cross, axis=1)
+    norms = np.linalg.norm(checked.cross, axis=1)
     return CageTopology(
         vertices=vertices,
         triangles=triangles,
@@ -197,7 +201,7 @@ def prepare_cage(vertices, triangles, allow_open: bool = False) -> CageTopology:
         corner_starts=corner_starts,
         used_vertices=used,
         areas=0.5 * norms,
-        normals=cross / norms[:, None],
+        normals=checked.cross / norms[:, None],
         diagonal=float(np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0))),
         diagnostics=diagnostics,
     )
