@@ -392,12 +392,12 @@ def _evaluate_chunk(topology: CageTopology, x: np.ndarray, order: int, piece: sl
     """
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         if order == 0 and tables is not None:
-            w, det, r_t0, slow = _scalar_corner_weights(topology, tables, x)
+            w, det, r_t0_sq, slow = _scalar_corner_weights(topology, tables, x)
             grad = hess = None
         else:
-            w, grad, hess, det, r_t0 = _vector_corner_terms(topology, x, order)
+            w, grad, hess, det, r_t0_sq = _vector_corner_terms(topology, x, order)
             slow = None
-        candidates = _Candidates.find(topology, x, det, r_t0, order, w, grad, hess, piece.start)
+        candidates = _Candidates.find(topology, det, r_t0_sq, order, w, grad, hess, piece.start)
         total = _write_raw_rows(topology, order, w, grad, hess, piece, outputs)
     if slow is not None:
         # Outside the cage the sum over triangles cancels: the scalar path's round-off grows.
@@ -431,13 +431,16 @@ class _Candidates:
     hess: np.ndarray | None
 
     @classmethod
-    def find(cls, topology, x, det, r_t0, order, w, grad, hess, offset) -> _Candidates:
-        # det = -2 area h, h the signed distance to the support plane.  Candidates for the band
-        # (|h| < kappa dist <= kappa |u_t0|) and for the surface (|h| <= tol) in one comparison.
-        two_area = (2.0 * topology.areas)[:, None]
-        threshold = r_t0 * (BAND_KAPPA[order] * two_area)
-        threshold += SURFACE_DISTANCE * topology.diagonal * two_area
-        triangle_index, point_index = np.nonzero(np.abs(det) < threshold)
+    def find(cls, topology, det, r_t0_sq, order, w, grad, hess, offset) -> _Candidates:
+        """Pairs with det^2 < (kappa 2A)^2 |u_t0|^2 + (tol 2A)^2, a superset of the band and
+        the surface: det = -2 area h, h the signed distance to the support plane, and the band
+        is |h| < kappa dist <= kappa |u_t0|, the surface |h| <= tol."""
+        two_area = 2.0 * topology.areas
+        threshold = r_t0_sq * ((BAND_KAPPA[order] * two_area) ** 2)[:, None]
+        threshold += ((SURFACE_DISTANCE * topology.diagonal * two_area) ** 2)[:, None]
+        det_sq = np.multiply(det, det, out=np.empty_like(det))
+        triangle_index, point_index = np.nonzero(det_sq < threshold)
+        two_area = two_area[:, None]
         heights = det[triangle_index, point_index] / -two_area[triangle_index, 0]
         # Separated advanced indices put the pair axis first: (K, [C,] 3).  The pairs are taken
         # out of the sums (they may be 0/0 on a plane) and put back, fixed or not, later.
@@ -493,7 +496,7 @@ def _allocate(n_points: int, n_vertices: int, order: int, unnormalised: bool):
 
 
 def _vector_corner_terms(topology: CageTopology, x: np.ndarray, order: int):
-    """Corner contributions by the vector formulas: w (F,3,P), grad, hess, det (F,P), r_t0."""
+    """Corner contributions by the vector formulas: w (F,3,P), grad, hess, det (F,P), |u_t0|^2."""
     vertices = topology.vertices
     edges = topology.edges
     tri = topology.triangles
@@ -517,7 +520,8 @@ def _vector_corner_terms(topology: CageTopology, x: np.ndarray, order: int):
     hm = triangle_sum(hg) if order >= 2 else None
     det = _dot(u[:, tri[:, 0]], normals[0])  # (F,P)
     w, grad, hess = _triangle_terms(normals, det, m, jm, hm, order)
-    return w, grad, hess, det, r[tri[:, 0]]
+    r_t0 = r[tri[:, 0]]
+    return w, grad, hess, det, np.multiply(r_t0, r_t0, out=r_t0)
 
 
 @dataclass(frozen=True)
@@ -575,7 +579,7 @@ _workspace = _Workspace()
 
 
 def _scalar_corner_weights(topology: CageTopology, tables: _ScalarTables, x: np.ndarray):
-    """Order-0 corner weights from dot products only: w (F,3,P), det (F,P), r_t0, slow (P,).
+    """Order-0 corner weights from dot products only: w (F,3,P), det (F,P), |u_t0|^2, slow (P,).
 
     With R_k = |u_k|^2 and c_j = u_{j+1} . u_{j+2}: |N_j|^2 = R_{j+1} R_{j+2} - c_j^2 (Lagrange)
     and N_j . N_k = c_j c_k - c_l R_l (Binet-Cauchy), so w_j = sum_k h_k N_j . N_k / det with
@@ -605,19 +609,17 @@ def _scalar_corner_weights(topology: CageTopology, tables: _ScalarTables, x: np.
     ra_rb *= scratch
     q = np.multiply(c, c, out=ws.get("q", shape_e))
     np.subtract(ra_rb, q, out=q)
-    np.maximum(q, 0.0, out=q)
+    # Clamping at _TINY**2 keeps theta / |N| finite (-> 1 / c) on the line through an edge.
+    np.maximum(q, _TINY * _TINY, out=q)
     s = np.sqrt(q, out=ws.get("s", shape_e))
     h = np.arctan2(s, c, out=ws.get("h", shape_e))
-    s += _TINY
-    h /= s
-    h *= 0.5
+    # Beside an edge's segment: sin(theta) < SCALAR_NEAR_EDGE with theta near pi.
+    slow = (h > np.pi - SCALAR_NEAR_EDGE).any(axis=0)
+    nearest = r_sq.min(axis=0)
+    slow |= nearest < tables.near_vertex_sq
+    slow |= nearest > tables.far_sq
+    h /= s  # theta / |N|; the 1/2 of h = theta / (2 |N|) goes into 1 / det below
     hq = np.multiply(h, q, out=s)  # s is no longer needed
-    ra_rb *= SCALAR_NEAR_EDGE**2
-    near = q < ra_rb
-    near &= c < 0.0
-    slow = near.any(axis=0)
-    slow |= (r_sq < tables.near_vertex_sq).any(axis=0)
-    slow |= (r_sq > tables.far_sq).all(axis=0)
 
     tri, te = topology.triangles, tables.undirected
     shape_f = (n_triangles, n)
@@ -632,7 +634,7 @@ def _scalar_corner_weights(topology: CageTopology, tables: _ScalarTables, x: np.
     g12 -= np.multiply(c0, r0, out=tmp)
     g20 = np.multiply(c2, c0, out=c2)  # c2 is no longer needed after this
     g20 -= np.multiply(c1, r1, out=tmp)
-    inv_det = np.divide(1.0, det, out=ws.get("inv_det", shape_f))
+    inv_det = np.divide(0.5, det, out=ws.get("inv_det", shape_f))
     w = ws.get("w", (n_triangles, 3, n))
     for j, (ha, ga, hb, gb) in enumerate(((h1, g01, h2, g20), (h0, g01, h2, g12),
                                           (h0, g20, h1, g12))):
@@ -640,8 +642,7 @@ def _scalar_corner_weights(topology: CageTopology, tables: _ScalarTables, x: np.
         value += np.multiply(ha, ga, out=tmp)
         value += np.multiply(hb, gb, out=tmp)
         np.multiply(value, inv_det, out=w[:, j])
-    np.maximum(r0, 0.0, out=r0)
-    return w, det, np.sqrt(r0, out=r0), slow
+    return w, det, r0, slow
 
 
 def _write_raw_rows(topology, order, w, grad, hess, piece, outputs) -> np.ndarray:
