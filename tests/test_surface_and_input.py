@@ -120,3 +120,12 @@ def test_core_imports_without_bpy():
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert abs(float(out.stdout) - 1.0) < 1e-12
+
+
+def test_no_scratch_memory_is_kept_after_a_call(rng):
+    from mvc_cage_addon.core import mvc
+
+    vertices, triangles = jittered_sphere()
+    points = rng.uniform(-0.5, 0.5, (200, 3))
+    mean_value_coordinates(vertices, triangles, points, order=0, threads=1)
+    assert mvc._workspace.arrays == {}

@@ -160,10 +160,13 @@ def evaluate(
 
     done = 0
     if threads == 1 or len(slices) == 1:
-        for piece in slices:
-            done += work(piece)
-            if progress is not None and progress(done, n_points) is False:
-                raise ComputationCancelled("mean value coordinates cancelled")
+        try:
+            for piece in slices:
+                done += work(piece)
+                if progress is not None and progress(done, n_points) is False:
+                    raise ComputationCancelled("mean value coordinates cancelled")
+        finally:
+            _workspace.arrays.clear()
     else:
         with ThreadPoolExecutor(max_workers=threads) as pool:
             # Submit in a bounded window so that a cancel stops the work promptly.
@@ -184,6 +187,9 @@ def evaluate(
                         raise ComputationCancelled("mean value coordinates cancelled")
             finally:
                 cancelled.set()  # lets queued chunks return at once after an error
+    # Worker threads end with their pool; the calling thread (Blender's main one) keeps no
+    # scratch arrays after the call.
+    _workspace.arrays.clear()
     _fix_and_normalise(topology, points, order, outputs, found, threads)
     weights, gradients, hessians, on_surface, raw, inside = outputs
     result = MeanValueCoordinates(weights, gradients, hessians, on_surface, inside)
