@@ -14,8 +14,14 @@ with L = |a| |b|, grad q = 2 N x e, grad c = -(a + b), H q = 2 (|e|^2 I - e e^t)
 sum_k w_k u_k = m (eq. 8), A grad_c w = d_c m + W e_c and A H_cd w = d_cd m + d_d W e_c + d_c W e_d,
 where the rows of A^-1 are N_i / det(A).  This is the errata's corrected eq. 16/17 in compact form.
 
+Weights alone (order 0) take a scalar path for most points: |u|^2, u_a . u_b and det(A_T) are
+linear in [x, 1, |x|^2] (one matrix product), |N|^2 follows from Lagrange's identity and every
+N_j . N_k from Binet-Cauchy's, so no 3-vectors are formed (see _scalar_corner_weights).
+
 Pairs whose point lies near the triangle's support plane (a 0/0 in the formula above) get their
-contribution interpolated from six evaluations off the plane (see tolerances.BAND_KAPPA).
+contribution interpolated from six evaluations off the plane (see tolerances.BAND_KAPPA).  Chunks
+of points write raw sums and hand such pairs back; one pass after all chunks fixes them, detects
+points on the surface and normalises.
 """
 
 from __future__ import annotations
@@ -487,7 +493,8 @@ class _Candidates:
 
 
 def _allocate(n_points: int, n_vertices: int, order: int, unnormalised: bool):
-    """Output arrays: (weights, gradients, hessians, on_surface, inside, raw)."""
+    """Output arrays: (weights, gradients, hessians, on_surface, raw, inside); raw is None or
+    (raw_weights, raw_gradients, raw_hessians)."""
     raw = None
     if unnormalised:
         raw = (np.empty((n_points, n_vertices)),
