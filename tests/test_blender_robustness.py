@@ -285,3 +285,25 @@ def test_cage_diagnostics_shown_before_binding(scene):
                                       (0, 2, 6, 4)])
     diagnostics = binding.cage_diagnostics(flipped, target, bpy.context.evaluated_depsgraph_get())
     assert diagnostics["faces"] == 10 and diagnostics["boundary_edges"] == 4
+
+
+def test_undo_handler_drops_session_state(scene):
+    """Undo restores ID data (binding, carrier) but not the session cache; the undo_post handler
+    must drop it so that the next update rewrites the carrier.  (The undo operator itself needs
+    a window: bpy.ops.ed.undo.poll() fails under the bpy module, so it is simulated here.)"""
+    import mvc_cage_addon.blender as glue
+
+    target, cage = sphere_target(), box_cage()
+    api.bind(target, cage)
+    cage.location = (0.5, 0.0, 0.0)
+    bpy.context.view_layer.update()
+    good = evaluated_positions(target)
+    # What an undo step could leave: the carrier as it was at another cage pose.
+    carrier = target.mvc_cage.carrier
+    carrier.data.vertices.foreach_set("co", np.zeros(3 * len(carrier.data.vertices), np.float32))
+    carrier.data.update()
+    for handler in bpy.app.handlers.undo_post:
+        if handler.__name__ == glue._on_undo.__name__:
+            handler(bpy.context.scene)
+    bpy.context.view_layer.update()
+    np.testing.assert_allclose(evaluated_positions(target), good, atol=1e-6)
