@@ -307,3 +307,22 @@ def test_undo_handler_drops_session_state(scene):
             handler(bpy.context.scene)
     bpy.context.view_layer.update()
     np.testing.assert_allclose(evaluated_positions(target), good, atol=1e-6)
+
+
+def test_editing_the_bound_mesh_is_reported(scene, tmp_path):
+    target, cage = sphere_target(), box_cage()
+    api.bind(target, cage)
+    bpy.context.view_layer.update()
+    assert api.binding_info(target)["status"] == ""
+    edited = own_positions(target) * 1.1
+    set_vertices(target, edited)
+    bpy.context.view_layer.update()
+    assert "edited since binding" in api.binding_info(target)["status"]
+    # Reopened with a matching mesh: no warning; the check runs on first use after loading.
+    set_vertices(target, edited / 1.1)
+    path = str(tmp_path / "checked.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    assert api.binding_info(bpy.data.objects["Target"])["status"] == ""
+    api.bind(bpy.data.objects["Target"], bpy.data.objects["Cage"])
+    assert api.binding_info(bpy.data.objects["Target"])["status"] == ""

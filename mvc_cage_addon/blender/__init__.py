@@ -246,7 +246,7 @@ class MVC_CAGE_PT_panel(bpy.types.Panel):
 
 @persistent
 def _on_depsgraph_update(scene, depsgraph):
-    binding.update_all(scene, depsgraph)
+    binding.update_all(scene, depsgraph, depsgraph.updates)
 
 
 @persistent

@@ -252,12 +252,29 @@ def unbind(target) -> bool:
 
 
 def _entry(target):
-    """The session state of a bound target (created on first use), or None when unbound."""
+    """The session state of a bound target (created on first use), or None when unbound.
+
+    On first use (e.g. after opening a file) the target's rest positions are checked against
+    the fingerprint stored at bind.
+    """
     entry = _cache.get(target.session_uid)
     if entry is None and stored(target) is not None:
         entry = _cache[target.session_uid] = {"cage": None, "deformed": None, "increments": 0,
-                                              "status": ""}
+                                              "status": "", "warning": ""}
+        check_target(target)
     return entry
+
+
+def check_target(target) -> None:
+    """Warn (entry["warning"]) when the target's rest positions differ from those bound."""
+    entry, data = _cache.get(target.session_uid), stored(target)
+    if entry is None or data is None:
+        return
+    if len(target.data.vertices) != data["shape"][0]:
+        return  # update_target reports and freezes this case
+    now = _fingerprint(mesh_vertices(target.data).astype(np.float32))
+    entry["warning"] = "" if now == data.get("target_fingerprint") else (
+        "the mesh was edited since binding: it deforms from its old shape, rebind")
 
 
 def weights_view(target) -> np.ndarray | None:
@@ -352,9 +369,15 @@ def _write_positions(target, positions: np.ndarray) -> None:
     mesh.update()
 
 
-def update_all(scene, depsgraph) -> None:
+def update_all(scene, depsgraph, updates=()) -> None:
+    """Update every bound target of the scene; `updates` are the depsgraph's ID updates (the
+    targets whose own mesh geometry changed get their fingerprint checked)."""
+    edited = {update.id.original.name for update in updates
+              if update.is_updated_geometry and isinstance(update.id, bpy.types.Mesh)}
     for obj in scene.objects:
         if obj.type == "MESH" and PROPERTY in obj.keys():
+            if obj.data.name in edited and obj.session_uid in _cache:
+                check_target(obj)
             update_target(obj, depsgraph)
 
 
@@ -379,5 +402,5 @@ def binding_info(target) -> dict | None:
         "bind_seconds": data.get("bind_seconds"),
         "memory_bytes": shape[0] * shape[1] * 4,
         "residual": data.get("residual"),
-        "status": entry["status"] if entry else "",
+        "status": (entry["status"] or entry["warning"]) if entry else "",
     }
