@@ -41,7 +41,7 @@ INCREMENTAL_LIMIT = 32
 UPDATE_THREADS = 2
 
 # target.session_uid -> {"cage": (V,3) float32 | None, "deformed": (N,3) float32 | None,
-#                        "increments": int, "status": str}
+#                        "increments": int, "status": str (frozen: why), "warning": str}
 _cache: dict[int, dict] = {}
 _pool = ThreadPoolExecutor(max_workers=UPDATE_THREADS, thread_name_prefix="mvc-update")
 
@@ -191,7 +191,7 @@ class BindJob:
         }
         self.weights = None  # the ID property holds the only copy from now on
         target.mvc_cage.cage = cage
-        _cache.pop(target.session_uid, None)
+        _cache[target.session_uid] = _new_entry()  # the rest positions are those just bound
         carrier = _ensure_carrier(target)
         modifier = nodes.ensure_modifier(target)
         settings = target.mvc_cage
@@ -259,10 +259,13 @@ def _entry(target):
     """
     entry = _cache.get(target.session_uid)
     if entry is None and stored(target) is not None:
-        entry = _cache[target.session_uid] = {"cage": None, "deformed": None, "increments": 0,
-                                              "status": "", "warning": ""}
+        entry = _cache[target.session_uid] = _new_entry()
         check_target(target)
     return entry
+
+
+def _new_entry() -> dict:
+    return {"cage": None, "deformed": None, "increments": 0, "status": "", "warning": ""}
 
 
 def check_target(target) -> None:
