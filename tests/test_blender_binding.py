@@ -202,3 +202,21 @@ def test_single_vertex_edits_update_incrementally_and_exactly(scene):
         error = np.abs(evaluated_positions(target) - weights @ posed).max()
         assert error < POSITION_TOLERANCE * size_of(posed), (step, error)
     assert max(increments) == binding.INCREMENTAL_LIMIT and 0 in increments[1:]
+
+
+def test_unregister_and_register_again(scene):
+    import mvc_cage_addon
+    from mvc_cage_addon.blender import binding
+
+    target, cage = sphere_target(), box_cage()
+    api.bind(target, cage)
+    cage.location = (0.2, 0.0, 0.0)
+    bpy.context.view_layer.update()
+    mvc_cage_addon.unregister()
+    assert binding._pool is None and not hasattr(bpy.types.Object, "mvc_cage")
+    mvc_cage_addon.register()
+    rest = own_positions(target).astype(float)
+    cage.location = (0.7, 0.0, 0.0)
+    bpy.context.view_layer.update()
+    np.testing.assert_allclose(evaluated_positions(target), rest + [0.7, 0, 0],
+                               atol=POSITION_TOLERANCE)

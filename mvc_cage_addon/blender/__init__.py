@@ -298,4 +298,4 @@ def unregister():
     del bpy.types.Object.mvc_cage
     for cls in reversed(classes):
         bpy.utils.unregister_class(cls)
-    binding.clear_cache()
+    binding.shutdown()

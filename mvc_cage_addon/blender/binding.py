@@ -43,7 +43,23 @@ UPDATE_THREADS = 2
 # target.session_uid -> {"cage": (V,3) float32 | None, "deformed": (N,3) float32 | None,
 #                        "increments": int, "status": str (frozen: why), "warning": str}
 _cache: dict[int, dict] = {}
-_pool = ThreadPoolExecutor(max_workers=UPDATE_THREADS, thread_name_prefix="mvc-update")
+_pool: ThreadPoolExecutor | None = None
+
+
+def _update_pool() -> ThreadPoolExecutor:
+    global _pool
+    if _pool is None:
+        _pool = ThreadPoolExecutor(max_workers=UPDATE_THREADS, thread_name_prefix="mvc-update")
+    return _pool
+
+
+def shutdown() -> None:
+    """Drop the session cache and stop the update threads (the add-on is being disabled)."""
+    global _pool
+    clear_cache()
+    if _pool is not None:
+        _pool.shutdown(wait=True)
+        _pool = None
 
 
 def clear_cache() -> None:
@@ -303,7 +319,7 @@ def deform(weights_t: np.ndarray, cage: np.ndarray) -> np.ndarray:
         a, b = bounds[i], bounds[i + 1]
         np.matmul(cage_t, weights_t[:, a:b], out=out[:, a:b])
 
-    list(_pool.map(part, range(UPDATE_THREADS)))
+    list(_update_pool().map(part, range(UPDATE_THREADS)))
     return np.ascontiguousarray(out.T)
 
 
