@@ -1,0 +1,73 @@
+"""Accuracy of the core against 60-digit finite differences, by cage and kind of point.
+
+    python scripts/accuracy_report.py [--points N]
+    blender -b --python scripts/accuracy_report.py -- [--points N]
+
+Prints, for each cage and kind of point, the largest error relative to max |reference| at the
+point, for lambda (order 0 and order 2 results), gradients and Hessians.  Uses the test suite's
+cages, point generators and mpmath reference (tests/).
+"""
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))
+
+from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
+
+from cages import character, cube, jittered_sphere, l_shape  # noqa: E402
+from points import (  # noqa: E402
+    far_outside,
+    interior_points,
+    near_edge,
+    near_face,
+    near_vertex,
+    support_plane_points,
+)
+from reference import reference  # noqa: E402
+
+
+def errors(vertices, triangles, points):
+    full = mean_value_coordinates(vertices, triangles, points, order=2)
+    weights = mean_value_coordinates(vertices, triangles, points, order=0).weights
+    worst = np.zeros(4)
+    for n, point in enumerate(points):
+        lam, grad, hess = reference(vertices, triangles, point)
+        for k, (value, exact) in enumerate(((weights[n], lam), (full.weights[n], lam),
+                                            (full.gradients[n], grad), (full.hessians[n], hess))):
+            worst[k] = max(worst[k], np.abs(value - exact).max() / np.abs(exact).max())
+    return worst
+
+
+def main(argv):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--points", type=int, default=2, help="points per kind and cage")
+    args = parser.parse_args(argv)
+    rng = np.random.default_rng(1)
+    offsets = [0.0, 1e-12, 1e-9, 1e-6]
+    print(f"{'cage':16s} {'points':28s} {'lambda o0':>10s} {'lambda o2':>10s} {'gradient':>10s}"
+          f" {'Hessian':>10s}")
+    for name, make in (("cube", cube), ("L-shape", l_shape), ("jittered sphere", jittered_sphere),
+                       ("character", character)):
+        v, f = make()
+        kinds = [("interior", interior_points(v, f, args.points, rng))]
+        for d in (1e-4, 1e-7):
+            kinds += [(f"{d:g} from a face", near_face(v, f, d, rng, args.points)),
+                      (f"{d:g} from an edge", near_edge(v, f, d, rng, args.points)),
+                      (f"{d:g} from a vertex", near_vertex(v, f, d, rng, args.points))]
+        if name in ("L-shape", "character"):
+            kinds.append(("support plane, inside", support_plane_points(v, f, offsets, rng, True)))
+        kinds.append(("support plane, outside", support_plane_points(v, f, offsets, rng, False)))
+        kinds.append(("far outside (3x size)", far_outside(v, args.points, rng, factor=3.0)))
+        for kind, points in kinds:
+            e = errors(v, f, points)
+            print(f"{name:16s} {kind:28s} " + " ".join(f"{x:10.1e}" for x in e), flush=True)
+
+
+if __name__ == "__main__":
+    main(sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:])
