@@ -279,12 +279,14 @@ def test_cage_diagnostics_shown_before_binding(scene):
     depsgraph = bpy.context.evaluated_depsgraph_get()
     closed = binding.cage_diagnostics(box_cage(), target, depsgraph)
     assert closed == {"faces": 12, "boundary_edges": 0, "nonmanifold_edges": 0,
-                      "misoriented_edges": 0, "degenerate_triangles": 0, "outward": True}
+                      "misoriented_edges": 0, "degenerate_triangles": 0, "closed": True,
+                      "consistently_oriented": True, "outward": True}
     v = own_positions(box_cage("Other"))
     flipped = mesh_object("Flip", v, [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6),
                                       (0, 2, 6, 4)])
     diagnostics = binding.cage_diagnostics(flipped, target, bpy.context.evaluated_depsgraph_get())
     assert diagnostics["faces"] == 10 and diagnostics["boundary_edges"] == 4
+    assert not diagnostics["closed"] and diagnostics["consistently_oriented"]
 
 
 def test_undo_handler_drops_session_state(scene):

@@ -212,14 +212,15 @@ class MVC_CAGE_PT_panel(bpy.types.Panel):
                 box = layout.box()
                 box.label(text=f"Cage: {d['faces']} triangles")
                 if d["faces"] >= 4:
-                    closed = not d["boundary_edges"] and not d["nonmanifold_edges"]
+                    closed = d["closed"]
                     box.label(text="closed" if closed else
                               f"open: {d['boundary_edges']} boundary, "
                               f"{d['nonmanifold_edges']} non-manifold edges",
                               icon="CHECKMARK" if closed else "ERROR")
-                    box.label(text="orientation consistent" if not d["misoriented_edges"] else
+                    oriented = d["consistently_oriented"]
+                    box.label(text="orientation consistent" if oriented else
                               f"{d['misoriented_edges']} misoriented edges",
-                              icon="CHECKMARK" if not d["misoriented_edges"] else "ERROR")
+                              icon="CHECKMARK" if oriented else "ERROR")
                     if d["degenerate_triangles"]:
                         box.label(text=f"{d['degenerate_triangles']} zero-area faces",
                                   icon="ERROR")

@@ -123,6 +123,7 @@ def cage_diagnostics(cage: bpy.types.Object, target: bpy.types.Object, depsgraph
             "nonmanifold_edges": len(d.nonmanifold_edges),
             "misoriented_edges": len(d.misoriented_edges),
             "degenerate_triangles": len(d.degenerate_triangles),
+            "closed": d.closed, "consistently_oriented": d.consistently_oriented,
             "outward": d.outward}
 
 
