@@ -42,17 +42,19 @@ class CageTopology:
     edges : (E,2) int64, each undirected edge once, edges[:, 0] < edges[:, 1].
     triangle_edges : (F,3) int64, index into the doubled edge list [edges, reversed edges] of the
         directed edge (t[j+1], t[j+2]) opposite corner j.
-    corner_order : (3F,) int64, corners (3 f + j) sorted by vertex; corner_starts : (U,) their
-        segment starts for the U used vertices used_vertices : (U,) int64.
+    slot_vertices : (U,) int64, the used vertices by decreasing valence (stable).
+    corner_slots : tuple of (U_k,) int64, U_0 = U >= U_1 >= ...: corner_slots[k][r] is the k-th
+        corner (3 f + j) of slot_vertices[r], so summing corners into vertices is one gather and
+        one add per slot over a prefix of the vertices.
     """
 
     vertices: np.ndarray
     triangles: np.ndarray
     edges: np.ndarray
     triangle_edges: np.ndarray
-    corner_order: np.ndarray
-    corner_starts: np.ndarray
-    used_vertices: np.ndarray
+    slot_vertices: np.ndarray
+    slot_inverse: np.ndarray  # (V,) int64, position of each used vertex in slot_vertices
+    corner_slots: tuple
     areas: np.ndarray  # (F,)
     normals: np.ndarray  # (F,3) unit, in the triangles' own orientation
     diagonal: float
@@ -147,6 +149,13 @@ def _check(vertices, triangles) -> _Checked:
                     reversed_edge, diagnostics)
 
 
+def _inverse(order: np.ndarray, size: int) -> np.ndarray:
+    """(size,) positions of 0..size-1 in order (0 where absent)."""
+    inverse = np.zeros(size, dtype=np.int64)
+    inverse[order] = np.arange(len(order))
+    return inverse
+
+
 def diagnose_cage(vertices, triangles) -> CageDiagnostics:
     """Check shapes and indices (raising CageError) and report the cage's topological defects.
 
@@ -190,16 +199,24 @@ def prepare_cage(vertices, triangles, allow_open: bool = False) -> CageTopology:
     triangle_edges = checked.corner_edge + len(edges) * checked.reversed_edge
     corner_vertex = triangles.ravel()
     corner_order = np.argsort(corner_vertex, kind="stable")
-    used, corner_starts = np.unique(corner_vertex[corner_order], return_index=True)
+    valence = np.bincount(corner_vertex, minlength=len(vertices))
+    starts = np.concatenate([[0], np.cumsum(valence)[:-1]])
+    used = np.flatnonzero(valence)
+    slot_vertices = used[np.argsort(-valence[used], kind="stable")]
+    slot_valence = valence[slot_vertices]
+    corner_slots = tuple(
+        corner_order[starts[slot_vertices[slot_valence > k]] + k]
+        for k in range(int(slot_valence[0]) if len(slot_valence) else 0)
+    )
     norms = np.linalg.norm(checked.cross, axis=1)
     return CageTopology(
         vertices=vertices,
         triangles=triangles,
         edges=edges,
         triangle_edges=triangle_edges,
-        corner_order=corner_order,
-        corner_starts=corner_starts,
-        used_vertices=used,
+        slot_vertices=slot_vertices,
+        slot_inverse=_inverse(slot_vertices, len(vertices)),
+        corner_slots=corner_slots,
         areas=0.5 * norms,
         normals=checked.cross / norms[:, None],
         diagonal=float(np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0))),

@@ -386,11 +386,22 @@ def _band_terms(topology, points, triangles, heights, distances, order):
 # A chunk of points
 
 
-def _reduce_corners(topology, values):
-    """Sum corner contributions (...,F,3,P) (corner 3 f + j) into the used vertices: (...,U,P)."""
+def _reduce_corners(topology, values, name: str = "reduce"):
+    """Sum corner contributions (...,F,3,P) (corner 3 f + j) into the used vertices: (...,U,P),
+    the vertices in topology.slot_vertices order.  Scratch arrays of this thread's workspace."""
     flat = values.reshape(values.shape[:-3] + (-1, values.shape[-1]))
-    ordered = np.take(flat, topology.corner_order, axis=-2)
-    return np.add.reduceat(ordered, topology.corner_starts, axis=-2)
+    lead, n = flat.shape[:-2], flat.shape[-1]
+    slots = topology.corner_slots
+    # mode="clip": with the default "raise", take buffers its output (3x slower here).
+    total = np.take(flat, slots[0], axis=-2, mode="clip",
+                    out=_workspace.get(name, lead + (len(slots[0]), n)))
+    rows = int(np.prod(lead, dtype=int)) * n
+    scratch = _workspace.get(name + "_part", (rows * len(slots[0]),))
+    for index in slots[1:]:
+        part = scratch[:rows * len(index)].reshape(lead + (len(index), n))
+        np.take(flat, index, axis=-2, mode="clip", out=part)
+        total[..., :len(index), :] += part
+    return total
 
 
 def _evaluate_chunk(topology: CageTopology, x: np.ndarray, order: int, piece: slice, outputs,
@@ -404,12 +415,13 @@ def _evaluate_chunk(topology: CageTopology, x: np.ndarray, order: int, piece: sl
     """
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         if order == 0 and tables is not None:
-            w, det, r_t0_sq, slow = _scalar_corner_weights(topology, tables, x)
+            w, slow, candidates = _scalar_corner_weights(topology, tables, x, piece.start)
             grad = hess = None
         else:
             w, grad, hess, det, r_t0_sq = _vector_corner_terms(topology, x, order)
             slow = None
-        candidates = _Candidates.find(topology, det, r_t0_sq, order, w, grad, hess, piece.start)
+            candidates = _Candidates.find(topology, det, r_t0_sq, order, w, grad, hess,
+                                          piece.start)
         total = _write_raw_rows(topology, order, w, grad, hess, piece, outputs)
     if slow is not None:
         # Outside the cage the sum over triangles cancels: the scalar path's round-off grows.
@@ -541,13 +553,18 @@ def _vector_corner_terms(topology: CageTopology, x: np.ndarray, order: int):
 class _ScalarTables:
     """Constant tables of the scalar order-0 path (see _scalar_corner_weights).
 
-    linear : (V+E+F, 5) rows giving |u_i|^2, u_a . u_b and det(A_T) as linear forms of
-    [x, 1, |x|^2] (coordinates centred on the cage).  centre : (3,).
+    linear : (V+F, 5) rows giving |u_i|^2 and det(A_T) * scale_T as linear forms of
+    [x, 1, |x|^2] (coordinates centred on the cage), scale_T = 1 / (BAND_KAPPA[0] 2 area_T), so
+    that the band test is |row| < a bound per point.  centre : (3,).
     """
 
     centre: np.ndarray
     linear: np.ndarray
+    half_scale: np.ndarray  # (F,1) scale_T / 2
+    edge_length_sq: np.ndarray  # (E,1) |p_b - p_a|^2
     undirected: np.ndarray  # (F,3) edge index opposite each corner
+    radius: float  # max |p_i - centre|
+    band_offset: float  # SURFACE_DISTANCE * diagonal / BAND_KAPPA[0]
     near_vertex_sq: float
     far_sq: float
 
@@ -555,18 +572,21 @@ class _ScalarTables:
 def _scalar_tables(topology: CageTopology) -> _ScalarTables:
     centre = topology.vertices.mean(axis=0)
     p = topology.vertices - centre
-    a, b = p[topology.edges[:, 0]], p[topology.edges[:, 1]]
     t0, t1, t2 = (p[topology.triangles[:, k]] for k in range(3))
     m = np.cross(t1 - t0, t2 - t0)
-    ones_v, ones_e = np.ones((len(p), 1)), np.ones((len(a), 1))
+    scale = 1.0 / (BAND_KAPPA[0] * 2.0 * topology.areas)
     rows = [
-        np.hstack([-2.0 * p, (p * p).sum(1, keepdims=True), ones_v]),  # |p - x|^2
-        np.hstack([-(a + b), (a * b).sum(1, keepdims=True), ones_e]),  # (a - x) . (b - x)
-        np.hstack([-m, (t0 * m).sum(1, keepdims=True), np.zeros((len(m), 1))]),  # det(A_T)
+        np.hstack([-2.0 * p, (p * p).sum(1, keepdims=True), np.ones((len(p), 1))]),  # |p - x|^2
+        np.hstack([-m, (t0 * m).sum(1, keepdims=True), np.zeros((len(m), 1))]) * scale[:, None],
     ]
+    edge = p[topology.edges[:, 1]] - p[topology.edges[:, 0]]
     diagonal = topology.diagonal
     return _ScalarTables(centre=centre, linear=np.ascontiguousarray(np.vstack(rows)),
+                         half_scale=0.5 * scale[:, None],
+                         edge_length_sq=(edge * edge).sum(1, keepdims=True),
                          undirected=topology.triangle_edges % len(topology.edges),
+                         radius=float(np.sqrt((p * p).sum(1).max())),
+                         band_offset=SURFACE_DISTANCE * diagonal / BAND_KAPPA[0],
                          near_vertex_sq=(SCALAR_NEAR_VERTEX * diagonal) ** 2,
                          far_sq=(SCALAR_FAR * diagonal) ** 2)
 
@@ -581,24 +601,26 @@ class _Workspace(threading.local):
     def __init__(self):
         self.arrays: dict = {}
 
-    def get(self, name: str, shape: tuple) -> np.ndarray:
+    def get(self, name: str, shape: tuple, dtype=np.float64) -> np.ndarray:
         array = self.arrays.get(name)
         if array is None or array.shape != shape:
-            array = self.arrays[name] = np.empty(shape)
+            array = self.arrays[name] = np.empty(shape, dtype)
         return array
 
 
 _workspace = _Workspace()
 
 
-def _scalar_corner_weights(topology: CageTopology, tables: _ScalarTables, x: np.ndarray):
-    """Order-0 corner weights from dot products only: w (F,3,P), det (F,P), |u_t0|^2, slow (P,).
+def _scalar_corner_weights(topology: CageTopology, tables: _ScalarTables, x: np.ndarray,
+                           offset: int):
+    """Order-0 corner weights from dot products only: w (F,3,P), slow (P,), candidates.
 
-    With R_k = |u_k|^2 and c_j = u_{j+1} . u_{j+2}: |N_j|^2 = R_{j+1} R_{j+2} - c_j^2 (Lagrange)
-    and N_j . N_k = c_j c_k - c_l R_l (Binet-Cauchy), so w_j = sum_k h_k N_j . N_k / det with
-    h_k = theta_k / (2 |N_k|).  These cancel near a vertex, near an edge's segment and far away:
-    such points are flagged `slow` for the vector path.  The returned arrays are scratch space of
-    this thread, valid until its next call.
+    With R_k = |u_k|^2 and c_j = u_{j+1} . u_{j+2} = (R_{j+1} + R_{j+2} - |edge_j|^2) / 2:
+    |N_j|^2 = R_{j+1} R_{j+2} - c_j^2 (Lagrange) and N_j . N_k = c_j c_k - c_l R_l
+    (Binet-Cauchy), so w_j = sum_k h_k N_j . N_k / det with h_k = theta_k / (2 |N_k|).  These
+    cancel near a vertex, near an edge's segment and far away: such points are flagged `slow`
+    for the vector path (as are rows that came out NaN, on the line through an edge).  The
+    returned w is scratch space of this thread, valid until its next call.
     """
     ws = _workspace
     n_vertices, n_edges, n_triangles = (len(topology.vertices), len(topology.edges),
@@ -612,78 +634,93 @@ def _scalar_corner_weights(topology: CageTopology, tables: _ScalarTables, x: np.
     linear = ws.get("linear", (len(tables.linear), n))
     np.matmul(tables.linear, augmented, out=linear)
     r_sq = linear[:n_vertices]
-    c = linear[n_vertices:n_vertices + n_edges]
-    det = linear[n_vertices + n_edges:]
+    det = linear[n_vertices:]  # det(A_T) * scale_T
     edges = topology.edges
 
+    # mode="clip" on every take: with the default "raise", take buffers its output (3x slower).
     shape_e = (n_edges, n)
-    ra_rb = np.take(r_sq, edges[:, 0], axis=0, out=ws.get("ra_rb", shape_e))
-    scratch = np.take(r_sq, edges[:, 1], axis=0, out=ws.get("scratch_e", shape_e))
-    ra_rb *= scratch
-    q = np.multiply(c, c, out=ws.get("q", shape_e))
-    np.subtract(ra_rb, q, out=q)
-    # Clamping at _TINY**2 keeps theta / |N| finite (-> 1 / c) on the line through an edge.
-    np.maximum(q, _TINY * _TINY, out=q)
-    s = np.sqrt(q, out=ws.get("s", shape_e))
+    ra = np.take(r_sq, edges[:, 0], axis=0, mode="clip", out=ws.get("ra", shape_e))
+    rb = np.take(r_sq, edges[:, 1], axis=0, mode="clip", out=ws.get("rb", shape_e))
+    c = np.add(ra, rb, out=ws.get("c", shape_e))
+    c -= tables.edge_length_sq
+    c *= 0.5
+    ra *= rb
+    q = np.multiply(c, c, out=rb)
+    np.subtract(ra, q, out=q)
+    s = np.sqrt(q, out=ra)
     h = np.arctan2(s, c, out=ws.get("h", shape_e))
     # Beside an edge's segment: sin(theta) < SCALAR_NEAR_EDGE with theta near pi.
-    slow = (h > np.pi - SCALAR_NEAR_EDGE).any(axis=0)
+    slow = h.max(axis=0) > np.pi - SCALAR_NEAR_EDGE
     nearest = r_sq.min(axis=0)
     slow |= nearest < tables.near_vertex_sq
     slow |= nearest > tables.far_sq
-    h /= s  # theta / |N|; the 1/2 of h = theta / (2 |N|) goes into 1 / det below
-    hq = np.multiply(h, q, out=s)  # s is no longer needed
+    hq = np.multiply(h, s, out=q)  # theta |N| = h q
+    h /= s  # theta / |N|; the 1/2 of h = theta / (2 |N|) is in half_scale
 
     tri, te = topology.triangles, tables.undirected
     shape_f = (n_triangles, n)
-    c0, c1, c2 = (np.take(c, te[:, j], axis=0, out=ws.get(f"c{j}", shape_f)) for j in range(3))
-    r0, r1, r2 = (np.take(r_sq, tri[:, k], axis=0, out=ws.get(f"r{k}", shape_f))
-                  for k in range(3))
-    h0, h1, h2 = (np.take(h, te[:, j], axis=0, out=ws.get(f"h{j}", shape_f)) for j in range(3))
+
+    def gather(source, index, name):
+        return np.take(source, index, axis=0, mode="clip", out=ws.get(name, shape_f))
+
+    c0, c1, c2 = (gather(c, te[:, j], f"c{j}") for j in range(3))
+    r0, r1, r2 = (gather(r_sq, tri[:, k], f"r{k}") for k in range(3))
+    h0, h1, h2 = (gather(h, te[:, j], f"h{j}") for j in range(3))
     tmp = ws.get("tmp_f", shape_f)
     g01 = np.multiply(c0, c1, out=ws.get("g01", shape_f))
     g01 -= np.multiply(c2, r2, out=tmp)
-    g12 = np.multiply(c1, c2, out=ws.get("g12", shape_f))
+    g12 = np.multiply(c1, c2, out=r2)  # r2 is no longer needed
     g12 -= np.multiply(c0, r0, out=tmp)
-    g20 = np.multiply(c2, c0, out=c2)  # c2 is no longer needed after this
+    g20 = np.multiply(c2, c0, out=c2)  # nor c2
     g20 -= np.multiply(c1, r1, out=tmp)
-    inv_det = np.divide(0.5, det, out=ws.get("inv_det", shape_f))
+    inv_det = np.divide(tables.half_scale, det, out=ws.get("inv_det", shape_f))
     w = ws.get("w", (n_triangles, 3, n))
+    value = r0  # r0 is no longer needed
     for j, (ha, ga, hb, gb) in enumerate(((h1, g01, h2, g20), (h0, g01, h2, g12),
                                           (h0, g20, h1, g12))):
-        value = np.take(hq, te[:, j], axis=0, out=ws.get("value", shape_f))
+        np.take(hq, te[:, j], axis=0, mode="clip", out=value)
         value += np.multiply(ha, ga, out=tmp)
         value += np.multiply(hb, gb, out=tmp)
         np.multiply(value, inv_det, out=w[:, j])
-    return w, det, r0, slow
+
+    # Band and surface candidates: |h_T| < kappa |x - centre| + radius) + tol, a superset of
+    # |h_T| < kappa dist(x, T) and of |h_T| <= tol (|det| scale_T = |h_T| / kappa).
+    bound = np.sqrt(augmented[4])
+    bound += tables.radius + tables.band_offset
+    near = np.less(np.abs(det, out=tmp), bound, out=ws.get("near", shape_f, bool))
+    flat = np.flatnonzero(near)
+    triangle_index, point_index = np.divmod(flat, n)
+    candidates = _Candidates(offset + point_index, triangle_index,
+                             -BAND_KAPPA[0] * det[triangle_index, point_index],
+                             w[triangle_index, :, point_index], None, None)
+    w[triangle_index, :, point_index] = 0.0
+    return w, slow, candidates
 
 
 def _write_raw_rows(topology, order, w, grad, hess, piece, outputs) -> np.ndarray:
     """Sum corners into vertices and write the raw rows `piece`; returns their totals (P,)."""
     weights_out, gradients_out, hessians_out = outputs[:3]
-    used = topology.used_vertices
-    all_used = len(used) == weights_out.shape[1]
+    slot_vertices = topology.slot_vertices
+    all_used = len(slot_vertices) == weights_out.shape[1]
+    # Back to vertex order: one gather of rows, then the transposed write.
+    inverse = topology.slot_inverse
+
+    def write(target, reduced, axes):
+        """reduced (...,U,P) in slot order -> target[piece] (P,V,...)."""
+        if all_used:
+            ordered = np.take(reduced, inverse, axis=-2, mode="clip")
+            target[piece] = ordered.transpose(axes)
+        else:
+            target[piece] = 0.0
+            target[piece, slot_vertices] = reduced.transpose(axes)
+
     w_v = _reduce_corners(topology, w)  # (U,P)
-    if all_used:
-        weights_out[piece] = w_v.T
-    else:
-        weights_out[piece] = 0.0
-        weights_out[piece, used] = w_v.T
+    write(weights_out, w_v, (1, 0))
     if order >= 1:
-        gw = np.moveaxis(_reduce_corners(topology, grad), 0, -1).transpose(1, 0, 2)  # (P,U,3)
-        if all_used:
-            gradients_out[piece] = gw
-        else:
-            gradients_out[piece] = 0.0
-            gradients_out[piece, used] = gw
+        write(gradients_out, _reduce_corners(topology, grad, "reduce_grad"), (2, 1, 0))
     if order >= 2:
-        hw = _reduce_corners(topology, hess)  # (6,U,P)
-        full = np.moveaxis(hw[_SYM_INDEX], (0, 1), (-2, -1)).transpose(1, 0, 2, 3)
-        if all_used:
-            hessians_out[piece] = full
-        else:
-            hessians_out[piece] = 0.0
-            hessians_out[piece, used] = full
+        hw = _reduce_corners(topology, hess, "reduce_hess")  # (6,U,P)
+        write(hessians_out, hw[_SYM_INDEX], (3, 2, 0, 1))
     return w_v.sum(axis=0)
 
 
