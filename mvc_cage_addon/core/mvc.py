@@ -386,12 +386,11 @@ def _band_terms(topology, points, triangles, heights, distances, order):
 # A chunk of points
 
 
-def _reduce_corners(topology, values, name: str = "reduce"):
-    """Sum corner contributions (...,F,3,P) (corner 3 f + j) into the used vertices: (...,U,P),
-    the vertices in topology.slot_vertices order.  Scratch arrays of this thread's workspace."""
-    flat = values.reshape(values.shape[:-3] + (-1, values.shape[-1]))
+def _reduce_corners(flat: np.ndarray, slots: tuple, name: str = "reduce"):
+    """Sum corner contributions flat (...,3F,P) into the used vertices: (...,U,P), the vertices in
+    CageTopology.slot_vertices order; slots : CageTopology.corner_slots for that corner layout.
+    Scratch arrays of this thread's workspace."""
     lead, n = flat.shape[:-2], flat.shape[-1]
-    slots = topology.corner_slots
     # mode="clip": with the default "raise", take buffers its output (3x slower here).
     total = np.take(flat, slots[0], axis=-2, mode="clip",
                     out=_workspace.get(name, lead + (len(slots[0]), n)))
@@ -416,13 +415,16 @@ def _evaluate_chunk(topology: CageTopology, x: np.ndarray, order: int, piece: sl
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         if order == 0 and tables is not None:
             w, slow, candidates = _scalar_corner_weights(topology, tables, x, piece.start)
-            grad = hess = None
+            total = _write_raw_rows(topology, order, (w.reshape(-1, len(x)), None, None),
+                                    tables.corner_slots, piece, outputs)
         else:
             w, grad, hess, det, r_t0_sq = _vector_corner_terms(topology, x, order)
             slow = None
             candidates = _Candidates.find(topology, det, r_t0_sq, order, w, grad, hess,
                                           piece.start)
-        total = _write_raw_rows(topology, order, w, grad, hess, piece, outputs)
+            flat = tuple(None if a is None else a.reshape(a.shape[:-3] + (-1, len(x)))
+                         for a in (w, grad, hess))
+            total = _write_raw_rows(topology, order, flat, topology.corner_slots, piece, outputs)
     if slow is not None:
         # Outside the cage the sum over triangles cancels: the scalar path's round-off grows.
         orientation = 1.0 if topology.diagnostics.outward else -1.0
@@ -553,7 +555,7 @@ def _vector_corner_terms(topology: CageTopology, x: np.ndarray, order: int):
 class _ScalarTables:
     """Constant tables of the scalar order-0 path (see _scalar_corner_weights).
 
-    linear : (V+F, 5) rows giving |u_i|^2 and det(A_T) * scale_T as linear forms of
+    linear : (F+V, 5) rows giving det(A_T) * scale_T and |u_i|^2 as linear forms of
     [x, 1, |x|^2] (coordinates centred on the cage), scale_T = 1 / (BAND_KAPPA[0] 2 area_T), so
     that the band test is |row| < a bound per point.  centre : (3,).
     """
@@ -562,7 +564,12 @@ class _ScalarTables:
     linear: np.ndarray
     half_scale: np.ndarray  # (F,1) scale_T / 2
     edge_length_sq: np.ndarray  # (E,1) |p_b - p_a|^2
-    undirected: np.ndarray  # (F,3) edge index opposite each corner
+    edge_ends: np.ndarray  # (2E,) [edges[:, 0], edges[:, 1]]
+    # (8F,) rows of [|u|^2 (V), c (E)]: c of the edges opposite corners 0 1 2 0 1, then |u|^2 of
+    # corners 2 0 1; and of [h (E), h q (E)]: h of the edges 0 1 2 0 1, then h q of 0 1 2.
+    gather_rc: np.ndarray
+    gather_h: np.ndarray
+    corner_slots: tuple  # CageTopology.corner_slots for the corner-major layout j F + f
     radius: float  # max |p_i - centre|
     band_offset: float  # SURFACE_DISTANCE * diagonal / BAND_KAPPA[0]
     near_vertex_sq: float
@@ -572,19 +579,30 @@ class _ScalarTables:
 def _scalar_tables(topology: CageTopology) -> _ScalarTables:
     centre = topology.vertices.mean(axis=0)
     p = topology.vertices - centre
-    t0, t1, t2 = (p[topology.triangles[:, k]] for k in range(3))
+    tri = topology.triangles
+    t0, t1, t2 = (p[tri[:, k]] for k in range(3))
     m = np.cross(t1 - t0, t2 - t0)
     scale = 1.0 / (BAND_KAPPA[0] * 2.0 * topology.areas)
     rows = [
-        np.hstack([-2.0 * p, (p * p).sum(1, keepdims=True), np.ones((len(p), 1))]),  # |p - x|^2
         np.hstack([-m, (t0 * m).sum(1, keepdims=True), np.zeros((len(m), 1))]) * scale[:, None],
+        np.hstack([-2.0 * p, (p * p).sum(1, keepdims=True), np.ones((len(p), 1))]),  # |p - x|^2
     ]
-    edge = p[topology.edges[:, 1]] - p[topology.edges[:, 0]]
+    edges = topology.edges
+    n_vertices, n_edges, n_triangles = len(p), len(edges), len(tri)
+    edge = p[edges[:, 1]] - p[edges[:, 0]]
+    te = topology.triangle_edges % n_edges
+    cycle = (0, 1, 2, 0, 1)
+    gather_rc = np.concatenate([n_vertices + te[:, j] for j in cycle]
+                               + [tri[:, k] for k in (2, 0, 1)])
+    gather_h = np.concatenate([te[:, j] for j in cycle] + [n_edges + te[:, j] for j in range(3)])
+    corner_slots = tuple((index % 3) * n_triangles + index // 3
+                         for index in topology.corner_slots)
     diagonal = topology.diagonal
     return _ScalarTables(centre=centre, linear=np.ascontiguousarray(np.vstack(rows)),
                          half_scale=0.5 * scale[:, None],
                          edge_length_sq=(edge * edge).sum(1, keepdims=True),
-                         undirected=topology.triangle_edges % len(topology.edges),
+                         edge_ends=np.concatenate([edges[:, 0], edges[:, 1]]),
+                         gather_rc=gather_rc, gather_h=gather_h, corner_slots=corner_slots,
                          radius=float(np.sqrt((p * p).sum(1).max())),
                          band_offset=SURFACE_DISTANCE * diagonal / BAND_KAPPA[0],
                          near_vertex_sq=(SCALAR_NEAR_VERTEX * diagonal) ** 2,
@@ -613,14 +631,17 @@ _workspace = _Workspace()
 
 def _scalar_corner_weights(topology: CageTopology, tables: _ScalarTables, x: np.ndarray,
                            offset: int):
-    """Order-0 corner weights from dot products only: w (F,3,P), slow (P,), candidates.
+    """Order-0 corner weights from dot products only: w (3,F,P) corner-major, slow (P,),
+    candidates.
 
     With R_k = |u_k|^2 and c_j = u_{j+1} . u_{j+2} = (R_{j+1} + R_{j+2} - |edge_j|^2) / 2:
     |N_j|^2 = R_{j+1} R_{j+2} - c_j^2 (Lagrange) and N_j . N_k = c_j c_k - c_l R_l
     (Binet-Cauchy), so w_j = sum_k h_k N_j . N_k / det with h_k = theta_k / (2 |N_k|).  These
     cancel near a vertex, near an edge's segment and far away: such points are flagged `slow`
-    for the vector path (as are rows that came out NaN, on the line through an edge).  The
-    returned w is scratch space of this thread, valid until its next call.
+    for the vector path (as are rows that came out NaN, on the line through an edge).  Values of
+    the three corners (edges) are stacked so that each step is one numpy call over 3F rows:
+    numpy's per-call overhead, not arithmetic, bounds how small (cache-resident) a chunk can be.
+    The returned w is scratch space of this thread, valid until its next call.
     """
     ws = _workspace
     n_vertices, n_edges, n_triangles = (len(topology.vertices), len(topology.edges),
@@ -631,74 +652,78 @@ def _scalar_corner_weights(topology: CageTopology, tables: _ScalarTables, x: np.
     augmented[:3] = xc.T
     augmented[3] = 1.0
     np.einsum("ij,ij->i", xc, xc, out=augmented[4])
-    linear = ws.get("linear", (len(tables.linear), n))
-    np.matmul(tables.linear, augmented, out=linear)
-    r_sq = linear[:n_vertices]
-    det = linear[n_vertices:]  # det(A_T) * scale_T
-    edges = topology.edges
+    # rows: det(A_T) * scale_T (F), |u_i|^2 (V), c_e (E)
+    linear = ws.get("linear", (n_triangles + n_vertices + n_edges, n))
+    np.matmul(tables.linear, augmented, out=linear[:n_triangles + n_vertices])
+    det = linear[:n_triangles]
+    r_sq = linear[n_triangles:n_triangles + n_vertices]
+    c = linear[n_triangles + n_vertices:]
 
     # mode="clip" on every take: with the default "raise", take buffers its output (3x slower).
-    shape_e = (n_edges, n)
-    ra = np.take(r_sq, edges[:, 0], axis=0, mode="clip", out=ws.get("ra", shape_e))
-    rb = np.take(r_sq, edges[:, 1], axis=0, mode="clip", out=ws.get("rb", shape_e))
-    c = np.add(ra, rb, out=ws.get("c", shape_e))
+    ends = np.take(r_sq, tables.edge_ends, axis=0, mode="clip",
+                   out=ws.get("ends", (2 * n_edges, n)))
+    ra, rb = ends[:n_edges], ends[n_edges:]
+    np.add(ra, rb, out=c)
     c -= tables.edge_length_sq
     c *= 0.5
     ra *= rb
     q = np.multiply(c, c, out=rb)
     np.subtract(ra, q, out=q)
     s = np.sqrt(q, out=ra)
-    h = np.arctan2(s, c, out=ws.get("h", shape_e))
+    hh = ws.get("hh", (2 * n_edges, n))  # [h (E), h q (E)]
+    h = np.arctan2(s, c, out=hh[:n_edges])
     # Beside an edge's segment: sin(theta) < SCALAR_NEAR_EDGE with theta near pi.
     slow = h.max(axis=0) > np.pi - SCALAR_NEAR_EDGE
     nearest = r_sq.min(axis=0)
     slow |= nearest < tables.near_vertex_sq
     slow |= nearest > tables.far_sq
-    hq = np.multiply(h, s, out=q)  # theta |N| = h q
+    np.multiply(h, s, out=hh[n_edges:])  # theta |N| = h q
     h /= s  # theta / |N|; the 1/2 of h = theta / (2 |N|) is in half_scale
 
-    tri, te = topology.triangles, tables.undirected
-    shape_f = (n_triangles, n)
+    shape = (n_triangles, n)
+    cr = np.take(linear[n_triangles:], tables.gather_rc, axis=0, mode="clip",
+                 out=ws.get("cr", (8 * n_triangles, n)))
+    cc = cr[:5 * n_triangles].reshape((5,) + shape)  # c0 c1 c2 c0 c1
+    rr = cr[5 * n_triangles:].reshape((3,) + shape)  # R2 R0 R1
+    hs = np.take(hh, tables.gather_h, axis=0, mode="clip",
+                 out=ws.get("hs", (8 * n_triangles, n)))
+    hc = hs[:5 * n_triangles].reshape((5,) + shape)  # h0 h1 h2 h0 h1
+    hq = hs[5 * n_triangles:].reshape((3,) + shape)  # h q of 0 1 2
+    # g = [N0.N1, N1.N2, N2.N0] = [c0 c1 - c2 R2, c1 c2 - c0 R0, c2 c0 - c1 R1]
+    g = np.multiply(cc[0:3], cc[1:4], out=ws.get("g", (3,) + shape))
+    g -= np.multiply(cc[2:5], rr, out=rr)
+    # w_j = h_j q_j + h_{j+1} N_j.N_{j+1} + h_{j+2} N_j.N_{j+2}; the second product pairs
+    # (h2, h0, h1) with (g2, g0, g1), a cyclic shift of g taken in two pieces.
+    w = np.multiply(hc[1:4], g, out=ws.get("w", (3,) + shape))
+    np.multiply(hc[2], g[2], out=rr[0])
+    np.multiply(hc[3:5], g[0:2], out=rr[1:3])
+    w += rr
+    w += hq
 
-    def gather(source, index, name):
-        return np.take(source, index, axis=0, mode="clip", out=ws.get(name, shape_f))
-
-    c0, c1, c2 = (gather(c, te[:, j], f"c{j}") for j in range(3))
-    r0, r1, r2 = (gather(r_sq, tri[:, k], f"r{k}") for k in range(3))
-    h0, h1, h2 = (gather(h, te[:, j], f"h{j}") for j in range(3))
-    tmp = ws.get("tmp_f", shape_f)
-    g01 = np.multiply(c0, c1, out=ws.get("g01", shape_f))
-    g01 -= np.multiply(c2, r2, out=tmp)
-    g12 = np.multiply(c1, c2, out=r2)  # r2 is no longer needed
-    g12 -= np.multiply(c0, r0, out=tmp)
-    g20 = np.multiply(c2, c0, out=c2)  # nor c2
-    g20 -= np.multiply(c1, r1, out=tmp)
-    inv_det = np.divide(tables.half_scale, det, out=ws.get("inv_det", shape_f))
-    w = ws.get("w", (n_triangles, 3, n))
-    value = r0  # r0 is no longer needed
-    for j, (ha, ga, hb, gb) in enumerate(((h1, g01, h2, g20), (h0, g01, h2, g12),
-                                          (h0, g20, h1, g12))):
-        np.take(hq, te[:, j], axis=0, mode="clip", out=value)
-        value += np.multiply(ha, ga, out=tmp)
-        value += np.multiply(hb, gb, out=tmp)
-        np.multiply(value, inv_det, out=w[:, j])
-
-    # Band and surface candidates: |h_T| < kappa |x - centre| + radius) + tol, a superset of
+    # Band and surface candidates: |h_T| < kappa (|x - centre| + radius) + tol, a superset of
     # |h_T| < kappa dist(x, T) and of |h_T| <= tol (|det| scale_T = |h_T| / kappa).
     bound = np.sqrt(augmented[4])
     bound += tables.radius + tables.band_offset
-    near = np.less(np.abs(det, out=tmp), bound, out=ws.get("near", shape_f, bool))
+    inv_det = ws.get("inv_det", shape)
+    near = np.less(np.abs(det, out=inv_det), bound, out=ws.get("near", shape, bool))
+    np.divide(tables.half_scale, det, out=inv_det)
+    w *= inv_det
     flat = np.flatnonzero(near)
     triangle_index, point_index = np.divmod(flat, n)
     candidates = _Candidates(offset + point_index, triangle_index,
                              -BAND_KAPPA[0] * det[triangle_index, point_index],
-                             w[triangle_index, :, point_index], None, None)
-    w[triangle_index, :, point_index] = 0.0
+                             w[:, triangle_index, point_index].T, None, None)
+    w[:, triangle_index, point_index] = 0.0
     return w, slow, candidates
 
 
-def _write_raw_rows(topology, order, w, grad, hess, piece, outputs) -> np.ndarray:
-    """Sum corners into vertices and write the raw rows `piece`; returns their totals (P,)."""
+def _write_raw_rows(topology, order, corners, slots, piece, outputs) -> np.ndarray:
+    """Sum corners into vertices and write the raw rows `piece`; returns their totals (P,).
+
+    corners : (w (3F,P), grad (3,3F,P) or None, hess (6,3F,P) or None) in the corner layout of
+    slots (see _reduce_corners).
+    """
+    w, grad, hess = corners
     weights_out, gradients_out, hessians_out = outputs[:3]
     slot_vertices = topology.slot_vertices
     all_used = len(slot_vertices) == weights_out.shape[1]
@@ -714,12 +739,12 @@ def _write_raw_rows(topology, order, w, grad, hess, piece, outputs) -> np.ndarra
             target[piece] = 0.0
             target[piece, slot_vertices] = reduced.transpose(axes)
 
-    w_v = _reduce_corners(topology, w)  # (U,P)
+    w_v = _reduce_corners(w, slots)  # (U,P)
     write(weights_out, w_v, (1, 0))
     if order >= 1:
-        write(gradients_out, _reduce_corners(topology, grad, "reduce_grad"), (2, 1, 0))
+        write(gradients_out, _reduce_corners(grad, slots, "reduce_grad"), (2, 1, 0))
     if order >= 2:
-        hw = _reduce_corners(topology, hess, "reduce_hess")  # (6,U,P)
+        hw = _reduce_corners(hess, slots, "reduce_hess")  # (6,U,P)
         write(hessians_out, hw[_SYM_INDEX], (3, 2, 0, 1))
     return w_v.sum(axis=0)
 
