@@ -215,7 +215,9 @@ class BindJob:
         nodes.set_strength(modifier, settings.strength)
         nodes.set_mask(modifier, settings.vertex_group, settings.invert_mask)
         nodes.set_objects(modifier, cage, carrier)
-        update_target(target, bpy.context.evaluated_depsgraph_get(), force=True)
+        # Getting the depsgraph evaluates it, and the add-on's depsgraph handler then deforms
+        # the new binding already: a forced update here would compute and write it twice.
+        update_target(target, bpy.context.evaluated_depsgraph_get())
         return binding_info(target)
 
 

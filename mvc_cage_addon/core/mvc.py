@@ -565,8 +565,8 @@ class _ScalarTables:
     half_scale: np.ndarray  # (F,1) scale_T / 2
     edge_length_sq: np.ndarray  # (E,1) |p_b - p_a|^2
     edge_ends: np.ndarray  # (2E,) [edges[:, 0], edges[:, 1]]
-    # (8F,) rows of [|u|^2 (V), c (E)]: c of the edges opposite corners 0 1 2 0 1, then |u|^2 of
-    # corners 2 0 1; and of [h (E), h q (E)]: h of the edges 0 1 2 0 1, then h q of 0 1 2.
+    # (6F,) rows of [|u|^2 (V), c (E)]: c of the edges opposite corners 0 1 2, then |u|^2 of
+    # corners 2 0 1; and of [h (E), h q (E)]: h of the edges 0 1 2, then h q of 0 1 2.
     gather_rc: np.ndarray
     gather_h: np.ndarray
     corner_slots: tuple  # CageTopology.corner_slots for the corner-major layout j F + f
@@ -591,10 +591,9 @@ def _scalar_tables(topology: CageTopology) -> _ScalarTables:
     n_vertices, n_edges, n_triangles = len(p), len(edges), len(tri)
     edge = p[edges[:, 1]] - p[edges[:, 0]]
     te = topology.triangle_edges % n_edges
-    cycle = (0, 1, 2, 0, 1)
-    gather_rc = np.concatenate([n_vertices + te[:, j] for j in cycle]
+    gather_rc = np.concatenate([n_vertices + te[:, j] for j in range(3)]
                                + [tri[:, k] for k in (2, 0, 1)])
-    gather_h = np.concatenate([te[:, j] for j in cycle] + [n_edges + te[:, j] for j in range(3)])
+    gather_h = np.concatenate([te[:, j] for j in range(3)] + [n_edges + te[:, j] for j in range(3)])
     corner_slots = tuple((index % 3) * n_triangles + index // 3
                          for index in topology.corner_slots)
     diagonal = topology.diagonal
@@ -682,22 +681,29 @@ def _scalar_corner_weights(topology: CageTopology, tables: _ScalarTables, x: np.
 
     shape = (n_triangles, n)
     cr = np.take(linear[n_triangles:], tables.gather_rc, axis=0, mode="clip",
-                 out=ws.get("cr", (8 * n_triangles, n)))
-    cc = cr[:5 * n_triangles].reshape((5,) + shape)  # c0 c1 c2 c0 c1
-    rr = cr[5 * n_triangles:].reshape((3,) + shape)  # R2 R0 R1
+                 out=ws.get("cr", (6 * n_triangles, n)))
+    cc = cr[:3 * n_triangles].reshape((3,) + shape)  # c0 c1 c2
+    rr = cr[3 * n_triangles:].reshape((3,) + shape)  # R2 R0 R1
     hs = np.take(hh, tables.gather_h, axis=0, mode="clip",
-                 out=ws.get("hs", (8 * n_triangles, n)))
-    hc = hs[:5 * n_triangles].reshape((5,) + shape)  # h0 h1 h2 h0 h1
-    hq = hs[5 * n_triangles:].reshape((3,) + shape)  # h q of 0 1 2
-    # g = [N0.N1, N1.N2, N2.N0] = [c0 c1 - c2 R2, c1 c2 - c0 R0, c2 c0 - c1 R1]
-    g = np.multiply(cc[0:3], cc[1:4], out=ws.get("g", (3,) + shape))
-    g -= np.multiply(cc[2:5], rr, out=rr)
-    # w_j = h_j q_j + h_{j+1} N_j.N_{j+1} + h_{j+2} N_j.N_{j+2}; the second product pairs
-    # (h2, h0, h1) with (g2, g0, g1), a cyclic shift of g taken in two pieces.
-    w = np.multiply(hc[1:4], g, out=ws.get("w", (3,) + shape))
-    np.multiply(hc[2], g[2], out=rr[0])
-    np.multiply(hc[3:5], g[0:2], out=rr[1:3])
-    w += rr
+                 out=ws.get("hs", (6 * n_triangles, n)))
+    hc = hs[:3 * n_triangles].reshape((3,) + shape)  # h0 h1 h2
+    hq = hs[3 * n_triangles:].reshape((3,) + shape)  # h q of 0 1 2
+    # Corner-shifted products are taken in two pieces (no shifted copies): index j + 1 is
+    # [1:3] then [0], index j + 2 is [2] then [0:2].
+    # g_j = N_j . N_{j+1} = c_j c_{j+1} - c_{j+2} R_{j+2}
+    g = ws.get("g", (3,) + shape)
+    np.multiply(cc[0:2], cc[1:3], out=g[0:2])
+    np.multiply(cc[2], cc[0], out=g[2])
+    rr[0] *= cc[2]
+    rr[1:3] *= cc[0:2]
+    g -= rr
+    # w_j = h_j q_j + h_{j+1} g_j + h_{j+2} g_{j+2}
+    w = ws.get("w", (3,) + shape)
+    np.multiply(hc[1:3], g[0:2], out=w[0:2])
+    np.multiply(hc[0], g[2], out=w[2])
+    product = np.multiply(hc, g, out=rr)
+    w[0] += product[2]
+    w[1:3] += product[0:2]
     w += hq
 
     # Band and surface candidates: |h_T| < kappa (|x - centre| + radius) + tol, a superset of
