@@ -387,7 +387,10 @@ def _write_positions(target, positions: np.ndarray) -> None:
     if len(mesh.vertices) != len(positions):
         mesh.clear_geometry()
         mesh.vertices.add(len(positions))
-    mesh.vertices.foreach_set("co", positions.ravel())
+    # Through the "position" attribute: 0.2 ms for 130k vertices, where vertices.foreach_set("co")
+    # took 25 ms (scripts/benchmark.py, live update).
+    if len(positions):
+        mesh.attributes["position"].data.foreach_set("vector", positions.ravel())
     mesh.update()
 
 

@@ -26,6 +26,7 @@ points on the surface and normalises.
 
 from __future__ import annotations
 
+import math
 import os
 import threading
 from collections.abc import Callable
@@ -58,8 +59,10 @@ __all__ = [
 DEFAULT_MAX_MEMORY = 256 * 2**20
 
 # Pairs per chunk that keep a chunk's temporaries in the L2/L3 caches while amortising numpy's
-# per-call overhead (~5 us a numpy call here; measured on the Ju horse, 2 cores).
-_PAIRS_PER_CHUNK = (96_000, 32_000, 12_000)
+# per-call overhead (~200 us per order-0 chunk).  Order 0: flat within this machine's noise
+# (+-15%) from 24k to 64k pairs, slower at 16k and below and at 96k and above (horse and
+# icosphere cases of scripts/benchmark.py, 2 threads); orders 1, 2: measured on the Ju horse.
+_PAIRS_PER_CHUNK = (48_000, 32_000, 12_000)
 # Bytes of temporaries per (point, triangle) pair: tracemalloc peaks of 355, 732, 1395 (icosphere
 # with 1280 triangles, one thread), plus 40% margin.
 _BYTES_PER_PAIR = (500, 1_000, 2_000)
@@ -394,7 +397,7 @@ def _reduce_corners(flat: np.ndarray, slots: tuple, name: str = "reduce"):
     # mode="clip": with the default "raise", take buffers its output (3x slower here).
     total = np.take(flat, slots[0], axis=-2, mode="clip",
                     out=_workspace.get(name, lead + (len(slots[0]), n)))
-    rows = int(np.prod(lead, dtype=int)) * n
+    rows = math.prod(lead) * n
     scratch = _workspace.get(name + "_part", (rows * len(slots[0]),))
     for index in slots[1:]:
         part = scratch[:rows * len(index)].reshape(lead + (len(index), n))
