@@ -289,6 +289,22 @@ def test_cage_diagnostics_shown_before_binding(scene):
     assert not diagnostics["closed"] and diagnostics["consistently_oriented"]
 
 
+def test_cage_diagnostics_cache_follows_edits(scene):
+    """The panel's diagnostics are cached by content: an edit of the cage must show at once."""
+    target = sphere_target()
+    cage = box_cage()
+    first = binding.cage_diagnostics(cage, target, bpy.context.evaluated_depsgraph_get())
+    first["closed"] = "changed by the caller"  # a caller's change must not reach the cache
+    again = binding.cage_diagnostics(cage, target, bpy.context.evaluated_depsgraph_get())
+    assert again["closed"] is True and again["degenerate_triangles"] == 0
+    # Collapse one corner onto its neighbour: two faces get zero-area triangles.
+    v = own_positions(cage)
+    v[7] = v[6]
+    set_vertices(cage, v)
+    edited = binding.cage_diagnostics(cage, target, bpy.context.evaluated_depsgraph_get())
+    assert edited["degenerate_triangles"] > 0
+
+
 def test_undo_handler_drops_session_state(scene):
     """Undo restores ID data (binding, carrier) but not the session cache; the undo_post handler
     must drop it so that the next update rewrites the carrier.  (The undo operator itself needs

@@ -118,13 +118,27 @@ def cage_diagnostics(cage: bpy.types.Object, target: bpy.types.Object, depsgraph
     vertices, triangles = evaluated_cage(cage, target, depsgraph, triangulate=True)
     if len(triangles) < 4:
         return {"faces": len(triangles)}
+    # The panel asks on every redraw; the check costs ~11 ms for a 20k-triangle cage, reading the
+    # cage ~4 ms.  Keyed by content, so any edit (or a new transform) gives a new entry.
+    key = _fingerprint(vertices, triangles)
+    cached = _diagnostics_cache.get(key)
+    if cached is not None:
+        return dict(cached)
     d = diagnose_cage(vertices, triangles)
-    return {"faces": len(triangles), "boundary_edges": len(d.boundary_edges),
-            "nonmanifold_edges": len(d.nonmanifold_edges),
-            "misoriented_edges": len(d.misoriented_edges),
-            "degenerate_triangles": len(d.degenerate_triangles),
-            "closed": d.closed, "consistently_oriented": d.consistently_oriented,
-            "outward": d.outward}
+    result = {"faces": len(triangles), "boundary_edges": len(d.boundary_edges),
+              "nonmanifold_edges": len(d.nonmanifold_edges),
+              "misoriented_edges": len(d.misoriented_edges),
+              "degenerate_triangles": len(d.degenerate_triangles),
+              "closed": d.closed, "consistently_oriented": d.consistently_oriented,
+              "outward": d.outward}
+    if len(_diagnostics_cache) >= DIAGNOSTICS_CACHE_SIZE:
+        _diagnostics_cache.pop(next(iter(_diagnostics_cache)))  # the oldest entry
+    _diagnostics_cache[key] = result
+    return dict(result)
+
+
+DIAGNOSTICS_CACHE_SIZE = 16
+_diagnostics_cache: dict = {}
 
 
 class BindJob:
