@@ -193,7 +193,15 @@ class BindJob:
         count = min(max_points or self.chunk, self.chunk, self.total - self.done)
         piece = slice(self.done, self.done + count)
         result = evaluate(self.topology, self.points[piece], order=0)
-        self.weights[:, piece] = result.weights.T
+        # The transposing float32 cast (~12 ms for the Ju horse) in column blocks on the update
+        # threads: numpy releases the GIL while copying.
+        bounds = np.linspace(piece.start, piece.stop, UPDATE_THREADS + 1).astype(int)
+
+        def store(i):
+            a, b = bounds[i], bounds[i + 1]
+            self.weights[:, a:b] = result.weights[a - piece.start:b - piece.start].T
+
+        list(_update_pool().map(store, range(UPDATE_THREADS)))
         self.on_surface[piece] = result.on_surface
         self.inside[piece] = result.inside
         residual = np.abs(result.weights @ self.cage_vertices - self.points[piece]).max()
