@@ -5,8 +5,8 @@
 
 core:    ns per (point, triangle) pair for orders 0, 1, 2 and the peak memory of temporaries,
          against a straightforward single-threaded eq. 10.
-blender: bind time against Blender's Mesh Deform at precision 5 and 6 on the Ju armadillo and
-         horse; live update (cage change to evaluated target mesh) against Mesh Deform's
+blender: bind time against Blender's Mesh Deform at precision 5 (median of interleaved rounds)
+         and 6 on the Ju armadillo and horse; live update (cage change to evaluated target mesh) against Mesh Deform's
          evaluation, 130k-vertex target in a 642-vertex cage; memory the binding holds.
 """
 
@@ -53,6 +53,7 @@ def baseline_weights(vertices, triangles, points, chunk=200):
 
 
 REPEATS = 3  # timings are the best of this many runs: this machine's timings vary by 10-30%
+BIND_ROUNDS = 7  # interleaved MVC / Mesh Deform bind rounds (median and spread reported)
 
 
 def best_time(function, *args, **kwargs):
@@ -136,8 +137,9 @@ def blender_benchmarks(quick: bool) -> None:
             bpy.ops.object.meshdeform_bind(modifier=modifier.name)
         return time.perf_counter() - start, modifier
 
-    print(f"\nBind time (Ju models; best of {REPEATS}, MD p6 once): MVC (exact) against "
-          "Mesh Deform (MD)")
+    print(f"\nBind time (Ju models): MVC (exact) against Mesh Deform (MD). After a warm-up "
+          f"bind of each, {BIND_ROUNDS} rounds of one MVC and one MD p5 bind (interleaved, so "
+          "that both see the same machine load); MD p6 once")
     models = [("armadillo", "armadillo/armadilloman.obj", "armadillo/bounding_mesh.obj"),
               ("horse", "horse/horse.obj", "horse/bounding_meshb.obj")]
     for name, mesh_file, cage_file in models:
@@ -149,24 +151,34 @@ def blender_benchmarks(quick: bool) -> None:
         cage_v, cage_f = read_obj(DATA / cage_file)
         cage = mesh_object(name + "_cage", cage_v, cage_f)
         target = mesh_object(name, points, faces)
-        mvc_seconds = float("inf")
-        for _ in range(REPEATS):
+
+        def mvc_bind(target=target, cage=cage):
             start = time.perf_counter()
             api.bind(target, cage)
-            mvc_seconds = min(mvc_seconds, time.perf_counter() - start)
+            seconds = time.perf_counter() - start
             api.unbind(target)
-        timings = {}
-        for precision in ((5,) if quick else (5, 6)):
-            timings[precision] = float("inf")
-            for _ in range(REPEATS if precision == 5 else 1):
-                seconds, modifier = mesh_deform_bind(target, cage, precision)
-                target.modifiers.remove(modifier)
-                timings[precision] = min(timings[precision], seconds)
-        line = f"  {name:10s} {len(points):6d} x {len(cage_f):3d} triangles: "
-        line += f"MVC {mvc_seconds:6.2f} s"
-        for precision, seconds in timings.items():
-            ratio = seconds / mvc_seconds
-            line += f" | MD p{precision} {seconds:6.2f} s (MVC x{ratio:5.1f} faster)"
+            return seconds
+
+        def md_bind(precision, target=target, cage=cage):
+            seconds, modifier = mesh_deform_bind(target, cage, precision)
+            target.modifiers.remove(modifier)
+            return seconds
+
+        mvc_bind(), md_bind(5)  # warm-up: thread pools, first allocations
+        mvc_times, md5_times = [], []
+        for _ in range(BIND_ROUNDS):
+            mvc_times.append(mvc_bind())
+            md5_times.append(md_bind(5))
+        ratios = np.array(md5_times) / np.array(mvc_times)
+        mvc_median, md5_median = np.median(mvc_times), np.median(md5_times)
+        line = (f"  {name:10s} {len(points):6d} x {len(cage_f):3d} triangles: MVC median "
+                f"{mvc_median:5.2f} s (best {min(mvc_times):5.2f}) | MD p5 median "
+                f"{md5_median:5.2f} s (best {min(md5_times):5.2f}): "
+                f"MVC x{md5_median / mvc_median:4.2f} faster "
+                f"(per round x{ratios.min():4.2f} to x{ratios.max():4.2f})")
+        if not quick:
+            md6 = md_bind(6)
+            line += f" | MD p6 {md6:5.2f} s (MVC x{md6 / mvc_median:5.1f} faster)"
         print(line)
 
     print("\nLive update: cage change -> evaluated target mesh (best of 5)")
