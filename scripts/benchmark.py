@@ -6,8 +6,9 @@
 core:    ns per (point, triangle) pair for orders 0, 1, 2 and the peak memory of temporaries,
          against a straightforward single-threaded eq. 10.
 blender: bind time against Blender's Mesh Deform at precision 5 (median of interleaved rounds)
-         and 6 on the Ju armadillo and horse; live update (cage change to evaluated target mesh) against Mesh Deform's
-         evaluation, 130k-vertex target in a 642-vertex cage; memory the binding holds.
+         and 6 on the Ju armadillo and horse; live update (cage change to evaluated target mesh)
+         against Mesh Deform's evaluation, 130k-vertex target in a 642-vertex cage; memory the
+         binding holds.
 """
 
 import argparse
