@@ -319,7 +319,9 @@ def _triangle_terms(normals, det, m, jm, hm, order):
         np.multiply(_dot(nj, m), inv_det, out=w[..., j, :])
     if order == 0:
         return w, None, None
-    w_total = w.sum(axis=-2)
+    # Explicit adds: a sum over this short middle axis is ~3x slower in numpy (small inner loops).
+    w_total = w[..., 0, :] + w[..., 1, :]
+    w_total += w[..., 2, :]
     grad = np.empty((3,) + lead + (3,) + last)
     for j, nj in enumerate(normals):
         for col in range(3):
@@ -328,7 +330,8 @@ def _triangle_terms(normals, det, m, jm, hm, order):
             np.multiply(value, inv_det, out=grad[col, ..., j, :])
     if order == 1:
         return w, grad, None
-    grad_total = grad.sum(axis=-2)
+    grad_total = grad[..., 0, :] + grad[..., 1, :]
+    grad_total += grad[..., 2, :]
     hess = np.empty((6,) + lead + (3,) + last)
     for j, nj in enumerate(normals):
         for index, (p, r) in enumerate(_SYM):
