@@ -126,6 +126,64 @@ def test_edit_of_cage_mesh_and_shape_keys(scene):
     np.testing.assert_allclose(evaluated_positions(target), expected, atol=POSITION_TOLERANCE)
 
 
+def rig_cage(cage):
+    """An armature "Rig" with one bone along z; every cage vertex follows the bone fully."""
+    rig = bpy.data.objects.new("Rig", bpy.data.armatures.new("Rig"))
+    bpy.context.scene.collection.objects.link(rig)
+    bpy.context.view_layer.objects.active = rig
+    bpy.ops.object.mode_set(mode="EDIT")
+    bone = rig.data.edit_bones.new("Bone")
+    bone.head, bone.tail = (0.0, 0.0, -1.0), (0.0, 0.0, 1.0)
+    bpy.ops.object.mode_set(mode="OBJECT")
+    group = cage.vertex_groups.new(name="Bone")
+    group.add(range(len(cage.data.vertices)), 1.0, "REPLACE")
+    cage.modifiers.new("Armature", "ARMATURE").object = rig
+    return rig
+
+
+def test_armature_on_the_cage_posed_and_animated(scene):
+    target, cage = sphere_target(), box_cage()
+    api.bind(target, cage)
+    rest = own_positions(target).astype(float)
+    rig = rig_cage(cage)
+    bpy.context.view_layer.update()
+    np.testing.assert_allclose(evaluated_positions(target), rest, atol=POSITION_TOLERANCE)
+    pose_bone = rig.pose.bones["Bone"]
+    pose_bone.location = (0.0, 0.3, 0.0)  # bone-local y runs along the bone: world +z
+    bpy.context.view_layer.update()
+    np.testing.assert_allclose(evaluated_positions(target), rest + [0.0, 0.0, 0.3],
+                               atol=POSITION_TOLERANCE)
+    # A keyframed bone scale: the cage scales about the bone's head (then moves by the pose
+    # location), and so does the target.
+    for frame, scale in ((1, 1.0), (10, 1.5)):
+        pose_bone.scale = (scale, scale, scale)
+        pose_bone.keyframe_insert("scale", frame=frame)
+    bpy.context.scene.frame_set(10)
+    head = np.array([0.0, 0.0, -1.0])
+    expected = head + 1.5 * (rest - head) + [0.0, 0.0, 0.3]
+    np.testing.assert_allclose(evaluated_positions(target), expected, atol=POSITION_TOLERANCE)
+
+
+def test_edit_mode_edits_of_the_cage(scene):
+    import bmesh
+
+    target, cage = sphere_target(), box_cage()
+    api.bind(target, cage)
+    rest = own_positions(target).astype(float)
+    bpy.context.view_layer.objects.active = cage
+    bpy.ops.object.mode_set(mode="EDIT")
+    try:
+        edit = bmesh.from_edit_mesh(cage.data)
+        for vertex in edit.verts:
+            vertex.co.x *= 2.0
+        bmesh.update_edit_mesh(cage.data)
+        bpy.context.view_layer.update()
+        np.testing.assert_allclose(evaluated_positions(target), rest * [2.0, 1.0, 1.0],
+                                   atol=POSITION_TOLERANCE)
+    finally:
+        bpy.ops.object.mode_set(mode="OBJECT")
+
+
 def test_strength_and_mask(scene):
     target, cage = sphere_target(), box_cage()
     api.bind(target, cage)
