@@ -3,6 +3,8 @@
 import numpy as np
 import pytest
 
+from mvc_cage_addon.core.cage import prepare_cage
+from mvc_cage_addon.core.geometry import closest_point_on_triangle
 from mvc_cage_addon.core.mvc import mean_value_coordinates
 
 from cages import character, cube, jittered_sphere, ju_cage, l_shape
@@ -14,6 +16,7 @@ from points import (
     near_face,
     near_vertex,
     support_plane_points,
+    winding_number,
 )
 from reference import reference
 
@@ -104,3 +107,29 @@ def test_exactly_on_axis_aligned_support_plane():
 def test_ju_cages(name, rng):
     vertices, triangles = ju_cage(name)
     check(vertices, triangles, interior_points(vertices, triangles, 2, rng), TARGET)
+
+
+def test_lines_through_cage_edges_inside_a_nonconvex_cage(rng):
+    """On the line through an edge, beyond its segment, N = 0 for that edge: |N|^2 is at the
+    round-off level there (0/0, or negative, when exactly on the line), where the weights-only
+    scalar path must stay accurate or hand the point to the vector path.  The jittered character
+    cage has such lines crossing its inside (the L-shape's edge lines all run along its flat
+    faces or outside); those points are checked against the 60-digit reference."""
+    vertices, triangles = character()
+    edges = prepare_cage(vertices, triangles).edges
+    t = np.concatenate([np.linspace(-3.0, -0.05, 30), np.linspace(1.05, 4.0, 30)])
+    a, b = vertices[edges[:, 0]], vertices[edges[:, 1]]
+    points = (a[:, None] + t[None, :, None] * (b - a)[:, None]).reshape(-1, 3)
+    points = points[np.abs(winding_number(vertices, triangles, points)) > 0.5]
+    corners = vertices[triangles]
+    pairs = np.repeat(points, len(triangles), axis=0)
+    tiled = np.tile(corners, (len(points), 1, 1))
+    distance, _ = closest_point_on_triangle(pairs, tiled[:, 0], tiled[:, 1], tiled[:, 2])
+    size = np.linalg.norm(np.ptp(vertices, axis=0))
+    points = points[distance.reshape(len(points), -1).min(axis=1) > 1e-3 * size]
+    assert len(points) > 20  # the cage is non-convex: such lines do pass through its inside
+    weights = mean_value_coordinates(vertices, triangles, points, order=0).weights
+    assert np.isfinite(weights).all()
+    np.testing.assert_allclose(weights.sum(axis=1), 1.0, atol=1e-12)
+    chosen = rng.choice(len(points), 6, replace=False)
+    check(vertices, triangles, points[chosen], TARGET)
