@@ -27,8 +27,8 @@ TARGET = {"weights": 1e-9, "gradients": 1e-7, "hessians": 1e-6}
 # the cage (sum |w| / |sum w| = 20-70 on the character cage), which magnifies the round-off of the
 # pairs just outside the support-plane band (eps / kappa^3) and the band's interpolation error:
 # Hessian errors 1e-11 .. 9e-6 over 18 such points.  Widening or narrowing the order-2 band
-# does not help: at the worst points kappa = 1e-3, 3e-3, 1e-2, 2e-2, 3e-2, 5e-2 gave
-# 4e-3, 1.2e-4, 9e-6, 7.5e-7 (4e-6 at another), 9e-6, 2.3e-4 (session 2 measurement).
+# does not help: over the three worst points, kappa = 1e-3, 3e-3, 1e-2, 2e-2, 3e-2, 5e-2 gave
+# worst errors of 4e-3, 1.5e-4, 9e-6, 4e-6, 4.8e-5, 9.6e-4 (measured 2026-12-14).
 FAR_TARGET = {"weights": 1e-9, "gradients": 1e-7, "hessians": 1e-4}
 
 
