@@ -140,7 +140,7 @@ def blender_benchmarks(quick: bool) -> None:
 
     print(f"\nBind time (Ju models): MVC (exact) against Mesh Deform (MD). After a warm-up "
           f"bind of each, {BIND_ROUNDS} rounds of one MVC and one MD p5 bind (interleaved, so "
-          "that both see the same machine load); MD p6 once")
+          "that both see the same machine load)" + ("" if quick else "; MD p6 once"))
     models = [("armadillo", "armadillo/armadilloman.obj", "armadillo/bounding_mesh.obj"),
               ("horse", "horse/horse.obj", "horse/bounding_meshb.obj")]
     for name, mesh_file, cage_file in models:
