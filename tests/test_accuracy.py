@@ -24,12 +24,9 @@ EPS = np.finfo(float).eps
 # The targets on well-conditioned points (relative to max |reference| at the point).
 TARGET = {"weights": 1e-9, "gradients": 1e-7, "hessians": 1e-6}
 # Far outside (2-5x the cage size) the signed per-triangle contributions cancel in the sums over
-# the cage (sum |w| / |sum w| = 20-70 on the character cage), which magnifies the round-off of the
-# pairs just outside the support-plane band (eps / kappa^3) and the band's interpolation error:
-# Hessian errors 1e-11 .. 9e-6 over 18 such points.  Widening or narrowing the order-2 band
-# does not help: over the three worst points, kappa = 1e-3, 3e-3, 1e-2, 2e-2, 3e-2, 5e-2 gave
-# worst errors of 4e-3, 1.5e-4, 9e-6, 4e-6, 4.8e-5, 9.6e-4 (measured 2026-12-14).
-FAR_TARGET = {"weights": 1e-9, "gradients": 1e-7, "hessians": 1e-4}
+# the cage; the targets hold there since the order-2 band got 10 nodes (tolerances.py:
+# worst measured Hessian error 4.7e-7 over 18 far points on the character cage).
+FAR_TARGET = TARGET
 
 
 def near_surface_target(distance):
@@ -63,7 +60,8 @@ CAGES = {"cube": cube, "l_shape": l_shape, "jittered_sphere": jittered_sphere,
 def test_interior_and_far_points(make_cage, rng):
     vertices, triangles = make_cage()
     check(vertices, triangles, interior_points(vertices, triangles, 3, rng), TARGET)
-    check(vertices, triangles, far_outside(vertices, 2, rng, factor=3.0), FAR_TARGET)
+    for factor in (2.0, 3.0, 5.0):
+        check(vertices, triangles, far_outside(vertices, 2, rng, factor=factor), FAR_TARGET)
 
 
 @pytest.mark.parametrize("distance", [1e-4, 1e-5, 1e-6, 1e-7])

@@ -14,12 +14,13 @@ with L = |a| |b|, grad q = 2 N x e, grad c = -(a + b), H q = 2 (|e|^2 I - e e^t)
 sum_k w_k u_k = m (eq. 8), A grad_c w = d_c m + W e_c and A H_cd w = d_cd m + d_d W e_c + d_c W e_d,
 where the rows of A^-1 are N_i / det(A).  This is the errata's corrected eq. 16/17 in compact form.
 
-Weights alone (order 0) take a scalar path for most points: |u|^2, u_a . u_b and det(A_T) are
-linear in [x, 1, |x|^2] (one matrix product), |N|^2 follows from Lagrange's identity and every
-N_j . N_k from Binet-Cauchy's, so no 3-vectors are formed (see _scalar_corner_weights).
+Weights alone (order 0) take a scalar path for most points: |u|^2 and det(A_T) are linear in
+[x, 1, |x|^2] (one matrix product), u_a . u_b = (|u_a|^2 + |u_b|^2 - |b - a|^2) / 2, |N|^2
+follows from Lagrange's identity and every N_j . N_k from Binet-Cauchy's, so no 3-vectors are
+formed (see _scalar_corner_weights).
 
 Pairs whose point lies near the triangle's support plane (a 0/0 in the formula above) get their
-contribution interpolated from six evaluations off the plane (see tolerances.BAND_KAPPA).  Chunks
+contribution interpolated from evaluations off the plane (see tolerances.BAND_KAPPA).  Chunks
 of points write raw sums and hand such pairs back; one pass after all chunks fixes them, detects
 points on the surface and normalises.
 """
@@ -41,6 +42,9 @@ from .errors import ComputationCancelled
 from .geometry import closest_point_on_triangle
 from .tolerances import (
     BAND_KAPPA,
+    BAND_NODES,
+    FAR_BAND_KAPPA,
+    FAR_BAND_NODES,
     SCALAR_FAR,
     SCALAR_NEAR_EDGE,
     SCALAR_NEAR_VERTEX,
@@ -70,8 +74,29 @@ _BYTES_PER_PAIR = (500, 1_000, 2_000)
 # Upper-triangle components of a symmetric 3x3 matrix, in storage order.
 _SYM = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
 _SYM_INDEX = np.array([[0, 3, 4], [3, 1, 5], [4, 5, 2]])
-# Band interpolation nodes, in units of kappa * dist (symmetric about the support plane).
-_BAND_NODES = np.array([-3.0, -2.0, -1.0, 1.0, 2.0, 3.0])
+def _nodes(count: int) -> np.ndarray:
+    """Band interpolation nodes in units of kappa * dist: +-1 .. +-count/2."""
+    return np.array([float(k) for k in range(-(count // 2), count // 2 + 1) if k != 0])
+
+
+# (kappa, nodes) of the support-plane band: per order, and for order 2 far outside the cage.
+_BAND = tuple((kappa, _nodes(BAND_NODES)) for kappa in BAND_KAPPA)
+_FAR_BAND = (FAR_BAND_KAPPA, _nodes(FAR_BAND_NODES))
+
+
+def _far_points(topology: CageTopology, x: np.ndarray) -> np.ndarray:
+    """(P,) bool: points x (P,3) outside the cage's bounding sphere about its vertex mean."""
+    centre = topology.vertices.mean(axis=0)
+    radius_sq = ((topology.vertices - centre) ** 2).sum(axis=1).max()
+    return ((x - centre) ** 2).sum(axis=1) > radius_sq
+
+
+def _band_kappa(topology: CageTopology, x: np.ndarray, order: int) -> np.ndarray:
+    """(P,) band width kappa for the points x (P,3) at this order (see tolerances)."""
+    kappa = np.full(len(x), BAND_KAPPA[order])
+    if order == 2:
+        kappa[_far_points(topology, x)] = FAR_BAND_KAPPA
+    return kappa
 # Added to |N| before dividing: leaves every |N| > 1e-284 unchanged and turns 0/0 into 0.
 _TINY = 1e-300
 
@@ -342,18 +367,19 @@ def _triangle_terms(normals, det, m, jm, hm, order):
     return w, grad, hess
 
 
-def _band_terms(topology, points, triangles, heights, distances, order):
+def _band_terms(topology, points, triangles, heights, distances, order, kappa, nodes):
     """Contributions of (point, triangle) pairs near the triangle's support plane.
 
     points : (K,3); triangles : (K,) int; heights : (K,) signed distance to the support plane;
-    distances : (K,) distance to the triangle.  Evaluates the closed forms at six heights off the
-    plane and interpolates (Lagrange) to the point's own height.  Returns like _triangle_terms with
-    (K,) trailing shape.
+    distances : (K,) distance to the triangle; kappa : the band width; nodes : (M,) heights in
+    units of kappa * distance.  Evaluates the closed forms at those heights off the plane and
+    interpolates (Lagrange) to the point's own height.  Returns like _triangle_terms with (K,)
+    trailing shape.
     """
     normal = topology.normals[triangles]  # (K,3)
-    step = BAND_KAPPA[order] * distances  # (K,)
+    step = kappa * distances  # (K,)
     foot = points - heights[:, None] * normal
-    offsets = _BAND_NODES[None, :, None] * step[:, None, None]
+    offsets = nodes[None, :, None] * step[:, None, None]
     samples = foot[:, None, :] + offsets * normal[:, None]
     corners = topology.vertices[topology.triangles[triangles]]  # (K,3 corners,3)
     # u[k, K, node, corner] = p_corner - sample
@@ -376,9 +402,9 @@ def _band_terms(topology, points, triangles, heights, distances, order):
     w, grad, hess = _triangle_terms(normals, det, m, jm, hm, order)
     # Lagrange basis at t = height / step over the nodes, (K, 6).
     t = heights / step
-    basis = np.ones((len(t), len(_BAND_NODES)))
-    for i, node_i in enumerate(_BAND_NODES):
-        for k, node_k in enumerate(_BAND_NODES):
+    basis = np.ones((len(t), len(nodes)))
+    for i, node_i in enumerate(nodes):
+        for k, node_k in enumerate(nodes):
             if k != i:
                 basis[:, i] *= (t - node_k) / (node_i - node_k)
     # Corner axis second to last, nodes last: w (K,3,6), grad and hess (C,K,3,6).
@@ -426,8 +452,8 @@ def _evaluate_chunk(topology: CageTopology, x: np.ndarray, order: int, piece: sl
         else:
             w, grad, hess, det, r_t0_sq = _vector_corner_terms(topology, x, order)
             slow = None
-            candidates = _Candidates.find(topology, det, r_t0_sq, order, w, grad, hess,
-                                          piece.start)
+            candidates = _Candidates.find(topology, det, r_t0_sq, _band_kappa(topology, x, order),
+                                          w, grad, hess, piece.start)
             flat = tuple(None if a is None else a.reshape(a.shape[:-3] + (-1, len(x)))
                          for a in (w, grad, hess))
             total = _write_raw_rows(topology, order, flat, topology.corner_slots, piece, outputs)
@@ -463,12 +489,13 @@ class _Candidates:
     hess: np.ndarray | None
 
     @classmethod
-    def find(cls, topology, det, r_t0_sq, order, w, grad, hess, offset) -> _Candidates:
+    def find(cls, topology, det, r_t0_sq, kappa, w, grad, hess, offset) -> _Candidates:
         """Pairs with det^2 < (kappa 2A)^2 |u_t0|^2 + (tol 2A)^2, a superset of the band and
         the surface: det = -2 area h, h the signed distance to the support plane, and the band
-        is |h| < kappa dist <= kappa |u_t0|, the surface |h| <= tol."""
+        is |h| < kappa dist <= kappa |u_t0|, the surface |h| <= tol.  kappa : (P,) per point."""
         two_area = 2.0 * topology.areas
-        threshold = r_t0_sq * ((BAND_KAPPA[order] * two_area) ** 2)[:, None]
+        threshold = r_t0_sq * (two_area ** 2)[:, None]
+        threshold *= (kappa ** 2)[None, :]
         threshold += ((SURFACE_DISTANCE * topology.diagonal * two_area) ** 2)[:, None]
         det_sq = np.multiply(det, det, out=np.empty_like(det))
         triangle_index, point_index = np.nonzero(det_sq < threshold)
@@ -780,15 +807,20 @@ def _fix_and_normalise(topology, points, order, outputs, found, threads) -> None
             if p not in surface or dist[k] < surface[p][0]:
                 surface[p] = (dist[k], candidates.triangles[k], bary[k])
         on_surface[candidates.points[touching]] = True
-        band = ~on_surface[candidates.points] & (np.abs(candidates.heights)
-                                                  < BAND_KAPPA[order] * dist)
+        far = np.zeros(len(candidates.points), dtype=bool)
+        if order == 2:
+            far = _far_points(topology, points[candidates.points])
+        in_band = ~on_surface[candidates.points] & (np.abs(candidates.heights) < np.where(
+            far, FAR_BAND_KAPPA, BAND_KAPPA[order]) * dist)
         # Put every candidate's contribution back into the sums: the band's interpolated one,
         # or the closed form's where the pair is off the band (surface rows are replaced below).
-        if band.any():
+        for band, (kappa, nodes) in ((in_band & ~far, _BAND[order]), (in_band & far, _FAR_BAND)):
+            if not band.any():
+                continue
             with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
                 bw, bg, bh = _band_terms(topology, points[candidates.points[band]],
                                          candidates.triangles[band], candidates.heights[band],
-                                         dist[band], order)
+                                         dist[band], order, kappa, nodes)
             candidates.w[band] = bw.T
             if order >= 1:
                 candidates.grad[band] = bg.transpose(2, 0, 1)

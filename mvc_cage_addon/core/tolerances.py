@@ -17,11 +17,25 @@ SERIES_TERMS = 14
 
 #: Support-plane band, per derivative order: a (point, triangle) pair whose distance h to the
 #: triangle's support plane is below BAND_KAPPA[order] * dist(point, triangle) has its contribution
-#: interpolated from six evaluations at heights +-1, 2, 3 BAND_KAPPA[order] * dist off the plane.
-#: The general closed forms lose eps/kappa^(order+1) (errata); interpolation with six equispaced
-#: nodes errs by about 36 kappa^6 (nearest complex singularity at distance dist).  Balanced:
-#: (round-off / truncation) order 0: 2e-12 / 4e-23, order 1: 2e-11 / 3e-14, order 2: 2e-10 / 4e-11.
+#: interpolated from BAND_NODES evaluations at heights +-1, 2, 3 BAND_KAPPA[order] * dist off the
+#: plane.  The general closed forms lose eps/kappa^(order+1) (errata); interpolation with 2n
+#: equispaced nodes spanning +-n kappa dist errs by about (n kappa)^(2n) times a modest constant
+#: (nearest complex singularity at distance dist).  Balanced (round-off / truncation):
+#: order 0: 2e-12 / 4e-23, order 1: 2e-11 / 3e-14, order 2: 2e-10 / 4e-11.
 BAND_KAPPA = (1e-4, 3e-3, 1e-2)
+BAND_NODES = 6
+
+#: Order 2 at points outside the cage's bounding sphere (centred on the vertex mean) uses a wider
+#: band with more nodes.  There the per-triangle Hessians cancel by factors up to ~1e4 in the sum
+#: over the cage, which magnifies both errors above.  Measured on the character cage (18 points at
+#: 2-5x its size, worst Hessian error against the 60-digit reference): 6 nodes gave 1e-5 / 9e-6 /
+#: 4e-6 / 5e-5 at kappa 1e-3 .. 5e-2 (1e-2 / 2e-2 / 3e-2 / 5e-2: 9e-6 / 4e-6 / 5e-5 / 1e-3), 10
+#: nodes 1e-5 / 5.3e-7 / 4.6e-7 / 8e-6 at 1e-2 / 2e-2 / 3e-2 / 5e-2.  2.5e-2 sits between the
+#: round-off side (eps/kappa^3 = 1.4e-11) and the truncation side ((5 kappa)^10 = 9e-10) of that
+#: minimum.  Inside the sphere the narrow band is as accurate and costs 2.7x fewer band pairs of
+#: 10/6 the work each (Ju horse, order 2: 2002 against 5405 pairs).
+FAR_BAND_KAPPA = 2.5e-2
+FAR_BAND_NODES = 10
 
 #: Relative size below which a triangle counts as degenerate (area / diagonal^2).
 DEGENERATE_AREA = 1e-14
