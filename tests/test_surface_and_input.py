@@ -129,3 +129,27 @@ def test_no_scratch_memory_is_kept_after_a_call(rng):
     points = rng.uniform(-0.5, 0.5, (200, 3))
     mean_value_coordinates(vertices, triangles, points, order=0, threads=1)
     assert mvc._workspace.arrays == {}
+
+
+def test_loose_cage_vertices_change_nothing(rng):
+    """A vertex no triangle uses (a loose vertex in Blender) gets zero weight and derivatives,
+    and, even far away, changes neither the other coordinates nor the tolerances."""
+    from cages import character
+
+    vertices, triangles = character()
+    size = np.linalg.norm(np.ptp(vertices, axis=0))
+    loose = vertices.mean(axis=0) + 100.0 * size
+    with_loose = np.vstack([vertices[:3], [loose], vertices[3:]])
+    shifted = np.where(triangles >= 3, triangles + 1, triangles)
+    low, high = vertices.min(axis=0), vertices.max(axis=0)
+    points = np.vstack([rng.uniform(low, high, (40, 3)),  # inside and outside
+                        vertices.mean(axis=0) + 3.0 * size * rng.standard_normal((6, 3))])
+    others = np.r_[0:3, 4:len(with_loose)]
+    for order in (0, 2):
+        plain = mean_value_coordinates(vertices, triangles, points, order=order)
+        loose_result = mean_value_coordinates(with_loose, shifted, points, order=order)
+        for name in ("weights", "gradients", "hessians")[:order + 1]:
+            a, b = getattr(plain, name), getattr(loose_result, name)
+            assert np.all(b[:, 3] == 0.0), name
+            scale = np.abs(a).max(axis=tuple(range(1, a.ndim)), keepdims=True)
+            assert (np.abs(b[:, others] - a) / scale).max() < 1e-12, name

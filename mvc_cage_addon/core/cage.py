@@ -57,7 +57,7 @@ class CageTopology:
     corner_slots: tuple
     areas: np.ndarray  # (F,)
     normals: np.ndarray  # (F,3) unit, in the triangles' own orientation
-    diagonal: float
+    diagonal: float  # of the bounding box of the used vertices
     diagnostics: CageDiagnostics
 
 
@@ -219,6 +219,7 @@ def prepare_cage(vertices, triangles, allow_open: bool = False) -> CageTopology:
         corner_slots=corner_slots,
         areas=0.5 * norms,
         normals=checked.cross / norms[:, None],
-        diagonal=float(np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0))),
+        # Of the used vertices: a loose vertex must not scale the tolerances.
+        diagonal=float(np.linalg.norm(np.ptp(vertices[used], axis=0))),
         diagnostics=diagnostics,
     )

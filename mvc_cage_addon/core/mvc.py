@@ -86,8 +86,9 @@ _FAR_BAND = (FAR_BAND_KAPPA, _nodes(FAR_BAND_NODES))
 
 def _far_points(topology: CageTopology, x: np.ndarray) -> np.ndarray:
     """(P,) bool: points x (P,3) outside the cage's bounding sphere about its vertex mean."""
-    centre = topology.vertices.mean(axis=0)
-    radius_sq = ((topology.vertices - centre) ** 2).sum(axis=1).max()
+    used = topology.vertices[topology.slot_vertices]
+    centre = used.mean(axis=0)
+    radius_sq = ((used - centre) ** 2).sum(axis=1).max()
     return ((x - centre) ** 2).sum(axis=1) > radius_sq
 
 
@@ -610,7 +611,7 @@ class _ScalarTables:
 
 
 def _scalar_tables(topology: CageTopology) -> _ScalarTables:
-    centre = topology.vertices.mean(axis=0)
+    centre = topology.vertices[topology.slot_vertices].mean(axis=0)  # loose vertices left out
     p = topology.vertices - centre
     tri = topology.triangles
     t0, t1, t2 = (p[tri[:, k]] for k in range(3))
@@ -635,7 +636,7 @@ def _scalar_tables(topology: CageTopology) -> _ScalarTables:
                          edge_length_sq=(edge * edge).sum(1, keepdims=True),
                          edge_ends=np.concatenate([edges[:, 0], edges[:, 1]]),
                          gather_rc=gather_rc, gather_h=gather_h, corner_slots=corner_slots,
-                         radius=float(np.sqrt((p * p).sum(1).max())),
+                         radius=float(np.sqrt((p[topology.slot_vertices] ** 2).sum(1).max())),
                          band_offset=SURFACE_DISTANCE * diagonal / BAND_KAPPA[0],
                          near_vertex_sq=(SCALAR_NEAR_VERTEX * diagonal) ** 2,
                          far_sq=(SCALAR_FAR * diagonal) ** 2)
