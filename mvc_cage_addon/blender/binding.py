@@ -193,15 +193,13 @@ class BindJob:
         count = min(max_points or self.chunk, self.chunk, self.total - self.done)
         piece = slice(self.done, self.done + count)
         result = evaluate(self.topology, self.points[piece], order=0)
-        # The transposing float32 cast (~12 ms for the Ju horse) in column blocks on the update
-        # threads: numpy releases the GIL while copying.
-        bounds = np.linspace(piece.start, piece.stop, UPDATE_THREADS + 1).astype(int)
+        # The transposing float32 cast (~12 ms for the Ju horse) on the update threads: numpy
+        # releases the GIL while copying.
 
-        def store(i):
-            a, b = bounds[i], bounds[i + 1]
-            self.weights[:, a:b] = result.weights[a - piece.start:b - piece.start].T
+        def store(a, b):
+            self.weights[:, piece.start + a:piece.start + b] = result.weights[a:b].T
 
-        list(_update_pool().map(store, range(UPDATE_THREADS)))
+        _in_column_blocks(count, store)
         self.on_surface[piece] = result.on_surface
         self.inside[piece] = result.inside
         residual = np.abs(result.weights @ self.cage_vertices - self.points[piece]).max()
@@ -338,14 +336,18 @@ def deform(weights_t: np.ndarray, cage: np.ndarray) -> np.ndarray:
     n = weights_t.shape[1]
     cage_t = np.ascontiguousarray(cage.T, dtype=np.float32)
     out = np.empty((3, n), dtype=np.float32)
-    bounds = np.linspace(0, n, UPDATE_THREADS + 1).astype(int)
 
-    def part(i):
-        a, b = bounds[i], bounds[i + 1]
+    def part(a, b):
         np.matmul(cage_t, weights_t[:, a:b], out=out[:, a:b])
 
-    list(_update_pool().map(part, range(UPDATE_THREADS)))
+    _in_column_blocks(n, part)
     return np.ascontiguousarray(out.T)
+
+
+def _in_column_blocks(n: int, work) -> None:
+    """work(a, b) for UPDATE_THREADS consecutive blocks a:b of range(n), on the update threads."""
+    bounds = np.linspace(0, n, UPDATE_THREADS + 1).astype(int)
+    list(_update_pool().map(work, bounds[:-1], bounds[1:]))
 
 
 def update_target(target, depsgraph, force: bool = False) -> None:

@@ -58,6 +58,8 @@ class CageTopology:
     areas: np.ndarray  # (F,)
     normals: np.ndarray  # (F,3) unit, in the triangles' own orientation
     diagonal: float  # of the bounding box of the used vertices
+    centre: np.ndarray  # (3,) mean of the used vertices
+    radius: float  # max distance of a used vertex from centre
     diagnostics: CageDiagnostics
 
 
@@ -209,6 +211,7 @@ def prepare_cage(vertices, triangles, allow_open: bool = False) -> CageTopology:
         for k in range(int(slot_valence[0]) if len(slot_valence) else 0)
     )
     norms = np.linalg.norm(checked.cross, axis=1)
+    centre = vertices[used].mean(axis=0)
     return CageTopology(
         vertices=vertices,
         triangles=triangles,
@@ -221,5 +224,7 @@ def prepare_cage(vertices, triangles, allow_open: bool = False) -> CageTopology:
         normals=checked.cross / norms[:, None],
         # Of the used vertices: a loose vertex must not scale the tolerances.
         diagonal=float(np.linalg.norm(np.ptp(vertices[used], axis=0))),
+        centre=centre,
+        radius=float(np.sqrt(((vertices[used] - centre) ** 2).sum(axis=1).max())),
         diagnostics=diagnostics,
     )

@@ -84,20 +84,15 @@ _BAND = tuple((kappa, _nodes(BAND_NODES)) for kappa in BAND_KAPPA)
 _FAR_BAND = (FAR_BAND_KAPPA, _nodes(FAR_BAND_NODES))
 
 
-def _far_points(topology: CageTopology, x: np.ndarray) -> np.ndarray:
-    """(P,) bool: points x (P,3) outside the cage's bounding sphere about its vertex mean."""
-    used = topology.vertices[topology.slot_vertices]
-    centre = used.mean(axis=0)
-    radius_sq = ((used - centre) ** 2).sum(axis=1).max()
-    return ((x - centre) ** 2).sum(axis=1) > radius_sq
-
-
-def _band_kappa(topology: CageTopology, x: np.ndarray, order: int) -> np.ndarray:
-    """(P,) band width kappa for the points x (P,3) at this order (see tolerances)."""
-    kappa = np.full(len(x), BAND_KAPPA[order])
+def _band_kappa(topology: CageTopology, x: np.ndarray, order: int):
+    """Band width per point x (P,3) at this order (see tolerances): kappa (P,) and far (P,) bool,
+    the points of order 2 outside the cage's bounding sphere (they get the wider band)."""
+    far = np.zeros(len(x), dtype=bool)
     if order == 2:
-        kappa[_far_points(topology, x)] = FAR_BAND_KAPPA
-    return kappa
+        far = ((x - topology.centre) ** 2).sum(axis=1) > topology.radius ** 2
+    return np.where(far, FAR_BAND_KAPPA, BAND_KAPPA[order]), far
+
+
 # Added to |N| before dividing: leaves every |N| > 1e-284 unchanged and turns 0/0 into 0.
 _TINY = 1e-300
 
@@ -453,8 +448,9 @@ def _evaluate_chunk(topology: CageTopology, x: np.ndarray, order: int, piece: sl
         else:
             w, grad, hess, det, r_t0_sq = _vector_corner_terms(topology, x, order)
             slow = None
-            candidates = _Candidates.find(topology, det, r_t0_sq, _band_kappa(topology, x, order),
-                                          w, grad, hess, piece.start)
+            kappa, _ = _band_kappa(topology, x, order)
+            candidates = _Candidates.find(topology, det, r_t0_sq, kappa, w, grad, hess,
+                                          piece.start)
             flat = tuple(None if a is None else a.reshape(a.shape[:-3] + (-1, len(x)))
                          for a in (w, grad, hess))
             total = _write_raw_rows(topology, order, flat, topology.corner_slots, piece, outputs)
@@ -590,11 +586,10 @@ class _ScalarTables:
     """Constant tables of the scalar order-0 path (see _scalar_corner_weights).
 
     linear : (F+V, 5) rows giving det(A_T) * scale_T and |u_i|^2 as linear forms of
-    [x, 1, |x|^2] (coordinates centred on the cage), scale_T = 1 / (BAND_KAPPA[0] 2 area_T), so
-    that the band test is |row| < a bound per point.  centre : (3,).
+    [x, 1, |x|^2] (coordinates centred on CageTopology.centre), scale_T =
+    1 / (BAND_KAPPA[0] 2 area_T), so that the band test is |row| < a bound per point.
     """
 
-    centre: np.ndarray
     linear: np.ndarray
     half_scale: np.ndarray  # (F,1) scale_T / 2
     edge_length_sq: np.ndarray  # (E,1) |p_b - p_a|^2
@@ -604,14 +599,13 @@ class _ScalarTables:
     gather_rc: np.ndarray
     gather_h: np.ndarray
     corner_slots: tuple  # CageTopology.corner_slots for the corner-major layout j F + f
-    radius: float  # max |p_i - centre|
     band_offset: float  # SURFACE_DISTANCE * diagonal / BAND_KAPPA[0]
     near_vertex_sq: float
     far_sq: float
 
 
 def _scalar_tables(topology: CageTopology) -> _ScalarTables:
-    centre = topology.vertices[topology.slot_vertices].mean(axis=0)  # loose vertices left out
+    centre = topology.centre
     p = topology.vertices - centre
     tri = topology.triangles
     t0, t1, t2 = (p[tri[:, k]] for k in range(3))
@@ -631,12 +625,11 @@ def _scalar_tables(topology: CageTopology) -> _ScalarTables:
     corner_slots = tuple((index % 3) * n_triangles + index // 3
                          for index in topology.corner_slots)
     diagonal = topology.diagonal
-    return _ScalarTables(centre=centre, linear=np.ascontiguousarray(np.vstack(rows)),
+    return _ScalarTables(linear=np.ascontiguousarray(np.vstack(rows)),
                          half_scale=0.5 * scale[:, None],
                          edge_length_sq=(edge * edge).sum(1, keepdims=True),
                          edge_ends=np.concatenate([edges[:, 0], edges[:, 1]]),
                          gather_rc=gather_rc, gather_h=gather_h, corner_slots=corner_slots,
-                         radius=float(np.sqrt((p[topology.slot_vertices] ** 2).sum(1).max())),
                          band_offset=SURFACE_DISTANCE * diagonal / BAND_KAPPA[0],
                          near_vertex_sq=(SCALAR_NEAR_VERTEX * diagonal) ** 2,
                          far_sq=(SCALAR_FAR * diagonal) ** 2)
@@ -680,7 +673,7 @@ def _scalar_corner_weights(topology: CageTopology, tables: _ScalarTables, x: np.
     n_vertices, n_edges, n_triangles = (len(topology.vertices), len(topology.edges),
                                         len(topology.triangles))
     n = len(x)
-    xc = x - tables.centre
+    xc = x - topology.centre
     augmented = ws.get("augmented", (5, n))
     augmented[:3] = xc.T
     augmented[3] = 1.0
@@ -743,7 +736,7 @@ def _scalar_corner_weights(topology: CageTopology, tables: _ScalarTables, x: np.
     # Band and surface candidates: |h_T| < kappa (|x - centre| + radius) + tol, a superset of
     # |h_T| < kappa dist(x, T) and of |h_T| <= tol (|det| scale_T = |h_T| / kappa).
     bound = np.sqrt(augmented[4])
-    bound += tables.radius + tables.band_offset
+    bound += topology.radius + tables.band_offset
     inv_det = ws.get("inv_det", shape)
     near = np.less(np.abs(det, out=inv_det), bound, out=ws.get("near", shape, bool))
     np.divide(tables.half_scale, det, out=inv_det)
@@ -808,20 +801,17 @@ def _fix_and_normalise(topology, points, order, outputs, found, threads) -> None
             if p not in surface or dist[k] < surface[p][0]:
                 surface[p] = (dist[k], candidates.triangles[k], bary[k])
         on_surface[candidates.points[touching]] = True
-        far = np.zeros(len(candidates.points), dtype=bool)
-        if order == 2:
-            far = _far_points(topology, points[candidates.points])
-        in_band = ~on_surface[candidates.points] & (np.abs(candidates.heights) < np.where(
-            far, FAR_BAND_KAPPA, BAND_KAPPA[order]) * dist)
+        kappa, far = _band_kappa(topology, points[candidates.points], order)
+        in_band = ~on_surface[candidates.points] & (np.abs(candidates.heights) < kappa * dist)
         # Put every candidate's contribution back into the sums: the band's interpolated one,
         # or the closed form's where the pair is off the band (surface rows are replaced below).
-        for band, (kappa, nodes) in ((in_band & ~far, _BAND[order]), (in_band & far, _FAR_BAND)):
+        for band, (width, nodes) in ((in_band & ~far, _BAND[order]), (in_band & far, _FAR_BAND)):
             if not band.any():
                 continue
             with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
                 bw, bg, bh = _band_terms(topology, points[candidates.points[band]],
                                          candidates.triangles[band], candidates.heights[band],
-                                         dist[band], order, kappa, nodes)
+                                         dist[band], order, width, nodes)
             candidates.w[band] = bw.T
             if order >= 1:
                 candidates.grad[band] = bg.transpose(2, 0, 1)
