@@ -92,16 +92,13 @@ class MVC_CAGE_OT_bind(bpy.types.Operator):
 
     def _finish(self, context):
         context.window_manager.progress_end()
-        target = self._job.target
+        # The job validated the cage it bound: its diagnostics, not a second read of the cage.
+        boundary_edges = len(self._job.topology.diagnostics.boundary_edges)
         info = self._job.finish()
         self._job = None
-        settings = target.mvc_cage
-        if settings.allow_open:
-            diagnostics = binding.cage_diagnostics(settings.cage, target,
-                                                   context.evaluated_depsgraph_get())
-            if diagnostics.get("boundary_edges"):
-                self.report({"WARNING"}, f"cage is open: {diagnostics['boundary_edges']} "
-                                         "boundary edges; the deformation may be uneven")
+        if boundary_edges:
+            self.report({"WARNING"}, f"cage is open: {boundary_edges} boundary edges; the "
+                                     "deformation may be uneven")
         if info["outside"]:
             self.report({"WARNING"}, f"{info['outside']} vertices lie outside the cage")
         self.report({"INFO"}, f"bound {info['target_vertices']} vertices to "

@@ -18,7 +18,7 @@ from concurrent.futures import ThreadPoolExecutor
 import bpy
 import numpy as np
 
-from ..core.cage import prepare_cage
+from ..core.cage import diagnose_cage, prepare_cage
 from ..core.errors import CageError
 from ..core.mvc import evaluate, memory_per_point
 from . import nodes
@@ -44,6 +44,9 @@ UPDATE_THREADS = 2
 #                        "increments": int, "status": str (frozen: why), "warning": str}
 _cache: dict[int, dict] = {}
 _pool: ThreadPoolExecutor | None = None
+# Pre-bind cage diagnostics for the panel, by content fingerprint (oldest dropped first).
+DIAGNOSTICS_CACHE_SIZE = 16
+_diagnostics_cache: dict[str, dict] = {}
 
 
 def _update_pool() -> ThreadPoolExecutor:
@@ -113,8 +116,6 @@ def stored(target: bpy.types.Object):
 
 def cage_diagnostics(cage: bpy.types.Object, target: bpy.types.Object, depsgraph) -> dict:
     """Counts of what would stop a bind: boundary, non-manifold, misoriented edges, zero-area."""
-    from ..core.cage import diagnose_cage
-
     vertices, triangles = evaluated_cage(cage, target, depsgraph, triangulate=True)
     if len(triangles) < 4:
         return {"faces": len(triangles)}
@@ -135,10 +136,6 @@ def cage_diagnostics(cage: bpy.types.Object, target: bpy.types.Object, depsgraph
         _diagnostics_cache.pop(next(iter(_diagnostics_cache)))  # the oldest entry
     _diagnostics_cache[key] = result
     return dict(result)
-
-
-DIAGNOSTICS_CACHE_SIZE = 16
-_diagnostics_cache: dict = {}
 
 
 class BindJob:
