@@ -233,7 +233,7 @@ class BindJob:
         nodes.set_mask(modifier, settings.vertex_group, settings.invert_mask)
         nodes.set_objects(modifier, cage, carrier)
         # Getting the depsgraph evaluates it, and the add-on's depsgraph handler then deforms
-        # the new binding already: a forced update here would compute and write it twice.
+        # the new binding already; this call then finds the cage unchanged and returns.
         update_target(target, bpy.context.evaluated_depsgraph_get())
         return binding_info(target)
 
@@ -324,6 +324,11 @@ def weights_view(target) -> np.ndarray | None:
     data = stored(target)
     if data is None or data.get("version") != FORMAT_VERSION:
         return None
+    return _view(data)
+
+
+def _view(data) -> np.ndarray:
+    """(V,N) float32 view of the weights of a stored binding of the current format version."""
     n, v = data["shape"]
     return np.frombuffer(memoryview(data["weights"]), dtype=np.float32).reshape(v, n)
 
@@ -347,7 +352,7 @@ def _in_column_blocks(n: int, work) -> None:
     list(_update_pool().map(work, bounds[:-1], bounds[1:]))
 
 
-def update_target(target, depsgraph, force: bool = False) -> None:
+def update_target(target, depsgraph) -> None:
     """Write lambda(rest) @ cage_now into the target's carrier if the cage changed."""
     entry = _entry(target)
     if entry is None:
@@ -357,7 +362,7 @@ def update_target(target, depsgraph, force: bool = False) -> None:
     if version != FORMAT_VERSION:
         entry["status"] = f"bind data of unknown format version {version}: rebind"
         return
-    weights_t = weights_view(target)
+    weights_t = _view(data)
     v, n = weights_t.shape
     cage = target.mvc_cage.cage
     if cage is None:
@@ -384,7 +389,7 @@ def update_target(target, depsgraph, force: bool = False) -> None:
     last, deformed = entry["cage"], entry["deformed"]
     carrier = target.mvc_cage.carrier
     carrier_ok = carrier is not None and len(carrier.data.vertices) == n
-    if last is not None and carrier_ok and not force and not entry["status"]:
+    if last is not None and carrier_ok and not entry["status"]:
         changed = np.flatnonzero((cage32 != last).any(axis=1))
         if len(changed) == 0:
             return
