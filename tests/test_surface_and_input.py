@@ -9,7 +9,7 @@ import pytest
 from mvc_cage_addon.core.errors import CageError, ComputationCancelled
 from mvc_cage_addon.core.mvc import mean_value_coordinates
 
-from cages import cube, jittered_sphere
+from cages import character, cube, jittered_sphere
 
 
 @pytest.mark.parametrize("order", [0, 2])
@@ -134,8 +134,6 @@ def test_no_scratch_memory_is_kept_after_a_call(rng):
 def test_loose_cage_vertices_change_nothing(rng):
     """A vertex no triangle uses (a loose vertex in Blender) gets zero weight and derivatives,
     and, even far away, changes neither the other coordinates nor the tolerances."""
-    from cages import character
-
     vertices, triangles = character()
     size = np.linalg.norm(np.ptp(vertices, axis=0))
     loose = vertices.mean(axis=0) + 100.0 * size
