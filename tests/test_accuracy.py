@@ -37,10 +37,13 @@ def near_surface_target(distance):
 
 
 def check(vertices, triangles, points, targets):
-    """Order 2 (vector path) and order 0 (scalar path and its fall-backs) against the reference."""
+    """Order 2 (vector path), order 1 and order 0 (scalar paths and their fall-backs) against
+    the reference."""
     c = mean_value_coordinates(vertices, triangles, points, order=2)
+    first = mean_value_coordinates(vertices, triangles, points, order=1)
     weights_only = mean_value_coordinates(vertices, triangles, points, order=0)
-    for array in (c.weights, c.gradients, c.hessians, weights_only.weights):
+    for array in (c.weights, c.gradients, c.hessians, first.weights, first.gradients,
+                  weights_only.weights):
         assert np.isfinite(array).all(), "NaN or inf off the surface"
     for n, point in enumerate(points):
         exact = dict(zip(("weights", "gradients", "hessians"),
@@ -48,8 +51,12 @@ def check(vertices, triangles, points, targets):
         for name, value in exact.items():
             error = np.abs(getattr(c, name)[n] - value).max() / np.abs(value).max()
             assert error < targets[name], (name, point, error)
-        error = np.abs(weights_only.weights[n] - exact["weights"]).max()
-        assert error / np.abs(exact["weights"]).max() < targets["weights"], ("order 0", point)
+        for name, result in (("weights", first), ("gradients", first),
+                             ("weights", weights_only)):
+            value = exact[name]
+            error = np.abs(getattr(result, name)[n] - value).max() / np.abs(value).max()
+            assert error < targets[name], (name, "order 1" if result is first else "order 0",
+                                           point, error)
 
 
 CAGES = {"cube": cube, "l_shape": l_shape, "jittered_sphere": jittered_sphere,

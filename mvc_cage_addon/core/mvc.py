@@ -176,7 +176,8 @@ def evaluate(
     chunk = min(by_memory, by_cache, max(1, -(-n_points // threads)))
 
     outputs = _allocate(n_points, n_vertices, order, unnormalised)
-    tables = _scalar_tables(topology) if order == 0 else None
+    tables = _scalar_tables(topology) if order <= 1 else None
+    gradient_tables = _gradient_tables(topology, tables) if order == 1 else None
 
     cancelled = threading.Event()
     slices = [slice(start, min(start + chunk, n_points)) for start in range(0, n_points, chunk)]
@@ -185,7 +186,8 @@ def evaluate(
 
     def work(piece: slice) -> int:
         if not cancelled.is_set():
-            found.append(_evaluate_chunk(topology, points[piece], order, piece, outputs, tables))
+            found.append(_evaluate_chunk(topology, points[piece], order, piece, outputs, tables,
+                                         gradient_tables))
         return piece.stop - piece.start
 
     done = 0
@@ -432,19 +434,23 @@ def _reduce_corners(flat: np.ndarray, slots: tuple, name: str = "reduce"):
 
 
 def _evaluate_chunk(topology: CageTopology, x: np.ndarray, order: int, piece: slice, outputs,
-                    tables: _ScalarTables | None = None) -> _Candidates:
+                    tables: _ScalarTables | None = None,
+                    gradient_tables: _GradientTables | None = None) -> _Candidates:
     """Write the raw (unnormalised) rows `piece` of the outputs for the points x (P,3).
 
     Returns the (point, triangle) pairs near a support plane or on the surface, for
     _fix_and_normalise.  Arrays are laid out with the points last, (..., V|E|F, P), so that every
-    gather by vertex, edge or triangle copies whole contiguous rows.  Order 0 with tables uses the
-    scalar path for the points it is accurate for and the vector path for the others.
+    gather by vertex, edge or triangle copies whole contiguous rows.  Orders 0 and 1 with tables
+    use the scalar path for the points it is accurate for and the vector path for the others.
     """
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         if order == 0 and tables is not None:
             w, slow, candidates = _scalar_corner_weights(topology, tables, x, piece.start)
             total = _write_raw_rows(topology, order, (w.reshape(-1, len(x)), None, None),
                                     tables.corner_slots, piece, outputs)
+        elif order == 1 and gradient_tables is not None:
+            slow, candidates, total = _scalar_gradients(topology, tables, gradient_tables, x,
+                                                        piece, outputs)
         else:
             w, grad, hess, det, r_t0_sq = _vector_corner_terms(topology, x, order)
             slow = None
@@ -461,9 +467,10 @@ def _evaluate_chunk(topology: CageTopology, x: np.ndarray, order: int, piece: sl
         if slow.any():
             rows = np.flatnonzero(slow)
             global_rows = piece.start + rows
-            sub = _allocate(len(rows), len(topology.vertices), 0, False)
-            vector = _evaluate_chunk(topology, x[rows], 0, slice(0, len(rows)), sub)
-            outputs[0][global_rows] = sub[0]
+            sub = _allocate(len(rows), len(topology.vertices), order, False)
+            vector = _evaluate_chunk(topology, x[rows], order, slice(0, len(rows)), sub)
+            for k in range(order + 1):
+                outputs[k][global_rows] = sub[k]
             candidates = candidates.without(global_rows).merge(vector.shifted(global_rows))
     return candidates
 
@@ -656,7 +663,7 @@ _workspace = _Workspace()
 
 
 def _scalar_corner_weights(topology: CageTopology, tables: _ScalarTables, x: np.ndarray,
-                           offset: int):
+                           offset: int, kappa: float = BAND_KAPPA[0], zero: bool = True):
     """Order-0 corner weights from dot products only: w (3,F,P) corner-major, slow (P,),
     candidates.
 
@@ -667,7 +674,9 @@ def _scalar_corner_weights(topology: CageTopology, tables: _ScalarTables, x: np.
     for the vector path (as are rows that came out NaN, on the line through an edge).  Values of
     the three corners (edges) are stacked so that each step is one numpy call over 3F rows:
     numpy's per-call overhead, not arithmetic, bounds how small (cache-resident) a chunk can be.
-    The returned w is scratch space of this thread, valid until its next call.
+    The returned w is scratch space of this thread, valid until its next call.  kappa : the band
+    width the candidates must cover (a superset of |h| < kappa dist); zero : take the candidates'
+    contributions out of w (else the caller does).
     """
     ws = _workspace
     n_vertices, n_edges, n_triangles = (len(topology.vertices), len(topology.edges),
@@ -736,7 +745,9 @@ def _scalar_corner_weights(topology: CageTopology, tables: _ScalarTables, x: np.
     # Band and surface candidates: |h_T| < kappa (|x - centre| + radius) + tol, a superset of
     # |h_T| < kappa dist(x, T) and of |h_T| <= tol (|det| scale_T = |h_T| / kappa).
     bound = np.sqrt(augmented[4])
-    bound += topology.radius + tables.band_offset
+    bound += topology.radius
+    bound *= kappa / BAND_KAPPA[0]
+    bound += tables.band_offset
     inv_det = ws.get("inv_det", shape)
     near = np.less(np.abs(det, out=inv_det), bound, out=ws.get("near", shape, bool))
     np.divide(tables.half_scale, det, out=inv_det)
@@ -746,8 +757,235 @@ def _scalar_corner_weights(topology: CageTopology, tables: _ScalarTables, x: np.
     candidates = _Candidates(offset + point_index, triangle_index,
                              -BAND_KAPPA[0] * det[triangle_index, point_index],
                              w[:, triangle_index, point_index].T, None, None)
-    w[:, triangle_index, point_index] = 0.0
+    if zero:
+        w[:, triangle_index, point_index] = 0.0
     return w, slow, candidates
+
+
+# Small-angle switch of eq1 in the scalar gradient path: the closed form loses eps / theta^2
+# (2e-14 here, against the gradients' 1e-7 target); the series' 8th term is (0.1/pi)^16 ~ 1e-24.
+_EQ1_SWITCH = 0.1
+
+
+@dataclass(frozen=True)
+class _GradientTables:
+    """Constant tables of the scalar order-1 path's vertex sums (see _scalar_gradients).
+
+    classes : per valence v, (slots, rows, constants, omega_rows, normal_constants): slots, a
+    slice of CageTopology.slot_vertices; rows (U_v * 3v,) rows of the coefficients (9F + F, P):
+    beta (3 o, 3F) flattened as o 3F + j F + f, then omega (F); constants (U_v, 4, 3v):
+    [p - centre; 1] of the vertex t[f, j + o]; omega_rows (U_v * v,) 9F + f of the vertex's
+    corners; normal_constants (U_v, 6, v): [A_j; e_j] of those corners (see _scalar_gradients).
+    oriented_rows : (6F,) rows of [alpha; alpha'] (2E) giving A_j (on u_{j+1}) then B_j (on
+    u_{j+2}) for the edges j = 0 1 2 as the triangle runs them.
+    corner_vertices : (3F,) t[:, 0], t[:, 1], t[:, 2].
+    """
+
+    classes: tuple
+    oriented_rows: np.ndarray
+    corner_vertices: np.ndarray
+
+
+def _gradient_tables(topology: CageTopology, tables: _ScalarTables) -> _GradientTables:
+    tri = topology.triangles
+    n_triangles = len(tri)
+    p = topology.vertices - topology.centre
+    slots = tables.corner_slots
+    valence = np.zeros(len(topology.slot_vertices), dtype=np.int64)
+    for corner_slot in slots:
+        valence[:len(corner_slot)] += 1
+    classes = []
+    for v in np.unique(valence)[::-1]:
+        members = np.flatnonzero(valence == v)
+        corners = np.stack([slots[k][members] for k in range(v)], axis=1)  # (U_v, v), j F + f
+        j, f = np.divmod(corners, n_triangles)
+        offsets = np.arange(3)
+        # rows[u, k, o] and the vertex t[f, j + o] it multiplies.
+        rows = offsets[None, None, :] * 3 * n_triangles + corners[:, :, None]
+        vertex = tri[f[:, :, None], (j[:, :, None] + offsets) % 3]
+        constants = np.concatenate([p[vertex], np.ones(vertex.shape + (1,))], axis=-1)
+        constants = constants.reshape(len(members), 3 * v, 4).transpose(0, 2, 1)
+        # N_j = A_j + e_j x x (centred): A_j = p_{j+1} x p_{j+2}, e_j = p_{j+2} - p_{j+1}.
+        after, before = p[tri[f, (j + 1) % 3]], p[tri[f, (j + 2) % 3]]  # (U_v, v, 3)
+        normal_constants = np.concatenate([np.cross(after, before), before - after], axis=-1)
+        # Valences decrease along the slots, so each class is a contiguous range of them.
+        classes.append((slice(members[0], members[-1] + 1), rows.ravel(),
+                        np.ascontiguousarray(constants), (9 * n_triangles + f).ravel(),
+                        np.ascontiguousarray(normal_constants.transpose(0, 2, 1))))
+    te = topology.triangle_edges  # doubled-list index d: A_j = alpha_d, B_j = alpha_(d+E mod 2E)
+    n_edges = len(topology.edges)
+    oriented_rows = np.concatenate([te[:, j] for j in range(3)]
+                                   + [(te[:, j] + n_edges) % (2 * n_edges) for j in range(3)])
+    return _GradientTables(tuple(classes), oriented_rows,
+                           np.concatenate([tri[:, j] for j in range(3)]))
+
+
+def _scalar_gradients(topology: CageTopology, tables: _ScalarTables,
+                      gradient_tables: _GradientTables, x: np.ndarray, piece: slice, outputs):
+    """Order 1 by the scalar path: writes raw weights and gradients of rows `piece`; returns
+    (slow (P,), candidates, total (P,)).
+
+    With H_e = theta_e / (2 |N_e|) and G_jk = N_j . N_k, w_j = sum_e H_e G_je / D and
+    D grad w_j = sum_e G_je grad H_e + W N_j + N_j x eps,  eps = sum_e H_e (b_e - a_e),
+    W = sum_j w_j (the W N_j and N_j x eps terms are sum_e H_e grad G_je less the gradient of D).
+    Every term lies in the basis u_0, u_1, u_2 of the triangle with scalar coefficients:
+    grad H_e = alpha_e u_a + alpha'_e u_b from grad |u|^2 = -2 u, grad (u_a . u_b) = -(u_a + u_b);
+    N_j = sum_k G_jk u_k / D; N_j x eps = t_{j+1} u_{j+2} - t_{j+2} u_{j+1}, t_m = u_m . eps.
+    So grad w_j = sum_o beta_{j,o} u_{j+o}, and the vertex sums sum_(f,j,o) beta (p - x) are one
+    small matrix product per vertex with constant [p; 1] (BLAS) instead of 3-term sums per
+    corner and component.
+    """
+    ws = _workspace
+    n_vertices, n_edges, n_triangles = (len(topology.vertices), len(topology.edges),
+                                        len(topology.triangles))
+    n = len(x)
+    w, slow, candidates = _scalar_corner_weights(topology, tables, x, piece.start,
+                                                 kappa=BAND_KAPPA[1], zero=False)
+    shape = (n_triangles, n)
+    linear = ws.get("linear", (n_triangles + n_vertices + n_edges, n))
+    det_scale = ws.get("inv_det", shape)  # 1 / (2 D)
+    r_sq = linear[n_triangles:n_triangles + n_vertices]
+    c = linear[n_triangles + n_vertices:]
+    ends = ws.get("ends", (2 * n_edges, n))
+    s, q = ends[:n_edges], ends[n_edges:]
+    f_edge = ws.get("hh", (2 * n_edges, n))[:n_edges]  # theta / |N|
+    g = ws.get("g", (3,) + shape)  # G_{j, j+1}
+    cc = ws.get("cr", (6 * n_triangles, n))[:3 * n_triangles].reshape((3,) + shape)  # c_j
+    hc = ws.get("hs", (6 * n_triangles, n))[:3 * n_triangles].reshape((3,) + shape)  # 2 H_j
+
+    # Per edge: alpha (on u_a) and alpha' (on u_b), stacked [alpha; alpha'] (2E, P).
+    e_tmp = ws.get("edge_tmp", (4, n_edges, n))
+    l_sq, inv_l, sin, theta = e_tmp
+    np.multiply(c, c, out=l_sq)
+    l_sq += q
+    np.sqrt(l_sq, out=inv_l)
+    np.divide(1.0, inv_l, out=inv_l)
+    np.multiply(s, inv_l, out=sin)
+    np.multiply(f_edge, s, out=theta)
+    cos = np.multiply(c, inv_l, out=ws.get("edge_cos", (n_edges, n)))
+    eq1 = np.multiply(cos, sin, out=cos)
+    eq1 -= theta
+    sin3 = np.multiply(sin, sin, out=l_sq)  # l_sq no longer needed: 1/L^2 = inv_l^2
+    sin3 *= sin
+    eq1 /= sin3
+    small = np.flatnonzero(theta < _EQ1_SWITCH)
+    if len(small):
+        eq1.flat[small] = series.eq1_series(theta.flat[small])
+    # H_q = eq1 / (4 L^3), H_c = -1 / (2 L^2); alpha = 2 H_q (c - R_b) - H_c.
+    inv_l2 = np.multiply(inv_l, inv_l, out=sin)
+    two_hq = np.multiply(eq1, inv_l2, out=eq1)
+    two_hq *= inv_l
+    two_hq *= 0.5
+    inv_l2 *= 0.5  # -H_c
+    ab = ws.get("alpha", (2 * n_edges, n))
+    rab = np.take(r_sq, tables.edge_ends, axis=0, mode="clip",
+                  out=ws.get("edge_ends", (2 * n_edges, n)))
+    alpha, alpha_b = ab[:n_edges], ab[n_edges:]
+    np.subtract(c, rab[n_edges:], out=alpha)
+    alpha *= two_hq
+    alpha += inv_l2
+    np.subtract(c, rab[:n_edges], out=alpha_b)
+    alpha_b *= two_hq
+    alpha_b += inv_l2
+
+    # Per triangle, oriented: A_j on u_{j+1}, B_j on u_{j+2}, q_j, R_j.
+    oriented = np.take(ab, gradient_tables.oriented_rows, axis=0, mode="clip",
+                       out=ws.get("oriented", (6 * n_triangles, n)))
+    a_c = oriented[:3 * n_triangles].reshape((3,) + shape)
+    b_c = oriented[3 * n_triangles:].reshape((3,) + shape)
+    qr = ws.get("qr", (6 * n_triangles, n))
+    np.take(q, tables.gather_h[:3 * n_triangles], axis=0, mode="clip", out=qr[:3 * n_triangles])
+    np.take(r_sq, gradient_tables.corner_vertices, axis=0, mode="clip", out=qr[3 * n_triangles:])
+    q_c = qr[:3 * n_triangles].reshape((3,) + shape)
+    r_c = qr[3 * n_triangles:].reshape((3,) + shape)
+
+    inv_d = np.multiply(det_scale, 2.0, out=det_scale)  # 1 / D
+    coefficients = ws.get("coefficients", (10 * n_triangles, n))  # [beta (9F); omega (F)]
+    beta = coefficients[:9 * n_triangles].reshape((3, 3) + shape)  # [o, j]: on u_{j+o}, times D
+    omega = coefficients[9 * n_triangles:]  # W / D
+    np.add(w[0], w[1], out=omega)
+    omega += w[2]
+    omega *= inv_d
+    # phi_k = H_{k+1} - H_{k+2}; t_m = phi_m R_m + phi_{m+1} c_{m+2} + phi_{m+2} c_{m+1}.
+    phi = ws.get("phi", (3,) + shape)
+    t = ws.get("t", (3,) + shape)
+    tmp = ws.get("tmp", shape)
+    for k in range(3):
+        np.subtract(hc[(k + 1) % 3], hc[(k + 2) % 3], out=phi[k])
+    phi *= 0.5
+    for m in range(3):
+        m1, m2 = (m + 1) % 3, (m + 2) % 3
+        np.multiply(phi[m], r_c[m], out=t[m])
+        t[m] += np.multiply(phi[m1], cc[m2], out=tmp)
+        t[m] += np.multiply(phi[m2], cc[m1], out=tmp)
+
+    for j in range(3):
+        j1, j2 = (j + 1) % 3, (j + 2) % 3
+        b0, b1, b2 = beta[0, j], beta[1, j], beta[2, j]
+        np.multiply(g[j2], a_c[j2], out=b0)
+        b0 += np.multiply(g[j], b_c[j1], out=tmp)
+        np.multiply(q_c[j], a_c[j], out=b1)
+        b1 += np.multiply(g[j2], b_c[j2], out=tmp)
+        b1 -= t[j2]
+        np.multiply(g[j], a_c[j1], out=b2)
+        b2 += np.multiply(q_c[j], b_c[j], out=tmp)
+        b2 += t[j1]
+    beta *= inv_d
+
+    # Candidates: their contributions leave the sums (fixed and put back by _fix_and_normalise).
+    point_index = candidates.points - piece.start
+    triangle_index = candidates.triangles
+    if len(point_index):
+        tri = topology.triangles[triangle_index]  # (K,3)
+        coefficient = beta[:, :, triangle_index, point_index]  # (3 o, 3 j, K)
+        u = topology.vertices[tri] - x[point_index][:, None, :]  # (K, 3 corners, 3)
+        grad = np.zeros((len(point_index), 3, 3))  # (K, component, corner j)
+        omega_k = omega[triangle_index, point_index][:, None]
+        for j in range(3):
+            for o in range(3):
+                grad[:, :, j] += coefficient[o, j][:, None] * u[:, (j + o) % 3]
+            grad[:, :, j] += omega_k * np.cross(u[:, (j + 1) % 3], u[:, (j + 2) % 3])
+        candidates.grad = grad
+        beta[:, :, triangle_index, point_index] = 0.0
+        omega[triangle_index, point_index] = 0.0
+        w[:, triangle_index, point_index] = 0.0
+    else:
+        candidates.grad = np.zeros((0, 3, 3))
+
+    total = _write_raw_rows(topology, 0, (w.reshape(-1, n), None, None), tables.corner_slots,
+                            piece, outputs)
+    # Vertex sums: sum beta (p - c) and sum beta per vertex by BLAS, then - (x - c) sum beta.
+    # Vertex sums by BLAS: sum beta (p - c), sum beta, sum omega A, sum omega e per vertex; then
+    # grad = sum beta (p - c) - (x - c) sum beta + sum omega A + (sum omega e) x (x - c).
+    # (W N_j / D from the u_k expansion N_j = sum_k G_jk u_k / D would lose (L / h)^2 near a
+    # face, h the height over it; A + e x x is exact up to the centred coordinates' size.)
+    sums = ws.get("vertex_sums", (len(topology.slot_vertices), 10, n))
+    for members, rows, constants, omega_rows, normal_constants in gradient_tables.classes:
+        gathered = np.take(coefficients, rows, axis=0, mode="clip",
+                           out=ws.get(f"class_{len(rows)}", (len(rows), n)))
+        np.matmul(constants, gathered.reshape(len(constants), -1, n), out=sums[members, :4])
+        gathered = np.take(coefficients, omega_rows, axis=0, mode="clip",
+                           out=ws.get(f"omega_{len(omega_rows)}", (len(omega_rows), n)))
+        np.matmul(normal_constants, gathered.reshape(len(constants), -1, n),
+                  out=sums[members, 4:])
+    xc = (x - topology.centre).T  # (3, P)
+    grad_v = sums[:, :3]
+    product = ws.get("vertex_tmp", (len(sums), n))
+    grad_v += sums[:, 4:7]
+    edge_sum = sums[:, 7:]
+    for k in range(3):  # 2-D operations: broadcasting (U,3,P) runs short inner loops
+        k1, k2 = (k + 1) % 3, (k + 2) % 3
+        grad_v[:, k] -= np.multiply(sums[:, 3], xc[k], out=product)
+        grad_v[:, k] += np.multiply(edge_sum[:, k1], xc[k2], out=product)
+        grad_v[:, k] -= np.multiply(edge_sum[:, k2], xc[k1], out=product)
+    gradients_out = outputs[1]
+    if len(topology.slot_vertices) == gradients_out.shape[1]:
+        gradients_out[piece] = np.take(grad_v, topology.slot_inverse, axis=0,
+                                       mode="clip").transpose(2, 0, 1)
+    else:
+        gradients_out[piece] = 0.0
+        gradients_out[piece, topology.slot_vertices] = grad_v.transpose(2, 0, 1)
+    return slow, candidates, total
 
 
 def _write_raw_rows(topology, order, corners, slots, piece, outputs) -> np.ndarray:
@@ -845,7 +1083,11 @@ def _fix_and_normalise(topology, points, order, outputs, found, threads) -> None
             lam *= inv_total
             if order >= 1:
                 g = gradients[piece]
-                g_total = g.sum(axis=1)[:, None, :]  # (P,1,3)
+                # Per component: operations on (P,V,3) with a broadcast last axis run inner
+                # loops of length 3 (4x slower here).
+                g_total = np.empty((len(g), 1, 3))  # (P,1,3)
+                for k in range(3):
+                    np.sum(g[:, :, k], axis=1, out=g_total[:, 0, k])
             if order >= 2:
                 h = hessians[piece]
                 h_total = h.sum(axis=1)[:, None]  # (P,1,3,3)
@@ -858,8 +1100,10 @@ def _fix_and_normalise(topology, points, order, outputs, found, threads) -> None
                                                      * g_total[..., None, :]) * scale
                 h *= scale
             if order >= 1:
-                g -= lam[..., None] * g_total
-                g *= inv_total[..., None]
+                for k in range(3):
+                    component = g[:, :, k]
+                    component -= lam * g_total[:, :, k]
+                    component *= inv_total
 
     blocks = [slice(a, min(a + block, len(weights))) for a in range(0, len(weights), block)]
     if threads > 1 and len(blocks) > 1:
