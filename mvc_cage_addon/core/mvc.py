@@ -482,7 +482,8 @@ class _Candidates:
 
     points : (K,) global rows; triangles : (K,) int; heights : (K,) signed distance to the
     support plane; w : (K,3) corner weights; grad : (K,3,3) [pair, component, corner] or None;
-    hess : (K,6,3) or None.
+    hess : (K,6,3) or None; dist : (K,) distance to the triangle and bary : (K,3) barycentrics
+    of the closest point, once _fix_band has run.
     """
 
     points: np.ndarray
@@ -491,6 +492,8 @@ class _Candidates:
     w: np.ndarray
     grad: np.ndarray | None
     hess: np.ndarray | None
+    dist: np.ndarray | None = None
+    bary: np.ndarray | None = None
 
     @classmethod
     def find(cls, topology, det, r_t0_sq, kappa, w, grad, hess, offset) -> _Candidates:
@@ -519,9 +522,12 @@ class _Candidates:
         return found
 
     def select(self, keep) -> _Candidates:
+        def part(a):
+            return None if a is None else a[keep]
+
         return _Candidates(self.points[keep], self.triangles[keep], self.heights[keep],
-                           self.w[keep], None if self.grad is None else self.grad[keep],
-                           None if self.hess is None else self.hess[keep])
+                           self.w[keep], part(self.grad), part(self.hess), part(self.dist),
+                           part(self.bary))
 
     def without(self, rows) -> _Candidates:
         return self.select(~np.isin(self.points, rows))
@@ -540,7 +546,8 @@ class _Candidates:
                            np.concatenate([self.triangles, other.triangles]),
                            np.concatenate([self.heights, other.heights]),
                            np.concatenate([self.w, other.w]), join(self.grad, other.grad),
-                           join(self.hess, other.hess))
+                           join(self.hess, other.hess), join(self.dist, other.dist),
+                           join(self.bary, other.bary))
 
 
 def _allocate(n_points: int, n_vertices: int, order: int, unnormalised: bool):
@@ -762,9 +769,11 @@ def _scalar_corner_weights(topology: CageTopology, tables: _ScalarTables, x: np.
     return w, slow, candidates
 
 
-# Small-angle switch of eq1 in the scalar gradient path: the closed form loses eps / theta^2
-# (2e-14 here, against the gradients' 1e-7 target); the series' 8th term is (0.1/pi)^16 ~ 1e-24.
-_EQ1_SWITCH = 0.1
+# Small-angle switch of eq1 in the scalar gradient path.  The closed form loses eps / theta^2
+# (2e-10 at 1e-3), but eq1 enters grad H_e only through H_q grad q, which is theta times smaller
+# than the H_c grad c term (|grad q| = 2 |N x e| ~ L^2 theta |e|): the loss in the gradient is
+# about eps / theta = 2e-13.  Below the switch, the series (tolerances.SERIES_SWITCH_ANGLE).
+_EQ1_SWITCH = 1e-3
 
 
 @dataclass(frozen=True)
@@ -773,9 +782,10 @@ class _GradientTables:
 
     classes : per valence v, (slots, rows, constants, omega_rows, normal_constants): slots, a
     slice of CageTopology.slot_vertices; rows (U_v * 3v,) rows of the coefficients (9F + F, P):
-    beta (3 o, 3F) flattened as o 3F + j F + f, then omega (F); constants (U_v, 4, 3v):
+    beta (3 o, 3F) flattened as o 3F + j F + f, then omega / 2 (F); constants (U_v, 4, 3v):
     [p - centre; 1] of the vertex t[f, j + o]; omega_rows (U_v * v,) 9F + f of the vertex's
-    corners; normal_constants (U_v, 6, v): [A_j; e_j] of those corners (see _scalar_gradients).
+    corners; normal_constants (U_v, 6, v): 2 [A_j; e_j] of those corners (see
+    _scalar_gradients).
     oriented_rows : (6F,) rows of [alpha; alpha'] (2E) giving A_j (on u_{j+1}) then B_j (on
     u_{j+2}) for the edges j = 0 1 2 as the triangle runs them.
     corner_vertices : (3F,) t[:, 0], t[:, 1], t[:, 2].
@@ -807,7 +817,7 @@ def _gradient_tables(topology: CageTopology, tables: _ScalarTables) -> _Gradient
         constants = constants.reshape(len(members), 3 * v, 4).transpose(0, 2, 1)
         # N_j = A_j + e_j x x (centred): A_j = p_{j+1} x p_{j+2}, e_j = p_{j+2} - p_{j+1}.
         after, before = p[tri[f, (j + 1) % 3]], p[tri[f, (j + 2) % 3]]  # (U_v, v, 3)
-        normal_constants = np.concatenate([np.cross(after, before), before - after], axis=-1)
+        normal_constants = 2.0 * np.concatenate([np.cross(after, before), before - after], axis=-1)
         # Valences decrease along the slots, so each class is a contiguous range of them.
         classes.append((slice(members[0], members[-1] + 1), rows.ravel(),
                         np.ascontiguousarray(constants), (9 * n_triangles + f).ravel(),
@@ -868,24 +878,23 @@ def _scalar_gradients(topology: CageTopology, tables: _ScalarTables,
     sin3 = np.multiply(sin, sin, out=l_sq)  # l_sq no longer needed: 1/L^2 = inv_l^2
     sin3 *= sin
     eq1 /= sin3
-    small = np.flatnonzero(theta < _EQ1_SWITCH)
-    if len(small):
+    if theta.min() < _EQ1_SWITCH:  # rare: an edge 1000x shorter than its distance
+        small = np.flatnonzero(theta < _EQ1_SWITCH)
         eq1.flat[small] = series.eq1_series(theta.flat[small])
-    # H_q = eq1 / (4 L^3), H_c = -1 / (2 L^2); alpha = 2 H_q (c - R_b) - H_c.
-    inv_l2 = np.multiply(inv_l, inv_l, out=sin)
-    two_hq = np.multiply(eq1, inv_l2, out=eq1)
-    two_hq *= inv_l
-    two_hq *= 0.5
-    inv_l2 *= 0.5  # -H_c
+    # H_q = eq1 / (4 L^3), H_c = -1 / (2 L^2); alpha = 2 H_q (c - R_b) - H_c.  Everything below
+    # is kept doubled (2 alpha, 2 t, 2 beta, omega / 2) and halved once by det_scale = 1 / (2D).
+    inv_l2 = np.multiply(inv_l, inv_l, out=sin)  # -2 H_c
+    four_hq = np.multiply(eq1, inv_l2, out=eq1)
+    four_hq *= inv_l
     ab = ws.get("alpha", (2 * n_edges, n))
     rab = np.take(r_sq, tables.edge_ends, axis=0, mode="clip",
                   out=ws.get("edge_ends", (2 * n_edges, n)))
     alpha, alpha_b = ab[:n_edges], ab[n_edges:]
     np.subtract(c, rab[n_edges:], out=alpha)
-    alpha *= two_hq
+    alpha *= four_hq
     alpha += inv_l2
     np.subtract(c, rab[:n_edges], out=alpha_b)
-    alpha_b *= two_hq
+    alpha_b *= four_hq
     alpha_b += inv_l2
 
     # Per triangle, oriented: A_j on u_{j+1}, B_j on u_{j+2}, q_j, R_j.
@@ -899,20 +908,18 @@ def _scalar_gradients(topology: CageTopology, tables: _ScalarTables,
     q_c = qr[:3 * n_triangles].reshape((3,) + shape)
     r_c = qr[3 * n_triangles:].reshape((3,) + shape)
 
-    inv_d = np.multiply(det_scale, 2.0, out=det_scale)  # 1 / D
-    coefficients = ws.get("coefficients", (10 * n_triangles, n))  # [beta (9F); omega (F)]
-    beta = coefficients[:9 * n_triangles].reshape((3, 3) + shape)  # [o, j]: on u_{j+o}, times D
-    omega = coefficients[9 * n_triangles:]  # W / D
-    np.add(w[0], w[1], out=omega)
-    omega += w[2]
-    omega *= inv_d
+    coefficients = ws.get("coefficients", (10 * n_triangles, n))  # [beta (9F); omega / 2 (F)]
+    beta = coefficients[:9 * n_triangles].reshape((3, 3) + shape)  # [o, j]: on u_{j+o}
+    half_omega = coefficients[9 * n_triangles:]  # W / (2D); normal_constants are doubled
+    np.add(w[0], w[1], out=half_omega)
+    half_omega += w[2]
+    half_omega *= det_scale
     # phi_k = H_{k+1} - H_{k+2}; t_m = phi_m R_m + phi_{m+1} c_{m+2} + phi_{m+2} c_{m+1}.
     phi = ws.get("phi", (3,) + shape)
     t = ws.get("t", (3,) + shape)
     tmp = ws.get("tmp", shape)
     for k in range(3):
         np.subtract(hc[(k + 1) % 3], hc[(k + 2) % 3], out=phi[k])
-    phi *= 0.5
     for m in range(3):
         m1, m2 = (m + 1) % 3, (m + 2) % 3
         np.multiply(phi[m], r_c[m], out=t[m])
@@ -930,7 +937,7 @@ def _scalar_gradients(topology: CageTopology, tables: _ScalarTables,
         np.multiply(g[j], a_c[j1], out=b2)
         b2 += np.multiply(q_c[j], b_c[j], out=tmp)
         b2 += t[j1]
-    beta *= inv_d
+    beta *= det_scale
 
     # Candidates: their contributions leave the sums (fixed and put back by _fix_and_normalise).
     point_index = candidates.points - piece.start
@@ -940,14 +947,16 @@ def _scalar_gradients(topology: CageTopology, tables: _ScalarTables,
         coefficient = beta[:, :, triangle_index, point_index]  # (3 o, 3 j, K)
         u = topology.vertices[tri] - x[point_index][:, None, :]  # (K, 3 corners, 3)
         grad = np.zeros((len(point_index), 3, 3))  # (K, component, corner j)
-        omega_k = omega[triangle_index, point_index][:, None]
+        omega_k = 2.0 * half_omega[triangle_index, point_index]
         for j in range(3):
             for o in range(3):
                 grad[:, :, j] += coefficient[o, j][:, None] * u[:, (j + o) % 3]
-            grad[:, :, j] += omega_k * np.cross(u[:, (j + 1) % 3], u[:, (j + 2) % 3])
+            a, b = u[:, (j + 1) % 3].T, u[:, (j + 2) % 3].T
+            for k, component in enumerate(_cross(a, b)):  # N_j
+                grad[:, k, j] += omega_k * component
         candidates.grad = grad
         beta[:, :, triangle_index, point_index] = 0.0
-        omega[triangle_index, point_index] = 0.0
+        half_omega[triangle_index, point_index] = 0.0
         w[:, triangle_index, point_index] = 0.0
     else:
         candidates.grad = np.zeros((0, 3, 3))
@@ -959,32 +968,34 @@ def _scalar_gradients(topology: CageTopology, tables: _ScalarTables,
     # grad = sum beta (p - c) - (x - c) sum beta + sum omega A + (sum omega e) x (x - c).
     # (W N_j / D from the u_k expansion N_j = sum_k G_jk u_k / D would lose (L / h)^2 near a
     # face, h the height over it; A + e x x is exact up to the centred coordinates' size.)
-    sums = ws.get("vertex_sums", (len(topology.slot_vertices), 10, n))
+    # Component-major sums (10, U, P): the combination below runs on contiguous (U, P) blocks.
+    sums = ws.get("vertex_sums", (10, len(topology.slot_vertices), n))
     for members, rows, constants, omega_rows, normal_constants in gradient_tables.classes:
         gathered = np.take(coefficients, rows, axis=0, mode="clip",
                            out=ws.get(f"class_{len(rows)}", (len(rows), n)))
-        np.matmul(constants, gathered.reshape(len(constants), -1, n), out=sums[members, :4])
+        np.matmul(constants, gathered.reshape(len(constants), -1, n),
+                  out=sums[:4, members].transpose(1, 0, 2))
         gathered = np.take(coefficients, omega_rows, axis=0, mode="clip",
                            out=ws.get(f"omega_{len(omega_rows)}", (len(omega_rows), n)))
         np.matmul(normal_constants, gathered.reshape(len(constants), -1, n),
-                  out=sums[members, 4:])
-    xc = (x - topology.centre).T  # (3, P)
-    grad_v = sums[:, :3]
-    product = ws.get("vertex_tmp", (len(sums), n))
-    grad_v += sums[:, 4:7]
-    edge_sum = sums[:, 7:]
-    for k in range(3):  # 2-D operations: broadcasting (U,3,P) runs short inner loops
+                  out=sums[4:, members].transpose(1, 0, 2))
+    xc = np.ascontiguousarray((x - topology.centre).T)  # (3, P)
+    grad_v = sums[:3]
+    grad_v += sums[4:7]
+    edge_sum = sums[7:]
+    product = ws.get("vertex_tmp", sums.shape[1:])
+    for k in range(3):
         k1, k2 = (k + 1) % 3, (k + 2) % 3
-        grad_v[:, k] -= np.multiply(sums[:, 3], xc[k], out=product)
-        grad_v[:, k] += np.multiply(edge_sum[:, k1], xc[k2], out=product)
-        grad_v[:, k] -= np.multiply(edge_sum[:, k2], xc[k1], out=product)
+        grad_v[k] -= np.multiply(sums[3], xc[k], out=product)
+        grad_v[k] += np.multiply(edge_sum[k1], xc[k2], out=product)
+        grad_v[k] -= np.multiply(edge_sum[k2], xc[k1], out=product)
     gradients_out = outputs[1]
     if len(topology.slot_vertices) == gradients_out.shape[1]:
-        gradients_out[piece] = np.take(grad_v, topology.slot_inverse, axis=0,
-                                       mode="clip").transpose(2, 0, 1)
+        gradients_out[piece] = np.take(grad_v, topology.slot_inverse, axis=1,
+                                       mode="clip").transpose(2, 1, 0)
     else:
         gradients_out[piece] = 0.0
-        gradients_out[piece, topology.slot_vertices] = grad_v.transpose(2, 0, 1)
+        gradients_out[piece, topology.slot_vertices] = grad_v.transpose(2, 1, 0)
     return slow, candidates, total
 
 
@@ -1020,6 +1031,38 @@ def _write_raw_rows(topology, order, corners, slots, piece, outputs) -> np.ndarr
     return w_v.sum(axis=0)
 
 
+def _fix_band(topology: CageTopology, x: np.ndarray, order: int, candidates: _Candidates,
+              offset: int) -> _Candidates:
+    """Distances of the candidates to their triangles, and the band's interpolated
+    contributions in place of the closed form's for the pairs in the support-plane band.
+    x : (P,3) the points of output rows offset...  Once for all chunks: its many small numpy
+    calls cost about 2 ms a call whatever the number of pairs."""
+    if not len(candidates.points):
+        candidates.dist, candidates.bary = np.zeros(0), np.zeros((0, 3))
+        return candidates
+    local = candidates.points - offset
+    corners = topology.vertices[topology.triangles[candidates.triangles]]
+    dist, bary = closest_point_on_triangle(x[local], corners[:, 0], corners[:, 1], corners[:, 2])
+    candidates.dist, candidates.bary = dist, bary
+    touching = dist <= SURFACE_DISTANCE * topology.diagonal
+    # A point on the surface gets the linear interpolation (_fix_and_normalise): no band.
+    on_surface = np.isin(local, local[touching])
+    kappa, far = _band_kappa(topology, x[local], order)
+    in_band = ~on_surface & (np.abs(candidates.heights) < kappa * dist)
+    for band, (width, nodes) in ((in_band & ~far, _BAND[order]), (in_band & far, _FAR_BAND)):
+        if not band.any():
+            continue
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            bw, bg, bh = _band_terms(topology, x[local[band]], candidates.triangles[band],
+                                     candidates.heights[band], dist[band], order, width, nodes)
+        candidates.w[band] = bw.T
+        if order >= 1:
+            candidates.grad[band] = bg.transpose(2, 0, 1)
+        if order >= 2:
+            candidates.hess[band] = bh.transpose(2, 0, 1)
+    return candidates
+
+
 def _fix_and_normalise(topology, points, order, outputs, found, threads) -> None:
     """Fix support-plane pairs and surface points in the raw rows, then normalise every row."""
     weights, gradients, hessians, on_surface, raw, inside = outputs
@@ -1030,31 +1073,17 @@ def _fix_and_normalise(topology, points, order, outputs, found, threads) -> None
         candidates = found[0]
         for other in found[1:]:
             candidates = candidates.merge(other)
-        corners = topology.vertices[tri[candidates.triangles]]
-        dist, bary = closest_point_on_triangle(points[candidates.points], corners[:, 0],
-                                               corners[:, 1], corners[:, 2])
+        candidates = _fix_band(topology, points, order, candidates, 0)
+        dist, bary = candidates.dist, candidates.bary
         touching = np.flatnonzero(dist <= SURFACE_DISTANCE * topology.diagonal)
         for k in touching:
             p = candidates.points[k]
             if p not in surface or dist[k] < surface[p][0]:
                 surface[p] = (dist[k], candidates.triangles[k], bary[k])
         on_surface[candidates.points[touching]] = True
-        kappa, far = _band_kappa(topology, points[candidates.points], order)
-        in_band = ~on_surface[candidates.points] & (np.abs(candidates.heights) < kappa * dist)
-        # Put every candidate's contribution back into the sums: the band's interpolated one,
-        # or the closed form's where the pair is off the band (surface rows are replaced below).
-        for band, (width, nodes) in ((in_band & ~far, _BAND[order]), (in_band & far, _FAR_BAND)):
-            if not band.any():
-                continue
-            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-                bw, bg, bh = _band_terms(topology, points[candidates.points[band]],
-                                         candidates.triangles[band], candidates.heights[band],
-                                         dist[band], order, width, nodes)
-            candidates.w[band] = bw.T
-            if order >= 1:
-                candidates.grad[band] = bg.transpose(2, 0, 1)
-            if order >= 2:
-                candidates.hess[band] = bh.transpose(2, 0, 1)
+        # Every candidate's contribution goes back into the sums: the band's interpolated one
+        # (_fix_band), or the closed form's where the pair is off the band; surface rows are
+        # replaced below.
         keep = ~on_surface[candidates.points]
         rows = np.repeat(candidates.points[keep], 3)
         columns = tri[candidates.triangles[keep]].ravel()
@@ -1103,7 +1132,7 @@ def _fix_and_normalise(topology, points, order, outputs, found, threads) -> None
                 for k in range(3):
                     component = g[:, :, k]
                     component -= lam * g_total[:, :, k]
-                    component *= inv_total
+                g.reshape(len(g), -1)[:] *= inv_total
 
     blocks = [slice(a, min(a + block, len(weights))) for a in range(0, len(weights), block)]
     if threads > 1 and len(blocks) > 1:
