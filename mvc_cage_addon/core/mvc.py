@@ -295,7 +295,7 @@ def _edge_terms(a, b, ra, rb, e, order):
     for k in range(3):
         half_n = 0.5 * normal[k]
         for col in range(3):
-            jg[k, col] = half_n * grad_f[col]
+            np.multiply(half_n, grad_f[col], out=jg[k, col])
             if k != col:
                 jg[k, col] += half_f * skew[k][col]
     if order == 1:
@@ -308,19 +308,20 @@ def _edge_terms(a, b, ra, rb, e, order):
     c_ss = 2.0 * c * inv_l4
     e_sq = e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
     hg = np.empty((3, 6) + theta.shape)
+    half_grad_f = [0.5 * component for component in grad_f]
     for index, (p, r) in enumerate(_SYM):
         hf = c_mm * m[p] * m[r] + c_ms * (m[p] * sum_ab[r] + sum_ab[p] * m[r])
         hf += c_ss * sum_ab[p] * sum_ab[r]
         hf -= e1_l3 * (e[p] * e[r])
         if p == r:
             hf += e1_l3 * e_sq - 2.0 * inv_l2
+        hf *= 0.5
         for k in range(3):
-            term = normal[k] * hf
+            term = np.multiply(normal[k], hf, out=hg[k, index])
             if k != p:
-                term += skew[k][p] * grad_f[r]
+                term += skew[k][p] * half_grad_f[r]
             if k != r:
-                term += skew[k][r] * grad_f[p]
-            hg[k, index] = 0.5 * term
+                term += skew[k][r] * half_grad_f[p]
     return normal, g, jg, hg
 
 
@@ -1118,16 +1119,21 @@ def _fix_and_normalise(topology, points, order, outputs, found, threads) -> None
                 for k in range(3):
                     np.sum(g[:, :, k], axis=1, out=g_total[:, 0, k])
             if order >= 2:
+                # H lambda = (H w - lam H W - (g G^t + G g^t) / W + 2 lam G G^t / W) / W with
+                # g = grad w, G = grad W, per component (a, b) on (P,V) views.
                 h = hessians[piece]
-                h_total = h.sum(axis=1)[:, None]  # (P,1,3,3)
-                scale = inv_total[..., None, None]
-                outer = g[..., :, None] * g_total[..., None, :]
-                outer += np.swapaxes(outer, -1, -2)
-                h -= lam[..., None, None] * h_total
-                h -= outer * scale
-                h += (2.0 * lam)[..., None, None] * (g_total[..., :, None]
-                                                     * g_total[..., None, :]) * scale
-                h *= scale
+                scaled_total = g_total[:, 0] * inv_total  # (P,3) G / W
+                term = np.empty(lam.shape)
+                for a, b in _SYM:
+                    component = h[:, :, a, b]
+                    per_point = component.sum(axis=1)
+                    per_point -= 2.0 * g_total[:, 0, a] * scaled_total[:, b]
+                    component -= np.multiply(lam, per_point[:, None], out=term)
+                    component -= np.multiply(g[:, :, a], scaled_total[:, b, None], out=term)
+                    component -= np.multiply(g[:, :, b], scaled_total[:, a, None], out=term)
+                    component *= inv_total
+                    if a != b:
+                        h[:, :, b, a] = component
             if order >= 1:
                 for k in range(3):
                     component = g[:, :, k]
