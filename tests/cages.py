@@ -94,6 +94,18 @@ def jittered_sphere() -> tuple[np.ndarray, np.ndarray]:
     return vertices * rng.uniform(0.8, 1.2, (len(vertices), 1)), triangles
 
 
+def tiny_top_frustum(top: float = 1e-4) -> tuple[np.ndarray, np.ndarray]:
+    """A square frustum whose top face has half-size `top`: from its lower half, the top's edges
+    subtend angles below 1e-3 (the scalar order-1 path's eq1 series branch)."""
+    bottom = [(-1, -1, 0), (1, -1, 0), (1, 1, 0), (-1, 1, 0)]
+    upper = [(x * top, y * top, 1.0) for x, y, _ in bottom]
+    vertices = np.array(bottom + upper, dtype=float)
+    triangles = np.array([(0, 2, 1), (0, 3, 2), (4, 5, 6), (4, 6, 7)]
+                         + [t for k in range(4) for t in ((k, (k + 1) % 4, 4 + (k + 1) % 4),
+                                                          (k, 4 + (k + 1) % 4, 4 + k))])
+    return vertices, triangles
+
+
 def read_obj(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """Vertices (n,3) and triangles (m,3) of a triangle-only Wavefront OBJ file."""
     vertices, faces = [], []

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from mvc_cage_addon.core import series
 from mvc_cage_addon.core.cage import prepare_cage
 from mvc_cage_addon.core.geometry import closest_point_on_triangle
 from mvc_cage_addon.core.mvc import mean_value_coordinates
@@ -137,4 +138,31 @@ def test_lines_through_cage_edges_inside_a_nonconvex_cage(rng):
     assert np.isfinite(weights).all()
     np.testing.assert_allclose(weights.sum(axis=1), 1.0, atol=1e-12)
     chosen = rng.choice(len(points), 6, replace=False)
+    check(vertices, triangles, points[chosen], TARGET)
+
+
+def test_beside_the_lines_through_cage_edges(rng, monkeypatch):
+    """1e-5 of the cage size beside those lines an edge subtends theta ~ 1e-5: the scalar
+    order-1 path takes eq1 from its series there (tolerances.SCALAR_EQ1_SWITCH)."""
+    vertices, triangles = character()
+    edges = prepare_cage(vertices, triangles).edges
+    size = np.linalg.norm(np.ptp(vertices, axis=0))
+    a, b = vertices[edges[:, 0]], vertices[edges[:, 1]]
+    direction = (b - a) / np.linalg.norm(b - a, axis=1, keepdims=True)
+    side = np.cross(direction, rng.standard_normal(direction.shape))
+    side /= np.linalg.norm(side, axis=1, keepdims=True)
+    points = np.concatenate([a + t * (b - a) + 1e-5 * size * side for t in (-1.5, 2.5)])
+    points = points[np.abs(winding_number(vertices, triangles, points)) > 0.5]
+    corners = vertices[triangles]
+    pairs = np.repeat(points, len(triangles), axis=0)
+    tiled = np.tile(corners, (len(points), 1, 1))
+    distance, _ = closest_point_on_triangle(pairs, tiled[:, 0], tiled[:, 1], tiled[:, 2])
+    points = points[distance.reshape(len(points), -1).min(axis=1) > 1e-3 * size]
+    series_angles = []
+    original = series.eq1_series
+    monkeypatch.setattr(series, "eq1_series",
+                        lambda theta: series_angles.append(len(theta)) or original(theta))
+    mean_value_coordinates(vertices, triangles, points, order=1)
+    assert sum(series_angles) > 0, "no pair took the series branch"
+    chosen = rng.choice(len(points), min(6, len(points)), replace=False)
     check(vertices, triangles, points[chosen], TARGET)

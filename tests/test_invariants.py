@@ -5,7 +5,15 @@ import pytest
 
 from mvc_cage_addon.core.mvc import mean_value_coordinates
 
-from cages import character, cube, icosphere, jittered_sphere, ju_cage, l_shape
+from cages import (
+    character,
+    cube,
+    icosphere,
+    jittered_sphere,
+    ju_cage,
+    l_shape,
+    tiny_top_frustum,
+)
 from conftest import needs_ju_data
 from points import far_outside, interior_points, winding_number
 
@@ -133,6 +141,29 @@ def test_scalar_order_zero_path_matches_the_vector_path(make_cage, rng):
     error = np.abs(scalar.weights - vector.weights).max(axis=1) / np.abs(vector.weights).max(1)
     assert error.max() < 1e-11
     np.testing.assert_array_equal(scalar.inside, vector.inside)
+
+
+@pytest.mark.parametrize("make_cage", list(CAGES.values()) + [tiny_top_frustum],
+                         ids=list(CAGES) + ["tiny_top_frustum"])
+def test_scalar_order_one_path_matches_the_vector_path(make_cage, rng):
+    # Order 1 uses the dot-product path with gradients in each triangle's u_k basis; order 2
+    # computes the same gradients from the vector formulas (eq1 with its own series switch).
+    # The frustum's top triangles are 1/15000 of its diagonal: order 1 takes the vector
+    # formulas for it (tolerances.SCALAR_GRADIENT_SIZE_RATIO), and must still agree.
+    vertices, triangles = make_cage()
+    low, high = vertices.min(0), vertices.max(0)
+    points = np.vstack([interior_points(vertices, triangles, 200, rng),
+                        rng.uniform(low, high, (200, 3))])
+    if make_cage is tiny_top_frustum:  # the lower half, where the top's edges look tiny
+        points = rng.uniform([-0.5, -0.5, 0.05], [0.5, 0.5, 0.5], (200, 3))
+    first = mean_value_coordinates(vertices, triangles, points, order=1)
+    second = mean_value_coordinates(vertices, triangles, points, order=2)
+    for name, tolerance in (("weights", WEIGHT_TOLERANCE), ("gradients", GRADIENT_TOLERANCE)):
+        a, b = getattr(first, name), getattr(second, name)
+        scale = np.abs(b).max(axis=tuple(range(1, b.ndim)))
+        error = np.abs(a - b).max(axis=tuple(range(1, b.ndim))) / scale
+        assert error.max() < tolerance, (name, error.max())
+    np.testing.assert_array_equal(first.inside, second.inside)
 
 
 @pytest.mark.parametrize("inward", [False, True])

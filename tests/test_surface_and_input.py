@@ -143,7 +143,7 @@ def test_loose_cage_vertices_change_nothing(rng):
     points = np.vstack([rng.uniform(low, high, (40, 3)),  # inside and outside
                         vertices.mean(axis=0) + 3.0 * size * rng.standard_normal((6, 3))])
     others = np.r_[0:3, 4:len(with_loose)]
-    for order in (0, 2):
+    for order in (0, 1, 2):
         plain = mean_value_coordinates(vertices, triangles, points, order=order)
         loose_result = mean_value_coordinates(with_loose, shifted, points, order=order)
         for name in ("weights", "gradients", "hessians")[:order + 1]:

@@ -17,7 +17,10 @@ where the rows of A^-1 are N_i / det(A).  This is the errata's corrected eq. 16/
 Weights alone (order 0) take a scalar path for most points: |u|^2 and det(A_T) are linear in
 [x, 1, |x|^2] (one matrix product), u_a . u_b = (|u_a|^2 + |u_b|^2 - |b - a|^2) / 2, |N|^2
 follows from Lagrange's identity and every N_j . N_k from Binet-Cauchy's, so no 3-vectors are
-formed (see _scalar_corner_weights).
+formed (see _scalar_corner_weights).  Order 1 extends it: each corner's gradient is written in
+the triangle's basis u_0, u_1, u_2 with scalar coefficients, and the sums into vertices are one
+small matrix product per vertex (see _scalar_gradients).  Order 2 and the points the scalar
+identities lose digits at take the vector formulas.
 
 Pairs whose point lies near the triangle's support plane (a 0/0 in the formula above) get their
 contribution interpolated from evaluations off the plane (see tolerances.BAND_KAPPA).  Chunks
@@ -45,7 +48,9 @@ from .tolerances import (
     BAND_NODES,
     FAR_BAND_KAPPA,
     FAR_BAND_NODES,
+    SCALAR_EQ1_SWITCH,
     SCALAR_FAR,
+    SCALAR_GRADIENT_SIZE_RATIO,
     SCALAR_NEAR_EDGE,
     SCALAR_NEAR_VERTEX,
     SURFACE_DISTANCE,
@@ -177,7 +182,9 @@ def evaluate(
 
     outputs = _allocate(n_points, n_vertices, order, unnormalised)
     tables = _scalar_tables(topology) if order <= 1 else None
-    gradient_tables = _gradient_tables(topology, tables) if order == 1 else None
+    gradient_tables = None
+    if order == 1 and _smallest_triangle_ratio(topology) <= SCALAR_GRADIENT_SIZE_RATIO:
+        gradient_tables = _gradient_tables(topology, tables)
 
     cancelled = threading.Event()
     slices = [slice(start, min(start + chunk, n_points)) for start in range(0, n_points, chunk)]
@@ -770,11 +777,6 @@ def _scalar_corner_weights(topology: CageTopology, tables: _ScalarTables, x: np.
     return w, slow, candidates
 
 
-# Small-angle switch of eq1 in the scalar gradient path.  The closed form loses eps / theta^2
-# (2e-10 at 1e-3), but eq1 enters grad H_e only through H_q grad q, which is theta times smaller
-# than the H_c grad c term (|grad q| = 2 |N x e| ~ L^2 theta |e|): the loss in the gradient is
-# about eps / theta = 2e-13.  Below the switch, the series (tolerances.SERIES_SWITCH_ANGLE).
-_EQ1_SWITCH = 1e-3
 
 
 @dataclass(frozen=True)
@@ -795,6 +797,13 @@ class _GradientTables:
     classes: tuple
     oriented_rows: np.ndarray
     corner_vertices: np.ndarray
+
+
+def _smallest_triangle_ratio(topology: CageTopology) -> float:
+    """Diagonal over the longest edge of the smallest triangle (tolerances)."""
+    corners = topology.vertices[topology.triangles]
+    longest = np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2).max(axis=1)
+    return float(topology.diagonal / longest.min())
 
 
 def _gradient_tables(topology: CageTopology, tables: _ScalarTables) -> _GradientTables:
@@ -879,8 +888,8 @@ def _scalar_gradients(topology: CageTopology, tables: _ScalarTables,
     sin3 = np.multiply(sin, sin, out=l_sq)  # l_sq no longer needed: 1/L^2 = inv_l^2
     sin3 *= sin
     eq1 /= sin3
-    if theta.min() < _EQ1_SWITCH:  # rare: an edge 1000x shorter than its distance
-        small = np.flatnonzero(theta < _EQ1_SWITCH)
+    if theta.min() < SCALAR_EQ1_SWITCH:  # rare: an edge 1000x shorter than its distance
+        small = np.flatnonzero(theta < SCALAR_EQ1_SWITCH)
         eq1.flat[small] = series.eq1_series(theta.flat[small])
     # H_q = eq1 / (4 L^3), H_c = -1 / (2 L^2); alpha = 2 H_q (c - R_b) - H_c.  Everything below
     # is kept doubled (2 alpha, 2 t, 2 beta, omega / 2) and halved once by det_scale = 1 / (2D).

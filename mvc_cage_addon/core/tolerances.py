@@ -49,3 +49,17 @@ DEGENERATE_AREA = 1e-14
 SCALAR_NEAR_VERTEX = 1e-2
 SCALAR_NEAR_EDGE = 1e-2
 SCALAR_FAR = 1.0
+
+#: Below this angle the scalar order-1 path takes eq1 from its series.  The closed form loses
+#: eps / theta^2 (2e-10 at 1e-3), but eq1 enters grad H_e only through H_q grad q, which is theta
+#: times smaller than the H_c grad c term (|grad q| = 2 |N x e| ~ L^2 theta |e|): the loss in the
+#: gradient is about eps / theta = 2e-13.  The series (SERIES_TERMS terms) is exact to 1e-17 there.
+SCALAR_EQ1_SWITCH = 1e-3
+
+#: The scalar order-1 path is used only for cages whose smallest triangle (its longest edge) is
+#: at least 1/SCALAR_GRADIENT_SIZE_RATIO of the diagonal.  Its u_k basis is conditioned like
+#: D / l for a triangle of size l at distance D, and the gradients lose about 4e-3 eps (D/l)^3
+#: (measured, square frustum with a tiny top face, against the vector formulas: 3e-9 at
+#: diagonal / l = 1500, 3e-6 at 15000, 1.3e-10 at 500).  At 300: about 3e-11.  Other cages take
+#: the vector formulas for order 1.  The Ju and test cages are at 2-30.
+SCALAR_GRADIENT_SIZE_RATIO = 300.0
