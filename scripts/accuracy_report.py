@@ -4,7 +4,8 @@
     blender -b --python scripts/accuracy_report.py -- [--points N]
 
 Prints, for each cage and kind of point, the largest error relative to max |reference| at the
-point, for lambda (order 0 and order 2 results), gradients and Hessians.  Uses the test suite's
+point, for lambda (order 0 and order 2 results), gradients (order 1 and order 2 results: the
+scalar and the vector paths) and Hessians.  Uses the test suite's
 cages, point generators and mpmath reference (tests/).
 """
 
@@ -35,11 +36,13 @@ from reference import reference  # noqa: E402
 def errors(vertices, triangles, points):
     full = mean_value_coordinates(vertices, triangles, points, order=2)
     weights = mean_value_coordinates(vertices, triangles, points, order=0).weights
-    worst = np.zeros(4)
+    first = mean_value_coordinates(vertices, triangles, points, order=1).gradients
+    worst = np.zeros(5)
     for n, point in enumerate(points):
         lam, grad, hess = reference(vertices, triangles, point)
         for k, (value, exact) in enumerate(((weights[n], lam), (full.weights[n], lam),
-                                            (full.gradients[n], grad), (full.hessians[n], hess))):
+                                            (first[n], grad), (full.gradients[n], grad),
+                                            (full.hessians[n], hess))):
             worst[k] = max(worst[k], np.abs(value - exact).max() / np.abs(exact).max())
     return worst
 
@@ -50,8 +53,8 @@ def main(argv):
     args = parser.parse_args(argv)
     rng = np.random.default_rng(1)
     offsets = [0.0, 1e-12, 1e-9, 1e-6]
-    print(f"{'cage':16s} {'points':28s} {'lambda o0':>10s} {'lambda o2':>10s} {'gradient':>10s}"
-          f" {'Hessian':>10s}")
+    print(f"{'cage':16s} {'points':28s} {'lambda o0':>10s} {'lambda o2':>10s} {'grad o1':>10s}"
+          f" {'grad o2':>10s} {'Hessian':>10s}")
     for name, make in (("cube", cube), ("L-shape", l_shape), ("jittered sphere", jittered_sphere),
                        ("character", character)):
         v, f = make()

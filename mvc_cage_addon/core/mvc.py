@@ -72,9 +72,9 @@ DEFAULT_MAX_MEMORY = 256 * 2**20
 # (+-15%) from 24k to 64k pairs, slower at 16k and below and at 96k and above (horse and
 # icosphere cases of scripts/benchmark.py, 2 threads); orders 1, 2: measured on the Ju horse.
 _PAIRS_PER_CHUNK = (48_000, 32_000, 12_000)
-# Bytes of temporaries per (point, triangle) pair: tracemalloc peaks of 355, 732, 1395 (icosphere
-# with 1280 triangles, one thread), plus 40% margin.
-_BYTES_PER_PAIR = (500, 1_000, 2_000)
+# Bytes of temporaries per (point, triangle) pair: tracemalloc peaks of 248, 767, 1497 per pair
+# of a chunk (icosphere with 1280 triangles, 2000 points, one thread), plus 40% or more.
+_BYTES_PER_PAIR = (500, 1_100, 2_100)
 
 # Upper-triangle components of a symmetric 3x3 matrix, in storage order.
 _SYM = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
