@@ -848,12 +848,15 @@ def _scalar_gradients(topology: CageTopology, tables: _ScalarTables,
     With H_e = theta_e / (2 |N_e|) and G_jk = N_j . N_k, w_j = sum_e H_e G_je / D and
     D grad w_j = sum_e G_je grad H_e + W N_j + N_j x eps,  eps = sum_e H_e (b_e - a_e),
     W = sum_j w_j (the W N_j and N_j x eps terms are sum_e H_e grad G_je less the gradient of D).
-    Every term lies in the basis u_0, u_1, u_2 of the triangle with scalar coefficients:
-    grad H_e = alpha_e u_a + alpha'_e u_b from grad |u|^2 = -2 u, grad (u_a . u_b) = -(u_a + u_b);
-    N_j = sum_k G_jk u_k / D; N_j x eps = t_{j+1} u_{j+2} - t_{j+2} u_{j+1}, t_m = u_m . eps.
-    So grad w_j = sum_o beta_{j,o} u_{j+o}, and the vertex sums sum_(f,j,o) beta (p - x) are one
-    small matrix product per vertex with constant [p; 1] (BLAS) instead of 3-term sums per
-    corner and component.
+    The first and last terms lie in the basis u_0, u_1, u_2 of the triangle with scalar
+    coefficients: grad H_e = alpha_e u_a + alpha'_e u_b from grad |u|^2 = -2 u and
+    grad (u_a . u_b) = -(u_a + u_b); N_j x eps = t_{j+1} u_{j+2} - t_{j+2} u_{j+1},
+    t_m = u_m . eps.  So grad w_j = sum_o beta_{j,o} u_{j+o} + omega N_j with omega = W / D and
+    N_j = A_j + e_j x x (A_j = p_{j+1} x p_{j+2}, e_j = p_{j+2} - p_{j+1}).  The vertex sums,
+    sum beta (p - x) and sum omega (A + e x x), are small matrix products per vertex with the
+    constants [p; 1] and [A; e] (BLAS), then a few operations with x per vertex, instead of
+    3-term sums per corner and component.  (N_j = sum_k G_jk u_k / D would lose (L / h)^2 at a
+    height h over a face.)
     """
     ws = _workspace
     n_vertices, n_edges, n_triangles = (len(topology.vertices), len(topology.edges),
