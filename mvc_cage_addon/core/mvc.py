@@ -388,24 +388,25 @@ def _band_terms(topology, points, triangles, heights, distances, order, kappa, n
     offsets = nodes[None, :, None] * step[:, None, None]
     samples = foot[:, None, :] + offsets * normal[:, None]
     corners = topology.vertices[topology.triangles[triangles]]  # (K,3 corners,3)
-    # u[k, K, node, corner] = p_corner - sample
-    u = np.moveaxis(corners[:, None, :, :] - samples[:, :, None, :], -1, 0)
-    r = np.sqrt((u * u).sum(axis=0))
+    # u[xyz, corner, node, pair] = p_corner - sample: the pairs last, so that every operation
+    # runs over K contiguous elements (with the nodes last it ran inner loops of 6).
+    u = corners[:, None, :, :] - samples[:, :, None, :]
+    u = np.ascontiguousarray(u.transpose(3, 2, 1, 0))
+    r = np.sqrt((u * u).sum(axis=0))  # (corner, node, pair)
     m = jm = hm = 0.0
     normals = []
     for j in range(3):
         start, end = (j + 1) % 3, (j + 2) % 3
-        a, b = u[:, :, :, start], u[:, :, :, end]
-        e = (corners[:, end] - corners[:, start]).T[:, :, None]
-        n, g, jg, hg = _edge_terms(a, b, r[..., start], r[..., end], e, order)
+        e = (corners[:, end] - corners[:, start]).T[:, None, :]  # (3,1,K)
+        n, g, jg, hg = _edge_terms(u[:, start], u[:, end], r[start], r[end], e, order)
         normals.append(n)
         m = m + g
         if order >= 1:
             jm = jm + jg
         if order >= 2:
             hm = hm + hg
-    det = u[0, ..., 0] * normals[0][0] + u[1, ..., 0] * normals[0][1] + u[2, ..., 0] * normals[0][2]
-    w, grad, hess = _triangle_terms(normals, det, m, jm, hm, order)
+    det = u[0, 0] * normals[0][0] + u[1, 0] * normals[0][1] + u[2, 0] * normals[0][2]
+    w, grad, hess = _triangle_terms(normals, det, m, jm, hm, order)  # (node, corner, pair)
     # Lagrange basis at t = height / step over the nodes, (K, 6).
     t = heights / step
     basis = np.ones((len(t), len(nodes)))
@@ -413,10 +414,10 @@ def _band_terms(topology, points, triangles, heights, distances, order, kappa, n
         for k, node_k in enumerate(nodes):
             if k != i:
                 basis[:, i] *= (t - node_k) / (node_i - node_k)
-    # Corner axis second to last, nodes last: w (K,3,6), grad and hess (C,K,3,6).
-    w = np.einsum("kjn,kn->jk", w, basis)
-    grad = None if grad is None else np.einsum("ckjn,kn->cjk", grad, basis)
-    hess = None if hess is None else np.einsum("ckjn,kn->cjk", hess, basis)
+    # w (node, corner, K); grad and hess (C, node, corner, K).
+    w = np.einsum("njk,kn->jk", w, basis)
+    grad = None if grad is None else np.einsum("cnjk,kn->cjk", grad, basis)
+    hess = None if hess is None else np.einsum("cnjk,kn->cjk", hess, basis)
     return w, grad, hess
 
 
