@@ -129,15 +129,19 @@ def test_unnormalised_weights_follow_the_integral_convention():
     assert 4 * np.pi / 2.0 < total < 1.01 * 4 * np.pi / 2.0
 
 
-@pytest.mark.parametrize("make_cage", list(CAGES.values()), ids=list(CAGES))
+@pytest.mark.parametrize("make_cage", list(CAGES.values()) + [tiny_top_frustum],
+                         ids=list(CAGES) + ["tiny_top_frustum"])
 def test_scalar_order_zero_path_matches_the_vector_path(make_cage, rng):
     # Order 0 uses dot-product identities for points away from vertices, edges and the outside;
-    # order 1 computes the same weights from the vector formulas.
+    # order 2 computes the same weights from the vector formulas.  The frustum (top triangles
+    # 1/15000 of the diagonal, beyond tolerances.SCALAR_WEIGHT_SIZE_RATIO) takes them too.
     vertices, triangles = make_cage()
     points = np.vstack([interior_points(vertices, triangles, 300, rng),
                         rng.uniform(vertices.min(0), vertices.max(0), (300, 3))])
+    if make_cage is tiny_top_frustum:
+        points = rng.uniform([-0.5, -0.5, 0.05], [0.5, 0.5, 0.5], (300, 3))
     scalar = mean_value_coordinates(vertices, triangles, points, order=0)
-    vector = mean_value_coordinates(vertices, triangles, points, order=1)
+    vector = mean_value_coordinates(vertices, triangles, points, order=2)
     error = np.abs(scalar.weights - vector.weights).max(axis=1) / np.abs(vector.weights).max(1)
     assert error.max() < 1e-11
     np.testing.assert_array_equal(scalar.inside, vector.inside)

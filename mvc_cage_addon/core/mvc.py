@@ -53,6 +53,7 @@ from .tolerances import (
     SCALAR_GRADIENT_SIZE_RATIO,
     SCALAR_NEAR_EDGE,
     SCALAR_NEAR_VERTEX,
+    SCALAR_WEIGHT_SIZE_RATIO,
     SURFACE_DISTANCE,
 )
 
@@ -181,10 +182,15 @@ def evaluate(
     chunk = min(by_memory, by_cache, max(1, -(-n_points // threads)))
 
     outputs = _allocate(n_points, n_vertices, order, unnormalised)
-    tables = _scalar_tables(topology) if order <= 1 else None
-    gradient_tables = None
-    if order == 1 and _smallest_triangle_ratio(topology) <= SCALAR_GRADIENT_SIZE_RATIO:
-        gradient_tables = _gradient_tables(topology, tables)
+    # The scalar paths, for cages without triangles too small for them (tolerances).
+    tables = gradient_tables = None
+    if order <= 1:
+        ratio = _smallest_triangle_ratio(topology)
+        if order == 0 and ratio <= SCALAR_WEIGHT_SIZE_RATIO:
+            tables = _scalar_tables(topology)
+        elif order == 1 and ratio <= SCALAR_GRADIENT_SIZE_RATIO:
+            tables = _scalar_tables(topology)
+            gradient_tables = _gradient_tables(topology, tables)
 
     cancelled = threading.Event()
     slices = [slice(start, min(start + chunk, n_points)) for start in range(0, n_points, chunk)]

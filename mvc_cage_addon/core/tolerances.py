@@ -63,3 +63,8 @@ SCALAR_EQ1_SWITCH = 1e-3
 #: diagonal / l = 1500, 3e-6 at 15000, 1.3e-10 at 500).  At 300: about 3e-11.  Other cages take
 #: the vector formulas for order 1.  The Ju and test cages are at 2-30.
 SCALAR_GRADIENT_SIZE_RATIO = 300.0
+
+#: Likewise for the scalar order-0 path, which loses about eps (D/l)^2: against the vector
+#: formulas on the same frustum, 8.3e-12 at diagonal / l = 1500 and 5.2e-10 at 15000.  At 3000:
+#: about 3e-11, well below the weights' 1e-9.
+SCALAR_WEIGHT_SIZE_RATIO = 3000.0
