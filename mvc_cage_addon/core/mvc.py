@@ -834,7 +834,8 @@ def _gradient_tables(topology: CageTopology, tables: _ScalarTables) -> _Gradient
         constants = constants.reshape(len(members), 3 * v, 4).transpose(0, 2, 1)
         # N_j = A_j + e_j x x (centred): A_j = p_{j+1} x p_{j+2}, e_j = p_{j+2} - p_{j+1}.
         after, before = p[tri[f, (j + 1) % 3]], p[tri[f, (j + 2) % 3]]  # (U_v, v, 3)
-        normal_constants = 2.0 * np.concatenate([np.cross(after, before), before - after], axis=-1)
+        cross = np.stack(_cross(np.moveaxis(after, -1, 0), np.moveaxis(before, -1, 0)), axis=-1)
+        normal_constants = 2.0 * np.concatenate([cross, before - after], axis=-1)
         # Valences decrease along the slots, so each class is a contiguous range of them.
         classes.append((slice(members[0], members[-1] + 1), rows.ravel(),
                         np.ascontiguousarray(constants), (9 * n_triangles + f).ravel(),
