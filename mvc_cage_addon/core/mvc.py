@@ -594,16 +594,27 @@ def _vector_corner_terms(topology: CageTopology, x: np.ndarray, order: int):
     normal, g, jg, hg = _edge_terms(u[:, edges[:, 0]], u[:, edges[:, 1]], r[edges[:, 0]],
                                     r[edges[:, 1]], e, order)
 
-    def triangle_sum(values):
-        d = np.concatenate([values, -values], axis=-2)
-        return (np.take(d, te[:, 0], axis=-2) + np.take(d, te[:, 1], axis=-2)
-                + np.take(d, te[:, 2], axis=-2))
+    n_edges, n_triangles = len(edges), len(tri)
+
+    def triangle_sum(values, name):
+        """sum_j of the signed edge values over each triangle's edges, in this thread's
+        scratch arrays (valid until the next call of the same name)."""
+        lead, n = values.shape[:-2], values.shape[-1]
+        signed = _workspace.get(name + "_signed", lead + (2 * n_edges, n))
+        signed[..., :n_edges, :] = values
+        np.negative(values, out=signed[..., n_edges:, :])
+        total = np.take(signed, te[:, 0], axis=-2, mode="clip",
+                        out=_workspace.get(name, lead + (n_triangles, n)))
+        part = _workspace.get(name + "_part", lead + (n_triangles, n))
+        for j in (1, 2):
+            total += np.take(signed, te[:, j], axis=-2, mode="clip", out=part)
+        return total
 
     normal_d = np.concatenate([normal, -normal], axis=-2)
     normals = [np.take(normal_d, te[:, j], axis=-2) for j in range(3)]
-    m = triangle_sum(g)
-    jm = triangle_sum(jg) if order >= 1 else None
-    hm = triangle_sum(hg) if order >= 2 else None
+    m = triangle_sum(g, "vector_m")
+    jm = triangle_sum(jg, "vector_jm") if order >= 1 else None
+    hm = triangle_sum(hg, "vector_hm") if order >= 2 else None
     det = _dot(u[:, tri[:, 0]], normals[0])  # (F,P)
     w, grad, hess = _triangle_terms(normals, det, m, jm, hm, order)
     r_t0 = r[tri[:, 0]]
