@@ -315,20 +315,27 @@ def _edge_terms(a, b, ra, rb, e, order):
         return normal, g, jg, None
 
     e4 = series.eq4(theta, sin, cos)
-    inv_l4 = inv_l2 * inv_l2
-    c_mm = -e4 * inv_l4 / length
-    c_ms = -2.0 * inv_l4
-    c_ss = 2.0 * c * inv_l4
+    # Halved once here (hg = H(F N) / 2): c_mm = -eq4 / (2 L^5), c_ms = -1 / L^4, c_ss = c / L^4.
+    half_inv_l4 = inv_l2 * inv_l2
+    half_inv_l4 *= 0.5
+    c_mm = -e4 * half_inv_l4 / length
+    c_ms = -2.0 * half_inv_l4
+    c_ss = 2.0 * c * half_inv_l4
+    half_e1_l3 = 0.5 * e1_l3
     e_sq = e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
+    diagonal = half_e1_l3 * e_sq - inv_l2
+    # H F / 2 = sum over (p, r) of A_p m_r + B_p s_r - e1_l3 e_p e_r / 2 (+ diagonal), with
+    # A = c_mm m + c_ms s, B = c_ms m + c_ss s, m = N x e, s = a + b.
+    a_vec = [c_mm * m[p] + c_ms * sum_ab[p] for p in range(3)]
+    b_vec = [c_ms * m[p] + c_ss * sum_ab[p] for p in range(3)]
     hg = np.empty((3, 6) + theta.shape)
     half_grad_f = [0.5 * component for component in grad_f]
     for index, (p, r) in enumerate(_SYM):
-        hf = c_mm * m[p] * m[r] + c_ms * (m[p] * sum_ab[r] + sum_ab[p] * m[r])
-        hf += c_ss * sum_ab[p] * sum_ab[r]
-        hf -= e1_l3 * (e[p] * e[r])
+        hf = a_vec[p] * m[r]
+        hf += b_vec[p] * sum_ab[r]
+        hf -= half_e1_l3 * (e[p] * e[r])
         if p == r:
-            hf += e1_l3 * e_sq - 2.0 * inv_l2
-        hf *= 0.5
+            hf += diagonal
         for k in range(3):
             term = np.multiply(normal[k], hf, out=hg[k, index])
             if k != p:
