@@ -73,9 +73,10 @@ DEFAULT_MAX_MEMORY = 256 * 2**20
 # (+-15%) from 24k to 64k pairs, slower at 16k and below and at 96k and above (horse and
 # icosphere cases of scripts/benchmark.py, 2 threads); orders 1, 2: measured on the Ju horse.
 _PAIRS_PER_CHUNK = (48_000, 32_000, 12_000)
-# Bytes of temporaries per (point, triangle) pair: tracemalloc peaks of 248, 767, 1497 per pair
-# of a chunk (icosphere with 1280 triangles, 2000 points, one thread), plus 40% or more.
-_BYTES_PER_PAIR = (500, 1_100, 2_100)
+# Bytes of temporaries per (point, triangle) pair: tracemalloc peaks of 248, 759, 2302 per pair
+# of a chunk (icosphere with 1280 triangles, 2000 points, one thread; order 2 keeps its triangle
+# sums' scratch arrays between chunks), plus 40% or more.
+_BYTES_PER_PAIR = (500, 1_100, 3_300)
 
 # Upper-triangle components of a symmetric 3x3 matrix, in storage order.
 _SYM = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
