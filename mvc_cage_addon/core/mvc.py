@@ -918,7 +918,7 @@ def _scalar_gradients(topology: CageTopology, tables: _ScalarTables,
     sin3 = np.multiply(sin, sin, out=l_sq)  # l_sq no longer needed: 1/L^2 = inv_l^2
     sin3 *= sin
     eq1 /= sin3
-    if theta.min() < SCALAR_EQ1_SWITCH:  # rare: an edge 1000x shorter than its distance
+    if theta.min() < SCALAR_EQ1_SWITCH:  # rare: an edge seen under < 1e-3 (tiny or end-on)
         small = np.flatnonzero(theta < SCALAR_EQ1_SWITCH)
         eq1.flat[small] = series.eq1_series(theta.flat[small])
     # H_q = eq1 / (4 L^3), H_c = -1 / (2 L^2); alpha = 2 H_q (c - R_b) - H_c.  Everything below
@@ -937,7 +937,7 @@ def _scalar_gradients(topology: CageTopology, tables: _ScalarTables,
     alpha_b *= four_hq
     alpha_b += inv_l2
 
-    # Per triangle, oriented: A_j on u_{j+1}, B_j on u_{j+2}, q_j, R_j.
+    # Per triangle, oriented: A_j on u_{j+1}, B_j on u_{j+2} (doubled alphas), q_j, R_j.
     oriented = np.take(ab, gradient_tables.oriented_rows, axis=0, mode="clip",
                        out=ws.get("oriented", (6 * n_triangles, n)))
     a_c = oriented[:3 * n_triangles].reshape((3,) + shape)
@@ -1003,7 +1003,6 @@ def _scalar_gradients(topology: CageTopology, tables: _ScalarTables,
 
     total = _write_raw_rows(topology, 0, (w.reshape(-1, n), None, None), tables.corner_slots,
                             piece, outputs)
-    # Vertex sums: sum beta (p - c) and sum beta per vertex by BLAS, then - (x - c) sum beta.
     # Vertex sums by BLAS: sum beta (p - c), sum beta, sum omega A, sum omega e per vertex; then
     # grad = sum beta (p - c) - (x - c) sum beta + sum omega A + (sum omega e) x (x - c).
     # (W N_j / D from the u_k expansion N_j = sum_k G_jk u_k / D would lose (L / h)^2 near a
