@@ -106,15 +106,19 @@ def test_renumbering_and_inward_orientation(rng):
                                atol=1e-9 * np.abs(base.hessians).max())
 
 
-def test_unnormalised_weights_give_the_coordinates(rng):
+@pytest.mark.parametrize("order", [1, 2])  # order 1: the scalar path's raw sums
+def test_unnormalised_weights_give_the_coordinates(order, rng):
     vertices, triangles = l_shape()
     points = sample_points(vertices, triangles, rng)
-    c = mean_value_coordinates(vertices, triangles, points, order=2, unnormalised=True)
+    c = mean_value_coordinates(vertices, triangles, points, order=order, unnormalised=True)
     total = c.raw_weights.sum(axis=1, keepdims=True)
     np.testing.assert_allclose(c.raw_weights / total, c.weights, atol=1e-13)
     grad_total = c.raw_gradients.sum(axis=1, keepdims=True)
     expected = (c.raw_gradients - c.weights[..., None] * grad_total) / total[..., None]
     np.testing.assert_allclose(c.gradients, expected, atol=1e-10 * np.abs(expected).max())
+    reference = mean_value_coordinates(vertices, triangles, points, order=2, unnormalised=True)
+    scale = np.abs(reference.raw_gradients).max()
+    np.testing.assert_allclose(c.raw_gradients, reference.raw_gradients, atol=1e-10 * scale)
 
 
 
