@@ -507,8 +507,7 @@ class _Candidates:
 
     points : (K,) global rows; triangles : (K,) int; heights : (K,) signed distance to the
     support plane; w : (K,3) corner weights; grad : (K,3,3) [pair, component, corner] or None;
-    hess : (K,6,3) or None; dist : (K,) distance to the triangle and bary : (K,3) barycentrics
-    of the closest point, once _fix_band has run.
+    hess : (K,6,3) or None.
     """
 
     points: np.ndarray
@@ -517,8 +516,6 @@ class _Candidates:
     w: np.ndarray
     grad: np.ndarray | None
     hess: np.ndarray | None
-    dist: np.ndarray | None = None
-    bary: np.ndarray | None = None
 
     @classmethod
     def find(cls, topology, det, r_t0_sq, kappa, w, grad, hess, offset) -> _Candidates:
@@ -547,12 +544,9 @@ class _Candidates:
         return found
 
     def select(self, keep) -> _Candidates:
-        def part(a):
-            return None if a is None else a[keep]
-
         return _Candidates(self.points[keep], self.triangles[keep], self.heights[keep],
-                           self.w[keep], part(self.grad), part(self.hess), part(self.dist),
-                           part(self.bary))
+                           self.w[keep], None if self.grad is None else self.grad[keep],
+                           None if self.hess is None else self.hess[keep])
 
     def without(self, rows) -> _Candidates:
         return self.select(~np.isin(self.points, rows))
@@ -571,8 +565,7 @@ class _Candidates:
                            np.concatenate([self.triangles, other.triangles]),
                            np.concatenate([self.heights, other.heights]),
                            np.concatenate([self.w, other.w]), join(self.grad, other.grad),
-                           join(self.hess, other.hess), join(self.dist, other.dist),
-                           join(self.bary, other.bary))
+                           join(self.hess, other.hess))
 
 
 def _allocate(n_points: int, n_vertices: int, order: int, unnormalised: bool):
@@ -1075,38 +1068,6 @@ def _write_raw_rows(topology, order, corners, slots, piece, outputs) -> np.ndarr
     return w_v.sum(axis=0)
 
 
-def _fix_band(topology: CageTopology, x: np.ndarray, order: int, candidates: _Candidates,
-              offset: int) -> _Candidates:
-    """Distances of the candidates to their triangles, and the band's interpolated
-    contributions in place of the closed form's for the pairs in the support-plane band.
-    x : (P,3) the points of output rows offset...  Once for all chunks: its many small numpy
-    calls cost about 2 ms a call whatever the number of pairs."""
-    if not len(candidates.points):
-        candidates.dist, candidates.bary = np.zeros(0), np.zeros((0, 3))
-        return candidates
-    local = candidates.points - offset
-    corners = topology.vertices[topology.triangles[candidates.triangles]]
-    dist, bary = closest_point_on_triangle(x[local], corners[:, 0], corners[:, 1], corners[:, 2])
-    candidates.dist, candidates.bary = dist, bary
-    touching = dist <= SURFACE_DISTANCE * topology.diagonal
-    # A point on the surface gets the linear interpolation (_fix_and_normalise): no band.
-    on_surface = np.isin(local, local[touching])
-    kappa, far = _band_kappa(topology, x[local], order)
-    in_band = ~on_surface & (np.abs(candidates.heights) < kappa * dist)
-    for band, (width, nodes) in ((in_band & ~far, _BAND[order]), (in_band & far, _FAR_BAND)):
-        if not band.any():
-            continue
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            bw, bg, bh = _band_terms(topology, x[local[band]], candidates.triangles[band],
-                                     candidates.heights[band], dist[band], order, width, nodes)
-        candidates.w[band] = bw.T
-        if order >= 1:
-            candidates.grad[band] = bg.transpose(2, 0, 1)
-        if order >= 2:
-            candidates.hess[band] = bh.transpose(2, 0, 1)
-    return candidates
-
-
 def _fix_and_normalise(topology, points, order, outputs, found, threads) -> None:
     """Fix support-plane pairs and surface points in the raw rows, then normalise every row."""
     weights, gradients, hessians, on_surface, raw, inside = outputs
@@ -1117,17 +1078,33 @@ def _fix_and_normalise(topology, points, order, outputs, found, threads) -> None
         candidates = found[0]
         for other in found[1:]:
             candidates = candidates.merge(other)
-        candidates = _fix_band(topology, points, order, candidates, 0)
-        dist, bary = candidates.dist, candidates.bary
+        corners = topology.vertices[tri[candidates.triangles]]
+        dist, bary = closest_point_on_triangle(points[candidates.points], corners[:, 0],
+                                               corners[:, 1], corners[:, 2])
         touching = np.flatnonzero(dist <= SURFACE_DISTANCE * topology.diagonal)
         for k in touching:
             p = candidates.points[k]
             if p not in surface or dist[k] < surface[p][0]:
                 surface[p] = (dist[k], candidates.triangles[k], bary[k])
         on_surface[candidates.points[touching]] = True
-        # Every candidate's contribution goes back into the sums: the band's interpolated one
-        # (_fix_band), or the closed form's where the pair is off the band; surface rows are
-        # replaced below.
+        kappa, far = _band_kappa(topology, points[candidates.points], order)
+        in_band = ~on_surface[candidates.points] & (np.abs(candidates.heights) < kappa * dist)
+        # Put every candidate's contribution back into the sums: the band's interpolated one,
+        # or the closed form's where the pair is off the band (surface rows are replaced below).
+        # Once for all chunks: these many small numpy calls cost 1-2 ms a call whatever the
+        # number of pairs (per chunk, order 0 on the Ju horse went from 90 to 137 ns/pair).
+        for band, (width, nodes) in ((in_band & ~far, _BAND[order]), (in_band & far, _FAR_BAND)):
+            if not band.any():
+                continue
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+                bw, bg, bh = _band_terms(topology, points[candidates.points[band]],
+                                         candidates.triangles[band], candidates.heights[band],
+                                         dist[band], order, width, nodes)
+            candidates.w[band] = bw.T
+            if order >= 1:
+                candidates.grad[band] = bg.transpose(2, 0, 1)
+            if order >= 2:
+                candidates.hess[band] = bh.transpose(2, 0, 1)
         keep = ~on_surface[candidates.points]
         rows = np.repeat(candidates.points[keep], 3)
         columns = tri[candidates.triangles[keep]].ravel()
