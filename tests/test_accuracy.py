@@ -115,6 +115,15 @@ def test_ju_cages(name, rng):
     check(vertices, triangles, interior_points(vertices, triangles, 2, rng), TARGET)
 
 
+def away_from_surface(vertices, triangles, points, distance):
+    """The points (N,3) farther than `distance` from every triangle of the cage."""
+    corners = vertices[triangles]
+    pairs = np.repeat(points, len(triangles), axis=0)
+    tiled = np.tile(corners, (len(points), 1, 1))
+    to_triangles, _ = closest_point_on_triangle(pairs, tiled[:, 0], tiled[:, 1], tiled[:, 2])
+    return points[to_triangles.reshape(len(points), -1).min(axis=1) > distance]
+
+
 def test_lines_through_cage_edges_inside_a_nonconvex_cage(rng):
     """On the line through an edge, beyond its segment, N = 0 for that edge: |N|^2 is at the
     round-off level there (0/0, or negative, when exactly on the line), where the weights-only
@@ -127,12 +136,8 @@ def test_lines_through_cage_edges_inside_a_nonconvex_cage(rng):
     a, b = vertices[edges[:, 0]], vertices[edges[:, 1]]
     points = (a[:, None] + t[None, :, None] * (b - a)[:, None]).reshape(-1, 3)
     points = points[np.abs(winding_number(vertices, triangles, points)) > 0.5]
-    corners = vertices[triangles]
-    pairs = np.repeat(points, len(triangles), axis=0)
-    tiled = np.tile(corners, (len(points), 1, 1))
-    distance, _ = closest_point_on_triangle(pairs, tiled[:, 0], tiled[:, 1], tiled[:, 2])
     size = np.linalg.norm(np.ptp(vertices, axis=0))
-    points = points[distance.reshape(len(points), -1).min(axis=1) > 1e-3 * size]
+    points = away_from_surface(vertices, triangles, points, 1e-3 * size)
     assert len(points) > 20  # the cage is non-convex: such lines do pass through its inside
     weights = mean_value_coordinates(vertices, triangles, points, order=0).weights
     assert np.isfinite(weights).all()
@@ -153,11 +158,7 @@ def test_beside_the_lines_through_cage_edges(rng, monkeypatch):
     side /= np.linalg.norm(side, axis=1, keepdims=True)
     points = np.concatenate([a + t * (b - a) + 1e-5 * size * side for t in (-1.5, 2.5)])
     points = points[np.abs(winding_number(vertices, triangles, points)) > 0.5]
-    corners = vertices[triangles]
-    pairs = np.repeat(points, len(triangles), axis=0)
-    tiled = np.tile(corners, (len(points), 1, 1))
-    distance, _ = closest_point_on_triangle(pairs, tiled[:, 0], tiled[:, 1], tiled[:, 2])
-    points = points[distance.reshape(len(points), -1).min(axis=1) > 1e-3 * size]
+    points = away_from_surface(vertices, triangles, points, 1e-3 * size)
     series_angles = []
     original = series.eq1_series
     monkeypatch.setattr(series, "eq1_series",
