@@ -4,7 +4,9 @@
     blender -b --python scripts/benchmark.py -- [--quick] [--only core|blender]
 
 core:    ns per (point, triangle) pair for orders 0, 1, 2 and the peak memory of temporaries,
-         against a straightforward single-threaded eq. 10.
+         against a straightforward single-threaded eq. 10: first calls on a cage (its
+         prepared-cage cache emptied), best of rounds that run the orders in turn; then order 1
+         again on the cached cage.  The first line gives numpy's speed on this machine.
 blender: bind time against Blender's Mesh Deform at precision 5 (median of interleaved rounds)
          and 6 on the Ju armadillo and horse; live update (cage change to evaluated target mesh)
          against Mesh Deform's evaluation, 130k-vertex target in a 642-vertex cage; memory the
@@ -23,6 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
+from mvc_cage_addon.core import cage as cage_module  # noqa: E402
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
 
 from cages import DATA, icosphere, read_obj  # noqa: E402
@@ -67,15 +70,22 @@ def best_time(function, *args, **kwargs):
     return value, best
 
 
-def timed(function, *args, **kwargs):
-    """(value, seconds, peak traced bytes); timed and traced in separate calls, since tracing
-    allocations slows numpy down."""
-    value, seconds = best_time(function, *args, **kwargs)
-    tracemalloc.start()
-    function(*args, **kwargs)
-    peak = tracemalloc.get_traced_memory()[1]
-    tracemalloc.stop()
-    return value, seconds, peak
+def numpy_calibration() -> str:
+    """This machine's numpy speed, one thread: ns per element of a multiply and an arctan2 on
+    cache-resident arrays of 16k float64 (machines differ: the per-pair figures scale with it)."""
+    a, b, out = (np.random.default_rng(1).uniform(0.5, 1.5, 16_000) for _ in range(3))
+    result = []
+    for ufunc in (np.multiply, np.arctan2):
+        _, seconds = best_time(lambda ufunc=ufunc: [ufunc(a, b, out=out) for _ in range(200)])
+        result.append(seconds / (200 * len(a)) * 1e9)
+    return f"numpy here (1 thread, in cache): multiply {result[0]:.2f} ns, arctan2 " \
+           f"{result[1]:.2f} ns per element"
+
+
+def one_shot(vertices, triangles, x, order):
+    """A first call on this cage: the prepared-cage cache is emptied before it."""
+    cage_module._prepared.clear()
+    return mean_value_coordinates(vertices, triangles, x, order=order)
 
 
 def case(name, vertices, triangles, points, orders_points):
@@ -84,13 +94,25 @@ def case(name, vertices, triangles, points, orders_points):
     base, base_seconds = best_time(baseline_weights, vertices, triangles, points[:n_base])
     base_ns = base_seconds / (n_base * len(triangles)) * 1e9
     print(f"  baseline eq. 10 (1 thread, {n_base} points): {base_ns:8.1f} ns/pair")
+    # Rounds of all orders in turn, best of REPEATS each: a slow spell of this machine then
+    # touches every order alike instead of one order's ratio.
+    best = {order: float("inf") for order, _ in orders_points}
+    results = {}
+    for _ in range(REPEATS):
+        for order, count in orders_points:
+            start = time.perf_counter()
+            results[order] = one_shot(vertices, triangles, points[:count], order)
+            best[order] = min(best[order], time.perf_counter() - start)
     order0_ns = None
     for order, count in orders_points:
-        x = points[:count]
-        result, seconds, peak = timed(mean_value_coordinates, vertices, triangles, x, order=order)
+        result = results[order]
+        tracemalloc.start()
+        one_shot(vertices, triangles, points[:count], order)
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
         outputs = sum(a.nbytes for a in (result.weights, result.gradients, result.hessians)
                       if a is not None)
-        ns = seconds / (count * len(triangles)) * 1e9
+        ns = best[order] / (count * len(triangles)) * 1e9
         order0_ns = ns if order == 0 else order0_ns
         if order == 0:
             compared = min(n_base, count)
@@ -100,10 +122,16 @@ def case(name, vertices, triangles, points, orders_points):
             extra = f"{ns / order0_ns:4.1f}x order 0"
         print(f"  order {order}: {count:7d} points {ns:8.1f} ns/pair  "
               f"temporaries peak {(peak - outputs) / 2**20:7.1f} MiB  {extra}")
+    order, count = orders_points[1]
+    _, seconds = best_time(mean_value_coordinates, vertices, triangles, points[:count],
+                           order=order)
+    print(f"  order {order} again on the same cage (prepared cage and tables cached): "
+          f"{seconds / (count * len(triangles)) * 1e9:8.1f} ns/pair")
 
 
 def core_benchmarks(quick: bool) -> None:
     scale = 10 if quick else 1
+    print(numpy_calibration())
     horse = DATA / "horse"
     if horse.is_dir():
         cage_v, cage_f = read_obj(horse / "bounding_meshb.obj")

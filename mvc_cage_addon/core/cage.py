@@ -1,6 +1,9 @@
 """Cage validation and the topology tables the MVC evaluation shares between points."""
 
-from dataclasses import dataclass
+import hashlib
+import threading
+from collections import OrderedDict
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -61,6 +64,9 @@ class CageTopology:
     centre: np.ndarray  # (3,) mean of the used vertices
     radius: float  # max distance of a used vertex from centre
     diagnostics: CageDiagnostics
+    # Tables the evaluation derives from this cage, built on first use (mvc._derived).  The
+    # arrays above never change after prepare_cage, so these never go stale.
+    derived: dict = field(default_factory=dict, compare=False, repr=False)
 
 
 def _format_items(items: np.ndarray, limit: int = 8) -> str:
@@ -197,7 +203,8 @@ def prepare_cage(vertices, triangles, allow_open: bool = False) -> CageTopology:
             f"e.g. {_format_items(diagnostics.misoriented_edges)}"
         )
 
-    vertices, triangles, edges = checked.vertices, checked.triangles, checked.edges
+    # Copies (as_points may return the caller's own array): the topology is read-only below.
+    vertices, triangles, edges = checked.vertices.copy(), checked.triangles.copy(), checked.edges
     triangle_edges = checked.corner_edge + len(edges) * checked.reversed_edge
     corner_vertex = triangles.ravel()
     corner_order = np.argsort(corner_vertex, kind="stable")
@@ -212,7 +219,7 @@ def prepare_cage(vertices, triangles, allow_open: bool = False) -> CageTopology:
     )
     norms = np.linalg.norm(checked.cross, axis=1)
     centre = vertices[used].mean(axis=0)
-    return CageTopology(
+    topology = CageTopology(
         vertices=vertices,
         triangles=triangles,
         edges=edges,
@@ -228,3 +235,44 @@ def prepare_cage(vertices, triangles, allow_open: bool = False) -> CageTopology:
         radius=float(np.sqrt(((vertices[used] - centre) ** 2).sum(axis=1).max())),
         diagnostics=diagnostics,
     )
+    # Read-only, so that the tables derived from them (CageTopology.derived) cannot go stale.
+    for value in vars(topology).values():
+        if isinstance(value, np.ndarray):
+            value.flags.writeable = False
+    for value in topology.corner_slots:
+        value.flags.writeable = False
+    return topology
+
+
+_PREPARED_CAGES = 4  # cages kept by cached_cage: a script alternating a few cages hits
+_prepared: OrderedDict = OrderedDict()
+_prepared_lock = threading.Lock()
+
+
+def _content_key(vertices, triangles, allow_open: bool) -> tuple:
+    """Key of the cage's content: shapes, dtypes and a hash of the bytes."""
+    digest = hashlib.blake2b(digest_size=16)
+    key = [bool(allow_open)]
+    for array in (np.asarray(vertices), np.asarray(triangles)):
+        array = np.ascontiguousarray(array)
+        key += [array.dtype.str, array.shape]
+        digest.update(array.view(np.uint8) if array.size else b"")
+    return (*key, digest.hexdigest())
+
+
+def cached_cage(vertices, triangles, allow_open: bool = False) -> CageTopology:
+    """prepare_cage, remembering the last few cages by a hash of their content: calling again
+    with equal arrays returns the same CageTopology (and the tables the evaluation derived from
+    it); any change to the arrays gives a new one."""
+    key = _content_key(vertices, triangles, allow_open)
+    with _prepared_lock:
+        topology = _prepared.get(key)
+        if topology is not None:
+            _prepared.move_to_end(key)
+            return topology
+    topology = prepare_cage(vertices, triangles, allow_open=allow_open)
+    with _prepared_lock:
+        _prepared[key] = topology
+        while len(_prepared) > _PREPARED_CAGES:
+            _prepared.popitem(last=False)
+    return topology

@@ -40,7 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import series
-from .cage import CageTopology, as_points, prepare_cage
+from .cage import CageTopology, as_points, cached_cage
 from .errors import ComputationCancelled
 from .geometry import closest_point_on_triangle
 from .tolerances import (
@@ -156,7 +156,7 @@ def mean_value_coordinates(
     threads (default: all cores).  unnormalised : also return the raw weights and derivatives.
     allow_open : accept open or non-manifold cages.  Raises CageError on bad input.
     """
-    topology = prepare_cage(cage_vertices, cage_triangles, allow_open=allow_open)
+    topology = cached_cage(cage_vertices, cage_triangles, allow_open=allow_open)
     return evaluate(topology, points, order, progress=progress, max_memory=max_memory,
                     threads=threads, unnormalised=unnormalised)
 
@@ -188,12 +188,13 @@ def evaluate(
     # The scalar paths, for cages without triangles too small for them (tolerances).
     tables = gradient_tables = None
     if order <= 1:
-        ratio = _smallest_triangle_ratio(topology)
+        ratio = _derived(topology, "smallest_triangle_ratio", _smallest_triangle_ratio)
         if order == 0 and ratio <= SCALAR_WEIGHT_SIZE_RATIO:
-            tables = _scalar_tables(topology)
+            tables = _derived(topology, "scalar_tables", _scalar_tables)
         elif order == 1 and ratio <= SCALAR_GRADIENT_SIZE_RATIO:
-            tables = _scalar_tables(topology)
-            gradient_tables = _gradient_tables(topology, tables)
+            tables = _derived(topology, "scalar_tables", _scalar_tables)
+            gradient_tables = _derived(topology, "gradient_tables",
+                                       lambda cage: _gradient_tables(cage, tables))
 
     cancelled = threading.Event()
     slices = [slice(start, min(start + chunk, n_points)) for start in range(0, n_points, chunk)]
@@ -818,6 +819,29 @@ class _GradientTables:
     classes: tuple
     oriented_rows: np.ndarray
     corner_vertices: np.ndarray
+
+
+def _derived(topology: CageTopology, name: str, build: Callable[[CageTopology], object]):
+    """build(topology), kept in topology.derived: the topology is read-only, so the tables
+    built from it stay valid for its lifetime (repeated evaluations of one cage skip 2-6 ms)."""
+    value = topology.derived.get(name)
+    if value is None:
+        value = build(topology)
+        _freeze(value)  # an in-place write into a shared table would raise, not corrupt it
+        topology.derived[name] = value
+    return value
+
+
+def _freeze(value) -> None:
+    """Make the arrays in value (an array, a dataclass or nested tuples of them) read-only."""
+    if isinstance(value, np.ndarray):
+        value.flags.writeable = False
+    elif isinstance(value, tuple):
+        for item in value:
+            _freeze(item)
+    elif hasattr(value, "__dataclass_fields__"):
+        for name in value.__dataclass_fields__:
+            _freeze(getattr(value, name))
 
 
 def _smallest_triangle_ratio(topology: CageTopology) -> float:
