@@ -6,7 +6,8 @@
 core:    ns per (point, triangle) pair for orders 0, 1, 2 and the peak memory of temporaries,
          against a straightforward single-threaded eq. 10: first calls on a cage (its
          prepared-cage cache emptied), best of rounds that run the orders in turn; then order 1
-         again on the cached cage.  The first line gives numpy's speed on this machine.
+         again on the cached cage.  The first line gives numpy's speed on this machine; the
+         order-0 kernel alone on chunks kept in cache shows what the formulation costs at best.
 blender: bind time against Blender's Mesh Deform at precision 5 (median of interleaved rounds)
          and 6 on the Ju armadillo and horse; live update (cage change to evaluated target mesh)
          against Mesh Deform's evaluation, 130k-vertex target in a 642-vertex cage; memory the
@@ -15,6 +16,7 @@ blender: bind time against Blender's Mesh Deform at precision 5 (median of inter
 
 import argparse
 import sys
+import threading
 import time
 import tracemalloc
 from pathlib import Path
@@ -82,6 +84,42 @@ def numpy_calibration() -> str:
            f"{result[1]:.2f} ns per element"
 
 
+def kernel_floor(name, vertices, triangles, points, threads=2) -> None:
+    """The order-0 scalar kernel alone (no outputs written, no band fix, no normalisation), each
+    thread repeating one chunk so that its arrays stay in cache: what this formulation costs on
+    this machine at best, per chunk size."""
+    from mvc_cage_addon.core import mvc
+
+    topology = cage_module.cached_cage(vertices, triangles)
+    tables = mvc._scalar_tables(topology)
+    line = []
+    for pairs in (8_000, 16_000, 32_000, 48_000):
+        size = max(1, pairs // len(triangles))
+        seconds = [float("inf")] * threads
+
+        def run(k, size=size, seconds=seconds):
+            chunk = points[k * size:(k + 1) * size]
+            with np.errstate(all="ignore"):
+                for _ in range(3):
+                    mvc._scalar_corner_weights(topology, tables, chunk, 0)
+                for _ in range(REPEATS + 2):
+                    start = time.perf_counter()
+                    for _ in range(10):
+                        mvc._scalar_corner_weights(topology, tables, chunk, 0)
+                    seconds[k] = min(seconds[k], (time.perf_counter() - start) / 10)
+
+        workers = [threading.Thread(target=run, args=(k,)) for k in range(threads)]
+        for worker in workers:
+            worker.start()
+        for worker in workers:
+            worker.join()
+        # Both threads run at once: the machine does threads * size * F pairs in max(seconds).
+        ns = max(seconds) / (threads * size * len(triangles)) * 1e9
+        line.append(f"{pairs // 1000}k {ns:5.1f}")
+    print(f"  order-0 kernel alone, hot chunks, {threads} threads ({name}), ns/pair by chunk "
+          f"size: " + ", ".join(line))
+
+
 def one_shot(vertices, triangles, x, order):
     """A first call on this cage: the prepared-cage cache is emptied before it."""
     cage_module._prepared.clear()
@@ -138,12 +176,14 @@ def core_benchmarks(quick: bool) -> None:
         points, _ = read_obj(horse / "horse.obj")
         n = len(points) // scale
         case("Ju horse", cage_v, cage_f, points, [(0, n), (1, 5000 // scale), (2, 5000 // scale)])
+        kernel_floor("Ju horse", cage_v, cage_f, points)
     else:
         print(f"(Ju horse skipped: {horse} not found)")
     cage_v, cage_f = icosphere(3)
     points = np.random.default_rng(0).uniform(-0.55, 0.55, (100_000 // scale, 3))
     case("100k points in a 1280-triangle icosphere", cage_v, cage_f, points,
          [(0, len(points)), (1, 5000 // scale), (2, 5000 // scale)])
+    kernel_floor("icosphere", cage_v, cage_f, points)
 
 
 def blender_benchmarks(quick: bool) -> None:
