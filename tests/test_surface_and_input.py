@@ -51,6 +51,12 @@ BAD_CAGES = {
                          "inconsistently oriented"),
     "zero-area": (_collapsed_edge_cube(), cube()[1], r"zero area: \(?0"),
     "non-manifold": (cube()[0], np.vstack([cube()[1], cube()[1][:2]]), "non-manifold"),
+    # Input the prepared-cage cache cannot hash reaches the same checks.
+    "object vertices": (cube()[0].astype(object), cube()[1], "real float array, got dtype object"),
+    "object triangles": (cube()[0], cube()[1].astype(object), "integer array, got dtype object"),
+    "ragged vertices": ([[0.0, 0.0], [1.0, 1.0, 1.0]], cube()[1], "cage_vertices must be an"),
+    "ragged triangles": (cube()[0], [[0, 1], [1, 2, 3]], "cage_triangles must be an"),
+    "no vertices": (None, cube()[1], "cage_vertices must be a real float array"),
 }
 
 
@@ -67,6 +73,8 @@ def test_bad_points_and_order():
         mean_value_coordinates(vertices, triangles, [[0.5, 0.5, 0.5], [np.inf, 0, 0]])
     with pytest.raises(CageError, match="shape"):
         mean_value_coordinates(vertices, triangles, np.zeros(3))
+    with pytest.raises(CageError, match="points must be an"):
+        mean_value_coordinates(vertices, triangles, [[0.5, 0.5], [0.5, 0.5, 0.5]])
     with pytest.raises(ValueError, match="order"):
         mean_value_coordinates(vertices, triangles, np.zeros((1, 3)), order=3)
 

@@ -78,7 +78,10 @@ def _format_items(items: np.ndarray, limit: int = 8) -> str:
 
 def as_points(points, name: str = "points") -> np.ndarray:
     """Check and convert an (N,3) array of finite real coordinates to float64."""
-    array = np.asarray(points)
+    try:
+        array = np.asarray(points)
+    except ValueError as error:  # ragged nested sequences
+        raise CageError(f"{name} must be an (n, 3) array of numbers: {error}") from None
     if array.dtype.kind not in "fiu" or array.dtype == np.float16:
         raise CageError(f"{name} must be a real float array, got dtype {array.dtype}")
     if array.ndim != 2 or array.shape[1] != 3:
@@ -105,7 +108,10 @@ class _Checked:
 
 def _check(vertices, triangles) -> _Checked:
     vertices = as_points(vertices, "cage_vertices")
-    triangles = np.asarray(triangles)
+    try:
+        triangles = np.asarray(triangles)
+    except ValueError as error:  # ragged nested sequences
+        raise CageError(f"cage_triangles must be an (F, 3) integer array: {error}") from None
     if triangles.dtype.kind not in "iu":
         raise CageError(f"cage_triangles must be an integer array, got dtype {triangles.dtype}")
     if triangles.ndim != 2 or triangles.shape[1] != 3:
@@ -249,14 +255,20 @@ _prepared: OrderedDict = OrderedDict()
 _prepared_lock = threading.Lock()
 
 
-def _content_key(vertices, triangles, allow_open: bool) -> tuple:
-    """Key of the cage's content: shapes, dtypes and a hash of the bytes."""
+def _content_key(vertices, triangles, allow_open: bool) -> tuple | None:
+    """Key of the cage's content: shapes, dtypes and a hash of the bytes; None for input that
+    is not a numeric array (prepare_cage says what is wrong with it)."""
     digest = hashlib.blake2b(digest_size=16)
     key = [bool(allow_open)]
-    for array in (np.asarray(vertices), np.asarray(triangles)):
-        array = np.ascontiguousarray(array)
+    for value in (vertices, triangles):
+        try:
+            array = np.ascontiguousarray(value)
+        except ValueError:  # ragged nested lists
+            return None
+        if array.dtype.kind not in "biuf":
+            return None
         key += [array.dtype.str, array.shape]
-        digest.update(array.view(np.uint8) if array.size else b"")
+        digest.update(array.reshape(-1).view(np.uint8))
     return (*key, digest.hexdigest())
 
 
@@ -265,6 +277,8 @@ def cached_cage(vertices, triangles, allow_open: bool = False) -> CageTopology:
     with equal arrays returns the same CageTopology (and the tables the evaluation derived from
     it); any change to the arrays gives a new one."""
     key = _content_key(vertices, triangles, allow_open)
+    if key is None:
+        return prepare_cage(vertices, triangles, allow_open=allow_open)
     with _prepared_lock:
         topology = _prepared.get(key)
         if topology is not None:
