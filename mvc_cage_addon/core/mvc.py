@@ -186,6 +186,10 @@ def evaluate(
     by_memory = max(1, int(max_memory // (threads * per_point)))
     by_cache = max(1, _PAIRS_PER_CHUNK[order] // len(topology.triangles))
     chunk = min(by_memory, by_cache, max(1, -(-n_points // threads)))
+    # Equal chunks, a multiple of `threads` of them: 5000 horse points in chunks of 653 left
+    # one thread 3 full chunks and a 429-point one against the other's 4.
+    rounds = -(-n_points // (threads * chunk))
+    chunk = max(1, -(-n_points // (threads * rounds)))
 
     outputs = _allocate(n_points, n_vertices, order, unnormalised)
     # The scalar paths, for cages without triangles too small for them (tolerances).
