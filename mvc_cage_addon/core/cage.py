@@ -242,12 +242,21 @@ def prepare_cage(vertices, triangles, allow_open: bool = False) -> CageTopology:
         diagnostics=diagnostics,
     )
     # Read-only, so that the tables derived from them (CageTopology.derived) cannot go stale.
-    for value in vars(topology).values():
-        if isinstance(value, np.ndarray):
-            value.flags.writeable = False
-    for value in topology.corner_slots:
-        value.flags.writeable = False
+    read_only(topology)
     return topology
+
+
+def read_only(value) -> None:
+    """Make the arrays in value (an array, a dataclass or nested tuples of them) read-only, so
+    that an in-place write into a shared table raises instead of corrupting it."""
+    if isinstance(value, np.ndarray):
+        value.flags.writeable = False
+    elif isinstance(value, tuple):
+        for item in value:
+            read_only(item)
+    elif hasattr(value, "__dataclass_fields__"):
+        for name in value.__dataclass_fields__:
+            read_only(getattr(value, name))
 
 
 _PREPARED_CAGES = 4  # cages kept by cached_cage: a script alternating a few cages hits

@@ -40,7 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import series
-from .cage import CageTopology, as_points, cached_cage
+from .cage import CageTopology, as_points, cached_cage, read_only
 from .errors import ComputationCancelled
 from .geometry import closest_point_on_triangle
 from .tolerances import (
@@ -834,21 +834,9 @@ def _derived(topology: CageTopology, name: str, build: Callable[[CageTopology], 
     value = topology.derived.get(name)
     if value is None:
         value = build(topology)
-        _freeze(value)  # an in-place write into a shared table would raise, not corrupt it
+        read_only(value)
         topology.derived[name] = value
     return value
-
-
-def _freeze(value) -> None:
-    """Make the arrays in value (an array, a dataclass or nested tuples of them) read-only."""
-    if isinstance(value, np.ndarray):
-        value.flags.writeable = False
-    elif isinstance(value, tuple):
-        for item in value:
-            _freeze(item)
-    elif hasattr(value, "__dataclass_fields__"):
-        for name in value.__dataclass_fields__:
-            _freeze(getattr(value, name))
 
 
 def _smallest_triangle_ratio(topology: CageTopology) -> float:
