@@ -806,8 +806,6 @@ def _scalar_corner_weights(topology: CageTopology, tables: _ScalarTables, x: np.
     return w, slow, candidates
 
 
-
-
 @dataclass(frozen=True)
 class _GradientTables:
     """Constant tables of the scalar order-1 path's vertex sums (see _scalar_gradients).
@@ -1042,17 +1040,28 @@ def _scalar_gradients(topology: CageTopology, tables: _ScalarTables,
         grad_v[k] -= np.multiply(sums[3], xc[k], out=product)
         grad_v[k] += np.multiply(edge_sum[k1], xc[k2], out=product)
         grad_v[k] -= np.multiply(edge_sum[k2], xc[k1], out=product)
-    gradients_out = outputs[1]
-    # Per component: a 2-D transposed copy each, 2.6x faster than one 3-D transpose here.
-    if len(topology.slot_vertices) == gradients_out.shape[1]:
-        for k in range(3):
-            gradients_out[piece, :, k] = np.take(grad_v[k], topology.slot_inverse, axis=0,
-                                                 mode="clip", out=product).T
-    else:
-        gradients_out[piece] = 0.0
-        for k in range(3):
-            gradients_out[piece, topology.slot_vertices, k] = grad_v[k].T
+    _write_vertex_rows(topology, outputs[1], piece, [((k,), grad_v[k]) for k in range(3)],
+                       scratch=product)
     return slow, candidates, total
+
+
+def _write_vertex_rows(topology, target, piece, blocks, scratch=None) -> None:
+    """Write target[piece] (P,V,...) from blocks: (index, block) pairs, block (U,P) the values
+    of target[:, :, *index] for the used vertices in slot order (CageTopology.slot_vertices).
+
+    One 2-D transposed copy per component: 2.6x faster here than one 3-D transpose of the
+    stacked components.  scratch : optional (V,P) array for the reordering gather.
+    """
+    slot_vertices = topology.slot_vertices
+    all_used = len(slot_vertices) == target.shape[1]
+    if not all_used:
+        target[piece] = 0.0
+    for index, block in blocks:
+        if all_used:  # back to vertex order: one gather of rows, then the transposed write
+            ordered = np.take(block, topology.slot_inverse, axis=0, mode="clip", out=scratch)
+            target[(piece, slice(None)) + index] = ordered.T
+        else:
+            target[(piece, slot_vertices) + index] = block.T
 
 
 def _write_raw_rows(topology, order, corners, slots, piece, outputs) -> np.ndarray:
@@ -1063,27 +1072,15 @@ def _write_raw_rows(topology, order, corners, slots, piece, outputs) -> np.ndarr
     """
     w, grad, hess = corners
     weights_out, gradients_out, hessians_out = outputs[:3]
-    slot_vertices = topology.slot_vertices
-    all_used = len(slot_vertices) == weights_out.shape[1]
-    # Back to vertex order: one gather of rows, then the transposed write.
-    inverse = topology.slot_inverse
-
-    def write(target, reduced, axes):
-        """reduced (...,U,P) in slot order -> target[piece] (P,V,...)."""
-        if all_used:
-            ordered = np.take(reduced, inverse, axis=-2, mode="clip")
-            target[piece] = ordered.transpose(axes)
-        else:
-            target[piece] = 0.0
-            target[piece, slot_vertices] = reduced.transpose(axes)
-
     w_v = _reduce_corners(w, slots)  # (U,P)
-    write(weights_out, w_v, (1, 0))
+    _write_vertex_rows(topology, weights_out, piece, [((), w_v)])
     if order >= 1:
-        write(gradients_out, _reduce_corners(grad, slots, "reduce_grad"), (2, 1, 0))
+        grad_v = _reduce_corners(grad, slots, "reduce_grad")  # (3,U,P)
+        _write_vertex_rows(topology, gradients_out, piece, [((k,), grad_v[k]) for k in range(3)])
     if order >= 2:
-        hw = _reduce_corners(hess, slots, "reduce_hess")  # (6,U,P)
-        write(hessians_out, hw[_SYM_INDEX], (3, 2, 0, 1))
+        hess_v = _reduce_corners(hess, slots, "reduce_hess")  # (6,U,P) in _SYM order
+        _write_vertex_rows(topology, hessians_out, piece,
+                           [((a, b), hess_v[_SYM_INDEX[a, b]]) for a in range(3) for b in range(3)])
     return w_v.sum(axis=0)
 
 
