@@ -68,3 +68,8 @@ SCALAR_GRADIENT_SIZE_RATIO = 300.0
 #: formulas on the same frustum, 8.3e-12 at diagonal / l = 1500 and 5.2e-10 at 15000.  At 3000:
 #: about 3e-11, well below the weights' 1e-9.
 SCALAR_WEIGHT_SIZE_RATIO = 3000.0
+
+#: Extrapolation range: at points farther than EXTRAPOLATION_RANGE cage diagonals from the cage's
+#: centre, linear precision (|sum_i lambda_i p_i - x| / distance) is no longer within 1e-6: the
+#: outside weights cancel and lose about eps r^2 at r diagonals.  Results stay finite beyond it.
+EXTRAPOLATION_RANGE = 1e3
