@@ -4,7 +4,8 @@ from pathlib import Path
 
 import numpy as np
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "ju2005"
+# The Ju, Schaefer, Warren 2005 models and cages (BSD 2-Clause, see data/ju2005/README.md).
+DATA = Path(__file__).resolve().parent / "data" / "ju2005"
 
 # Corners of the unit cube's faces, by outward axis direction, counter-clockwise seen from outside.
 _FACE_QUADS = {
@@ -122,6 +123,6 @@ def read_obj(path: Path) -> tuple[np.ndarray, np.ndarray]:
 
 
 def ju_cage(name: str) -> tuple[np.ndarray, np.ndarray]:
-    """'horse' or 'armadillo' rest cage from the shared data (caller skips when absent)."""
+    """'horse' or 'armadillo' rest cage from tests/data/ju2005."""
     file = {"horse": "horse/bounding_meshb.obj", "armadillo": "armadillo/bounding_mesh.obj"}[name]
     return read_obj(DATA / file)

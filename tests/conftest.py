@@ -8,10 +8,6 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from cages import DATA  # noqa: E402
-
-needs_ju_data = pytest.mark.skipif(
-    not DATA.is_dir(), reason=f"shared MVC paper data not found at {DATA} (../shared/data/ju2005)")
 
 
 @pytest.fixture

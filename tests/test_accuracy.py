@@ -9,7 +9,6 @@ from mvc_cage_addon.core.geometry import closest_point_on_triangle
 from mvc_cage_addon.core.mvc import mean_value_coordinates
 
 from cages import character, cube, jittered_sphere, ju_cage, l_shape
-from conftest import needs_ju_data
 from points import (
     far_outside,
     interior_points,
@@ -108,7 +107,6 @@ def test_exactly_on_axis_aligned_support_plane():
     check(vertices, triangles, points, TARGET)
 
 
-@needs_ju_data
 @pytest.mark.parametrize("name", ["horse", "armadillo"])
 def test_ju_cages(name, rng):
     vertices, triangles = ju_cage(name)

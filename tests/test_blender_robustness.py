@@ -16,7 +16,7 @@ from mvc_cage_addon.blender import binding  # noqa: E402
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
 
 from cages import DATA, read_obj  # noqa: E402
-from conftest import ROOT, needs_ju_data  # noqa: E402
+from conftest import ROOT  # noqa: E402
 
 
 def run_bind_operator(target):
@@ -208,7 +208,6 @@ def test_save_and_reopen_in_a_fresh_process(scene, tmp_path):
     np.testing.assert_allclose(np.load(out_path), expected, atol=1e-6)
 
 
-@needs_ju_data
 @pytest.mark.parametrize("model, rest, poses", [
     ("horse", "horse/bounding_meshb.obj",
      ["horse/deformed_bounding_mesh1b.obj", "horse/deformed_bounding_mesh3b.obj"]),

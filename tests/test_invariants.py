@@ -14,7 +14,6 @@ from cages import (
     l_shape,
     tiny_top_frustum,
 )
-from conftest import needs_ju_data
 from points import far_outside, interior_points, winding_number
 
 # Round-off bounds relative to max |value| at a point (float64 reaches 1e-13 .. 1e-10, errata).
@@ -27,8 +26,8 @@ CAGES = {
     "l_shape": l_shape,
     "jittered_sphere": jittered_sphere,
     "character": character,
-    "horse": pytest.param(lambda: ju_cage("horse"), marks=needs_ju_data),
-    "armadillo": pytest.param(lambda: ju_cage("armadillo"), marks=needs_ju_data),
+    "horse": lambda: ju_cage("horse"),
+    "armadillo": lambda: ju_cage("armadillo"),
 }
 
 
