@@ -1,7 +1,7 @@
 """Benchmarks, each against a baseline measured in the same run.
 
-    python scripts/benchmark.py [--quick] [--only core|blender]
-    blender -b --python scripts/benchmark.py -- [--quick] [--only core|blender]
+    python scripts/benchmark.py [--quick] [--only core|blender] [--log [FILE]]
+    blender -b --python scripts/benchmark.py -- [--quick] [--only core|blender] [--log [FILE]]
 
 core:    ns per (point, triangle) pair for orders 0, 1, 2 and the peak memory of temporaries,
          against a straightforward single-threaded eq. 10: first calls on a cage (its
@@ -12,9 +12,15 @@ blender: bind time against Blender's Mesh Deform at precision 5 (median of inter
          and 6 on the Ju armadillo and horse; live update (cage change to evaluated target mesh)
          against Mesh Deform's evaluation, 130k-vertex target in a 642-vertex cage; memory the
          binding holds.
+--log:   append the run's output to docs/benchmarks.md (or FILE) with the date, the CPU model,
+         the core count and the command.
 """
 
 import argparse
+import contextlib
+import io
+import os
+import platform
 import sys
 import threading
 import time
@@ -58,7 +64,7 @@ def baseline_weights(vertices, triangles, points, chunk=200):
     return result / result.sum(axis=1, keepdims=True)
 
 
-REPEATS = 3  # timings are the best of this many runs: this machine's timings vary by 10-30%
+REPEATS = 3  # timings are the best of this many runs, against the machine's varying load
 BIND_ROUNDS = 7  # interleaved MVC / Mesh Deform bind rounds (median and spread reported)
 
 
@@ -171,14 +177,11 @@ def core_benchmarks(quick: bool) -> None:
     scale = 10 if quick else 1
     print(numpy_calibration())
     horse = DATA / "horse"
-    if horse.is_dir():
-        cage_v, cage_f = read_obj(horse / "bounding_meshb.obj")
-        points, _ = read_obj(horse / "horse.obj")
-        n = len(points) // scale
-        case("Ju horse", cage_v, cage_f, points, [(0, n), (1, 5000 // scale), (2, 5000 // scale)])
-        kernel_floor("Ju horse", cage_v, cage_f, points)
-    else:
-        print(f"(Ju horse skipped: {horse} not found)")
+    cage_v, cage_f = read_obj(horse / "bounding_meshb.obj")
+    points, _ = read_obj(horse / "horse.obj")
+    n = len(points) // scale
+    case("Ju horse", cage_v, cage_f, points, [(0, n), (1, 5000 // scale), (2, 5000 // scale)])
+    kernel_floor("Ju horse", cage_v, cage_f, points)
     cage_v, cage_f = icosphere(3)
     points = np.random.default_rng(0).uniform(-0.55, 0.55, (100_000 // scale, 3))
     case("100k points in a 1280-triangle icosphere", cage_v, cage_f, points,
@@ -212,9 +215,6 @@ def blender_benchmarks(quick: bool) -> None:
     models = [("armadillo", "armadillo/armadilloman.obj", "armadillo/bounding_mesh.obj"),
               ("horse", "horse/horse.obj", "horse/bounding_meshb.obj")]
     for name, mesh_file, cage_file in models:
-        if not (DATA / mesh_file).exists():
-            print(f"  ({name} skipped: {DATA / mesh_file} not found)")
-            continue
         reset_scene()
         points, faces = read_obj(DATA / mesh_file)
         cage_v, cage_f = read_obj(DATA / cage_file)
@@ -302,15 +302,70 @@ def blender_benchmarks(quick: bool) -> None:
           f"{total / (n * v * 4):.3f} x (N x V x 4 bytes)")
 
 
+LOG = ROOT / "docs" / "benchmarks.md"
+
+
+def machine() -> str:
+    """'CPU model, N cores' of this machine, for the log."""
+    model = platform.processor() or platform.machine()
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    return f"{model}, {os.cpu_count()} cores"
+
+
+class _Tee(io.StringIO):
+    """Keeps what is printed and passes it on to the terminal."""
+
+    def __init__(self, terminal):
+        super().__init__()
+        self.terminal = terminal
+
+    def write(self, text: str) -> int:
+        self.terminal.write(text)
+        self.terminal.flush()
+        return super().write(text)
+
+
+def _without_log(argv: list[str]) -> list[str]:
+    """argv without --log and its file: the command that reproduces the figures."""
+    kept, after_log = [], False
+    for arg in argv:
+        if after_log and not arg.startswith("-"):
+            after_log = False
+            continue
+        after_log = arg == "--log"
+        if not after_log and not arg.startswith("--log="):
+            kept.append(arg)
+    return kept
+
+
+def append_log(path: Path, argv: list[str], output: str) -> None:
+    """Append one run to the log: date, machine, the command, then the output as printed."""
+    command = " ".join(["python scripts/benchmark.py"] + argv)
+    date = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    with open(path, "a") as log:
+        log.write(f"\n## {date}: {machine()}\n\n`{command}`\n\n```text\n{output.strip()}\n```\n")
+    print(f"appended to {path}")
+
+
 def main(argv):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="smaller problems (a smoke run)")
     parser.add_argument("--only", choices=["core", "blender"], help="run one part only")
+    parser.add_argument("--log", nargs="?", const=LOG, type=Path, metavar="FILE",
+                        help=f"append the output to FILE (default {LOG.relative_to(ROOT)})")
     args = parser.parse_args(argv)
-    if args.only in (None, "core"):
-        core_benchmarks(args.quick)
-    if args.only in (None, "blender"):
-        blender_benchmarks(args.quick)
+    tee = _Tee(sys.stdout)
+    with contextlib.redirect_stdout(tee if args.log else sys.stdout):
+        if args.only in (None, "core"):
+            core_benchmarks(args.quick)
+        if args.only in (None, "blender"):
+            blender_benchmarks(args.quick)
+    if args.log:
+        append_log(args.log, _without_log(argv), tee.getvalue())
 
 
 if __name__ == "__main__":
