@@ -21,6 +21,22 @@ def mesh_object(name, vertices, faces=()):
     return obj
 
 
+# The faces of the box of box_cage, outward: vertex k is the corner with x, y, z = the bits of k
+# (x the highest), so BOX_QUADS[5] is the +z face.  BOX_QUADS[:5] is an open box.
+BOX_QUADS = ((0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3))
+
+
+def box_vertices(size=2.0):
+    """(8,3) corners of the cube of edge `size` centred on the origin, in BOX_QUADS' order."""
+    return np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * size / 2
+
+
+def box_cage(name="Cage", size=2.0, quads=BOX_QUADS, vertices=None):
+    """A cube mesh object of quads; quads : BOX_QUADS or a variant of it (open, a face flipped),
+    vertices : (8,3) corners to use instead of box_vertices(size)."""
+    return mesh_object(name, box_vertices(size) if vertices is None else vertices, quads)
+
+
 def evaluated_positions(obj):
     depsgraph = bpy.context.evaluated_depsgraph_get()
     evaluated = obj.evaluated_get(depsgraph)

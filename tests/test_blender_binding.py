@@ -5,7 +5,13 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from blender_helpers import evaluated_positions, mesh_object, own_positions, set_vertices  # noqa: E402
+from blender_helpers import (  # noqa: E402
+    box_cage,
+    evaluated_positions,
+    mesh_object,
+    own_positions,
+    set_vertices,
+)
 
 from mvc_cage_addon import api  # noqa: E402
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
@@ -19,12 +25,6 @@ POSITION_TOLERANCE = 1e-5
 def sphere_target(name="Target", radius=0.6, subdivisions=2):
     vertices, faces = icosphere(subdivisions)
     return mesh_object(name, radius * vertices, faces)
-
-
-def box_cage(name="Cage", size=2.0):
-    v = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * size / 2
-    quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
-    return mesh_object(name, v, quads)
 
 
 def size_of(points):

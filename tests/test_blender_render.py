@@ -5,7 +5,8 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from test_blender_binding import box_cage, sphere_target  # noqa: E402
+from blender_helpers import box_cage  # noqa: E402
+from test_blender_binding import sphere_target  # noqa: E402
 
 from mvc_cage_addon import api  # noqa: E402
 

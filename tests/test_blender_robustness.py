@@ -8,8 +8,16 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from blender_helpers import evaluated_positions, mesh_object, own_positions, set_vertices  # noqa: E402
-from test_blender_binding import POSITION_TOLERANCE, box_cage, sphere_target  # noqa: E402
+from blender_helpers import (  # noqa: E402
+    BOX_QUADS,
+    box_cage,
+    box_vertices,
+    evaluated_positions,
+    mesh_object,
+    own_positions,
+    set_vertices,
+)
+from test_blender_binding import POSITION_TOLERANCE, sphere_target  # noqa: E402
 
 from mvc_cage_addon import api  # noqa: E402
 from mvc_cage_addon.blender import binding  # noqa: E402
@@ -40,7 +48,7 @@ def assert_untouched(target, before):
 
 @pytest.mark.parametrize("case", ["self", "not mesh", "no faces", "open", "misoriented",
                                   "zero area", "no cage"])
-def test_bad_cages_report_and_change_nothing(scene, case, capfd):
+def test_bad_cages_report_and_change_nothing(scene, case):
     target = sphere_target()
     before = own_positions(target).copy()
     cage = box_cage()
@@ -57,19 +65,14 @@ def test_bad_cages_report_and_change_nothing(scene, case, capfd):
     elif case == "no faces":
         cage = mesh_object("Points", [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
     elif case == "open":
-        v = own_positions(cage)
-        cage = mesh_object("Open", v, [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6),
-                                       (0, 2, 6, 4)])
+        cage = box_cage("Open", quads=BOX_QUADS[:5])
         expected = "open: 4 boundary edges"
     elif case == "misoriented":
-        v = own_positions(cage)
-        cage = mesh_object("Flip", v, [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6),
-                                       (0, 2, 6, 4), (1, 3, 7, 5)])
+        cage = box_cage("Flip", quads=BOX_QUADS[:5] + (BOX_QUADS[5][::-1],))
     elif case == "zero area":
-        v = own_positions(cage).copy()
+        v = box_vertices()
         v[1] = v[0]
-        cage = mesh_object("Flat", v, [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6),
-                                       (0, 2, 6, 4), (1, 5, 7, 3)])
+        cage = box_cage("Flat", vertices=v)
     elif case == "no cage":
         cage = None
     with pytest.raises(api.BindError, match=expected):
@@ -84,9 +87,7 @@ def test_bad_cages_report_and_change_nothing(scene, case, capfd):
 
 
 def test_open_cage_allowed_binds_with_warning(scene, capfd):
-    v = own_positions(box_cage())
-    cage = mesh_object("Open", v, [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6),
-                                   (0, 2, 6, 4)])
+    cage = box_cage("Open", quads=BOX_QUADS[:5])
     target = sphere_target(radius=0.3)
     target.mvc_cage.cage = cage
     target.mvc_cage.allow_open = True
@@ -114,7 +115,8 @@ def test_cage_deleted_renamed_or_edited_freezes_without_errors(scene):
     api.bind(target, cage)
     cage.location = (0.5, 0, 0)
     bpy.context.view_layer.update()
-    good = evaluated_positions(target)
+    np.testing.assert_allclose(evaluated_positions(target), own_positions(target) + [0.5, 0, 0],
+                               atol=1e-5)
     cage.name = "Renamed"
     cage.location = (0.25, 0, 0)
     bpy.context.view_layer.update()
@@ -235,7 +237,6 @@ def test_ju_models_match_the_core(scene, model, rest, poses):
 def test_cancelled_bind_leaves_the_target_untouched(scene, monkeypatch):
     target, cage = sphere_target(subdivisions=3), box_cage()
     before = own_positions(target).copy()
-    calls = []
     monkeypatch.setattr(binding, "STEP_BYTES", 8 * 8 * 100)  # 100 points per step
     # The job computes in steps; abandoning it after the first leaves nothing behind.
     job = binding.BindJob(target, cage)
@@ -243,7 +244,7 @@ def test_cancelled_bind_leaves_the_target_untouched(scene, monkeypatch):
     del job
     assert_untouched(target, before)
     with pytest.raises(api.BindError, match="cancelled"):
-        api.bind(target, cage, progress=lambda done, total: calls.append(done) or False)
+        api.bind(target, cage, progress=lambda done, total: False)
     assert_untouched(target, before)
 
 
@@ -280,10 +281,8 @@ def test_cage_diagnostics_shown_before_binding(scene):
     assert closed == {"faces": 12, "boundary_edges": 0, "nonmanifold_edges": 0,
                       "misoriented_edges": 0, "degenerate_triangles": 0, "closed": True,
                       "consistently_oriented": True, "outward": True}
-    v = own_positions(box_cage("Other"))
-    flipped = mesh_object("Flip", v, [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6),
-                                      (0, 2, 6, 4)])
-    diagnostics = binding.cage_diagnostics(flipped, target, bpy.context.evaluated_depsgraph_get())
+    open_box = box_cage("Open", quads=BOX_QUADS[:5])
+    diagnostics = binding.cage_diagnostics(open_box, target, bpy.context.evaluated_depsgraph_get())
     assert diagnostics["faces"] == 10 and diagnostics["boundary_edges"] == 4
     assert not diagnostics["closed"] and diagnostics["consistently_oriented"]
 
