@@ -6,9 +6,10 @@
     api.binding_info(target)            # dict or None
 """
 
-from .blender.binding import BindError, binding_info
-from .blender.binding import bind as _bind
-from .blender.binding import unbind as _unbind
+from .blender.bind_job import BindError
+from .blender.bind_job import bind as _bind
+from .blender.bind_job import unbind as _unbind
+from .blender.live_update import binding_info
 
 __all__ = ["bind", "unbind", "binding_info", "BindError"]
 

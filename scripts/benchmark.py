@@ -196,7 +196,7 @@ def blender_benchmarks(quick: bool) -> None:
     from blender_helpers import evaluated_positions, mesh_object, reset_scene, set_vertices
 
     from mvc_cage_addon import api
-    from mvc_cage_addon.blender import binding
+    from mvc_cage_addon.blender import live_update, storage
 
     def mesh_deform_bind(target, cage, precision):
         modifier = target.modifiers.new("MeshDeform", "MESH_DEFORM")
@@ -291,9 +291,9 @@ def blender_benchmarks(quick: bool) -> None:
           f"(MVC x{md_all / mvc_all:4.1f} faster)")
     print(f"  one cage vertex moved:   MVC {mvc_one * 1e3:6.1f} ms (incremental update)")
 
-    held = target[binding.PROPERTY]["weights"]
+    held = target[storage.PROPERTY]["weights"]
     weights_bytes = len(held) * 4
-    entry = binding._cache[target.session_uid]
+    entry = live_update._cache[target.session_uid]
     cache_bytes = entry["cage"].nbytes + entry["deformed"].nbytes
     carrier_bytes = len(target.mvc_cage.carrier.data.vertices) * 12
     total = weights_bytes + cache_bytes + carrier_bytes

@@ -241,14 +241,14 @@ def test_quad_cage_with_nonconvex_shape_matches_the_core(scene):
 
 
 def test_single_vertex_edits_update_incrementally_and_exactly(scene):
-    from mvc_cage_addon.blender import binding
+    from mvc_cage_addon.blender import live_update, storage
 
     vertices, triangles = character()
     cage = mesh_object("Character", vertices, triangles)
     rng = np.random.default_rng(5)
     target = mesh_object("Cloud", rng.uniform(vertices.min(0), vertices.max(0), (400, 3)))
     api.bind(target, cage)
-    weights = binding.weights_view(target).T.astype(np.float64)
+    weights = storage.weights_view(target).T.astype(np.float64)
     posed = vertices.copy()
     increments = []
     for step in range(40):  # past INCREMENTAL_LIMIT, so a full update comes in between
@@ -256,22 +256,22 @@ def test_single_vertex_edits_update_incrementally_and_exactly(scene):
         posed[k] += rng.normal(scale=0.05, size=3)
         set_vertices(cage, posed)
         bpy.context.view_layer.update()
-        increments.append(binding._cache[target.session_uid]["increments"])
+        increments.append(live_update._cache[target.session_uid]["increments"])
         error = np.abs(evaluated_positions(target) - weights @ posed).max()
         assert error < POSITION_TOLERANCE * size_of(posed), (step, error)
-    assert max(increments) == binding.INCREMENTAL_LIMIT and 0 in increments[1:]
+    assert max(increments) == live_update.INCREMENTAL_LIMIT and 0 in increments[1:]
 
 
 def test_unregister_and_register_again(scene):
     import mvc_cage_addon
-    from mvc_cage_addon.blender import binding
+    from mvc_cage_addon.blender import threads
 
     target, cage = sphere_target(), box_cage()
     api.bind(target, cage)
     cage.location = (0.2, 0.0, 0.0)
     bpy.context.view_layer.update()
     mvc_cage_addon.unregister()
-    assert binding._pool is None and not hasattr(bpy.types.Object, "mvc_cage")
+    assert not threads.pool_running() and not hasattr(bpy.types.Object, "mvc_cage")
     mvc_cage_addon.register()
     rest = own_positions(target).astype(float)
     cage.location = (0.7, 0.0, 0.0)

@@ -12,7 +12,8 @@ from blender_helpers import evaluated_positions, mesh_object, own_positions, set
 from test_blender_binding import POSITION_TOLERANCE, box_cage, sphere_target  # noqa: E402
 
 from mvc_cage_addon import api  # noqa: E402
-from mvc_cage_addon.blender import binding  # noqa: E402
+from mvc_cage_addon.blender import bind_job, live_update, storage  # noqa: E402
+from mvc_cage_addon.blender.diagnostics import cage_diagnostics  # noqa: E402
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
 
 from cages import DATA, read_obj  # noqa: E402
@@ -159,8 +160,8 @@ def test_target_vertex_count_change_freezes(scene):
 def test_unknown_format_version_is_reported(scene):
     target, cage = sphere_target(), box_cage()
     api.bind(target, cage)
-    target[binding.PROPERTY]["version"] = 999
-    binding.clear_cache()
+    target[storage.PROPERTY]["version"] = 999
+    live_update.clear_cache()
     cage.location = (1, 0, 0)
     bpy.context.view_layer.update()
     assert "unknown format version 999" in api.binding_info(target)["status"]
@@ -237,9 +238,9 @@ def test_cancelled_bind_leaves_the_target_untouched(scene, monkeypatch):
     target, cage = sphere_target(subdivisions=3), box_cage()
     before = own_positions(target).copy()
     calls = []
-    monkeypatch.setattr(binding, "STEP_BYTES", 8 * 8 * 100)  # 100 points per step
+    monkeypatch.setattr(bind_job, "STEP_BYTES", 8 * 8 * 100)  # 100 points per step
     # The job computes in steps; abandoning it after the first leaves nothing behind.
-    job = binding.BindJob(target, cage)
+    job = bind_job.BindJob(target, cage)
     assert not job.step()
     del job
     assert_untouched(target, before)
@@ -250,7 +251,7 @@ def test_cancelled_bind_leaves_the_target_untouched(scene, monkeypatch):
 
 def test_bind_prints_progress_in_background(scene, capfd, monkeypatch):
     target, cage = sphere_target(subdivisions=3), box_cage()
-    monkeypatch.setattr(binding, "STEP_BYTES", 8 * 8 * 64)  # 64 points per step
+    monkeypatch.setattr(bind_job, "STEP_BYTES", 8 * 8 * 64)  # 64 points per step
     target.mvc_cage.cage = cage
     assert run_bind_operator(target) == {"FINISHED"}
     out = capfd.readouterr().out
@@ -262,14 +263,14 @@ def test_bind_prints_progress_in_background(scene, capfd, monkeypatch):
 def test_binding_holds_one_float32_copy_of_the_weights(scene):
     target, cage = sphere_target(), box_cage()
     info = api.bind(target, cage)
-    stored = target[binding.PROPERTY]["weights"]
+    stored = target[storage.PROPERTY]["weights"]
     assert stored.typecode == "f" and len(stored) == info["target_vertices"] * 8
-    view = binding.weights_view(target)  # cage-major: one row per cage vertex
+    view = storage.weights_view(target)  # cage-major: one row per cage vertex
     assert view.dtype == np.float32 and view.shape == (8, info["target_vertices"])
     assert np.shares_memory(view, np.frombuffer(memoryview(stored), dtype=np.float32))
-    assert all("weights" not in entry for entry in binding._cache.values())
+    assert all("weights" not in entry for entry in live_update._cache.values())
     # The session cache holds the last cage and deformed positions only: (V + N) x 3 floats.
-    entry = binding._cache[target.session_uid]
+    entry = live_update._cache[target.session_uid]
     assert entry["cage"].shape == (8, 3)
     assert entry["deformed"].shape == (len(target.data.vertices), 3)
 
@@ -277,14 +278,14 @@ def test_binding_holds_one_float32_copy_of_the_weights(scene):
 def test_cage_diagnostics_shown_before_binding(scene):
     target = sphere_target()
     depsgraph = bpy.context.evaluated_depsgraph_get()
-    closed = binding.cage_diagnostics(box_cage(), target, depsgraph)
+    closed = cage_diagnostics(box_cage(), target, depsgraph)
     assert closed == {"faces": 12, "boundary_edges": 0, "nonmanifold_edges": 0,
                       "misoriented_edges": 0, "degenerate_triangles": 0, "closed": True,
                       "consistently_oriented": True, "outward": True}
     v = own_positions(box_cage("Other"))
     flipped = mesh_object("Flip", v, [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6),
                                       (0, 2, 6, 4)])
-    diagnostics = binding.cage_diagnostics(flipped, target, bpy.context.evaluated_depsgraph_get())
+    diagnostics = cage_diagnostics(flipped, target, bpy.context.evaluated_depsgraph_get())
     assert diagnostics["faces"] == 10 and diagnostics["boundary_edges"] == 4
     assert not diagnostics["closed"] and diagnostics["consistently_oriented"]
 
@@ -293,15 +294,15 @@ def test_cage_diagnostics_cache_follows_edits(scene):
     """The panel's diagnostics are cached by content: an edit of the cage must show at once."""
     target = sphere_target()
     cage = box_cage()
-    first = binding.cage_diagnostics(cage, target, bpy.context.evaluated_depsgraph_get())
+    first = cage_diagnostics(cage, target, bpy.context.evaluated_depsgraph_get())
     first["closed"] = "changed by the caller"  # a caller's change must not reach the cache
-    again = binding.cage_diagnostics(cage, target, bpy.context.evaluated_depsgraph_get())
+    again = cage_diagnostics(cage, target, bpy.context.evaluated_depsgraph_get())
     assert again["closed"] is True and again["degenerate_triangles"] == 0
     # Collapse one corner onto its neighbour: two faces get zero-area triangles.
     v = own_positions(cage)
     v[7] = v[6]
     set_vertices(cage, v)
-    edited = binding.cage_diagnostics(cage, target, bpy.context.evaluated_depsgraph_get())
+    edited = cage_diagnostics(cage, target, bpy.context.evaluated_depsgraph_get())
     assert edited["degenerate_triangles"] > 0
 
 

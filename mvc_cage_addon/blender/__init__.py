@@ -5,7 +5,7 @@ import time
 import bpy
 from bpy.app.handlers import persistent
 
-from . import binding, nodes
+from . import bind_job, diagnostics, live_update, nodes, storage
 
 
 def _active_mesh(context) -> bool:
@@ -79,7 +79,7 @@ class MVC_CAGE_OT_bind(bpy.types.Operator):
     def _start(self, context):
         target = context.active_object
         settings = target.mvc_cage
-        self._job = binding.BindJob(target, settings.cage, allow_open=settings.allow_open,
+        self._job = bind_job.BindJob(target, settings.cage, allow_open=settings.allow_open,
                                     memory_limit=_memory_limit(context))
         self._points_per_step = 256
         context.window_manager.progress_begin(0, 100)
@@ -109,7 +109,7 @@ class MVC_CAGE_OT_bind(bpy.types.Operator):
     def execute(self, context):
         try:
             self._start(context)
-        except binding.BindError as error:
+        except bind_job.BindError as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
         last = -1
@@ -128,7 +128,7 @@ class MVC_CAGE_OT_bind(bpy.types.Operator):
             return self.execute(context)
         try:
             self._start(context)
-        except binding.BindError as error:
+        except bind_job.BindError as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
         window_manager = context.window_manager
@@ -160,7 +160,7 @@ class MVC_CAGE_OT_bind(bpy.types.Operator):
             self._stop_modal(context)
             try:
                 return self._finish(context)
-            except binding.BindError as error:
+            except bind_job.BindError as error:
                 self.report({"ERROR"}, str(error))
                 return {"CANCELLED"}
         return {"RUNNING_MODAL"}
@@ -175,10 +175,10 @@ class MVC_CAGE_OT_unbind(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return _active_mesh(context) and binding.stored(context.active_object) is not None
+        return _active_mesh(context) and storage.stored(context.active_object) is not None
 
     def execute(self, context):
-        binding.unbind(context.active_object)
+        bind_job.unbind(context.active_object)
         return {"FINISHED"}
 
 
@@ -196,7 +196,7 @@ class MVC_CAGE_PT_panel(bpy.types.Panel):
         layout = self.layout
         target = context.active_object
         settings = target.mvc_cage
-        info = binding.binding_info(target)
+        info = live_update.binding_info(target)
         layout.prop(settings, "cage")
         layout.prop(settings, "allow_open")
         row = layout.row(align=True)
@@ -204,7 +204,7 @@ class MVC_CAGE_PT_panel(bpy.types.Panel):
         row.operator(MVC_CAGE_OT_unbind.bl_idname)
         if info is None:
             if settings.cage is not None and settings.cage.type == "MESH":
-                d = binding.cage_diagnostics(settings.cage, target,
+                d = diagnostics.cage_diagnostics(settings.cage, target,
                                              context.evaluated_depsgraph_get())
                 box = layout.box()
                 box.label(text=f"Cage: {d['faces']} triangles")
@@ -244,23 +244,23 @@ class MVC_CAGE_PT_panel(bpy.types.Panel):
 
 @persistent
 def _on_depsgraph_update(scene, depsgraph):
-    binding.update_all(scene, depsgraph, depsgraph.updates)
+    live_update.update_all(scene, depsgraph, depsgraph.updates)
 
 
 @persistent
 def _on_frame_change(scene, depsgraph):
-    binding.update_all(scene, depsgraph)
+    live_update.update_all(scene, depsgraph)
 
 
 @persistent
 def _on_load(_):
-    binding.clear_cache()
+    live_update.clear_cache()
 
 
 @persistent
 def _on_undo(_scene, _=None):
     # Undo restores ID data (including the stored binding) but not our cache.
-    binding.clear_cache()
+    live_update.clear_cache()
 
 
 classes = (
@@ -296,4 +296,4 @@ def unregister():
     del bpy.types.Object.mvc_cage
     for cls in reversed(classes):
         bpy.utils.unregister_class(cls)
-    binding.shutdown()
+    live_update.shutdown()

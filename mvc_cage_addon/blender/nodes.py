@@ -2,7 +2,7 @@
 
 The add-on writes the deformed positions into a small faces-free mesh (the carrier) instead of the
 target's own mesh: tagging the target's mesh would make Blender copy all of it again on every
-update (about 250 ms for 130k vertices here, against 28 ms for the carrier).
+update, several times slower than writing the carrier.
 """
 
 import bpy
