@@ -18,7 +18,7 @@ def _is_cage_candidate(settings, obj):
 
 def _update_modifier(settings, context):
     target = settings.id_data
-    modifier = target.modifiers.get(nodes.MODIFIER_NAME)
+    modifier = nodes.find_modifier(target)
     if modifier is None:
         return
     nodes.set_strength(modifier, settings.strength)
@@ -263,6 +263,16 @@ def _on_undo(_scene, _=None):
     live_update.clear_cache()
 
 
+@persistent
+def _on_save(_):
+    live_update.before_save()
+
+
+@persistent
+def _on_render_end(_scene, _=None):
+    live_update.after_render()
+
+
 classes = (
     MVCCageSettings,
     MVCCagePreferences,
@@ -277,6 +287,9 @@ _HANDLERS = (
     (bpy.app.handlers.load_post, _on_load),
     (bpy.app.handlers.undo_post, _on_undo),
     (bpy.app.handlers.redo_post, _on_undo),
+    (bpy.app.handlers.save_pre, _on_save),
+    (bpy.app.handlers.render_post, _on_render_end),
+    (bpy.app.handlers.render_cancel, _on_render_end),
 )
 
 

@@ -8,10 +8,10 @@ import numpy as np
 from ..core.cage import prepare_cage
 from ..core.errors import CageError
 from ..core.mvc import evaluate, memory_per_point
-from . import live_update, nodes
+from . import live_update, nodes, registry, storage
 from .carrier import ensure_carrier, remove_carrier
-from .mesh_data import evaluated_cage, mesh_vertices
-from .storage import FORMAT_VERSION, PROPERTY, fingerprint, stored
+from .mesh_data import cage_to_target, incoming_vertices, mesh_vertices, read_cage, transform
+from .storage import fingerprint
 from .threads import in_column_blocks
 
 # Points per bind step: their float64 weights take at most this many bytes before the float32 copy.
@@ -24,6 +24,11 @@ class BindError(Exception):
 
 class BindJob:
     """A bind computed in steps (for progress and cancelling); nothing is stored until finish().
+
+    The target is bound as its mesh reaches the MVC Cage modifier (shape keys and the modifiers
+    before it included; the whole stack when there is no such modifier yet).  The cage is bound
+    as read by mesh_data.read_cage: its evaluated mesh, or its own mesh when its modifiers change
+    its topology (self.cage_source, self.notes).
 
     Raises BindError on construction for anything that makes the bind impossible.
     """
@@ -39,16 +44,26 @@ class BindJob:
             raise BindError(f"the cage '{cage.name}' is not a mesh object")
         self.start = time.perf_counter()
         self.target, self.cage = target, cage
+        # Read first: it evaluates the stack up to the modifier, then restores it.
+        self.points = incoming_vertices(target, nodes.find_modifier(target))
         depsgraph = bpy.context.evaluated_depsgraph_get()
-        self.cage_vertices, self.triangles = evaluated_cage(cage, target, depsgraph,
-                                                            triangulate=True)
+        read = read_cage(cage, depsgraph, triangulate=True)
+        self.cage_local, self.cage_source, self.cage_topology = (read.local, read.source,
+                                                                 read.topology)
+        self.cage_to_target = cage_to_target(cage, target, depsgraph)
+        self.cage_vertices = transform(self.cage_to_target, read.local)
+        self.triangles = read.triangles
+        self.notes = []
+        if read.source == "own":
+            self.notes.append(f"the cage '{cage.name}' has modifiers that change its topology: "
+                              "bound to its own mesh, its modifiers and shape keys are not "
+                              "followed")
         if len(self.triangles) == 0:
             raise BindError(f"the cage '{cage.name}' has no faces")
         try:
             self.topology = prepare_cage(self.cage_vertices, self.triangles, allow_open=allow_open)
         except CageError as error:
             raise BindError(f"cage '{cage.name}': {error}") from None
-        self.points = mesh_vertices(target.data)
         if len(self.points) == 0:
             raise BindError(f"the target '{target.name}' has no vertices")
         n, v = len(self.points), len(self.cage_vertices)
@@ -92,30 +107,37 @@ class BindJob:
         """Store the binding on the target, add the modifier and deform; returns binding_info."""
         target, cage = self.target, self.cage
         inside, on = self.inside, self.on_surface
-        target[PROPERTY] = {
-            "version": FORMAT_VERSION,
+        own_points = mesh_vertices(target.data)
+        storage.write(target, {
             "weights": self.weights.ravel(),
             "shape": [self.total, len(self.cage_vertices)],
             "triangles": self.triangles.astype(np.int32).ravel(),
-            "target_fingerprint": fingerprint(self.points.astype(np.float32)),
-            "cage_fingerprint": fingerprint(self.triangles.astype(np.int32),
-                                            self.cage_vertices.astype(np.float32)),
+            "rest_cage": self.cage_local.astype(np.float64).ravel(),
+            "rest_cage_in_target": self.cage_vertices.astype(np.float64).ravel(),
+            "cage_to_target": self.cage_to_target.astype(np.float64).ravel(),
+            "cage_topology": self.cage_topology,
+            "cage_source": self.cage_source,
+            "cage_name": cage.name,
+            "base_vertices": len(own_points),
+            "target_fingerprint": fingerprint(own_points.astype(np.float32)),
             "bind_seconds": time.perf_counter() - self.start,
             "residual": self.residual,
             "inside": int((inside & ~on).sum()),
             "on_surface": int(on.sum()),
             "outside": int((~inside & ~on).sum()),
             "triangle_count": len(self.triangles),
-        }
+        })
         self.weights = None  # the ID property holds the only copy from now on
         target.mvc_cage.cage = cage
         live_update.new_entry(target)  # the rest positions are those just bound
         carrier = ensure_carrier(target)
+        # Rest offsets are zero: an empty carrier until the first update fills it.
         modifier = nodes.ensure_modifier(target)
         settings = target.mvc_cage
         nodes.set_strength(modifier, settings.strength)
         nodes.set_mask(modifier, settings.vertex_group, settings.invert_mask)
         nodes.set_objects(modifier, cage, carrier)
+        nodes.set_bound_count(modifier, self.total)
         # Getting the depsgraph evaluates it, and the add-on's depsgraph handler then deforms
         # the new binding already; this call then finds the cage unchanged and returns.
         live_update.update_target(target, bpy.context.evaluated_depsgraph_get())
@@ -138,14 +160,16 @@ def bind(target, cage, *, allow_open=False, memory_limit=None, progress=None) ->
 
 
 def unbind(target) -> bool:
-    """Remove the binding, the modifier and the carrier; True when there was one."""
-    had = stored(target) is not None
-    if had:
-        del target[PROPERTY]
-    modifier = target.modifiers.get(nodes.MODIFIER_NAME)
+    """Remove the binding, the modifier and the carrier; True when there was one.
+
+    A carrier another object still uses (a duplicate not yet updated) is left to it.
+    """
+    had = storage.remove(target)
+    modifier = nodes.find_modifier(target)
     if modifier is not None:
         target.modifiers.remove(modifier)
     remove_carrier(target)
     live_update.drop_entry(target)
+    registry.discard(target)
     target.update_tag()
     return had

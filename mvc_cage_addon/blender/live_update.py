@@ -1,24 +1,32 @@
 """What runs on every depsgraph update and frame change: the session cache and live deformation.
 
-Per session, a cache keeps each bound target's last cage positions and deformed positions, for
-the change test and incremental updates; the deformed positions go into the target's carrier.
+For each registered target (registry.py) the update reads the bound cage in the given depsgraph
+(the viewport's, or the render's during renders), checks that it is still the bound cage with
+its bound topology, and writes the offsets lambda(rest) @ (cage_now - cage_rest) into the
+target's carrier; the node group adds them to the mesh reaching the modifier.  Per session, a
+cache keeps each target's last cage displacement and offsets, for the change test and
+incremental updates.  Every state that cannot be deformed right is frozen at the last good
+shape (or passed through) with a status for the panel and one console line.
 """
 
 import bpy
 import numpy as np
 
-from . import threads
-from .carrier import write_positions
-from .mesh_data import evaluated_cage, mesh_vertices
-from .storage import FORMAT_VERSION, PROPERTY, fingerprint, stored, view
+from . import nodes, registry, storage, threads
+from .carrier import ensure_carrier, remove_carrier, write_positions
+from .mesh_data import cage_to_target, mesh_vertices, read_cage, transform
+from .storage import FORMAT_VERSION, fingerprint, stored, view
 
 # An edit of at most this fraction of the cage's vertices updates incrementally; after this many
 # incremental updates a full one clears the float32 round-off they accumulate.
 INCREMENTAL_FRACTION = 1 / 8
 INCREMENTAL_LIMIT = 32
+PREFIX = "MVC Cage"
 
-# target.session_uid -> {"cage": (V,3) float32 | None, "deformed": (N,3) float32 | None,
-#                        "increments": int, "status": str (frozen: why), "warning": str}
+# target.session_uid -> {"cage": (V,3) float32 cage displacement | None,
+#                        "deformed": (N,3) float32 offsets | None, "increments": int,
+#                        "status": str (frozen: why), "notes": {kind: str} (warnings),
+#                        "printed": str (the last line printed)}
 _cache: dict[int, dict] = {}
 
 
@@ -29,11 +37,23 @@ def shutdown() -> None:
 
 
 def clear_cache() -> None:
+    """Forget the session state (a file was loaded, or undo restored ID data)."""
     _cache.clear()
+    registry.invalidate()
+
+
+def after_render() -> None:
+    """A render wrote its own cage into the carriers: recompute for the viewport."""
+    for target in registry.targets():
+        entry = _cache.get(target.session_uid)
+        if entry is not None and entry["cage"] is not None:
+            entry["cage"] = None
+            target.update_tag()
 
 
 def new_entry(target) -> dict:
     """A fresh session entry for a target whose rest positions are those just bound."""
+    registry.add(target)
     entry = _cache[target.session_uid] = _new_entry()
     return entry
 
@@ -56,23 +76,45 @@ def _entry(target):
 
 
 def _new_entry() -> dict:
-    return {"cage": None, "deformed": None, "increments": 0, "status": "", "warning": ""}
+    return {"cage": None, "deformed": None, "increments": 0, "status": "", "notes": {},
+            "printed": ""}
+
+
+def _say(target, entry, line: str) -> None:
+    """One console line per change of a target's state (headless and render runs read these)."""
+    if line and entry["printed"] != line:
+        print(f"{PREFIX}: '{target.name}': {line}", flush=True)
+    entry["printed"] = line
+
+
+def _freeze(target, entry, status: str) -> None:
+    entry["status"] = status
+    _say(target, entry, status)
+
+
+def _note(target, entry, kind: str, message: str | None) -> None:
+    if message:
+        if entry["notes"].get(kind) != message:
+            print(f"{PREFIX}: '{target.name}': {message}", flush=True)
+        entry["notes"][kind] = message
+    else:
+        entry["notes"].pop(kind, None)
 
 
 def check_target(target) -> None:
-    """Warn (entry["warning"]) when the target's rest positions differ from those bound."""
+    """Warn when the target's own rest positions differ from those bound."""
     entry, data = _cache.get(target.session_uid), stored(target)
     if entry is None or data is None:
         return
-    if len(target.data.vertices) != data["shape"][0]:
-        return  # update_target reports and freezes this case
+    if len(target.data.vertices) != data.get("base_vertices", data["shape"][0]):
+        return  # the node group passes such a mesh through; update_target reports it
     now = fingerprint(mesh_vertices(target.data).astype(np.float32))
-    entry["warning"] = "" if now == data.get("target_fingerprint") else (
-        "the mesh was edited since binding: it deforms from its old shape, rebind")
+    _note(target, entry, "edited", None if now == data.get("target_fingerprint") else
+          "the mesh was edited since binding: it deforms from its old shape, rebind")
 
 
 def deform(weights_t: np.ndarray, cage: np.ndarray) -> np.ndarray:
-    """Deformed positions (N,3) float32 = lambda @ cage, from cage-major weights (V,N) float32."""
+    """(N,3) float32 = lambda @ cage, from cage-major weights (V,N) float32 and cage (V,3)."""
     n = weights_t.shape[1]
     cage_t = np.ascontiguousarray(cage.T, dtype=np.float32)
     out = np.empty((3, n), dtype=np.float32)
@@ -84,71 +126,185 @@ def deform(weights_t: np.ndarray, cage: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(out.T)
 
 
-def update_target(target, depsgraph) -> None:
-    """Write lambda(rest) @ cage_now into the target's carrier if the cage changed."""
-    entry = _entry(target)
-    if entry is None:
+def _end_binding(target, reason: str) -> None:
+    """The modifier was applied or removed: the binding ends (stored data, carrier, cache)."""
+    storage.remove(target)
+    remove_carrier(target)
+    drop_entry(target)
+    registry.discard(target)
+    print(f"{PREFIX}: '{target.name}': {reason}: binding removed", flush=True)
+
+
+def _detach_unbound_modifier(target, modifier) -> None:
+    """A modifier without a binding (copied from a bound object) must not follow its carrier."""
+    if nodes.get_input(modifier, "Positions") is not None:
+        nodes.set_objects(modifier, nodes.get_input(modifier, "Cage"), None)
+        print(f"{PREFIX}: '{target.name}': has an MVC Cage modifier but no binding (copied?): "
+              "it passes the mesh through; bind this object", flush=True)
+
+
+def unbound_modifier_status(target) -> str:
+    """The panel's line for an unbound object carrying an MVC Cage modifier ("" otherwise)."""
+    if target is None or target.type != "MESH" or stored(target) is not None:
+        return ""
+    if nodes.find_modifier(target) is None:
+        return ""
+    return "has an MVC Cage modifier but no binding: it passes the mesh through; bind it"
+
+
+def release_deleted_cage(target) -> None:
+    """A cage in no scene was deleted by the user: drop the add-on's pointers to it, so that it
+    is not kept alive (and saved) by the binding; the target freezes (see update_target)."""
+    modifier = nodes.find_modifier(target)
+    if modifier is None or storage.current(target) is None:
         return
+    cage = nodes.get_input(modifier, "Cage")
+    if cage is None or cage.users_scene:
+        return
+    nodes.set_objects(modifier, None, nodes.get_input(modifier, "Positions"))
+    if target.mvc_cage.cage == cage:
+        target.mvc_cage.cage = None
+
+
+def _own_carrier(target, modifier, entry) -> None:
+    """Give a duplicate its own carrier, and point the modifier at the target's carrier."""
+    before = target.mvc_cage.carrier
+    carrier = ensure_carrier(target)
+    if carrier != before:
+        entry["cage"] = entry["deformed"] = None  # a full update into the new carrier
+        if before is not None:
+            print(f"{PREFIX}: '{target.name}': shared the positions of another binding "
+                  "(a duplicate): it has its own now", flush=True)
+    if nodes.get_input(modifier, "Positions") != carrier:
+        nodes.set_objects(modifier, nodes.get_input(modifier, "Cage"), carrier)
+
+
+def _check_mask(target, modifier, entry) -> None:
+    """A missing mask vertex group means no mask, as for Blender's modifiers, with a note."""
+    settings = target.mvc_cage
+    name = settings.vertex_group
+    missing = bool(name) and target.vertex_groups.get(name) is None
+    if missing:
+        nodes.set_mask(modifier, "", False)
+    else:
+        nodes.set_mask(modifier, name, settings.invert_mask)
+    _note(target, entry, "mask", f"vertex group '{name}' not found: deforming without a mask"
+          if missing else None)
+
+
+def _incoming_mismatch(target, depsgraph) -> bool:
+    mesh = target.evaluated_get(depsgraph).data
+    return mesh is not None and mesh.attributes.get(nodes.COUNT_MISMATCH) is not None
+
+
+def update_target(target, depsgraph) -> None:
+    """Write lambda(rest) @ (cage_now - cage_rest) into the target's carrier if the cage moved."""
+    modifier = nodes.find_modifier(target)
     data = stored(target)
+    if data is None:
+        if modifier is not None:
+            _detach_unbound_modifier(target, modifier)
+        return
+    entry = _entry(target)
+    if modifier is None:
+        _end_binding(target, "its MVC Cage modifier was applied or removed")
+        return
     version = data.get("version")
     if version != FORMAT_VERSION:
-        entry["status"] = f"bind data of unknown format version {version}: rebind"
+        _freeze(target, entry, "bind data of format version 1 (an older add-on, without the "
+                               "rest pose): frozen at the last shape, rebind" if version == 1
+                else f"bind data of unknown format version {version}: frozen, rebind")
         return
+    _own_carrier(target, modifier, entry)
+    _check_mask(target, modifier, entry)
     weights_t = view(data)
     v, n = weights_t.shape
-    cage = target.mvc_cage.cage
+    cage = nodes.get_input(modifier, "Cage")
     if cage is None:
-        entry["status"] = "the cage was deleted: frozen at the last shape, choose a cage and rebind"
+        _freeze(target, entry, f"the cage '{data.get('cage_name', '')}' was deleted: frozen at "
+                               "the last shape, choose a cage and rebind")
         return
-    if len(target.data.vertices) != n:
-        if not entry["status"]:
-            # The vertices no longer match the weights: show the mesh's own shape.
-            write_positions(target, np.empty((0, 3), np.float32))
-            entry["cage"] = entry["deformed"] = None
-        entry["status"] = (f"the target has {len(target.data.vertices)} vertices, bound with "
-                           f"{n}: frozen, rebind")
+    chosen = target.mvc_cage.cage
+    if chosen != cage:
+        _freeze(target, entry, f"the Cage field is {repr(chosen.name) if chosen else 'empty'}, "
+                               f"bound to '{cage.name}': frozen, rebind to follow it")
+        return
+    if _incoming_mismatch(target, depsgraph):
+        _freeze(target, entry, f"the mesh reaching the modifier no longer has the {n} vertices "
+                               "it was bound with: passed through unchanged, rebind")
         return
     try:
-        cage_now, _ = evaluated_cage(cage, target, depsgraph)
+        read = read_cage(cage, depsgraph, expected_topology=data["cage_topology"])
+        relative = cage_to_target(cage, target, depsgraph)
     except (ReferenceError, RuntimeError) as error:
-        entry["status"] = f"cannot read the cage: {error}"
+        _freeze(target, entry, f"cannot read the cage: {error}")
         return
-    if len(cage_now) != v:
-        entry["status"] = (f"the cage has {len(cage_now)} vertices, bound with {v}: "
-                           "frozen at the last good shape, rebind")
+    if read.topology != data["cage_topology"]:
+        _freeze(target, entry, f"the cage '{cage.name}' has other vertices or faces than it was "
+                               "bound with (reordered or edited): frozen at the last good shape, "
+                               "rebind")
         return
-    cage32 = cage_now.astype(np.float32)
-    last, deformed = entry["cage"], entry["deformed"]
+    _note(target, entry, "source", None if read.source == "evaluated" else
+          f"the cage '{cage.name}' has modifiers that change its topology: it deforms from its "
+          "own mesh, its modifiers and shape keys are not followed")
+    rest = np.frombuffer(memoryview(data["rest_cage_in_target"]), np.float64).reshape(-1, 3)
+    moved = (transform(relative, read.local) - rest).astype(np.float32)
+    last, offsets = entry["cage"], entry["deformed"]
     carrier = target.mvc_cage.carrier
-    carrier_ok = carrier is not None and len(carrier.data.vertices) == n
+    carrier_ok = len(carrier.data.vertices) == n and offsets is not None
     if last is not None and carrier_ok and not entry["status"]:
-        changed = np.flatnonzero((cage32 != last).any(axis=1))
+        changed = np.flatnonzero((moved != last).any(axis=1))
         if len(changed) == 0:
             return
         if len(changed) <= INCREMENTAL_FRACTION * v and entry["increments"] < INCREMENTAL_LIMIT:
-            delta = cage32[changed] - last[changed]
-            deformed += weights_t[changed].T @ delta
+            offsets += weights_t[changed].T @ (moved[changed] - last[changed])
             entry["increments"] += 1
-            entry["cage"] = cage32
-            write_positions(target, deformed)
+            entry["cage"] = moved
+            write_positions(target, offsets)
             return
-    entry["status"] = ""
-    entry["cage"] = cage32
-    entry["deformed"] = deform(weights_t, cage32)
+    if entry["status"]:
+        entry["status"] = ""
+        _say(target, entry, "")
+    entry["cage"] = moved
+    entry["deformed"] = deform(weights_t, moved)
     entry["increments"] = 0
     write_positions(target, entry["deformed"])
 
 
+def _structural(updates) -> bool:
+    """Whether objects may have been added, deleted or relinked (a relations update)."""
+    return any(isinstance(update.id, (bpy.types.Scene, bpy.types.Collection))
+               for update in updates)
+
+
 def update_all(scene, depsgraph, updates=()) -> None:
-    """Update every bound target of the scene; `updates` are the depsgraph's ID updates (the
-    targets whose own mesh geometry changed get their fingerprint checked)."""
+    """Update every registered target evaluated in this depsgraph; `updates` are the depsgraph's
+    ID updates (new objects are registered, targets whose own mesh changed get their fingerprint
+    checked, and deleted cages are released after relinking changes)."""
+    updates = list(updates)
+    registry.add_from_updates(updates)
+    structural = _structural(updates)
     edited = {update.id.original.name for update in updates
               if update.is_updated_geometry and isinstance(update.id, bpy.types.Mesh)}
-    for obj in scene.objects:
-        if obj.type == "MESH" and PROPERTY in obj.keys():
-            if obj.data.name in edited and obj.session_uid in _cache:
-                check_target(obj)
-            update_target(obj, depsgraph)
+    rendering = depsgraph.mode == "RENDER"
+    for obj in registry.targets():
+        if not obj.evaluated_get(depsgraph).is_evaluated:
+            continue  # not in this depsgraph's view layer
+        if structural:
+            release_deleted_cage(obj)
+        if obj.data.name in edited and obj.session_uid in _cache:
+            check_target(obj)
+        update_target(obj, depsgraph)
+        entry = _cache.get(obj.session_uid)
+        if rendering and entry is not None and entry["status"]:
+            print(f"{PREFIX}: render frame {scene.frame_current}, '{obj.name}': "
+                  f"{entry['status']}", flush=True)
+
+
+def before_save() -> None:
+    """Release the cages deleted since the last update, so that the file does not keep them."""
+    for obj in registry.targets():
+        release_deleted_cage(obj)
 
 
 def binding_info(target) -> dict | None:
@@ -160,9 +316,11 @@ def binding_info(target) -> dict | None:
         return None
     entry = _entry(target)
     shape = tuple(data.get("shape", (0, 0)))
+    notes = "; ".join(entry["notes"].values()) if entry else ""
     return {
         "version": data.get("version"),
         "cage": target.mvc_cage.cage.name if target.mvc_cage.cage else None,
+        "cage_source": data.get("cage_source"),
         "target_vertices": shape[0],
         "cage_vertices": shape[1],
         "cage_triangles": data.get("triangle_count"),
@@ -172,5 +330,5 @@ def binding_info(target) -> dict | None:
         "bind_seconds": data.get("bind_seconds"),
         "memory_bytes": shape[0] * shape[1] * 4,
         "residual": data.get("residual"),
-        "status": (entry["status"] or entry["warning"]) if entry else "",
+        "status": (entry["status"] or notes) if entry else "",
     }

@@ -1,7 +1,9 @@
-"""Reading mesh positions and the evaluated cage with numpy."""
+"""Reading mesh positions, the cage (evaluated or its own mesh) and the mesh reaching a modifier."""
 
 import bpy
 import numpy as np
+
+from .storage import fingerprint
 
 
 def mesh_vertices(mesh: bpy.types.Mesh) -> np.ndarray:
@@ -11,27 +13,105 @@ def mesh_vertices(mesh: bpy.types.Mesh) -> np.ndarray:
     return buffer.reshape(-1, 3).astype(np.float64)
 
 
+def mesh_triangles(mesh: bpy.types.Mesh) -> np.ndarray:
+    """(F,3) int64 triangles of a mesh's faces (Blender's own triangulation)."""
+    mesh.calc_loop_triangles()
+    triangles = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int32)
+    mesh.loop_triangles.foreach_get("vertices", triangles)
+    return triangles.reshape(-1, 3).astype(np.int64)
+
+
+def topology(mesh: bpy.types.Mesh) -> str:
+    """A fingerprint of a mesh's vertex count and faces (corner vertex indices, face sizes).
+
+    Reordering the vertices (Sort Mesh Elements) or editing the faces changes it; moving the
+    vertices does not.
+    """
+    corners = np.empty(len(mesh.loops), dtype=np.int32)
+    mesh.loops.foreach_get("vertex_index", corners)
+    starts = np.empty(len(mesh.polygons), dtype=np.int32)
+    mesh.polygons.foreach_get("loop_start", starts)
+    return fingerprint(np.array([len(mesh.vertices)]), starts, corners)
+
+
 def transform(matrix, points: np.ndarray) -> np.ndarray:
     """points (n,3) mapped by a 4x4 matrix."""
     m = np.array(matrix, dtype=np.float64)
     return points @ m[:3, :3].T + m[:3, 3]
 
 
+def cage_to_target(cage: bpy.types.Object, target: bpy.types.Object, depsgraph) -> np.ndarray:
+    """(4,4) float64: the cage's object space to the target's, in this depsgraph."""
+    cage_eval = cage.evaluated_get(depsgraph)
+    target_eval = target.evaluated_get(depsgraph)
+    return np.array(target_eval.matrix_world.inverted() @ cage_eval.matrix_world, dtype=np.float64)
+
+
+class CageMesh:
+    """The cage as read in one depsgraph: local (V,3) float64 positions, the source used
+    ("evaluated" or "own") and, when asked for, (F,3) triangles and the topology fingerprint."""
+
+    def __init__(self, local, source, topology_key, triangles=None):
+        self.local, self.source, self.topology, self.triangles = (local, source, topology_key,
+                                                                  triangles)
+
+
+def read_cage(cage: bpy.types.Object, depsgraph, expected_topology: str | None = None,
+              triangulate: bool = False) -> CageMesh:
+    """The cage's evaluated mesh when it has the topology of the cage's own mesh (shape keys and
+    deforming modifiers only); otherwise (generative modifiers: Subdivision, Mirror...) its own
+    mesh, whose topology does not depend on the depsgraph (viewport or render).
+
+    With expected_topology (the bound one), the evaluated mesh is used whenever it matches, and
+    the own mesh otherwise; the caller compares CageMesh.topology to see whether either matched.
+    """
+    cage_eval = cage.evaluated_get(depsgraph)
+    mesh = cage_eval.to_mesh()
+    try:
+        evaluated_key = topology(mesh)
+        wanted = expected_topology if expected_topology is not None else topology(cage.data)
+        if evaluated_key == wanted:
+            triangles = mesh_triangles(mesh) if triangulate else None
+            return CageMesh(mesh_vertices(mesh), "evaluated", evaluated_key, triangles)
+    finally:
+        cage_eval.to_mesh_clear()
+    own = cage.data
+    triangles = mesh_triangles(own) if triangulate else None
+    return CageMesh(mesh_vertices(own), "own", topology(own), triangles)
+
+
 def evaluated_cage(cage: bpy.types.Object, target: bpy.types.Object, depsgraph,
                    triangulate: bool = False):
     """The cage's evaluated vertices in the target's object space, (V,3), and (F,3) triangles."""
     cage_eval = cage.evaluated_get(depsgraph)
-    target_eval = target.evaluated_get(depsgraph)
     mesh = cage_eval.to_mesh()
     try:
         vertices = mesh_vertices(mesh)
-        triangles = None
-        if triangulate:
-            mesh.calc_loop_triangles()
-            triangles = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int32)
-            mesh.loop_triangles.foreach_get("vertices", triangles)
-            triangles = triangles.reshape(-1, 3).astype(np.int64)
+        triangles = mesh_triangles(mesh) if triangulate else None
     finally:
         cage_eval.to_mesh_clear()
-    relative = target_eval.matrix_world.inverted() @ cage_eval.matrix_world
-    return transform(relative, vertices), triangles
+    return transform(cage_to_target(cage, target, depsgraph), vertices), triangles
+
+
+def incoming_vertices(target: bpy.types.Object, modifier) -> np.ndarray:
+    """(n,3) float64: the target's mesh as it reaches `modifier` (or the end of its stack when
+    None), shape keys and the modifiers before it included, in the viewport's evaluation.
+
+    The modifier and those after it are switched off for one evaluation and restored.
+    """
+    modifiers = list(target.modifiers)
+    start = modifiers.index(modifier) if modifier is not None else len(modifiers)
+    switched = [m for m in modifiers[start:] if m.show_viewport]
+    for m in switched:
+        m.show_viewport = False
+    try:
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+        target_eval = target.evaluated_get(depsgraph)
+        mesh = target_eval.to_mesh()
+        try:
+            return mesh_vertices(mesh)
+        finally:
+            target_eval.to_mesh_clear()
+    finally:
+        for m in switched:
+            m.show_viewport = True

@@ -1,16 +1,22 @@
-"""The "MVC Cage" Geometry Nodes group: target positions sampled from the add-on's carrier mesh.
+"""The "MVC Cage" Geometry Nodes group: the incoming mesh moved by offsets sampled from a carrier.
 
-The add-on writes the deformed positions into a small faces-free mesh (the carrier) instead of the
-target's own mesh: tagging the target's mesh would make Blender copy all of it again on every
-update, several times slower than writing the carrier.
+The add-on writes per-vertex offsets lambda(rest) @ (cage_now - cage_rest) into a small faces-free
+mesh (the carrier, carrier.py) instead of the target's own mesh: tagging the target's mesh would
+make Blender copy all of it again on every update, several times slower than writing the carrier.
+The group adds the offsets to the positions reaching it, so shape keys and the modifiers before
+it survive.  When the incoming vertex count is not the bound one, it passes the mesh through
+unchanged and marks it with the point attribute COUNT_MISMATCH, which the live update reports.
 """
 
 import bpy
 
 GROUP_NAME = "MVC Cage"
 MODIFIER_NAME = "MVC Cage"
-# Bumped when the group's sockets change: files with an older group get a new one.
-VERSION = 3
+# Bumped when the group's sockets or meaning change: files with an older group get a new one.
+VERSION = 4
+# A boolean point attribute on the modifier's output when the incoming vertex count differs from
+# the bound count (the mesh passes through unchanged).
+COUNT_MISMATCH = "mvc_cage_count_mismatch"
 
 
 def _build_group() -> bpy.types.NodeTree:
@@ -22,11 +28,13 @@ def _build_group() -> bpy.types.NodeTree:
     mask = interface.new_socket("Mask", in_out="INPUT", socket_type="NodeSocketFloat")
     mask.default_value, mask.min_value, mask.max_value = 1.0, 0.0, 1.0
     interface.new_socket("Invert Mask", in_out="INPUT", socket_type="NodeSocketBool")
-    # The deformed positions, one point per target vertex, in the target's object space.
+    # The offsets, one point per bound vertex, in the target's object space.
     interface.new_socket("Positions", in_out="INPUT", socket_type="NodeSocketObject")
     # Not used by the nodes: an object input makes the depsgraph evaluate the cage before the
     # target in every depsgraph, the render's too, even when the cage is hidden from renders.
+    # It also names the cage the binding was made with.
     interface.new_socket("Cage", in_out="INPUT", socket_type="NodeSocketObject")
+    interface.new_socket("Bound Count", in_out="INPUT", socket_type="NodeSocketInt")
     interface.new_socket("Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
 
     nodes, links = group.nodes, group.links
@@ -39,12 +47,15 @@ def _build_group() -> bpy.types.NodeTree:
     sample.domain = "POINT"
     carrier_position = nodes.new("GeometryNodeInputPosition")
     index = nodes.new("GeometryNodeInputIndex")
-    count = nodes.new("GeometryNodeAttributeDomainSize")
-    count.component = "MESH"
-    in_range = nodes.new("ShaderNodeMath")
-    in_range.operation = "LESS_THAN"
-    position = nodes.new("GeometryNodeInputPosition")
-    # factor = strength * (invert ? 1 - mask : mask); positions = mix(rest, deformed, factor).
+    carrier_count = nodes.new("GeometryNodeAttributeDomainSize")
+    carrier_count.component = "MESH"
+    incoming_count = nodes.new("GeometryNodeAttributeDomainSize")
+    incoming_count.component = "MESH"
+    in_range = nodes.new("FunctionNodeCompare")
+    in_range.data_type, in_range.operation = "INT", "LESS_THAN"
+    count_ok = nodes.new("FunctionNodeCompare")
+    count_ok.data_type, count_ok.operation = "INT", "EQUAL"
+    # factor = strength * (invert ? 1 - mask : mask); offset = factor * sampled offset.
     inverted = nodes.new("ShaderNodeMath")
     inverted.operation = "SUBTRACT"
     inverted.inputs[0].default_value = 1.0
@@ -52,31 +63,43 @@ def _build_group() -> bpy.types.NodeTree:
     switch.input_type = "FLOAT"
     factor = nodes.new("ShaderNodeMath")
     factor.operation = "MULTIPLY"
-    mix = nodes.new("ShaderNodeMix")
-    mix.data_type = "VECTOR"
+    scale = nodes.new("ShaderNodeVectorMath")
+    scale.operation = "SCALE"
     set_position = nodes.new("GeometryNodeSetPosition")
+    mark = nodes.new("GeometryNodeStoreNamedAttribute")
+    mark.data_type, mark.domain = "BOOLEAN", "POINT"
+    mark.inputs["Name"].default_value = COUNT_MISMATCH
+    mark.inputs["Value"].default_value = True
+    output = nodes.new("GeometryNodeSwitch")
+    output.input_type = "GEOMETRY"
 
     links.new(group_in.outputs["Positions"], carrier.inputs["Object"])
     links.new(carrier.outputs["Geometry"], sample.inputs["Geometry"])
     links.new(carrier_position.outputs["Position"], sample.inputs["Value"])
     links.new(index.outputs["Index"], sample.inputs["Index"])
-    # Only vertices the carrier has a point for move (none while the binding is frozen).
-    links.new(carrier.outputs["Geometry"], count.inputs["Geometry"])
-    links.new(index.outputs["Index"], in_range.inputs[0])
-    links.new(count.outputs["Point Count"], in_range.inputs[1])
-    links.new(in_range.outputs[0], set_position.inputs["Selection"])
+    # Only vertices the carrier has a point for move (none while the binding is frozen empty).
+    links.new(carrier.outputs["Geometry"], carrier_count.inputs["Geometry"])
+    links.new(index.outputs["Index"], in_range.inputs["A"])
+    links.new(carrier_count.outputs["Point Count"], in_range.inputs["B"])
+    links.new(in_range.outputs["Result"], set_position.inputs["Selection"])
+    links.new(group_in.outputs["Geometry"], incoming_count.inputs["Geometry"])
+    links.new(incoming_count.outputs["Point Count"], count_ok.inputs["A"])
+    links.new(group_in.outputs["Bound Count"], count_ok.inputs["B"])
     links.new(group_in.outputs["Mask"], inverted.inputs[1])
     links.new(group_in.outputs["Invert Mask"], switch.inputs["Switch"])
     links.new(group_in.outputs["Mask"], switch.inputs["False"])
     links.new(inverted.outputs[0], switch.inputs["True"])
     links.new(switch.outputs[0], factor.inputs[0])
     links.new(group_in.outputs["Strength"], factor.inputs[1])
-    links.new(factor.outputs[0], mix.inputs["Factor"])
-    links.new(position.outputs["Position"], mix.inputs["A"])
-    links.new(sample.outputs[0], mix.inputs["B"])
+    links.new(sample.outputs[0], scale.inputs[0])
+    links.new(factor.outputs[0], scale.inputs["Scale"])
     links.new(group_in.outputs["Geometry"], set_position.inputs["Geometry"])
-    links.new(mix.outputs["Result"], set_position.inputs["Position"])
-    links.new(set_position.outputs["Geometry"], group_out.inputs["Geometry"])
+    links.new(scale.outputs["Vector"], set_position.inputs["Offset"])
+    links.new(group_in.outputs["Geometry"], mark.inputs["Geometry"])
+    links.new(count_ok.outputs["Result"], output.inputs["Switch"])
+    links.new(mark.outputs["Geometry"], output.inputs["False"])
+    links.new(set_position.outputs["Geometry"], output.inputs["True"])
+    links.new(output.outputs[0], group_out.inputs["Geometry"])
     return group
 
 
@@ -88,37 +111,80 @@ def node_group() -> bpy.types.NodeTree:
             group.name = GROUP_NAME + " (old)"
         group = _build_group()
         group["version"] = VERSION
+        group["mvc_cage"] = True
     return group
 
 
-def socket_identifier(name: str) -> str:
-    group = node_group()
-    for item in group.interface.items_tree:
-        if getattr(item, "in_out", None) == "INPUT" and item.name == name:
-            return item.identifier
-    raise KeyError(name)
+def is_ours(group) -> bool:
+    """Whether a node group is one of the add-on's (of any version, renamed or not)."""
+    if group is None or group.get("version") is None:
+        return False
+    return bool(group.get("mvc_cage")) or group.name.startswith(GROUP_NAME)
+
+
+def find_modifier(target: bpy.types.Object):
+    """The target's MVC Cage modifier (found by its node group, so renaming it is fine), or None."""
+    for modifier in target.modifiers:
+        if modifier.type == "NODES" and is_ours(modifier.node_group):
+            return modifier
+    return None
+
+
+_identifiers: dict[tuple[str, int], dict[str, str]] = {}
+
+
+def socket_identifier(name: str, group=None) -> str:
+    """The identifier of the group input `name` (of `group`, or of the current group)."""
+    group = group if group is not None else node_group()
+    key = (group.name, group.get("version", 0))
+    table = _identifiers.get(key)
+    if table is None:
+        table = _identifiers[key] = {
+            item.name: item.identifier for item in group.interface.items_tree
+            if getattr(item, "in_out", None) == "INPUT"}
+    return table[name]
 
 
 def ensure_modifier(target: bpy.types.Object) -> bpy.types.Modifier:
-    modifier = target.modifiers.get(MODIFIER_NAME)
-    if modifier is None or modifier.type != "NODES":
+    modifier = find_modifier(target)
+    if modifier is None:
         modifier = target.modifiers.new(MODIFIER_NAME, "NODES")
     modifier.node_group = node_group()
     return modifier
 
 
+def _set(modifier, name: str, value) -> None:
+    identifier = socket_identifier(name, modifier.node_group)
+    if modifier.get(identifier) != value:  # an unchanged value would still re-evaluate
+        modifier[identifier] = value
+
+
+def get_input(modifier, name: str):
+    """The value of a group input on the modifier (None for an empty object input)."""
+    try:
+        return modifier.get(socket_identifier(name, modifier.node_group))
+    except KeyError:
+        return None
+
+
 def set_mask(modifier: bpy.types.Modifier, vertex_group: str, invert: bool) -> None:
     """Drive the Mask input by a vertex group (or 1.0 when empty)."""
-    identifier = socket_identifier("Mask")
-    modifier[identifier + "_use_attribute"] = bool(vertex_group)
-    modifier[identifier + "_attribute_name"] = vertex_group
-    modifier[socket_identifier("Invert Mask")] = bool(invert)
+    identifier = socket_identifier("Mask", modifier.node_group)
+    if modifier.get(identifier + "_use_attribute") != bool(vertex_group):
+        modifier[identifier + "_use_attribute"] = bool(vertex_group)
+    if modifier.get(identifier + "_attribute_name") != vertex_group:
+        modifier[identifier + "_attribute_name"] = vertex_group
+    _set(modifier, "Invert Mask", bool(invert))
 
 
 def set_objects(modifier: bpy.types.Modifier, cage, carrier) -> None:
-    modifier[socket_identifier("Cage")] = cage
-    modifier[socket_identifier("Positions")] = carrier
+    _set(modifier, "Cage", cage)
+    _set(modifier, "Positions", carrier)
+
+
+def set_bound_count(modifier: bpy.types.Modifier, count: int) -> None:
+    _set(modifier, "Bound Count", int(count))
 
 
 def set_strength(modifier: bpy.types.Modifier, strength: float) -> None:
-    modifier[socket_identifier("Strength")] = float(strength)
+    _set(modifier, "Strength", float(strength))

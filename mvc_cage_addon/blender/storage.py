@@ -1,10 +1,23 @@
 """What is saved in the .blend: the stored binding's format, its fingerprints and read helpers.
 
-The binding lives in the target object's ID property "mvc_cage_binding": the weights as one
-float32 array, cage-major ((V, N): each cage vertex's weights contiguous, so that a full update
-reads them once in order and an edit of k cage vertices reads only k rows), with their shape, a
-format version and fingerprints.  A saved file deforms on reopening with no recompute; the
-weights are read through a zero-copy view, so the binding holds them once.
+The binding lives in the target object's ID property "mvc_cage_binding" (format 2):
+
+- "weights": float32, cage-major ((V, N) flattened: each cage vertex's weights contiguous, so that
+  a full update reads them once in order and an edit of k cage vertices reads only k rows), with
+  "shape" = [N, V].  N is the vertex count of the mesh as it reaches the modifier at bind time.
+- "rest_cage": float64 (V*3), the cage's vertices as bound, in the cage object's local space;
+  "rest_cage_in_target": the same in the target's object space (the positions the weights were
+  computed from); "cage_to_target": the 4x4 matrix between the two at bind.
+- "triangles": int32 (F*3), the bound cage's triangles; "cage_topology": a fingerprint of the
+  cage mesh's faces (vertex order included), checked on every update.
+- "cage_source": "evaluated" (the cage's evaluated mesh: its shape keys and deforming modifiers
+  are followed) or "own" (its modifiers change its topology: its own mesh is followed).
+- "target_fingerprint": the target mesh's own positions at bind, for the "edited since binding"
+  warning; "cage_name": for messages once the cage is gone; statistics for the panel.
+
+A saved file deforms on reopening with no recompute; the weights are read through a zero-copy
+view, so the binding holds them once.  Format 1 (no rest pose, absolute positions) is recognised
+and reported as needing a rebind.
 """
 
 import hashlib
@@ -13,7 +26,7 @@ import bpy
 import numpy as np
 
 PROPERTY = "mvc_cage_binding"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 
 
 def fingerprint(*arrays: np.ndarray) -> str:
@@ -30,18 +43,68 @@ def stored(target: bpy.types.Object):
     return target.get(PROPERTY) if target.type == "MESH" else None
 
 
+def current(target: bpy.types.Object):
+    """The stored binding when it is of the current format version, else None."""
+    data = stored(target)
+    if data is None or data.get("version") != FORMAT_VERSION:
+        return None
+    return data
+
+
 def weights_view(target) -> np.ndarray | None:
     """(V,N) float32 cage-major view of the stored weights (no copy), or None.
 
     Take a new view for each use: the ID property's memory may move (undo, file reload).
     """
-    data = stored(target)
-    if data is None or data.get("version") != FORMAT_VERSION:
-        return None
-    return view(data)
+    data = current(target)
+    return None if data is None else view(data)
 
 
 def view(data) -> np.ndarray:
     """(V,N) float32 view of the weights of a stored binding of the current format version."""
     n, v = data["shape"]
     return np.frombuffer(memoryview(data["weights"]), dtype=np.float32).reshape(v, n)
+
+
+def _rows(data, key: str, dtype) -> np.ndarray:
+    return np.frombuffer(memoryview(data[key]), dtype=dtype).reshape(-1, 3).copy()
+
+
+def rest_cage_vertices(target) -> np.ndarray | None:
+    """(V,3) float64: the cage's vertices at bind time in the cage object's local space, or None."""
+    data = current(target)
+    return None if data is None else _rows(data, "rest_cage", np.float64)
+
+
+def rest_cage_in_target(target) -> np.ndarray | None:
+    """(V,3) float64: the cage's vertices at bind time in the target's object space (those the
+    weights were computed from), or None."""
+    data = current(target)
+    return None if data is None else _rows(data, "rest_cage_in_target", np.float64)
+
+
+def cage_triangles(target) -> np.ndarray | None:
+    """(F,3) int32: the bound cage's triangles (indices into the cage's vertices), or None."""
+    data = current(target)
+    return None if data is None else _rows(data, "triangles", np.int32)
+
+
+def cage_to_target(target) -> np.ndarray | None:
+    """(4,4) float64: the cage-to-target object matrix at bind time, or None."""
+    data = current(target)
+    if data is None:
+        return None
+    return np.frombuffer(memoryview(data["cage_to_target"]), dtype=np.float64).reshape(4, 4).copy()
+
+
+def write(target, record: dict) -> None:
+    """Store a binding record (arrays and numbers, see the module docstring) on the target."""
+    target[PROPERTY] = {"version": FORMAT_VERSION, **record}
+
+
+def remove(target) -> bool:
+    """Delete the stored binding; True when there was one."""
+    if stored(target) is None:
+        return False
+    del target[PROPERTY]
+    return True
