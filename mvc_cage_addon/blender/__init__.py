@@ -28,8 +28,14 @@ def _update_modifier(settings, context):
     target.update_tag()
 
 
+def _cage_changed(settings, context):
+    # The live update compares the field with the bound cage: let it run.
+    settings.id_data.update_tag()
+
+
 class MVCCageSettings(bpy.types.PropertyGroup):
     cage: bpy.props.PointerProperty(name="Cage", type=bpy.types.Object, poll=_is_cage_candidate,
+                                    update=_cage_changed,
                                     description="Closed mesh that deforms this one")
     carrier: bpy.props.PointerProperty(
         name="Positions", type=bpy.types.Object,
@@ -255,6 +261,7 @@ def _on_frame_change(scene, depsgraph):
 @persistent
 def _on_load(_):
     live_update.clear_cache()
+    live_update.after_load()
 
 
 @persistent

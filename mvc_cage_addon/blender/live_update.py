@@ -51,6 +51,12 @@ def after_render() -> None:
             target.update_tag()
 
 
+def after_load() -> None:
+    """Let the first update after opening a file check every binding."""
+    for target in registry.targets():
+        target.update_tag()
+
+
 def new_entry(target) -> dict:
     """A fresh session entry for a target whose rest positions are those just bound."""
     registry.add(target)
@@ -184,12 +190,31 @@ def _check_mask(target, modifier, entry) -> None:
     settings = target.mvc_cage
     name = settings.vertex_group
     missing = bool(name) and target.vertex_groups.get(name) is None
-    if missing:
-        nodes.set_mask(modifier, "", False)
-    else:
-        nodes.set_mask(modifier, name, settings.invert_mask)
+    if nodes.set_mask(modifier, "" if missing else name, settings.invert_mask and not missing):
+        target.update_tag()  # ID property writes do not re-evaluate the modifier by themselves
     _note(target, entry, "mask", f"vertex group '{name}' not found: deforming without a mask"
           if missing else None)
+
+
+def _static_status(target, data, modifier) -> str:
+    """Why a binding is frozen, for what can be told without evaluating anything ("" if not)."""
+    version = data.get("version")
+    if version != FORMAT_VERSION:
+        if version == 1:
+            return ("bind data of format version 1 (an older add-on, without the rest pose): "
+                    "frozen at the last shape, rebind")
+        return f"bind data of unknown format version {version}: frozen, rebind"
+    if modifier is None:
+        return "its MVC Cage modifier was removed: rebind"
+    cage = nodes.get_input(modifier, "Cage")
+    if cage is None:
+        return (f"the cage '{data.get('cage_name', '')}' was deleted: frozen at the last shape, "
+                "choose a cage and rebind")
+    chosen = target.mvc_cage.cage
+    if chosen != cage:
+        return (f"the Cage field is {repr(chosen.name) if chosen else 'empty'}, bound to "
+                f"'{cage.name}': frozen, rebind to follow it")
+    return ""
 
 
 def _incoming_mismatch(target, depsgraph) -> bool:
@@ -209,26 +234,18 @@ def update_target(target, depsgraph) -> None:
     if modifier is None:
         _end_binding(target, "its MVC Cage modifier was applied or removed")
         return
-    version = data.get("version")
-    if version != FORMAT_VERSION:
-        _freeze(target, entry, "bind data of format version 1 (an older add-on, without the "
-                               "rest pose): frozen at the last shape, rebind" if version == 1
-                else f"bind data of unknown format version {version}: frozen, rebind")
+    if data.get("version") != FORMAT_VERSION:
+        _freeze(target, entry, _static_status(target, data, modifier))
         return
     _own_carrier(target, modifier, entry)
     _check_mask(target, modifier, entry)
     weights_t = view(data)
     v, n = weights_t.shape
+    frozen = _static_status(target, data, modifier)
+    if frozen:
+        _freeze(target, entry, frozen)
+        return
     cage = nodes.get_input(modifier, "Cage")
-    if cage is None:
-        _freeze(target, entry, f"the cage '{data.get('cage_name', '')}' was deleted: frozen at "
-                               "the last shape, choose a cage and rebind")
-        return
-    chosen = target.mvc_cage.cage
-    if chosen != cage:
-        _freeze(target, entry, f"the Cage field is {repr(chosen.name) if chosen else 'empty'}, "
-                               f"bound to '{cage.name}': frozen, rebind to follow it")
-        return
     if _incoming_mismatch(target, depsgraph):
         _freeze(target, entry, f"the mesh reaching the modifier no longer has the {n} vertices "
                                "it was bound with: passed through unchanged, rebind")
@@ -330,5 +347,6 @@ def binding_info(target) -> dict | None:
         "bind_seconds": data.get("bind_seconds"),
         "memory_bytes": shape[0] * shape[1] * 4,
         "residual": data.get("residual"),
-        "status": (entry["status"] or notes) if entry else "",
+        "status": (entry["status"] if entry else "") or _static_status(
+            target, data, nodes.find_modifier(target)) or notes,
     }

@@ -153,10 +153,13 @@ def ensure_modifier(target: bpy.types.Object) -> bpy.types.Modifier:
     return modifier
 
 
-def _set(modifier, name: str, value) -> None:
+def _set(modifier, name: str, value) -> bool:
+    """Set a group input on the modifier; True when it changed."""
     identifier = socket_identifier(name, modifier.node_group)
-    if modifier.get(identifier) != value:  # an unchanged value would still re-evaluate
-        modifier[identifier] = value
+    if modifier.get(identifier) == value:  # an unchanged value would still re-evaluate
+        return False
+    modifier[identifier] = value
+    return True
 
 
 def get_input(modifier, name: str):
@@ -167,19 +170,24 @@ def get_input(modifier, name: str):
         return None
 
 
-def set_mask(modifier: bpy.types.Modifier, vertex_group: str, invert: bool) -> None:
-    """Drive the Mask input by a vertex group (or 1.0 when empty)."""
+def set_mask(modifier: bpy.types.Modifier, vertex_group: str, invert: bool) -> bool:
+    """Drive the Mask input by a vertex group (or 1.0 when empty); True when it changed."""
     identifier = socket_identifier("Mask", modifier.node_group)
-    if modifier.get(identifier + "_use_attribute") != bool(vertex_group):
-        modifier[identifier + "_use_attribute"] = bool(vertex_group)
-    if modifier.get(identifier + "_attribute_name") != vertex_group:
-        modifier[identifier + "_attribute_name"] = vertex_group
-    _set(modifier, "Invert Mask", bool(invert))
+    changed = False
+    for key, value in (("_use_attribute", bool(vertex_group)), ("_attribute_name", vertex_group)):
+        if modifier.get(identifier + key) != value:
+            modifier[identifier + key] = value
+            changed = True
+    return _set(modifier, "Invert Mask", bool(invert)) or changed
 
 
 def set_objects(modifier: bpy.types.Modifier, cage, carrier) -> None:
-    _set(modifier, "Cage", cage)
-    _set(modifier, "Positions", carrier)
+    changed = _set(modifier, "Cage", cage)
+    changed = _set(modifier, "Positions", carrier) or changed
+    if changed:
+        # Writing the input's ID property does not tell the depsgraph that the modifier now
+        # depends on other objects; assigning the group again rebuilds the relations.
+        modifier.node_group = modifier.node_group
 
 
 def set_bound_count(modifier: bpy.types.Modifier, count: int) -> None:
