@@ -461,3 +461,71 @@ def test_updates_follow_the_registry_not_the_scene(scene):
     # Rebuilt on load: a saved file's bindings are found again.
     live_update.clear_cache()
     assert set(registry.targets()) == {target, copy}
+
+
+# -- item 2: a linked, overridden character -----------------------------------------------------
+
+def write_character_library(path):
+    """A library file holding collection "Character": a sphere bound to a box cage."""
+    collection = bpy.data.collections.new("Character")
+    bpy.context.scene.collection.children.link(collection)
+    target, cage = sphere_target(), box_cage()
+    for obj in (target, cage):
+        bpy.context.scene.collection.objects.unlink(obj)
+        collection.objects.link(obj)
+    api.bind(target, cage)
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+
+
+def link_and_override(path):
+    with bpy.data.libraries.load(str(path), link=True) as (_, data_to):
+        data_to.collections = ["Character"]
+    linked = data_to.collections[0]
+    instance = bpy.data.objects.new("Character", None)
+    instance.instance_type, instance.instance_collection = "COLLECTION", linked
+    bpy.context.scene.collection.objects.link(instance)
+    update()
+    override = linked.override_hierarchy_create(bpy.context.scene, bpy.context.view_layer,
+                                                reference=instance)
+    update()
+    return override
+
+
+def character(collection):
+    objects = {obj.name.split(".")[0]: obj for obj in collection.objects}
+    return objects["Target"], objects["Cage"]
+
+
+def test_linked_and_overridden_character_deforms(scene, tmp_path):
+    library = tmp_path / "character.blend"
+    write_character_library(library)
+    bpy.ops.wm.read_homefile(app_template="")
+    for obj in list(bpy.data.objects):
+        bpy.data.objects.remove(obj)
+    override = link_and_override(library)
+    target, cage = character(override)
+    assert target.override_library is not None and target.library is None
+    cage.override_library.is_system_override = False  # "Make Editable", as an animator does
+    rest = own_positions(target).astype(float)
+    cage.location = (0.4, 0.0, 0.0)
+    update()
+    np.testing.assert_allclose(evaluated_positions(target), rest + [0.4, 0, 0],
+                               atol=POSITION_TOLERANCE)
+    assert status(target) == ""
+    assert target.mvc_cage.carrier.library is None  # a local carrier, not the linked one
+    # After save and reopen the override still follows its cage.
+    path = str(tmp_path / "shot.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    override = bpy.data.collections["Character"]
+    if override.library is not None:
+        override = next(c for c in bpy.data.collections if c.override_library is not None)
+    target, cage = character(override)
+    update()
+    np.testing.assert_allclose(evaluated_positions(target), rest + [0.4, 0, 0],
+                               atol=POSITION_TOLERANCE)
+    cage.location = (-0.3, 0.0, 0.0)
+    update()
+    np.testing.assert_allclose(evaluated_positions(target), rest + [-0.3, 0, 0],
+                               atol=POSITION_TOLERANCE)
+    assert status(target) == ""

@@ -28,6 +28,10 @@ def _update_modifier(settings, context):
     target.update_tag()
 
 
+# Library overrides of a bound character may change these (a local carrier, a posed cage).
+OVERRIDABLE = {"LIBRARY_OVERRIDABLE"}
+
+
 def _cage_changed(settings, context):
     # The live update compares the field with the bound cage: let it run.
     settings.id_data.update_tag()
@@ -35,20 +39,24 @@ def _cage_changed(settings, context):
 
 class MVCCageSettings(bpy.types.PropertyGroup):
     cage: bpy.props.PointerProperty(name="Cage", type=bpy.types.Object, poll=_is_cage_candidate,
-                                    update=_cage_changed,
+                                    update=_cage_changed, override=OVERRIDABLE,
                                     description="Closed mesh that deforms this one")
     carrier: bpy.props.PointerProperty(
-        name="Positions", type=bpy.types.Object,
+        name="Positions", type=bpy.types.Object, override=OVERRIDABLE,
         description="Faces-free mesh holding the deformed positions (managed by the add-on)")
-    allow_open: bpy.props.BoolProperty(name="Allow Open Cage", default=False,
+    allow_open: bpy.props.BoolProperty(name="Allow Open Cage", default=False, override=OVERRIDABLE,
                                        description="Bind to a cage with holes (with a warning)")
     strength: bpy.props.FloatProperty(name="Strength", default=1.0, min=0.0, max=1.0,
-                                      update=_update_modifier)
+                                      update=_update_modifier, override=OVERRIDABLE)
     vertex_group: bpy.props.StringProperty(name="Vertex Group", update=_update_modifier,
+                                           override=OVERRIDABLE,
                                            description="Only deform these vertices")
-    invert_mask: bpy.props.BoolProperty(name="Invert", update=_update_modifier)
-    show_viewport: bpy.props.BoolProperty(name="Viewport", default=True, update=_update_modifier)
-    show_render: bpy.props.BoolProperty(name="Render", default=True, update=_update_modifier)
+    invert_mask: bpy.props.BoolProperty(name="Invert", update=_update_modifier,
+                                        override=OVERRIDABLE)
+    show_viewport: bpy.props.BoolProperty(name="Viewport", default=True, update=_update_modifier,
+                                          override=OVERRIDABLE)
+    show_render: bpy.props.BoolProperty(name="Render", default=True, update=_update_modifier,
+                                        override=OVERRIDABLE)
 
 
 class MVCCagePreferences(bpy.types.AddonPreferences):
@@ -100,8 +108,13 @@ class MVC_CAGE_OT_bind(bpy.types.Operator):
         context.window_manager.progress_end()
         # The job validated the cage it bound: its diagnostics, not a second read of the cage.
         boundary_edges = len(self._job.topology.diagnostics.boundary_edges)
+        notes = self._job.notes
         info = self._job.finish()
         self._job = None
+        for note in notes:
+            self.report({"WARNING"}, note)
+        if info["status"] and info["status"] not in notes:
+            self.report({"WARNING"}, info["status"])
         if boundary_edges:
             self.report({"WARNING"}, f"cage is open: {boundary_edges} boundary edges; the "
                                      "deformation may be uneven")
@@ -209,6 +222,9 @@ class MVC_CAGE_PT_panel(bpy.types.Panel):
         row.operator(MVC_CAGE_OT_bind.bl_idname, text="Rebind" if info else "Bind")
         row.operator(MVC_CAGE_OT_unbind.bl_idname)
         if info is None:
+            unbound = live_update.unbound_modifier_status(target)
+            if unbound:
+                layout.label(text=unbound, icon="ERROR")
             if settings.cage is not None and settings.cage.type == "MESH":
                 d = diagnostics.cage_diagnostics(settings.cage, target,
                                              context.evaluated_depsgraph_get())
@@ -303,7 +319,8 @@ _HANDLERS = (
 def register():
     for cls in classes:
         bpy.utils.register_class(cls)
-    bpy.types.Object.mvc_cage = bpy.props.PointerProperty(type=MVCCageSettings)
+    bpy.types.Object.mvc_cage = bpy.props.PointerProperty(type=MVCCageSettings,
+                                                          override=OVERRIDABLE)
     for handlers, function in _HANDLERS:
         if function not in handlers:
             handlers.append(function)

@@ -21,9 +21,11 @@ def new_carrier(target) -> bpy.types.Object:
 
 
 def ensure_carrier(target) -> bpy.types.Object:
-    """The target's own carrier object: created when missing, or when it is another's."""
+    """The target's own carrier object: created when missing, when it is another's, or when it
+    is linked from a library (a linked or overridden target gets a local one)."""
     carrier = target.mvc_cage.carrier
-    if carrier is None or carrier.type != "MESH" or not registry.owns(target, carrier):
+    if (carrier is None or carrier.type != "MESH" or carrier.library is not None
+            or not registry.owns(target, carrier)):
         carrier = new_carrier(target)
     return carrier
 

@@ -159,13 +159,13 @@ def unbound_modifier_status(target) -> str:
 
 
 def release_deleted_cage(target) -> None:
-    """A cage in no scene was deleted by the user: drop the add-on's pointers to it, so that it
-    is not kept alive (and saved) by the binding; the target freezes (see update_target)."""
+    """A cage in no collection was deleted by the user: drop the add-on's pointers to it, so
+    that it is not kept alive (and saved) by the binding; the target freezes (update_target)."""
     modifier = nodes.find_modifier(target)
     if modifier is None or storage.current(target) is None:
         return
     cage = nodes.get_input(modifier, "Cage")
-    if cage is None or cage.users_scene:
+    if cage is None or cage.users_collection:
         return
     nodes.set_objects(modifier, None, nodes.get_input(modifier, "Positions"))
     if target.mvc_cage.cage == cage:
@@ -179,8 +179,10 @@ def _own_carrier(target, modifier, entry) -> None:
     if carrier != before:
         entry["cage"] = entry["deformed"] = None  # a full update into the new carrier
         if before is not None:
-            print(f"{PREFIX}: '{target.name}': shared the positions of another binding "
-                  "(a duplicate): it has its own now", flush=True)
+            why = ("were linked from a library" if before.library is not None else
+                   "were shared with another binding (a duplicate)")
+            print(f"{PREFIX}: '{target.name}': its deformed positions {why}: it has its own now",
+                  flush=True)
     if nodes.get_input(modifier, "Positions") != carrier:
         nodes.set_objects(modifier, nodes.get_input(modifier, "Cage"), carrier)
 
@@ -305,8 +307,8 @@ def update_all(scene, depsgraph, updates=()) -> None:
               if update.is_updated_geometry and isinstance(update.id, bpy.types.Mesh)}
     rendering = depsgraph.mode == "RENDER"
     for obj in registry.targets():
-        if not obj.evaluated_get(depsgraph).is_evaluated:
-            continue  # not in this depsgraph's view layer
+        if obj.library is not None or not obj.evaluated_get(depsgraph).is_evaluated:
+            continue  # linked data is not ours to change; or not in this depsgraph
         if structural:
             release_deleted_cage(obj)
         if obj.data.name in edited and obj.session_uid in _cache:
@@ -321,7 +323,8 @@ def update_all(scene, depsgraph, updates=()) -> None:
 def before_save() -> None:
     """Release the cages deleted since the last update, so that the file does not keep them."""
     for obj in registry.targets():
-        release_deleted_cage(obj)
+        if obj.library is None:
+            release_deleted_cage(obj)
 
 
 def binding_info(target) -> dict | None:
