@@ -529,3 +529,36 @@ def test_linked_and_overridden_character_deforms(scene, tmp_path):
     np.testing.assert_allclose(evaluated_positions(target), rest + [-0.3, 0, 0],
                                atol=POSITION_TOLERANCE)
     assert status(target) == ""
+
+
+def test_copy_saved_before_any_update_is_fixed_on_reopen(scene, tmp_path):
+    target, cage = sphere_target(), box_cage()
+    api.bind(target, cage)
+    copy = target.copy()
+    copy.name = "Copy"
+    bpy.context.scene.collection.objects.link(copy)
+    copy.location = (3.0, 0.0, 0.0)
+    path = str(tmp_path / "unfixed.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)  # the copy still shares the carrier in the file
+    bpy.ops.wm.open_mainfile(filepath=path)
+    target, copy, cage = (bpy.data.objects[name] for name in ("Target", "Copy", "Cage"))
+    cage.location = (0.5, 0.0, 0.0)
+    update()
+    rest = own_positions(target).astype(float)
+    np.testing.assert_allclose(evaluated_positions(target), rest + [0.5, 0, 0],
+                               atol=POSITION_TOLERANCE)
+    np.testing.assert_allclose(evaluated_positions(copy), rest + [0.5 - 3.0, 0, 0],
+                               atol=POSITION_TOLERANCE)
+    assert target.mvc_cage.carrier != copy.mvc_cage.carrier
+
+
+def test_cage_deleted_just_before_saving_is_not_saved(scene, tmp_path):
+    target, cage = sphere_target(), box_cage()
+    api.bind(target, cage)
+    select_only(cage)
+    bpy.ops.object.delete()
+    path = str(tmp_path / "deleted_then_saved.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    assert "Cage" not in bpy.data.objects
+    assert "deleted" in status(bpy.data.objects["Target"])
