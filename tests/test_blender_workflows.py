@@ -562,3 +562,20 @@ def test_cage_deleted_just_before_saving_is_not_saved(scene, tmp_path):
     bpy.ops.wm.open_mainfile(filepath=path)
     assert "Cage" not in bpy.data.objects
     assert "deleted" in status(bpy.data.objects["Target"])
+
+
+def test_modifiers_copied_onto_another_bound_object_use_its_own_binding(scene):
+    target, cage = sphere_target(), box_cage()
+    api.bind(target, cage)
+    other = sphere_target("Other", radius=0.4, subdivisions=1)
+    api.bind(other, cage)
+    select_only(target, other)
+    bpy.context.view_layer.objects.active = target
+    bpy.ops.object.make_links_data(type="MODIFIERS")  # Other now has a copy of Target's
+    cage.location = (0.3, 0.0, 0.0)
+    update()
+    for obj in (target, other):
+        np.testing.assert_allclose(evaluated_positions(obj), own_positions(obj) + [0.3, 0, 0],
+                                   atol=POSITION_TOLERANCE)
+        assert status(obj) == ""
+    assert target.mvc_cage.carrier != other.mvc_cage.carrier

@@ -185,6 +185,9 @@ def _own_carrier(target, modifier, entry) -> None:
                   flush=True)
     if nodes.get_input(modifier, "Positions") != carrier:
         nodes.set_objects(modifier, nodes.get_input(modifier, "Cage"), carrier)
+    # A modifier copied over from another binding (Copy Modifiers) carries its bound count.
+    if nodes.set_bound_count(modifier, stored(target)["shape"][0]):
+        target.update_tag()
 
 
 def _check_mask(target, modifier, entry) -> None:

@@ -190,8 +190,8 @@ def set_objects(modifier: bpy.types.Modifier, cage, carrier) -> None:
         modifier.node_group = modifier.node_group
 
 
-def set_bound_count(modifier: bpy.types.Modifier, count: int) -> None:
-    _set(modifier, "Bound Count", int(count))
+def set_bound_count(modifier: bpy.types.Modifier, count: int) -> bool:
+    return _set(modifier, "Bound Count", int(count))
 
 
 def set_strength(modifier: bpy.types.Modifier, strength: float) -> None:
