@@ -579,3 +579,25 @@ def test_modifiers_copied_onto_another_bound_object_use_its_own_binding(scene):
                                    atol=POSITION_TOLERANCE)
         assert status(obj) == ""
     assert target.mvc_cage.carrier != other.mvc_cage.carrier
+
+
+def test_renders_use_the_render_cage_and_the_viewport_gets_its_own_back(scene, tmp_path):
+    target, cage = sphere_target(), box_cage()
+    cage.hide_render = True
+    api.bind(target, cage)
+    grow = cage.modifiers.new("Grow", "DISPLACE")  # keeps the topology: part of the cage
+    grow.strength, grow.show_render = 0.6, False  # viewport only
+    update()
+    viewport = evaluated_positions(target)
+    assert np.ptp(viewport[:, 0]) > 1.1 * np.ptp(own_positions(target)[:, 0])
+    camera_on_y()
+    plain = silhouette_columns(render(tmp_path / "render_cage.png"))
+    grow.show_render = True
+    update()
+    grown = silhouette_columns(render(tmp_path / "viewport_cage.png"))
+    assert grown[1] - grown[0] > plain[1] - plain[0] + 4  # the render without Grow is narrower
+    grow.show_render = False
+    update()
+    render(tmp_path / "again.png")
+    update()  # the render wrote its own cage's offsets: the viewport must not keep them
+    np.testing.assert_allclose(evaluated_positions(target), viewport, atol=1e-5)

@@ -291,11 +291,6 @@ def _on_save(_):
     live_update.before_save()
 
 
-@persistent
-def _on_render_end(_scene, _=None):
-    live_update.after_render()
-
-
 classes = (
     MVCCageSettings,
     MVCCagePreferences,
@@ -311,8 +306,6 @@ _HANDLERS = (
     (bpy.app.handlers.undo_post, _on_undo),
     (bpy.app.handlers.redo_post, _on_undo),
     (bpy.app.handlers.save_pre, _on_save),
-    (bpy.app.handlers.render_post, _on_render_end),
-    (bpy.app.handlers.render_cancel, _on_render_end),
 )
 
 

@@ -42,15 +42,6 @@ def clear_cache() -> None:
     registry.invalidate()
 
 
-def after_render() -> None:
-    """A render wrote its own cage into the carriers: recompute for the viewport."""
-    for target in registry.targets():
-        entry = _cache.get(target.session_uid)
-        if entry is not None and entry["cage"] is not None:
-            entry["cage"] = None
-            target.update_tag()
-
-
 def after_load() -> None:
     """Let the first update after opening a file check every binding."""
     for target in registry.targets():
