@@ -601,3 +601,49 @@ def test_renders_use_the_render_cage_and_the_viewport_gets_its_own_back(scene, t
     render(tmp_path / "again.png")
     update()  # the render wrote its own cage's offsets: the viewport must not keep them
     np.testing.assert_allclose(evaluated_positions(target), viewport, atol=1e-5)
+
+
+class Layout:
+    """A stand-in for a panel's layout that records the labels drawn."""
+
+    def __init__(self, labels=None):
+        self.labels = [] if labels is None else labels
+
+    def label(self, text="", icon="NONE"):
+        self.labels.append((text, icon))
+
+    def row(self, align=False):
+        return self
+
+    def box(self):
+        return self
+
+    def prop(self, *args, **kwargs):
+        pass
+
+    prop_search = operator = prop
+
+
+def panel_labels(obj):
+    from mvc_cage_addon.blender import MVC_CAGE_PT_panel
+
+    layout = Layout()
+    bpy.context.view_layer.objects.active = obj
+    with bpy.context.temp_override(active_object=obj, object=obj):
+        MVC_CAGE_PT_panel.draw(type("Panel", (), {"layout": layout})(), bpy.context)
+    return layout.labels
+
+
+def test_the_panel_shows_frozen_states(scene):
+    target, cage = sphere_target(), box_cage()
+    api.bind(target, cage)
+    other = sphere_target("Other")
+    select_only(target, other)
+    bpy.context.view_layer.objects.active = target
+    bpy.ops.object.make_links_data(type="MODIFIERS")
+    select_only(cage)
+    bpy.ops.object.delete()
+    update()
+    labels = panel_labels(target)
+    assert any("was deleted" in text and icon == "ERROR" for text, icon in labels)
+    assert any("no binding" in text and icon == "ERROR" for text, icon in panel_labels(other))
