@@ -227,7 +227,7 @@ class MVC_CAGE_PT_panel(bpy.types.Panel):
                 layout.label(text=unbound, icon="ERROR")
             if settings.cage is not None and settings.cage.type == "MESH":
                 d = diagnostics.cage_diagnostics(settings.cage, target,
-                                             context.evaluated_depsgraph_get())
+                                                 context.evaluated_depsgraph_get())
                 box = layout.box()
                 box.label(text=f"Cage: {d['faces']} triangles")
                 if d["faces"] >= 4:
