@@ -647,3 +647,45 @@ def test_the_panel_shows_frozen_states(scene):
     labels = panel_labels(target)
     assert any("was deleted" in text and icon == "ERROR" for text, icon in labels)
     assert any("no binding" in text and icon == "ERROR" for text, icon in panel_labels(other))
+
+
+def test_an_overridden_target_is_bound_in_its_library(scene, tmp_path):
+    library = tmp_path / "character.blend"
+    write_character_library(library)
+    bpy.ops.wm.read_homefile(app_template="")
+    for obj in list(bpy.data.objects):
+        bpy.data.objects.remove(obj)
+    target, cage = character(link_and_override(library))
+    with pytest.raises(api.BindError, match="library override.*bind or unbind it there"):
+        api.bind(target, cage)
+    with pytest.raises(api.BindError, match="library override"):
+        api.unbind(target)
+    assert api.binding_info(target) is not None  # the library's binding, untouched
+
+
+def test_a_shot_follows_a_rebound_library_on_opening(scene, tmp_path):
+    library = tmp_path / "character.blend"
+    write_character_library(library)
+    bpy.ops.wm.read_homefile(app_template="")
+    for obj in list(bpy.data.objects):
+        bpy.data.objects.remove(obj)
+    target, cage = character(link_and_override(library))
+    cage.override_library.is_system_override = False
+    rest = own_positions(target).astype(float)
+    cage.location = (0.4, 0.0, 0.0)
+    update()
+    shot = str(tmp_path / "shot.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=shot)
+    # The library's cage rest moves to x = 0.1 and the character is bound again there.
+    bpy.ops.wm.open_mainfile(filepath=str(library))
+    bpy.data.objects["Cage"].location = (0.1, 0.0, 0.0)
+    update()
+    api.bind(bpy.data.objects["Target"], bpy.data.objects["Cage"])
+    bpy.ops.wm.save_as_mainfile(filepath=str(library))
+    bpy.ops.wm.open_mainfile(filepath=shot)
+    override = next(c for c in bpy.data.collections if c.override_library is not None)
+    target, cage = character(override)
+    assert tuple(cage.location) == pytest.approx((0.4, 0.0, 0.0))
+    # Shown right at once, before any edit: 0.4 from the new rest at 0.1.
+    np.testing.assert_allclose(evaluated_positions(target), rest + [0.3, 0, 0],
+                               atol=POSITION_TOLERANCE)

@@ -197,7 +197,11 @@ class MVC_CAGE_OT_unbind(bpy.types.Operator):
         return _active_mesh(context) and storage.stored(context.active_object) is not None
 
     def execute(self, context):
-        bind_job.unbind(context.active_object)
+        try:
+            bind_job.unbind(context.active_object)
+        except bind_job.BindError as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
         return {"FINISHED"}
 
 

@@ -22,6 +22,14 @@ class BindError(Exception):
     """A bind that cannot be done, with a message for the user."""
 
 
+def refuse_library_data(target) -> None:
+    """Raise BindError for a linked or overridden target: its binding is the library's (Blender
+    reloads it from the library with the file, so a bind or unbind made here would not last)."""
+    if target.library is not None or target.override_library is not None:
+        kind = "linked from" if target.library is not None else "a library override of"
+        raise BindError(f"'{target.name}' is {kind} a library file: bind or unbind it there")
+
+
 class BindJob:
     """A bind computed in steps (for progress and cancelling); nothing is stored until finish().
 
@@ -42,6 +50,7 @@ class BindJob:
             raise BindError("the cage cannot be the target itself")
         if cage.type != "MESH":
             raise BindError(f"the cage '{cage.name}' is not a mesh object")
+        refuse_library_data(target)
         self.start = time.perf_counter()
         self.target, self.cage = target, cage
         # Read first: it evaluates the stack up to the modifier, then restores it.
@@ -162,8 +171,10 @@ def bind(target, cage, *, allow_open=False, memory_limit=None, progress=None) ->
 def unbind(target) -> bool:
     """Remove the binding, the modifier and the carrier; True when there was one.
 
-    A carrier another object still uses (a duplicate not yet updated) is left to it.
+    A carrier another object still uses (a duplicate not yet updated) is left to it.  Raises
+    BindError for a linked or overridden target.
     """
+    refuse_library_data(target)
     had = storage.remove(target)
     modifier = nodes.find_modifier(target)
     if modifier is not None:

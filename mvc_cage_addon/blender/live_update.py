@@ -43,9 +43,16 @@ def clear_cache() -> None:
 
 
 def after_load() -> None:
-    """Let the first update after opening a file check every binding."""
-    for target in registry.targets():
-        target.update_tag()
+    """Check and update every binding of a file just opened.
+
+    The first evaluation of a loaded file runs no depsgraph_update_post handler, and a file's
+    carriers may not match its bindings any more (a library override reloads the library's
+    binding, a library changed): evaluate now rather than show them until the next edit.
+    """
+    context = bpy.context
+    if context.scene is None or context.view_layer is None or not registry.targets():
+        return
+    update_all(context.scene, context.evaluated_depsgraph_get())
 
 
 def new_entry(target) -> dict:
