@@ -689,3 +689,22 @@ def test_a_shot_follows_a_rebound_library_on_opening(scene, tmp_path):
     # Shown right at once, before any edit: 0.4 from the new rest at 0.1.
     np.testing.assert_allclose(evaluated_positions(target), rest + [0.3, 0, 0],
                                atol=POSITION_TOLERANCE)
+
+
+def test_a_deleted_cage_kept_by_an_older_file_is_released_on_opening(scene, tmp_path,
+                                                                     monkeypatch):
+    from mvc_cage_addon.blender import live_update
+
+    target, cage = sphere_target(), box_cage()
+    api.bind(target, cage)
+    # As the add-on before this check saved it: the cage in no collection, still pointed to.
+    monkeypatch.setattr(live_update, "release_deleted_cage", lambda target: None)
+    bpy.context.scene.collection.objects.unlink(cage)
+    path = str(tmp_path / "kept.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    monkeypatch.undo()
+    bpy.ops.wm.open_mainfile(filepath=path)
+    assert "Cage" in bpy.data.objects and bpy.data.objects["Cage"].users == 0
+    assert "deleted" in status(bpy.data.objects["Target"])
+    bpy.ops.outliner.orphans_purge(do_recursive=True)
+    assert "Cage" not in bpy.data.objects

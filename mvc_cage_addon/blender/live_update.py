@@ -52,7 +52,7 @@ def after_load() -> None:
     context = bpy.context
     if context.scene is None or context.view_layer is None or not registry.targets():
         return
-    update_all(context.scene, context.evaluated_depsgraph_get())
+    update_all(context.scene, context.evaluated_depsgraph_get(), structural=True)
 
 
 def new_entry(target) -> dict:
@@ -297,13 +297,14 @@ def _structural(updates) -> bool:
                for update in updates)
 
 
-def update_all(scene, depsgraph, updates=()) -> None:
+def update_all(scene, depsgraph, updates=(), structural: bool | None = None) -> None:
     """Update every registered target evaluated in this depsgraph; `updates` are the depsgraph's
     ID updates (new objects are registered, targets whose own mesh changed get their fingerprint
-    checked, and deleted cages are released after relinking changes)."""
+    checked, and deleted cages are released after relinking changes, or when `structural`)."""
     updates = list(updates)
     registry.add_from_updates(updates)
-    structural = _structural(updates)
+    if structural is None:
+        structural = _structural(updates)
     edited = {update.id.original.name for update in updates
               if update.is_updated_geometry and isinstance(update.id, bpy.types.Mesh)}
     rendering = depsgraph.mode == "RENDER"
