@@ -708,3 +708,26 @@ def test_a_deleted_cage_kept_by_an_older_file_is_released_on_opening(scene, tmp_
     assert "deleted" in status(bpy.data.objects["Target"])
     bpy.ops.outliner.orphans_purge(do_recursive=True)
     assert "Cage" not in bpy.data.objects
+
+
+def test_duplicating_target_and_cage_together_gives_a_second_character(scene):
+    target, cage = sphere_target(), box_cage()
+    api.bind(target, cage)
+    select_only(target, cage)
+    bpy.context.view_layer.objects.active = target
+    bpy.ops.object.duplicate_move(TRANSFORM_OT_translate={"value": (3.0, 0.0, 0.0)})
+    update()
+    copy, copied_cage = bpy.data.objects["Target.001"], bpy.data.objects["Cage.001"]
+    assert copy.mvc_cage.cage == copied_cage and status(copy) == ""
+    np.testing.assert_allclose(evaluated_positions(copy), own_positions(copy), atol=1e-5)
+    copied_cage.location.z += 0.5
+    update()
+    np.testing.assert_allclose(evaluated_positions(copy), own_positions(copy) + [0, 0, 0.5],
+                               atol=POSITION_TOLERANCE)
+    np.testing.assert_allclose(evaluated_positions(target), own_positions(target), atol=1e-6)
+    cage.location.x -= 0.25
+    update()
+    np.testing.assert_allclose(evaluated_positions(target), own_positions(target) + [-0.25, 0, 0],
+                               atol=POSITION_TOLERANCE)
+    np.testing.assert_allclose(evaluated_positions(copy), own_positions(copy) + [0, 0, 0.5],
+                               atol=POSITION_TOLERANCE)
