@@ -18,6 +18,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
+sys.path.insert(0, str(ROOT / "scripts"))
+
+from script_arguments import Parser, at_least, script_argv  # noqa: E402
 
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
 
@@ -30,7 +33,10 @@ from points import (  # noqa: E402
     near_vertex,
     support_plane_points,
 )
-from reference import reference  # noqa: E402
+from reference import distance_to_cage, reference  # noqa: E402
+
+# Points closer than this (of the cage diagonal) to the cage are left out of the table.
+NEAREST = 1e-8
 
 
 def errors(vertices, triangles, points):
@@ -47,10 +53,15 @@ def errors(vertices, triangles, points):
     return worst
 
 
+def build_parser() -> argparse.ArgumentParser:
+    parser = Parser(description=__doc__.splitlines()[0])
+    parser.add_argument("--points", type=at_least(1), default=2,
+                        help="points per kind and cage (at least 1; default 2)")
+    return parser
+
+
 def main(argv):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--points", type=int, default=2, help="points per kind and cage")
-    args = parser.parse_args(argv)
+    args = build_parser().parse_args(argv)
     rng = np.random.default_rng(1)
     offsets = [0.0, 1e-12, 1e-9, 1e-6]
     print(f"{'cage':16s} {'points':28s} {'lambda o0':>10s} {'lambda o2':>10s} {'grad o1':>10s}"
@@ -58,6 +69,7 @@ def main(argv):
     for name, make in (("cube", cube), ("L-shape", l_shape), ("jittered sphere", jittered_sphere),
                        ("character", character)):
         v, f = make()
+        size = float(np.linalg.norm(np.ptp(v, axis=0)))
         kinds = [("interior", interior_points(v, f, args.points, rng))]
         for d in (1e-4, 1e-7):
             kinds += [(f"{d:g} from a face", near_face(v, f, d, rng, args.points)),
@@ -68,9 +80,15 @@ def main(argv):
         kinds.append(("support plane, outside", support_plane_points(v, f, offsets, rng, False)))
         kinds.append(("far outside (3x size)", far_outside(v, args.points, rng, factor=3.0)))
         for kind, points in kinds:
-            e = errors(v, f, points)
+            # The generators can land a support-plane point on (or within 1e-12 of) a neighbouring
+            # triangle: no kind here goes closer than 1e-7 of the size on purpose, and the
+            # reference's step is 0 on the cage.
+            off = np.array([distance_to_cage(v, f, x) > NEAREST * size for x in points])
+            if not off.all():
+                kind = f"{kind}, {(~off).sum()} on the cage skipped"
+            e = errors(v, f, points[off]) if off.any() else np.full(5, np.nan)
             print(f"{name:16s} {kind:28s} " + " ".join(f"{x:10.1e}" for x in e), flush=True)
 
 
 if __name__ == "__main__":
-    main(sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:])
+    main(script_argv())

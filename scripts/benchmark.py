@@ -26,6 +26,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
+sys.path.insert(0, str(ROOT / "scripts"))
+
+from script_arguments import Parser, script_argv  # noqa: E402
 
 from mvc_cage_addon.core import cage as cage_module  # noqa: E402
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
@@ -302,11 +305,16 @@ def blender_benchmarks(quick: bool) -> None:
           f"{total / (n * v * 4):.3f} x (N x V x 4 bytes)")
 
 
-def main(argv):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def build_parser() -> argparse.ArgumentParser:
+    parser = Parser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="smaller problems (a smoke run)")
-    parser.add_argument("--only", choices=["core", "blender"], help="run one part only")
-    args = parser.parse_args(argv)
+    parser.add_argument("--only", choices=["core", "blender"],
+                        help="run one part only (default: both)")
+    return parser
+
+
+def main(argv):
+    args = build_parser().parse_args(argv)
     if args.only in (None, "core"):
         core_benchmarks(args.quick)
     if args.only in (None, "blender"):
@@ -314,5 +322,4 @@ def main(argv):
 
 
 if __name__ == "__main__":
-    argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:]
-    main(argv)
+    main(script_argv())

@@ -19,6 +19,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "mvc_cage_addon"
 MANIFEST = ROOT / "blender_manifest.toml"
+sys.path.insert(0, str(ROOT / "scripts"))
+
+from script_arguments import Parser, script_argv, writable_folder  # noqa: E402
 
 
 def extension_tool() -> list[str]:
@@ -60,13 +63,23 @@ def build(output_dir: Path, blender: str | None = None) -> Path:
     return zips[-1]
 
 
+def build_parser() -> argparse.ArgumentParser:
+    parser = Parser(description="Build and validate the extension zip.")
+    parser.add_argument("--output-dir", type=Path, default=ROOT / "build",
+                        help="folder for the zip, created when missing (default: build)")
+    parser.add_argument("--blender", metavar="PATH",
+                        help="a Blender binary to build with instead of bpy's tool")
+    return parser
+
+
 def main(argv: list[str]) -> None:
-    parser = argparse.ArgumentParser(description="Build and validate the extension zip.")
-    parser.add_argument("--output-dir", type=Path, default=ROOT / "build")
-    parser.add_argument("--blender", help="a Blender binary to build with instead of bpy's tool")
+    parser = build_parser()
     args = parser.parse_args(argv)
-    print(build(args.output_dir.resolve(), args.blender))
+    output = writable_folder(parser, "--output-dir", args.output_dir)
+    if args.blender and shutil.which(args.blender) is None:
+        parser.error(f"argument --blender: no executable at {args.blender}")
+    print(build(output, args.blender))
 
 
 if __name__ == "__main__":
-    main(sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:])
+    main(script_argv())

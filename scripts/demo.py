@@ -20,6 +20,9 @@ import bmesh  # isort: skip  (with the bpy module, bmesh needs bpy imported firs
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "scripts"))
+
+from script_arguments import Parser, at_least, script_argv, writable_folder  # noqa: E402
 
 import mvc_cage_addon  # noqa: E402
 from mvc_cage_addon import api  # noqa: E402
@@ -123,13 +126,21 @@ def save_png(pixels: np.ndarray, path: Path) -> None:
     bpy.data.images.remove(image)
 
 
+def build_parser() -> argparse.ArgumentParser:
+    parser = Parser(description="MVC Cage Deform demo")
+    parser.add_argument("--output-dir", type=Path, default=ROOT / "build" / "demo",
+                        help="folder for demo.blend and the pictures, created when missing "
+                             "(default: build/demo)")
+    parser.add_argument("--frames", type=at_least(2), default=24,
+                        help="length of the posing animation in frames, from rest at frame 1 "
+                             "to the pose at the last (at least 2; default 24)")
+    return parser
+
+
 def main(argv: list[str]) -> None:
-    parser = argparse.ArgumentParser(description="MVC Cage Deform demo")
-    parser.add_argument("--output-dir", type=Path, default=ROOT / "build" / "demo")
-    parser.add_argument("--frames", type=int, default=24)
+    parser = build_parser()
     args = parser.parse_args(argv)
-    output = args.output_dir.resolve()
-    output.mkdir(parents=True, exist_ok=True)
+    output = writable_folder(parser, "--output-dir", args.output_dir)
     ensure_registered()
 
     suzanne, cage, centre, half = build_scene()
@@ -156,4 +167,4 @@ def main(argv: list[str]) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:])
+    main(script_argv())
