@@ -53,7 +53,7 @@ def errors(vertices, triangles, points):
     return worst
 
 
-def build_parser() -> argparse.ArgumentParser:
+def parser() -> argparse.ArgumentParser:
     parser = Parser(description=__doc__.splitlines()[0])
     parser.add_argument("--points", type=at_least(1), default=2,
                         help="points per kind and cage (at least 1; default 2)")
@@ -61,7 +61,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv):
-    args = build_parser().parse_args(argv)
+    args = parser().parse_args(argv)
     rng = np.random.default_rng(1)
     offsets = [0.0, 1e-12, 1e-9, 1e-6]
     print(f"{'cage':16s} {'points':28s} {'lambda o0':>10s} {'lambda o2':>10s} {'grad o1':>10s}"

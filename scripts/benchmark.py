@@ -305,7 +305,7 @@ def blender_benchmarks(quick: bool) -> None:
           f"{total / (n * v * 4):.3f} x (N x V x 4 bytes)")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def parser() -> argparse.ArgumentParser:
     parser = Parser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="smaller problems (a smoke run)")
     parser.add_argument("--only", choices=["core", "blender"],
@@ -314,7 +314,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv):
-    args = build_parser().parse_args(argv)
+    args = parser().parse_args(argv)
     if args.only in (None, "core"):
         core_benchmarks(args.quick)
     if args.only in (None, "blender"):

@@ -63,7 +63,7 @@ def build(output_dir: Path, blender: str | None = None) -> Path:
     return zips[-1]
 
 
-def build_parser() -> argparse.ArgumentParser:
+def parser() -> argparse.ArgumentParser:
     parser = Parser(description="Build and validate the extension zip.")
     parser.add_argument("--output-dir", type=Path, default=ROOT / "build",
                         help="folder for the zip, created when missing (default: build)")
@@ -73,11 +73,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str]) -> None:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    output = writable_folder(parser, "--output-dir", args.output_dir)
+    command_line = parser()
+    args = command_line.parse_args(argv)
+    output = writable_folder(command_line, "--output-dir", args.output_dir)
     if args.blender and shutil.which(args.blender) is None:
-        parser.error(f"argument --blender: no executable at {args.blender}")
+        command_line.error(f"argument --blender: no executable at {args.blender}")
     print(build(output, args.blender))
 
 

@@ -126,7 +126,7 @@ def save_png(pixels: np.ndarray, path: Path) -> None:
     bpy.data.images.remove(image)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def parser() -> argparse.ArgumentParser:
     parser = Parser(description="MVC Cage Deform demo")
     parser.add_argument("--output-dir", type=Path, default=ROOT / "build" / "demo",
                         help="folder for demo.blend and the pictures, created when missing "
@@ -138,9 +138,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str]) -> None:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    output = writable_folder(parser, "--output-dir", args.output_dir)
+    command_line = parser()
+    args = command_line.parse_args(argv)
+    output = writable_folder(command_line, "--output-dir", args.output_dir)
     ensure_registered()
 
     suzanne, cage, centre, half = build_scene()

@@ -76,8 +76,9 @@ def _parsers():
         spec = importlib.util.spec_from_file_location(f"_script_{path.stem}", path)
         module = importlib.util.module_from_spec(spec)
         spec.loader.exec_module(module)
-        assert hasattr(module, "build_parser"), f"{path.name} builds its parser inline"
-        found.append((path.name, module.build_parser()))
+        # The scripts' convention: a parser() function builds the argument parser.
+        assert callable(getattr(module, "parser", None)), f"{path.name} has no parser()"
+        found.append((path.name, module.parser()))
     return found
 
 
