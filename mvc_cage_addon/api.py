@@ -16,10 +16,17 @@ __all__ = ["bind", "unbind", "binding_info", "BindError"]
 
 def bind(target, cage, *, allow_open: bool = False, memory_limit: int | None = None,
          progress=None) -> dict:
-    """Bind mesh object target to mesh object cage; returns binding_info(target)."""
-    target.mvc_cage.allow_open = allow_open
-    return _bind(target, cage, allow_open=allow_open, memory_limit=memory_limit,
+    """Bind mesh object target to mesh object cage; returns binding_info(target).
+
+    memory_limit : bytes; by default the add-on preference "Bind Memory Limit" (4096 MiB when
+    the add-on has no preferences entry).  progress(done, total) may return False to cancel.
+    Raises BindError with a one-line message; the target and its settings are unchanged then.
+    """
+    info = _bind(target, cage, allow_open=allow_open, memory_limit=memory_limit,
                  progress=progress)
+    # Only once bound: a refused bind must not change what the panel shows.
+    target.mvc_cage.allow_open = allow_open
+    return info
 
 
 def unbind(target) -> bool:

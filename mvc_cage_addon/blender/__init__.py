@@ -1,11 +1,12 @@
 """Blender glue: settings, operators, the N-panel and the live-update handlers."""
 
 import time
+import traceback
 
 import bpy
 from bpy.app.handlers import persistent
 
-from . import bind_job, diagnostics, live_update, nodes, storage
+from . import bind_job, diagnostics, live_update, memory, nodes, storage
 
 
 def _active_mesh(context) -> bool:
@@ -49,17 +50,24 @@ class MVCCagePreferences(bpy.types.AddonPreferences):
     bl_idname = __package__.rsplit(".", 1)[0]
 
     memory_limit_mib: bpy.props.IntProperty(
-        name="Bind Memory Limit (MiB)", default=4096, min=16,
-        description="Refuse binds whose weights and temporaries would need more memory")
+        name="Bind Memory Limit (MiB)", default=memory.DEFAULT_LIMIT_MIB, min=16,
+        description="Refuse binds whose estimated peak memory (the weights, their copy while "
+                    "being stored, and the temporaries) is above this")
 
     def draw(self, context):
         self.layout.prop(self, "memory_limit_mib")
 
 
-def _memory_limit(context):
-    addon = context.preferences.addons.get(MVCCagePreferences.bl_idname)
-    mib = addon.preferences.memory_limit_mib if addon else 4096
-    return mib * 2**20
+def _progress_begin(window_manager) -> None:
+    window_manager.progress_begin(0, 100)
+
+
+def _progress_end(window_manager) -> None:
+    window_manager.progress_end()
+
+
+def _one_line(text: str) -> str:
+    return "; ".join(line.strip() for line in str(text).strip().splitlines() if line.strip())
 
 
 class MVC_CAGE_OT_bind(bpy.types.Operator):
@@ -72,6 +80,10 @@ class MVC_CAGE_OT_bind(bpy.types.Operator):
     # Seconds of work between two looks at the event queue in the interactive bind.
     STEP_SECONDS = 0.1
 
+    _job = None
+    _timer = None
+    _progress_open = False
+
     @classmethod
     def poll(cls, context):
         return _active_mesh(context)
@@ -79,10 +91,11 @@ class MVC_CAGE_OT_bind(bpy.types.Operator):
     def _start(self, context):
         target = context.active_object
         settings = target.mvc_cage
-        self._job = bind_job.BindJob(target, settings.cage, allow_open=settings.allow_open,
-                                    memory_limit=_memory_limit(context))
+        # No memory_limit: the job takes the add-on preference and names it when it refuses.
+        self._job = bind_job.BindJob(target, settings.cage, allow_open=settings.allow_open)
         self._points_per_step = 256
-        context.window_manager.progress_begin(0, 100)
+        _progress_begin(context.window_manager)
+        self._progress_open = True
 
     def _progress(self, context):
         job = self._job
@@ -90,15 +103,34 @@ class MVC_CAGE_OT_bind(bpy.types.Operator):
         context.window_manager.progress_update(percent)
         return percent
 
+    def _end(self, context):
+        """Remove the modal timer and end the progress bar, whichever of them are running."""
+        if self._timer is not None:
+            context.window_manager.event_timer_remove(self._timer)
+            self._timer = None
+        if self._progress_open:
+            self._progress_open = False
+            _progress_end(context.window_manager)
+
+    def _fail(self, context, error: BaseException):
+        """Every failure path: end the progress bar, report one line, store nothing."""
+        self._end(context)
+        self._job = None  # nothing is stored before finish() succeeds: the target is as it was
+        if isinstance(error, bind_job.BindError):
+            message = str(error)
+        else:  # a bug: still one line in the report (the traceback with --debug-python)
+            if bpy.app.debug_python:
+                traceback.print_exception(error)
+            message = f"bind failed: {type(error).__name__}: {error}"
+        self.report({"ERROR"}, _one_line(message))
+        return {"CANCELLED"}
+
     def _finish(self, context):
-        context.window_manager.progress_end()
-        # The job validated the cage it bound: its diagnostics, not a second read of the cage.
-        boundary_edges = len(self._job.topology.diagnostics.boundary_edges)
+        self._end(context)
         info = self._job.finish()
         self._job = None
-        if boundary_edges:
-            self.report({"WARNING"}, f"cage is open: {boundary_edges} boundary edges; the "
-                                     "deformation may be uneven")
+        for warning in info["warnings"]:
+            self.report({"WARNING"}, warning)
         if info["outside"]:
             self.report({"WARNING"}, f"{info['outside']} vertices lie outside the cage")
         self.report({"INFO"}, f"bound {info['target_vertices']} vertices to "
@@ -109,60 +141,51 @@ class MVC_CAGE_OT_bind(bpy.types.Operator):
     def execute(self, context):
         try:
             self._start(context)
-        except bind_job.BindError as error:
-            self.report({"ERROR"}, str(error))
-            return {"CANCELLED"}
-        last = -1
-        if bpy.app.background:
-            print(f"MVC bind: 0% (0/{self._job.total} vertices)", flush=True)
-        while not self._job.step():
-            percent = self._progress(context)
-            if bpy.app.background and percent // 10 != last:
-                last = percent // 10
-                print(f"MVC bind: {percent}% ({self._job.done}/{self._job.total} vertices)",
-                      flush=True)
-        return self._finish(context)
+            last = -1
+            if bpy.app.background:
+                print(f"MVC bind: 0% (0/{self._job.total} vertices)", flush=True)
+            while not self._job.step():
+                percent = self._progress(context)
+                if bpy.app.background and percent // 10 != last:
+                    last = percent // 10
+                    print(f"MVC bind: {percent}% ({self._job.done}/{self._job.total} vertices)",
+                          flush=True)
+            return self._finish(context)
+        except Exception as error:
+            return self._fail(context, error)
 
     def invoke(self, context, event):
         if bpy.app.background or context.window is None:
             return self.execute(context)
         try:
             self._start(context)
-        except bind_job.BindError as error:
-            self.report({"ERROR"}, str(error))
-            return {"CANCELLED"}
-        window_manager = context.window_manager
-        self._timer = window_manager.event_timer_add(0.01, window=context.window)
-        window_manager.modal_handler_add(self)
+            window_manager = context.window_manager
+            self._timer = window_manager.event_timer_add(0.01, window=context.window)
+            window_manager.modal_handler_add(self)
+        except Exception as error:
+            return self._fail(context, error)
         return {"RUNNING_MODAL"}
-
-    def _stop_modal(self, context):
-        context.window_manager.event_timer_remove(self._timer)
-        self._timer = None
 
     def modal(self, context, event):
         if event.type == "ESC":
-            self._stop_modal(context)
-            context.window_manager.progress_end()
+            self._end(context)
             self._job = None  # nothing was stored yet: the target is as it was
             self.report({"WARNING"}, "bind cancelled")
             return {"CANCELLED"}
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
-        start = time.perf_counter()
-        finished = self._job.step(self._points_per_step)
-        elapsed = time.perf_counter() - start
-        # Aim each step at STEP_SECONDS so Esc stays responsive.
-        scale = self.STEP_SECONDS / max(elapsed, 1e-4)
-        self._points_per_step = int(min(max(self._points_per_step * scale, 64), 1 << 20))
-        self._progress(context)
-        if finished:
-            self._stop_modal(context)
-            try:
+        try:
+            start = time.perf_counter()
+            finished = self._job.step(self._points_per_step)
+            elapsed = time.perf_counter() - start
+            # Aim each step at STEP_SECONDS so Esc stays responsive.
+            scale = self.STEP_SECONDS / max(elapsed, 1e-4)
+            self._points_per_step = int(min(max(self._points_per_step * scale, 64), 1 << 20))
+            self._progress(context)
+            if finished:
                 return self._finish(context)
-            except bind_job.BindError as error:
-                self.report({"ERROR"}, str(error))
-                return {"CANCELLED"}
+        except Exception as error:
+            return self._fail(context, error)
         return {"RUNNING_MODAL"}
 
 
@@ -219,12 +242,17 @@ class MVC_CAGE_PT_panel(bpy.types.Panel):
                               f"{d['misoriented_edges']} misoriented edges",
                               icon="CHECKMARK" if oriented else "ERROR")
                     if d["degenerate_triangles"]:
-                        box.label(text=f"{d['degenerate_triangles']} zero-area faces",
+                        faces = diagnostics.zero_area_faces(
+                            settings.cage, target, context.evaluated_depsgraph_get())
+                        box.label(text=f"{len(faces)} zero-area faces: "
+                                       f"{diagnostics.face_list(faces, 4)}",
                                   icon="ERROR")
             return
         box = layout.box()
         if info["status"]:
             box.label(text=info["status"], icon="ERROR")
+        for warning in info["warnings"]:
+            box.label(text=warning, icon="ERROR")
         box.label(text=f"Target {info['target_vertices']} vertices")
         box.label(text=f"Cage {info['cage_vertices']} vertices, {info['cage_triangles']} "
                        "triangles")

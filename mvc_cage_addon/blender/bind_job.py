@@ -5,11 +5,13 @@ import time
 import bpy
 import numpy as np
 
-from ..core.cage import prepare_cage
+from ..core.cage import diagnose_cage, prepare_cage
 from ..core.errors import CageError
-from ..core.mvc import evaluate, memory_per_point
-from . import live_update, nodes
+from ..core.mvc import evaluate
+from ..core.tolerances import EXTRAPOLATION_RANGE
+from . import live_update, memory, nodes
 from .carrier import ensure_carrier, remove_carrier
+from .diagnostics import face_list, faces_of_triangles
 from .mesh_data import evaluated_cage, mesh_vertices
 from .storage import FORMAT_VERSION, PROPERTY, fingerprint, stored
 from .threads import in_column_blocks
@@ -39,6 +41,10 @@ class BindJob:
             raise BindError(f"the cage '{cage.name}' is not a mesh object")
         self.start = time.perf_counter()
         self.target, self.cage = target, cage
+        # Edits made in edit mode live in the edit mesh until flushed: bind what the user sees.
+        for obj in (target, cage):
+            if obj.mode == "EDIT":
+                obj.update_from_editmode()
         depsgraph = bpy.context.evaluated_depsgraph_get()
         self.cage_vertices, self.triangles = evaluated_cage(cage, target, depsgraph,
                                                             triangulate=True)
@@ -47,22 +53,29 @@ class BindJob:
         try:
             self.topology = prepare_cage(self.cage_vertices, self.triangles, allow_open=allow_open)
         except CageError as error:
-            raise BindError(f"cage '{cage.name}': {error}") from None
+            message = _cage_message(cage, depsgraph, self.cage_vertices, self.triangles, error)
+            raise BindError(f"cage '{cage.name}': {message}") from None
         self.points = mesh_vertices(target.data)
         if len(self.points) == 0:
             raise BindError(f"the target '{target.name}' has no vertices")
+        bad = np.flatnonzero(~np.isfinite(self.points).all(axis=1))
+        if len(bad):
+            raise BindError(f"the target '{target.name}' has NaN or infinite coordinates at "
+                            f"{_vertices(bad)}")
         n, v = len(self.points), len(self.cage_vertices)
         self.chunk = max(64, STEP_BYTES // (8 * v))
-        needed = n * v * 4 + self.chunk * v * 8 + memory_per_point(len(self.triangles), 0) * min(
-            n, self.chunk)
-        if memory_limit is not None and needed > memory_limit:
-            raise BindError(f"binding needs about {needed / 2**20:.0f} MiB, over the limit of "
-                            f"{memory_limit / 2**20:.0f} MiB set in the add-on's preferences")
+        needed = memory.bind_memory(n, v, len(self.triangles), self.chunk)
+        refused = memory.check_memory(needed, n * v * 4, memory_limit)
+        if refused:
+            raise BindError(refused)
         # Cage-major from the start: storing it then makes one copy, not two.
         self.weights = np.empty((v, n), dtype=np.float32)
         self.on_surface = np.zeros(n, dtype=bool)
         self.inside = np.zeros(n, dtype=bool)
         self.residual = 0.0
+        self.non_finite: list[np.ndarray] = []  # vertex indices, per step
+        distance = np.linalg.norm(self.points - self.topology.centre, axis=1)
+        self.beyond_range = int((distance > EXTRAPOLATION_RANGE * self.topology.diagonal).sum())
         self.done = 0
 
     @property
@@ -73,7 +86,8 @@ class BindJob:
         """Compute the next points (at most max_points); True when all are done."""
         count = min(max_points or self.chunk, self.chunk, self.total - self.done)
         piece = slice(self.done, self.done + count)
-        result = evaluate(self.topology, self.points[piece], order=0)
+        result = evaluate(self.topology, self.points[piece], order=0,
+                          max_memory=memory.STEP_TEMPORARIES)
         # The transposing float32 cast on the update threads: numpy releases the GIL while
         # copying.
 
@@ -83,14 +97,24 @@ class BindJob:
         in_column_blocks(count, store)
         self.on_surface[piece] = result.on_surface
         self.inside[piece] = result.inside
-        residual = np.abs(result.weights @ self.cage_vertices - self.points[piece]).max()
-        self.residual = max(self.residual, float(residual))
+        with np.errstate(invalid="ignore", over="ignore"):
+            residual = np.abs(result.weights @ self.cage_vertices - self.points[piece]).max(axis=1)
+        # The stored float32 weights: a finite float64 weight above 3.4e38 would be infinite.
+        bad = ~np.isfinite(self.weights[:, piece]).all(axis=0) | ~np.isfinite(residual)
+        if bad.any():
+            self.non_finite.append(piece.start + np.flatnonzero(bad))
+        # np.max, not max(): max(0.0, nan) is 0.0, which would hide a NaN.
+        self.residual = float(np.max([self.residual, residual.max()]))
         self.done += count
         return self.done >= self.total
 
     def finish(self) -> dict:
         """Store the binding on the target, add the modifier and deform; returns binding_info."""
         target, cage = self.target, self.cage
+        if self.non_finite:
+            bad = np.concatenate(self.non_finite)
+            raise BindError(f"the weights of {_vertices(bad)} are not finite (NaN or infinite), "
+                            "nothing was stored: are those vertices very far from the cage?")
         inside, on = self.inside, self.on_surface
         target[PROPERTY] = {
             "version": FORMAT_VERSION,
@@ -106,6 +130,9 @@ class BindJob:
             "on_surface": int(on.sum()),
             "outside": int((~inside & ~on).sum()),
             "triangle_count": len(self.triangles),
+            "boundary_edges": len(self.topology.diagnostics.boundary_edges),
+            "beyond_range": self.beyond_range,
+            "target_size": float(np.linalg.norm(np.ptp(self.points, axis=0))),
         }
         self.weights = None  # the ID property holds the only copy from now on
         target.mvc_cage.cage = cage
@@ -120,6 +147,26 @@ class BindJob:
         # the new binding already; this call then finds the cage unchanged and returns.
         live_update.update_target(target, bpy.context.evaluated_depsgraph_get())
         return live_update.binding_info(target)
+
+
+def _vertices(indices: np.ndarray, limit: int = 8) -> str:
+    """'vertex 3' or '12 vertices: 3, 5, ... and 4 more' (Blender vertex indices)."""
+    if len(indices) == 1:
+        return f"vertex {int(indices[0])}"
+    shown = ", ".join(str(int(i)) for i in indices[:limit])
+    more = f" and {len(indices) - limit} more" if len(indices) > limit else ""
+    return f"{len(indices)} vertices: {shown}{more}"
+
+
+def _cage_message(cage, depsgraph, vertices, triangles, error: CageError) -> str:
+    """The core's message, with zero-area triangles named by the cage's own (Blender) faces:
+    the core counts the triangles of the triangulated cage."""
+    degenerate = diagnose_cage(vertices, triangles).degenerate_triangles
+    faces = faces_of_triangles(cage, depsgraph, degenerate)
+    if not len(faces):
+        return str(error)
+    return (f"{len(faces)} {'face has' if len(faces) == 1 else 'faces have'} zero area "
+            f"(face indices: {face_list(faces)})")
 
 
 def bind(target, cage, *, allow_open=False, memory_limit=None, progress=None) -> dict:

@@ -1,9 +1,10 @@
 """The panel's pre-bind cage checks, cached by content."""
 
 import bpy
+import numpy as np
 
 from ..core.cage import diagnose_cage
-from .mesh_data import evaluated_cage
+from .mesh_data import evaluated_cage, triangle_faces
 from .storage import fingerprint
 
 # Pre-bind cage diagnostics for the panel, by content fingerprint (oldest dropped first).
@@ -33,3 +34,27 @@ def cage_diagnostics(cage: bpy.types.Object, target: bpy.types.Object, depsgraph
         _diagnostics_cache.pop(next(iter(_diagnostics_cache)))  # the oldest entry
     _diagnostics_cache[key] = result
     return dict(result)
+
+
+def faces_of_triangles(cage: bpy.types.Object, depsgraph, triangles) -> np.ndarray:
+    """The cage's faces (Blender face indices, sorted, unique) holding the given triangles of
+    its triangulation (the core's triangle indices)."""
+    triangles = np.asarray(triangles, dtype=np.int64)
+    if not len(triangles):
+        return triangles
+    return np.unique(triangle_faces(cage, depsgraph)[triangles])
+
+
+def zero_area_faces(cage: bpy.types.Object, target: bpy.types.Object, depsgraph) -> np.ndarray:
+    """The cage's zero-area faces (Blender face indices), for the panel's pre-bind check."""
+    vertices, triangles = evaluated_cage(cage, target, depsgraph, triangulate=True)
+    if len(triangles) < 4:
+        return np.zeros(0, dtype=np.int64)
+    return faces_of_triangles(cage, depsgraph, diagnose_cage(vertices, triangles)
+                              .degenerate_triangles)
+
+
+def face_list(faces: np.ndarray, limit: int = 8) -> str:
+    """'3, 5, 9' or '3, 5, ... and 4 more'."""
+    shown = ", ".join(str(int(f)) for f in faces[:limit])
+    return shown + (f" and {len(faces) - limit} more" if len(faces) > limit else "")

@@ -10,6 +10,7 @@ import numpy as np
 from . import threads
 from .carrier import write_positions
 from .mesh_data import evaluated_cage, mesh_vertices
+from .messages import bind_warnings
 from .storage import FORMAT_VERSION, PROPERTY, fingerprint, stored, view
 
 # An edit of at most this fraction of the cage's vertices updates incrementally; after this many
@@ -172,5 +173,7 @@ def binding_info(target) -> dict | None:
         "bind_seconds": data.get("bind_seconds"),
         "memory_bytes": shape[0] * shape[1] * 4,
         "residual": data.get("residual"),
+        "beyond_range": data.get("beyond_range", 0),
         "status": (entry["status"] or entry["warning"]) if entry else "",
+        "warnings": bind_warnings(data),
     }

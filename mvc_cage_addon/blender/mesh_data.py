@@ -35,3 +35,17 @@ def evaluated_cage(cage: bpy.types.Object, target: bpy.types.Object, depsgraph,
         cage_eval.to_mesh_clear()
     relative = target_eval.matrix_world.inverted() @ cage_eval.matrix_world
     return transform(relative, vertices), triangles
+
+
+def triangle_faces(obj: bpy.types.Object, depsgraph) -> np.ndarray:
+    """(F,) int: the face (polygon) index of each triangle of obj's evaluated mesh, in the
+    order of evaluated_cage(..., triangulate=True)."""
+    evaluated = obj.evaluated_get(depsgraph)
+    mesh = evaluated.to_mesh()
+    try:
+        mesh.calc_loop_triangles()
+        faces = np.empty(len(mesh.loop_triangles), dtype=np.int32)
+        mesh.loop_triangles.foreach_get("polygon_index", faces)
+    finally:
+        evaluated.to_mesh_clear()
+    return faces.astype(np.int64)
