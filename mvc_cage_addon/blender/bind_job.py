@@ -87,7 +87,7 @@ class BindJob:
         count = min(max_points or self.chunk, self.chunk, self.total - self.done)
         piece = slice(self.done, self.done + count)
         result = evaluate(self.topology, self.points[piece], order=0,
-                          max_memory=memory.STEP_TEMPORARIES)
+                          max_memory=memory.step_max_memory(len(self.triangles)))
         # The transposing float32 cast on the update threads: numpy releases the GIL while
         # copying.
 

@@ -3,14 +3,17 @@
 A bind of N target vertices to a cage of V vertices and F triangles holds:
   - the float32 weights it fills, N x V x 4 bytes, for the whole bind;
   - per step of S points: their float64 weights (S x V x 8) and the evaluation's temporaries,
-    at most STEP_TEMPORARIES (passed to the core as max_memory) and at most S points' worth
-    (core.mvc.memory_per_point);
+    BYTES_PER_PAIR for each (point, triangle) pair in flight: each thread evaluates chunks of
+    PAIRS_PER_THREAD pairs (the bind sets the core's max_memory so);
   - when storing: a second copy of the float32 weights, made by the ID property (Blender's own
     memory, which tracemalloc does not see) before the first is dropped;
-  - per target vertex, the positions read (float32 and float64) and flags: VERTEX_BYTES.
-The peak is the larger of the step and the store phases.  Measured against this estimate by
-tests/test_blender_messages.py (tracemalloc, plus the ID property's copy).
+  - per target vertex, the positions read (float32 and float64), flags and residuals:
+    VERTEX_BYTES.
+The peak is the larger of the step and the store phases.  tests/test_blender_messages.py
+measures it (tracemalloc, plus the ID property's copy) against this estimate.
 """
+
+import os
 
 import bpy
 
@@ -19,13 +22,36 @@ from ..core.mvc import memory_per_point
 MIB = 2**20
 # Bind Memory Limit when the add-on has no preferences entry (registered from a checkout).
 DEFAULT_LIMIT_MIB = 4096
-# Bound on the evaluation's temporaries per step (the core's max_memory, for all its threads).
-# The core's own cache-sized chunks stay below it on this machine's 2 threads, so the bound does
-# not change the chunking; on many cores it keeps the temporaries from growing with the count.
-STEP_TEMPORARIES = 64 * MIB
+# Pairs per evaluation chunk and thread in the bind: inside the range where the core's order-0
+# speed is flat (see core.mvc._PAIRS_PER_CHUNK), and known here, so the estimate is not a bound.
+PAIRS_PER_THREAD = 32_000
+# Bytes of the order-0 evaluation's temporaries per pair in flight: tracemalloc peaks of 245
+# (icosphere cage, 1280 triangles) to 272 (Ju horse cage, 98 triangles) per pair, plus 10%.
+BYTES_PER_PAIR = 300
 # Per target vertex outside the weights: float64 and float32 positions, the inside/on-surface
 # flags and the per-vertex residual of a step.
 VERTEX_BYTES = 3 * 8 + 3 * 4 + 2 + 8
+
+
+def evaluation_threads() -> int:
+    """The core's thread count for the bind's evaluation (its default: every core)."""
+    return os.cpu_count() or 1
+
+
+def _points_per_chunk(triangles: int) -> int:
+    return max(1, PAIRS_PER_THREAD // max(triangles, 1))
+
+
+def step_max_memory(triangles: int) -> int:
+    """The max_memory the bind passes to core.mvc.evaluate: the core then evaluates chunks of
+    PAIRS_PER_THREAD pairs (its by-memory bound, per thread, is _points_per_chunk points)."""
+    return evaluation_threads() * _points_per_chunk(triangles) * memory_per_point(triangles, 0)
+
+
+def step_temporaries(triangles: int, step_points: int) -> int:
+    """Estimated peak bytes of the evaluation's temporaries for one step of step_points."""
+    in_flight = min(step_points, evaluation_threads() * _points_per_chunk(triangles))
+    return in_flight * triangles * BYTES_PER_PAIR
 
 
 def _addon_module() -> str:
@@ -37,8 +63,7 @@ def bind_memory(points: int, cage_vertices: int, triangles: int, step_points: in
     """Estimated peak bytes of a bind (see the module docstring); step_points : points per step."""
     step_points = min(points, step_points)
     weights = points * cage_vertices * 4
-    step = step_points * cage_vertices * 8 + min(
-        STEP_TEMPORARIES, memory_per_point(triangles, 0) * step_points)
+    step = step_points * cage_vertices * 8 + step_temporaries(triangles, step_points)
     return weights + max(weights, step) + points * VERTEX_BYTES
 
 

@@ -1,0 +1,428 @@
+"""What the bind says: limits, warnings and failures, through api.bind and bpy.ops.mvc_cage.bind.
+
+Every failure of the operator ends its progress bar and reports one line; a bind that would be
+wrong (NaN anywhere) stores nothing; what is imprecise (open cage, far vertices) is reported.
+"""
+
+import os
+import re
+import subprocess
+import sys
+import tracemalloc
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from blender_helpers import evaluated_positions, mesh_object, own_positions  # noqa: E402
+
+import mvc_cage_addon.blender as blender_module  # noqa: E402
+from mvc_cage_addon import api  # noqa: E402
+from mvc_cage_addon.blender import bind_job, storage  # noqa: E402
+from mvc_cage_addon.core.tolerances import EXTRAPOLATION_RANGE  # noqa: E402
+
+from cages import icosphere  # noqa: E402
+from conftest import ROOT  # noqa: E402
+
+BOX_QUADS = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+BOX_VERTICES = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+
+
+def box(name="Cage", faces=BOX_QUADS, vertices=BOX_VERTICES):
+    return mesh_object(name, vertices, faces)
+
+
+def sphere(name="Target", radius=0.6, subdivisions=2):
+    vertices, faces = icosphere(subdivisions)
+    return mesh_object(name, radius * vertices, faces)
+
+
+class OperatorRun:
+    """bpy.ops.mvc_cage.bind() on a target, with its progress-bar calls and reports recorded."""
+
+    def __init__(self, monkeypatch, capfd):
+        self.calls = []
+        self.capfd = capfd
+        begin, end = blender_module._progress_begin, blender_module._progress_end
+        monkeypatch.setattr(blender_module, "_progress_begin",
+                            lambda wm: (self.calls.append("begin"), begin(wm)))
+        monkeypatch.setattr(blender_module, "_progress_end",
+                            lambda wm: (self.calls.append("end"), end(wm)))
+
+    def __call__(self, target):
+        """(result set or None, error message or None, report lines printed)."""
+        self.capfd.readouterr()
+        result, error = None, None
+        with bpy.context.temp_override(object=target, active_object=target,
+                                       selected_objects=[target]):
+            try:
+                result = bpy.ops.mvc_cage.bind()
+            except RuntimeError as raised:  # Blender's form of an ERROR report from Python
+                error = str(raised)
+        out = self.capfd.readouterr().out
+        reports = [line for line in out.splitlines()
+                   if line.startswith(("Error:", "Warning:", "Info:"))]
+        assert "Traceback" not in out
+        return result, error, reports
+
+    def assert_failed_in_one_line(self, target, *words):
+        result, error, reports = self(target)
+        assert result is None and error is not None
+        assert len(error.strip().splitlines()) == 1, error
+        assert [line for line in reports if line.startswith("Error:")] == [error.strip()]
+        for word in words:
+            assert word in error, error
+        # Each begun progress bar was ended.
+        assert self.calls.count("begin") == self.calls.count("end"), self.calls
+        assert api.binding_info(target) is None
+        return error
+
+
+def draw_panel(target) -> list[str]:
+    """The labels the N-panel draws for target (drawn into a recording layout)."""
+    labels = []
+
+    class Layout:
+        def label(self, text="", **_):
+            labels.append(text)
+
+        def __getattr__(self, name):  # row, box, prop, operator, prop_search...
+            return lambda *args, **kwargs: self
+
+    with bpy.context.temp_override(object=target, active_object=target):
+        blender_module.MVC_CAGE_PT_panel.draw(SimpleNamespace(layout=Layout()), bpy.context)
+    return labels
+
+
+# -- item 12: NaN in a target vertex; every failure path of the operator -------------------------
+
+def test_nan_target_vertex_is_a_bind_error_naming_it(scene):
+    points = 0.5 * icosphere(1)[0]
+    points[7] = [np.nan, 0.0, 0.0]
+    points[30, 2] = np.inf
+    target = mesh_object("Target", points)
+    with pytest.raises(api.BindError, match=r"NaN or infinite coordinates at 2 vertices: 7, 30"):
+        api.bind(target, box())
+    assert api.binding_info(target) is None
+
+
+def test_operator_failures_end_the_progress_bar_and_report_one_line(scene, monkeypatch, capfd):
+    run = OperatorRun(monkeypatch, capfd)
+    cage = box()
+    # A refused cage (before the progress bar begins).
+    target = sphere()
+    target.mvc_cage.cage = box("Open", BOX_QUADS[:-1])
+    run.assert_failed_in_one_line(target, "open")
+    # NaN in a target vertex.
+    points = 0.5 * icosphere(1)[0]
+    points[3] = np.nan
+    nan_target = mesh_object("NaN", points)
+    nan_target.mvc_cage.cage = cage
+    run.assert_failed_in_one_line(nan_target, "vertex 3")
+    # A failure in a step, after the progress bar began (an unexpected error, not a BindError).
+    target.mvc_cage.cage = cage
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("evaluation broke\nsecond line")
+
+    with monkeypatch.context() as patch:
+        patch.setattr(bind_job, "evaluate", broken)
+        error = run.assert_failed_in_one_line(target, "RuntimeError", "evaluation broke")
+    assert "second line" in error  # folded into the one line
+    assert "begin" in run.calls
+    # A failure when storing: non-finite weights (a vertex 1e20 from the unit cage).
+    far = mesh_object("Far", [[0, 0, 0], [0.1, 0.2, 0], [1e20, 0, 0]])
+    far.mvc_cage.cage = cage
+    run.assert_failed_in_one_line(far, "vertex 2", "not finite")
+    assert run.calls.count("begin") >= 2
+    # And a bind that works still finishes, with the progress bar ended.
+    result, error, _ = run(target)
+    assert result == {"FINISHED"} and error is None
+    assert run.calls.count("begin") == run.calls.count("end")
+
+
+# -- item 13 and issue 12: non-finite results, residual, far vertices ---------------------------
+
+def test_far_vertices_fail_the_bind_instead_of_storing_nan(scene):
+    target = mesh_object("Far", [[0, 0, 0], [0.5, 0.2, 0.1], [1e20, 0, 0], [0, -1e20, 3e19]])
+    with pytest.raises(api.BindError, match=r"weights of 2 vertices: 2, 3 are not finite"):
+        api.bind(target, box())
+    assert storage.stored(target) is None and "MVC Cage" not in target.modifiers
+
+
+def test_residual_cannot_hide_a_nan(scene, monkeypatch):
+    target, cage = sphere(), box()
+    real = bind_job.evaluate
+
+    def one_nan_row(*args, **kwargs):
+        result = real(*args, **kwargs)
+        result.weights[5] = np.nan
+        return result
+
+    monkeypatch.setattr(bind_job, "evaluate", one_nan_row)
+    job = bind_job.BindJob(target, cage)
+    while not job.step():
+        pass
+    assert np.isnan(job.residual)  # max(0.0, nan) would have given 0.0
+    with pytest.raises(api.BindError, match=r"vertex 5 are not finite"):
+        job.finish()
+    assert storage.stored(target) is None
+
+
+def test_vertices_beyond_the_extrapolation_range_are_reported(scene, monkeypatch, capfd):
+    cage = box()  # diagonal 2 sqrt(3), centre 0
+    diagonal = 2 * np.sqrt(3)
+    far = 1.5 * EXTRAPOLATION_RANGE * diagonal
+    points = [[0, 0, 0], [0.5, 0, 0], [far, 0, 0], [0, 0, -far],
+              [0.9 * EXTRAPOLATION_RANGE * diagonal, 0, 0]]
+    target = mesh_object("Far", points)
+    info = api.bind(target, cage)
+    assert info["beyond_range"] == 2
+    warning = next(w for w in info["warnings"] if "extrapolation range" in w)
+    assert warning.startswith("2 vertices lie beyond")
+    assert any(warning in label for label in draw_panel(target))
+    api.unbind(target)
+    target.mvc_cage.cage = cage
+    result, error, reports = OperatorRun(monkeypatch, capfd)(target)
+    assert result == {"FINISHED"}
+    assert f"Warning: {warning}" in reports
+    # Within the range: no warning.
+    near = mesh_object("Near", points[:2] + points[4:])
+    assert api.bind(near, cage)["warnings"] == []
+
+
+# -- item 9: an open cage says how much the mesh jumps at rest ----------------------------------
+
+def test_open_cage_reports_the_jump_at_rest(scene, monkeypatch, capfd):
+    target = sphere()
+    cage = box("Open", BOX_QUADS[:-1])  # one face missing
+    target.mvc_cage.cage = cage
+    target.mvc_cage.allow_open = True
+    result, _, reports = OperatorRun(monkeypatch, capfd)(target)
+    assert result == {"FINISHED"}
+    bpy.context.view_layer.update()
+    rest = own_positions(target).astype(float)
+    jump = np.linalg.norm(evaluated_positions(target) - rest, axis=1).max()
+    size = np.linalg.norm(np.ptp(rest, axis=0))
+    assert jump > 0.1  # the issue's box gave 0.37 units
+    line = next(line for line in reports if "at rest" in line)
+    found = re.search(r"moves by up to ([0-9.e+-]+) units \(([0-9.e+-]+)% of its size\)", line)
+    assert found, line
+    assert float(found[1]) == pytest.approx(jump, rel=2e-3)
+    assert float(found[2]) == pytest.approx(100 * jump / size, rel=1e-2)
+    labels = draw_panel(target)
+    assert any("at rest the mesh moves by up to" in label for label in labels)
+    # A closed cage: no such warning.
+    closed = sphere("Closed")
+    assert api.bind(closed, box("Closed cage"))["warnings"] == []
+
+
+# -- item 10: bind in edit mode binds what the user sees ----------------------------------------
+
+def _edit(obj, change):
+    import bmesh
+
+    bpy.context.view_layer.objects.active = obj
+    with bpy.context.temp_override(active_object=obj, object=obj, selected_objects=[obj]):
+        bpy.ops.object.mode_set(mode="EDIT")
+    mesh = bmesh.from_edit_mesh(obj.data)
+    for vertex in mesh.verts:
+        vertex.co = change(np.array(vertex.co))
+    bmesh.update_edit_mesh(obj.data)
+
+
+def _leave_edit_mode(obj):
+    with bpy.context.temp_override(active_object=obj, object=obj, selected_objects=[obj]):
+        bpy.ops.object.mode_set(mode="OBJECT")
+
+
+@pytest.mark.parametrize("how", ["api", "operator"])
+def test_bind_in_edit_mode_uses_the_unsynced_edits(scene, how, monkeypatch, capfd):
+    target, cage = sphere(), box()
+    before = own_positions(target).astype(float)
+    _edit(target, lambda co: co * [1.5, 1.0, 1.0])
+    try:
+        if how == "api":
+            api.bind(target, cage)
+        else:
+            target.mvc_cage.cage = cage
+            assert OperatorRun(monkeypatch, capfd)(target)[0] == {"FINISHED"}
+    finally:
+        _leave_edit_mode(target)
+    edited = before * [1.5, 1.0, 1.0]
+    np.testing.assert_allclose(own_positions(target), edited, atol=1e-6)
+    assert api.binding_info(target)["status"] == ""  # not "edited since binding"
+    cage.location.z = 0.5
+    bpy.context.view_layer.update()
+    np.testing.assert_allclose(evaluated_positions(target), edited + [0, 0, 0.5], atol=1e-5)
+
+
+def test_cage_in_edit_mode_is_bound_as_edited(scene):
+    target, cage = sphere(radius=0.3), box()
+    _edit(cage, lambda co: co * [2.0, 1.0, 1.0])
+    try:
+        api.bind(target, cage)
+    finally:
+        _leave_edit_mode(cage)
+    bpy.context.view_layer.update()
+    # Bound to the edited (wider) cage: its rest shape leaves the target where it is.
+    np.testing.assert_allclose(evaluated_positions(target), own_positions(target), atol=1e-5)
+    view = storage.weights_view(target)
+    rest = (view.T.astype(float) @ (BOX_VERTICES * [2.0, 1.0, 1.0]))
+    np.testing.assert_allclose(rest, own_positions(target), atol=1e-5)
+
+
+# -- item 14: a failed api.bind changes nothing; zero-area faces by face index ------------------
+
+def test_failed_api_bind_leaves_allow_open_unchanged(scene):
+    target = sphere()
+    open_cage = box("Open", BOX_QUADS[:-1])
+    assert target.mvc_cage.allow_open is False
+    with pytest.raises(api.BindError, match="over the limit"):
+        api.bind(target, open_cage, allow_open=True, memory_limit=1)
+    assert target.mvc_cage.allow_open is False
+    api.bind(target, open_cage, allow_open=True)
+    assert target.mvc_cage.allow_open is True
+    with pytest.raises(api.BindError):
+        api.bind(target, box("Closed", BOX_QUADS[:-1] + [BOX_QUADS[-1]]), allow_open=False,
+                 memory_limit=1)
+    assert target.mvc_cage.allow_open is True
+
+
+def test_zero_area_faces_are_named_by_face_index(scene):
+    vertices = BOX_VERTICES.copy()
+    vertices[1] = vertices[0]  # collapses the two faces through vertices 0 and 1
+    # Those two faces last, as faces 4 and 5: their triangles are 8..11 after triangulation.
+    faces = [(4, 6, 7, 5), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3), (0, 4, 5, 1), (0, 1, 3, 2)]
+    cage = box("Flat", faces, vertices)
+    target = sphere(radius=0.3)
+    with pytest.raises(api.BindError) as error:
+        api.bind(target, cage)
+    message = str(error.value)
+    assert "zero area" in message and "face indices: 4, 5" in message, message
+    assert not re.search(r"\b(8|9|10|11)\b", message), message
+    target.mvc_cage.cage = cage
+    labels = draw_panel(target)
+    assert "2 zero-area faces: 4, 5" in labels, labels
+
+
+# -- item 11: the memory estimate is the real peak; the limit's source ---------------------------
+
+def _estimate_from_message(target, cage) -> float:
+    """The bind's own estimate, in MiB, read from its refusal at a 1-byte limit."""
+    with pytest.raises(api.BindError) as error:
+        api.bind(target, cage, memory_limit=1)
+    found = re.search(r"needs about ([0-9,.]+) MiB", str(error.value))
+    assert found, str(error.value)
+    return float(found[1].replace(",", ""))
+
+
+def _measured_peak(target, cage) -> float:
+    """The bind's peak in MiB: tracemalloc (numpy's memory) over the steps, and over the store
+    plus the ID property's copy of the weights (Blender's memory, unseen by tracemalloc)."""
+    tracemalloc.start()
+    try:
+        job = bind_job.BindJob(target, cage)
+        while not job.step():
+            pass
+        _, step_peak = tracemalloc.get_traced_memory()
+        tracemalloc.reset_peak()
+        weights = job.weights
+        job.finish()
+        _, store_peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    stored = memoryview(target[storage.PROPERTY]["weights"])
+    # The property holds its own copy: both exist while storing.
+    assert stored.nbytes == weights.nbytes
+    assert not np.shares_memory(np.frombuffer(stored, dtype=np.float32), weights)
+    return max(step_peak, store_peak + weights.nbytes) / 2**20
+
+
+@pytest.mark.parametrize("case", ["steps dominate", "store dominates"])
+def test_memory_estimate_is_the_real_peak_within_2x(scene, case, rng, monkeypatch):
+    if case == "steps dominate":  # one step of 20k points, 320 triangles
+        cage_vertices, cage_faces = icosphere(2)
+        points = rng.uniform(-0.5, 0.5, (20_000, 3))
+    else:  # 150k points in steps of 12k: the weights and their copy weigh most
+        cage_vertices, cage_faces = icosphere(1)
+        points = rng.uniform(-0.5, 0.5, (150_000, 3))
+        monkeypatch.setattr(bind_job, "STEP_BYTES", 4 * 2**20)
+    cage = mesh_object("Cage", cage_vertices, cage_faces)
+    target = mesh_object("Target", points)
+    estimate = _estimate_from_message(target, cage)
+    measured = _measured_peak(target, cage)
+    weights = len(points) * len(cage_vertices) * 4 / 2**20
+    assert measured > 1.8 * weights  # the copy while storing is part of the peak
+    assert measured / 2 <= estimate <= 2 * measured, (estimate, measured)
+
+
+def test_memory_limit_message_names_its_source(scene):
+    target, cage = sphere(), box()
+    with pytest.raises(api.BindError, match=r"over the limit of .* passed as memory_limit"):
+        api.bind(target, cage, memory_limit=1000)
+    # Registered from a checkout there is no preferences entry: the default limit applies.
+    assert bpy.context.preferences.addons.get("mvc_cage_addon") is None
+    big = mesh_object("Big", np.random.default_rng(3).uniform(-0.5, 0.5, (2000, 3)))
+    assert api.bind(big, cage)["target_vertices"] == 2000
+
+
+PREFERENCE_SCRIPT = r"""
+import importlib, shutil, sys
+from pathlib import Path
+import bpy
+import numpy as np
+
+folder = Path({folder!r})
+staged = folder / "mvc_cage_addon"
+shutil.copytree(Path({package!r}), staged, ignore=shutil.ignore_patterns("__pycache__"))
+shutil.copy2(Path({manifest!r}), staged / "blender_manifest.toml")
+bpy.context.preferences.extensions.repos.new(name="mvc_dev", module="mvc_dev",
+                                            custom_directory=str(folder))
+module = "bl_ext.mvc_dev.mvc_cage_addon"
+bpy.ops.preferences.addon_enable(module=module)
+preferences = bpy.context.preferences.addons[module].preferences
+api = importlib.import_module(module + ".api")
+for obj in list(bpy.data.objects):
+    bpy.data.objects.remove(obj)
+
+def mesh(name, vertices, faces=()):
+    data = bpy.data.meshes.new(name)
+    data.from_pydata(np.asarray(vertices, float).tolist(), [], [list(f) for f in faces])
+    obj = bpy.data.objects.new(name, data)
+    bpy.context.scene.collection.objects.link(obj)
+    return obj
+
+box = [[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]
+cage = mesh("Cage", box, {quads!r})
+# 60k points x 8 cage vertices: weights 1.8 MiB, step temporaries ~16 MiB, over 16 MiB in all.
+target = mesh("Target", np.random.default_rng(1).uniform(-0.5, 0.5, (60000, 3)))
+preferences.memory_limit_mib = 16
+try:
+    api.bind(target, cage)
+    print("BOUND-UNDER-16")
+except api.BindError as error:
+    print("REFUSED:", error)
+preferences.memory_limit_mib = 4096
+print("BOUND:", api.bind(target, cage)["target_vertices"])
+"""
+
+
+def test_api_bind_uses_the_preference_limit(tmp_path):
+    script = PREFERENCE_SCRIPT.format(folder=str(tmp_path / "repo"),
+                                      package=str(ROOT / "mvc_cage_addon"),
+                                      manifest=str(ROOT / "blender_manifest.toml"),
+                                      quads=BOX_QUADS)
+    environment = dict(os.environ)
+    for variable in ("BLENDER_USER_CONFIG", "BLENDER_USER_SCRIPTS", "BLENDER_USER_EXTENSIONS",
+                     "BLENDER_USER_DATAFILES"):
+        environment[variable] = str(tmp_path / variable.lower())
+    done = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, env=environment,
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stdout + done.stderr
+    refused = [line for line in done.stdout.splitlines() if line.startswith("REFUSED:")]
+    assert refused, done.stdout
+    assert "over the limit of 16 MiB set in the add-on's preferences" in refused[0]
+    assert "BOUND: 60000" in done.stdout
