@@ -193,27 +193,34 @@ def test_vertices_beyond_the_extrapolation_range_are_reported(scene, monkeypatch
     assert api.bind(near, cage)["warnings"] == []
 
 
-# -- item 9: an open cage says how much the mesh jumps at rest ----------------------------------
+# -- item 9: an open cage says how much it misses the mesh ------------------------------------
 
-def test_open_cage_reports_the_jump_at_rest(scene, monkeypatch, capfd):
+def test_open_cage_reports_how_much_it_misses_the_mesh(scene, monkeypatch, capfd):
     target = sphere()
     cage = box("Open", BOX_QUADS[:-1])  # one face missing
     target.mvc_cage.cage = cage
     target.mvc_cage.allow_open = True
     result, _, reports = OperatorRun(monkeypatch, capfd)(target)
     assert result == {"FINISHED"}
-    bpy.context.view_layer.update()
     rest = own_positions(target).astype(float)
-    jump = np.linalg.norm(evaluated_positions(target) - rest, axis=1).max()
     size = np.linalg.norm(np.ptp(rest, axis=0))
-    assert jump > 0.1  # the box gave 0.37 units
-    line = next(line for line in reports if "at rest" in line)
-    found = re.search(r"moves by up to ([0-9.e+-]+) units \(([0-9.e+-]+)% of its size\)", line)
+    line = next(line for line in reports if "cage is open" in line)
+    found = re.search(r"miss the mesh by up to ([0-9.e+-]+) units \(([0-9.e+-]+)% of its size\)",
+                      line)
     assert found, line
-    assert float(found[1]) == pytest.approx(jump, rel=2e-3)
-    assert float(found[2]) == pytest.approx(100 * jump / size, rel=1e-2)
+    miss = float(found[1])
+    assert miss > 0.1  # the box gave 0.37 units
+    assert float(found[2]) == pytest.approx(100 * miss / size, rel=1e-2)
+    # What that means: at rest the mesh stays put; the cage scaled by 2 about the origin
+    # misplaces the mesh by (2 - 1) x the reported amount at most (and reaches it).
+    bpy.context.view_layer.update()
+    np.testing.assert_allclose(evaluated_positions(target), rest, atol=1e-5)
+    cage.scale = (2.0, 2.0, 2.0)
+    bpy.context.view_layer.update()
+    error = np.linalg.norm(evaluated_positions(target) - 2.0 * rest, axis=1).max()
+    assert error == pytest.approx(miss, rel=2e-3)
     labels = draw_panel(target)
-    assert any("at rest the mesh moves by up to" in label for label in labels)
+    assert any("its weights miss the mesh by up to" in label for label in labels)
     # A closed cage: no such warning.
     closed = sphere("Closed")
     assert api.bind(closed, box("Closed cage"))["warnings"] == []

@@ -36,13 +36,14 @@ def cage_diagnostics(cage: bpy.types.Object, target: bpy.types.Object, depsgraph
     return dict(result)
 
 
-def faces_of_triangles(cage: bpy.types.Object, depsgraph, triangles) -> np.ndarray:
+def faces_of_triangles(cage: bpy.types.Object, depsgraph, triangles,
+                       source: str = "evaluated") -> np.ndarray:
     """The cage's faces (Blender face indices, sorted, unique) holding the given triangles of
-    its triangulation (the core's triangle indices)."""
+    its triangulation (the core's triangle indices) of its evaluated or own mesh (source)."""
     triangles = np.asarray(triangles, dtype=np.int64)
     if not len(triangles):
         return triangles
-    return np.unique(triangle_faces(cage, depsgraph)[triangles])
+    return np.unique(triangle_faces(cage, depsgraph, source)[triangles])
 
 
 def zero_area_faces(cage: bpy.types.Object, target: bpy.types.Object, depsgraph) -> np.ndarray:
