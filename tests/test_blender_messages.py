@@ -143,6 +143,25 @@ def test_operator_failures_end_the_progress_bar_and_report_one_line(scene, monke
     assert run.calls.count("begin") == run.calls.count("end")
 
 
+def test_unbind_operator_failure_is_one_line(scene, monkeypatch, capfd):
+    target = sphere()
+    api.bind(target, box())
+
+    def refuse(obj):
+        raise TypeError("cannot modify linked data\nsecond line")
+
+    monkeypatch.setattr(bind_job, "unbind", refuse)
+    capfd.readouterr()
+    with bpy.context.temp_override(object=target, active_object=target,
+                                   selected_objects=[target]):
+        with pytest.raises(RuntimeError) as error:
+            bpy.ops.mvc_cage.unbind()
+    out = capfd.readouterr().out
+    assert "Traceback" not in out
+    assert len(str(error.value).strip().splitlines()) == 1
+    assert "unbind failed: TypeError: cannot modify linked data; second line" in str(error.value)
+
+
 # -- item 13 and issue 12: non-finite results, residual, far vertices ---------------------------
 
 def test_far_vertices_fail_the_bind_instead_of_storing_nan(scene):

@@ -220,7 +220,11 @@ class MVC_CAGE_OT_unbind(bpy.types.Operator):
         return _active_mesh(context) and storage.stored(context.active_object) is not None
 
     def execute(self, context):
-        bind_job.unbind(context.active_object)
+        try:
+            bind_job.unbind(context.active_object)
+        except Exception as error:  # e.g. linked data that cannot be changed: one line, no trace
+            self.report({"ERROR"}, _one_line(f"unbind failed: {type(error).__name__}: {error}"))
+            return {"CANCELLED"}
         return {"FINISHED"}
 
 

@@ -28,9 +28,10 @@ PAIRS_PER_THREAD = 32_000
 # Bytes of the order-0 evaluation's temporaries per pair in flight: tracemalloc peaks of 245
 # (icosphere cage, 1280 triangles) to 272 (Ju horse cage, 98 triangles) per pair, plus 10%.
 BYTES_PER_PAIR = 300
-# Per target vertex outside the weights: float64 and float32 positions, the inside/on-surface
-# flags and the per-vertex residual of a step.
-VERTEX_BYTES = 3 * 8 + 3 * 4 + 2 + 8
+# Per target vertex outside the weights: the incoming and the mesh's own positions, float32 as
+# read and float64 (the latter for the stored fingerprint), the inside/on-surface flags and the
+# per-vertex residual of a step.
+VERTEX_BYTES = 2 * (3 * 8 + 3 * 4) + 2 + 8
 
 
 def evaluation_threads() -> int:
