@@ -391,8 +391,18 @@ def test_memory_limit_message_names_its_source(scene):
         api.bind(target, cage, memory_limit=1000)
     # Registered from a checkout there is no preferences entry: the default limit applies.
     assert bpy.context.preferences.addons.get("mvc_cage_addon") is None
-    big = mesh_object("Big", np.random.default_rng(3).uniform(-0.5, 0.5, (2000, 3)))
-    assert api.bind(big, cage)["target_vertices"] == 2000
+    small = mesh_object("Small", np.random.default_rng(3).uniform(-0.5, 0.5, (2000, 3)))
+    assert api.bind(small, cage)["target_vertices"] == 2000
+    # 250k vertices in a 2562-vertex cage: 2.4 GiB of weights, twice that at the peak.
+    mesh = bpy.data.meshes.new("Big")
+    mesh.vertices.add(250_000)
+    mesh.vertices.foreach_set("co", np.random.default_rng(4).uniform(-0.4, 0.4, 750_000))
+    big = bpy.data.objects.new("Big", mesh)
+    bpy.context.scene.collection.objects.link(big)
+    vertices, faces = icosphere(4)
+    with pytest.raises(api.BindError, match=r"over the limit of 4,096 MiB by default"):
+        api.bind(big, mesh_object("Fine cage", vertices, faces))
+    assert api.binding_info(big) is None
 
 
 PREFERENCE_SCRIPT = r"""

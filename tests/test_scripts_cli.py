@@ -68,10 +68,12 @@ def test_unknown_option_is_one_line():
 
 
 def _parsers():
-    """(script name, parser) for every script in scripts/ that uses argparse."""
+    """(script name, parser) for every runnable script in scripts/ that takes options (shared
+    helper modules, without a __main__ block, are not scripts)."""
     found = []
     for path in sorted(SCRIPTS.glob("*.py")):
-        if "add_argument(" not in path.read_text():
+        text = path.read_text()
+        if "add_argument(" not in text or '__name__ == "__main__"' not in text:
             continue
         spec = importlib.util.spec_from_file_location(f"_script_{path.stem}", path)
         module = importlib.util.module_from_spec(spec)
