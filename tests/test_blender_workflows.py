@@ -529,3 +529,182 @@ def test_linked_and_overridden_character_deforms(scene, tmp_path):
     np.testing.assert_allclose(evaluated_positions(target), rest + [-0.3, 0, 0],
                                atol=POSITION_TOLERANCE)
     assert status(target) == ""
+
+
+def test_copy_saved_before_any_update_is_fixed_on_reopen(scene, tmp_path):
+    target, cage = sphere_target(), box_cage()
+    api.bind(target, cage)
+    copy = target.copy()
+    copy.name = "Copy"
+    bpy.context.scene.collection.objects.link(copy)
+    copy.location = (3.0, 0.0, 0.0)
+    path = str(tmp_path / "unfixed.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)  # the copy still shares the carrier in the file
+    bpy.ops.wm.open_mainfile(filepath=path)
+    target, copy, cage = (bpy.data.objects[name] for name in ("Target", "Copy", "Cage"))
+    cage.location = (0.5, 0.0, 0.0)
+    update()
+    rest = own_positions(target).astype(float)
+    np.testing.assert_allclose(evaluated_positions(target), rest + [0.5, 0, 0],
+                               atol=POSITION_TOLERANCE)
+    np.testing.assert_allclose(evaluated_positions(copy), rest + [0.5 - 3.0, 0, 0],
+                               atol=POSITION_TOLERANCE)
+    assert target.mvc_cage.carrier != copy.mvc_cage.carrier
+
+
+def test_cage_deleted_just_before_saving_is_not_saved(scene, tmp_path):
+    target, cage = sphere_target(), box_cage()
+    api.bind(target, cage)
+    select_only(cage)
+    bpy.ops.object.delete()
+    path = str(tmp_path / "deleted_then_saved.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    assert "Cage" not in bpy.data.objects
+    assert "deleted" in status(bpy.data.objects["Target"])
+
+
+def test_modifiers_copied_onto_another_bound_object_use_its_own_binding(scene):
+    target, cage = sphere_target(), box_cage()
+    api.bind(target, cage)
+    other = sphere_target("Other", radius=0.4, subdivisions=1)
+    api.bind(other, cage)
+    select_only(target, other)
+    bpy.context.view_layer.objects.active = target
+    bpy.ops.object.make_links_data(type="MODIFIERS")  # Other now has a copy of Target's
+    cage.location = (0.3, 0.0, 0.0)
+    update()
+    for obj in (target, other):
+        np.testing.assert_allclose(evaluated_positions(obj), own_positions(obj) + [0.3, 0, 0],
+                                   atol=POSITION_TOLERANCE)
+        assert status(obj) == ""
+    assert target.mvc_cage.carrier != other.mvc_cage.carrier
+
+
+def test_renders_use_the_render_cage_and_the_viewport_gets_its_own_back(scene, tmp_path):
+    target, cage = sphere_target(), box_cage()
+    cage.hide_render = True
+    api.bind(target, cage)
+    grow = cage.modifiers.new("Grow", "DISPLACE")  # keeps the topology: part of the cage
+    grow.strength, grow.show_render = 0.6, False  # viewport only
+    update()
+    viewport = evaluated_positions(target)
+    assert np.ptp(viewport[:, 0]) > 1.1 * np.ptp(own_positions(target)[:, 0])
+    camera_on_y()
+    plain = silhouette_columns(render(tmp_path / "render_cage.png"))
+    grow.show_render = True
+    update()
+    grown = silhouette_columns(render(tmp_path / "viewport_cage.png"))
+    assert grown[1] - grown[0] > plain[1] - plain[0] + 4  # the render without Grow is narrower
+    grow.show_render = False
+    update()
+    render(tmp_path / "again.png")
+    update()  # the render wrote its own cage's offsets: the viewport must not keep them
+    np.testing.assert_allclose(evaluated_positions(target), viewport, atol=1e-5)
+
+
+class Layout:
+    """A stand-in for a panel's layout that records the labels drawn."""
+
+    def __init__(self, labels=None):
+        self.labels = [] if labels is None else labels
+
+    def label(self, text="", icon="NONE"):
+        self.labels.append((text, icon))
+
+    def row(self, align=False):
+        return self
+
+    def box(self):
+        return self
+
+    def prop(self, *args, **kwargs):
+        pass
+
+    prop_search = operator = prop
+
+
+def panel_labels(obj):
+    from mvc_cage_addon.blender import MVC_CAGE_PT_panel
+
+    layout = Layout()
+    bpy.context.view_layer.objects.active = obj
+    with bpy.context.temp_override(active_object=obj, object=obj):
+        MVC_CAGE_PT_panel.draw(type("Panel", (), {"layout": layout})(), bpy.context)
+    return layout.labels
+
+
+def test_the_panel_shows_frozen_states(scene):
+    target, cage = sphere_target(), box_cage()
+    api.bind(target, cage)
+    other = sphere_target("Other")
+    select_only(target, other)
+    bpy.context.view_layer.objects.active = target
+    bpy.ops.object.make_links_data(type="MODIFIERS")
+    select_only(cage)
+    bpy.ops.object.delete()
+    update()
+    labels = panel_labels(target)
+    assert any("was deleted" in text and icon == "ERROR" for text, icon in labels)
+    assert any("no binding" in text and icon == "ERROR" for text, icon in panel_labels(other))
+
+
+def test_an_overridden_target_is_bound_in_its_library(scene, tmp_path):
+    library = tmp_path / "character.blend"
+    write_character_library(library)
+    bpy.ops.wm.read_homefile(app_template="")
+    for obj in list(bpy.data.objects):
+        bpy.data.objects.remove(obj)
+    target, cage = character(link_and_override(library))
+    with pytest.raises(api.BindError, match="library override.*bind or unbind it there"):
+        api.bind(target, cage)
+    with pytest.raises(api.BindError, match="library override"):
+        api.unbind(target)
+    assert api.binding_info(target) is not None  # the library's binding, untouched
+
+
+def test_a_shot_follows_a_rebound_library_on_opening(scene, tmp_path):
+    library = tmp_path / "character.blend"
+    write_character_library(library)
+    bpy.ops.wm.read_homefile(app_template="")
+    for obj in list(bpy.data.objects):
+        bpy.data.objects.remove(obj)
+    target, cage = character(link_and_override(library))
+    cage.override_library.is_system_override = False
+    rest = own_positions(target).astype(float)
+    cage.location = (0.4, 0.0, 0.0)
+    update()
+    shot = str(tmp_path / "shot.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=shot)
+    # The library's cage rest moves to x = 0.1 and the character is bound again there.
+    bpy.ops.wm.open_mainfile(filepath=str(library))
+    bpy.data.objects["Cage"].location = (0.1, 0.0, 0.0)
+    update()
+    api.bind(bpy.data.objects["Target"], bpy.data.objects["Cage"])
+    bpy.ops.wm.save_as_mainfile(filepath=str(library))
+    bpy.ops.wm.open_mainfile(filepath=shot)
+    override = next(c for c in bpy.data.collections if c.override_library is not None)
+    target, cage = character(override)
+    assert tuple(cage.location) == pytest.approx((0.4, 0.0, 0.0))
+    # Shown right at once, before any edit: 0.4 from the new rest at 0.1.
+    np.testing.assert_allclose(evaluated_positions(target), rest + [0.3, 0, 0],
+                               atol=POSITION_TOLERANCE)
+
+
+def test_a_deleted_cage_kept_by_an_older_file_is_released_on_opening(scene, tmp_path,
+                                                                     monkeypatch):
+    from mvc_cage_addon.blender import live_update
+
+    target, cage = sphere_target(), box_cage()
+    api.bind(target, cage)
+    # As the add-on before this check saved it: the cage in no collection, still pointed to.
+    monkeypatch.setattr(live_update, "release_deleted_cage", lambda target: None)
+    bpy.context.scene.collection.objects.unlink(cage)
+    path = str(tmp_path / "kept.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    monkeypatch.undo()
+    bpy.ops.wm.open_mainfile(filepath=path)
+    assert "Cage" in bpy.data.objects and bpy.data.objects["Cage"].users == 0
+    assert "deleted" in status(bpy.data.objects["Target"])
+    bpy.ops.outliner.orphans_purge(do_recursive=True)
+    assert "Cage" not in bpy.data.objects

@@ -222,8 +222,11 @@ class MVC_CAGE_OT_unbind(bpy.types.Operator):
     def execute(self, context):
         try:
             bind_job.unbind(context.active_object)
-        except Exception as error:  # e.g. linked data that cannot be changed: one line, no trace
-            self.report({"ERROR"}, _one_line(f"unbind failed: {type(error).__name__}: {error}"))
+        except Exception as error:
+            # A BindError (a linked target) or a bug: one line either way, no traceback.
+            message = str(error) if isinstance(error, bind_job.BindError) else (
+                f"unbind failed: {type(error).__name__}: {error}")
+            self.report({"ERROR"}, _one_line(message))
             return {"CANCELLED"}
         return {"FINISHED"}
 
@@ -254,7 +257,7 @@ class MVC_CAGE_PT_panel(bpy.types.Panel):
                 layout.label(text=unbound, icon="ERROR")
             if settings.cage is not None and settings.cage.type == "MESH":
                 d = diagnostics.cage_diagnostics(settings.cage, target,
-                                             context.evaluated_depsgraph_get())
+                                                 context.evaluated_depsgraph_get())
                 box = layout.box()
                 box.label(text=f"Cage: {d['faces']} triangles")
                 if d["faces"] >= 4:
@@ -323,11 +326,6 @@ def _on_save(_):
     live_update.before_save()
 
 
-@persistent
-def _on_render_end(_scene, _=None):
-    live_update.after_render()
-
-
 classes = (
     MVCCageSettings,
     MVCCagePreferences,
@@ -343,8 +341,6 @@ _HANDLERS = (
     (bpy.app.handlers.undo_post, _on_undo),
     (bpy.app.handlers.redo_post, _on_undo),
     (bpy.app.handlers.save_pre, _on_save),
-    (bpy.app.handlers.render_post, _on_render_end),
-    (bpy.app.handlers.render_cancel, _on_render_end),
 )
 
 

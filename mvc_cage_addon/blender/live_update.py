@@ -43,19 +43,17 @@ def clear_cache() -> None:
     registry.invalidate()
 
 
-def after_render() -> None:
-    """A render wrote its own cage into the carriers: recompute for the viewport."""
-    for target in registry.targets():
-        entry = _cache.get(target.session_uid)
-        if entry is not None and entry["cage"] is not None:
-            entry["cage"] = None
-            target.update_tag()
-
-
 def after_load() -> None:
-    """Let the first update after opening a file check every binding."""
-    for target in registry.targets():
-        target.update_tag()
+    """Check and update every binding of a file just opened.
+
+    The first evaluation of a loaded file runs no depsgraph_update_post handler, and a file's
+    carriers may not match its bindings any more (a library override reloads the library's
+    binding, a library changed): evaluate now rather than show them until the next edit.
+    """
+    context = bpy.context
+    if context.scene is None or context.view_layer is None or not registry.targets():
+        return
+    update_all(context.scene, context.evaluated_depsgraph_get(), structural=True)
 
 
 def new_entry(target) -> dict:
@@ -186,6 +184,9 @@ def _own_carrier(target, modifier, entry) -> None:
                   flush=True)
     if nodes.get_input(modifier, "Positions") != carrier:
         nodes.set_objects(modifier, nodes.get_input(modifier, "Cage"), carrier)
+    # A modifier copied over from another binding (Copy Modifiers) carries its bound count.
+    if nodes.set_bound_count(modifier, stored(target)["shape"][0]):
+        target.update_tag()
 
 
 def _check_mask(target, modifier, entry) -> None:
@@ -297,13 +298,14 @@ def _structural(updates) -> bool:
                for update in updates)
 
 
-def update_all(scene, depsgraph, updates=()) -> None:
+def update_all(scene, depsgraph, updates=(), structural: bool | None = None) -> None:
     """Update every registered target evaluated in this depsgraph; `updates` are the depsgraph's
     ID updates (new objects are registered, targets whose own mesh changed get their fingerprint
-    checked, and deleted cages are released after relinking changes)."""
+    checked, and deleted cages are released after relinking changes, or when `structural`)."""
     updates = list(updates)
     registry.add_from_updates(updates)
-    structural = _structural(updates)
+    if structural is None:
+        structural = _structural(updates)
     edited = {update.id.original.name for update in updates
               if update.is_updated_geometry and isinstance(update.id, bpy.types.Mesh)}
     rendering = depsgraph.mode == "RENDER"
