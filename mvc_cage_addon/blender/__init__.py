@@ -274,7 +274,7 @@ class MVC_CAGE_PT_panel(bpy.types.Panel):
                         faces = diagnostics.zero_area_faces(
                             settings.cage, target, context.evaluated_depsgraph_get())
                         box.label(text=f"{len(faces)} zero-area faces: "
-                                       f"{diagnostics.face_list(faces, 4)}",
+                                       f"{diagnostics.index_list(faces, 4)}",
                                   icon="ERROR")
             return
         box = layout.box()

@@ -11,7 +11,7 @@ from ..core.mvc import evaluate
 from ..core.tolerances import EXTRAPOLATION_RANGE
 from . import live_update, memory, nodes, registry, storage
 from .carrier import ensure_carrier, remove_carrier
-from .diagnostics import face_list, faces_of_triangles
+from .diagnostics import faces_of_triangles, index_list
 from .mesh_data import cage_to_target, incoming_vertices, mesh_vertices, read_cage, transform
 from .storage import fingerprint
 from .threads import in_column_blocks
@@ -186,9 +186,7 @@ def _vertices(indices: np.ndarray, limit: int = 8) -> str:
     """'vertex 3' or '12 vertices: 3, 5, ... and 4 more' (Blender vertex indices)."""
     if len(indices) == 1:
         return f"vertex {int(indices[0])}"
-    shown = ", ".join(str(int(i)) for i in indices[:limit])
-    more = f" and {len(indices) - limit} more" if len(indices) > limit else ""
-    return f"{len(indices)} vertices: {shown}{more}"
+    return f"{len(indices)} vertices: {index_list(indices, limit)}"
 
 
 def _cage_message(cage, depsgraph, source, vertices, triangles, error: CageError) -> str:
@@ -200,7 +198,7 @@ def _cage_message(cage, depsgraph, source, vertices, triangles, error: CageError
     if not len(faces):
         return str(error)
     return (f"{len(faces)} {'face has' if len(faces) == 1 else 'faces have'} zero area "
-            f"(face indices: {face_list(faces)})")
+            f"(face indices: {index_list(faces)})")
 
 
 def bind(target, cage, *, allow_open=False, memory_limit=None, progress=None) -> dict:

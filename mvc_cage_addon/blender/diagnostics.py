@@ -55,7 +55,7 @@ def zero_area_faces(cage: bpy.types.Object, target: bpy.types.Object, depsgraph)
                               .degenerate_triangles)
 
 
-def face_list(faces: np.ndarray, limit: int = 8) -> str:
-    """'3, 5, 9' or '3, 5, ... and 4 more'."""
-    shown = ", ".join(str(int(f)) for f in faces[:limit])
-    return shown + (f" and {len(faces) - limit} more" if len(faces) > limit else "")
+def index_list(indices: np.ndarray, limit: int = 8) -> str:
+    """'3, 5, 9' or '3, 5, ... and 4 more' (at most limit indices shown)."""
+    shown = ", ".join(str(int(i)) for i in indices[:limit])
+    return shown + (f" and {len(indices) - limit} more" if len(indices) > limit else "")
