@@ -1,4 +1,4 @@
-"""The panel's pre-bind cage checks, cached by content."""
+"""The cage checks: the panel's pre-bind counts (cached by content) and bad faces named by index."""
 
 import bpy
 import numpy as np
