@@ -32,6 +32,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
+sys.path.insert(0, str(ROOT / "scripts"))
+
+from script_arguments import Parser, script_argv  # noqa: E402
 
 from mvc_cage_addon.core import cage as cage_module  # noqa: E402
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
@@ -351,13 +354,18 @@ def append_log(path: Path, argv: list[str], output: str) -> None:
     print(f"appended to {path}")
 
 
-def main(argv):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def parser() -> argparse.ArgumentParser:
+    parser = Parser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="smaller problems (a smoke run)")
-    parser.add_argument("--only", choices=["core", "blender"], help="run one part only")
+    parser.add_argument("--only", choices=["core", "blender"],
+                        help="run one part only (default: both)")
     parser.add_argument("--log", nargs="?", const=LOG, type=Path, metavar="FILE",
                         help=f"append the output to FILE (default {LOG.relative_to(ROOT)})")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv):
+    args = parser().parse_args(argv)
     tee = _Tee(sys.stdout)
     with contextlib.redirect_stdout(tee if args.log else sys.stdout):
         if args.only in (None, "core"):
@@ -369,5 +377,4 @@ def main(argv):
 
 
 if __name__ == "__main__":
-    argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:]
-    main(argv)
+    main(script_argv())

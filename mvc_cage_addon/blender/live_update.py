@@ -15,6 +15,7 @@ import numpy as np
 from . import nodes, registry, storage, threads
 from .carrier import ensure_carrier, remove_carrier, write_positions
 from .mesh_data import cage_to_target, mesh_vertices, read_cage, transform
+from .messages import bind_warnings
 from .storage import FORMAT_VERSION, fingerprint, stored, view
 
 # An edit of at most this fraction of the cage's vertices updates incrementally; after this many
@@ -352,6 +353,8 @@ def binding_info(target) -> dict | None:
         "bind_seconds": data.get("bind_seconds"),
         "memory_bytes": shape[0] * shape[1] * 4,
         "residual": data.get("residual"),
+        "beyond_range": data.get("beyond_range", 0),
         "status": (entry["status"] if entry else "") or _static_status(
             target, data, nodes.find_modifier(target)) or notes,
+        "warnings": bind_warnings(data),
     }

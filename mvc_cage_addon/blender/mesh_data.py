@@ -115,3 +115,21 @@ def incoming_vertices(target: bpy.types.Object, modifier) -> np.ndarray:
     finally:
         for m in switched:
             m.show_viewport = True
+
+
+def triangle_faces(cage: bpy.types.Object, depsgraph, source: str = "evaluated") -> np.ndarray:
+    """(F,) int64: the face (polygon) index of each triangle of the cage's mesh as read_cage
+    read it (source "evaluated" or "own"), in mesh_triangles' order."""
+    def faces(mesh):
+        mesh.calc_loop_triangles()
+        found = np.empty(len(mesh.loop_triangles), dtype=np.int32)
+        mesh.loop_triangles.foreach_get("polygon_index", found)
+        return found.astype(np.int64)
+
+    if source == "own":
+        return faces(cage.data)
+    evaluated = cage.evaluated_get(depsgraph)
+    try:
+        return faces(evaluated.to_mesh())
+    finally:
+        evaluated.to_mesh_clear()

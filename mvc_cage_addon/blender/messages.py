@@ -1,0 +1,26 @@
+"""The warnings a stored binding carries, one line each: shown in the panel, reported by the bind
+operator and printed in background runs."""
+
+from ..core.tolerances import EXTRAPOLATION_RANGE
+
+
+def bind_warnings(data) -> list[str]:
+    """Warnings for the stored binding data (the ID property group, or a dict of its fields)."""
+    warnings = []
+    boundary = data.get("boundary_edges", 0)
+    if boundary:
+        # An open cage's weights do not reproduce the mesh: sum_i lambda_i p_i = x + r.  The
+        # mesh moves by lambda (cage_now - cage_rest), so it stays put at rest and follows a
+        # translation exactly, but a cage scaled by s misplaces it by (s - 1) r.
+        miss, size = data.get("residual", 0.0), data.get("target_size", 0.0)
+        fraction = f" ({100 * miss / size:.3g}% of its size)" if size > 0 else ""
+        warnings.append(f"the cage is open ({boundary} boundary edges): its weights miss the mesh "
+                        f"by up to {miss:.3g} units{fraction}; scaling the cage by s misplaces "
+                        "the mesh by up to (s - 1) times that")
+    beyond = data.get("beyond_range", 0)
+    if beyond:
+        warnings.append(f"{beyond} {'vertex lies' if beyond == 1 else 'vertices lie'} beyond the "
+                        "extrapolation range "
+                        f"({EXTRAPOLATION_RANGE:g} cage diagonals from its centre): they follow "
+                        "the cage with less precision")
+    return warnings
