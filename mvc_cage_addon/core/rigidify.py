@@ -32,6 +32,7 @@ import numpy as np
 from .cage import as_points, cached_cage
 from .errors import CageError
 from .geometry import closest_point_on_triangle
+from .inside import points_inside
 from .mvc import mean_value_coordinates
 
 __all__ = [
@@ -117,24 +118,6 @@ class SolveResult:
 # Sampling
 
 
-def _inside(vertices: np.ndarray, triangles: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """(N,) bool, points strictly inside the closed cage (generalised winding number > 1/2)."""
-    inside = np.zeros(len(points), dtype=bool)
-    corners = vertices[triangles]  # (F,3,3)
-    chunk = max(1, 400_000 // len(triangles))
-    for start in range(0, len(points), chunk):
-        x = points[start:start + chunk]
-        a, b, c = (corners[None, :, k] - x[:, None] for k in range(3))
-        la, lb, lc = (np.sqrt(np.einsum("nfi,nfi->nf", u, u)) for u in (a, b, c))
-        numerator = np.einsum("nfi,nfi->nf", a, np.cross(b, c))
-        denominator = (la * lb * lc + np.einsum("nfi,nfi->nf", a, b) * lc
-                       + np.einsum("nfi,nfi->nf", b, c) * la
-                       + np.einsum("nfi,nfi->nf", c, a) * lb)
-        winding = np.arctan2(numerator, denominator).sum(axis=1) / (2 * np.pi)
-        inside[start:start + chunk] = np.abs(winding) > 0.5  # either orientation
-    return inside
-
-
 def _far_from_surface(vertices: np.ndarray, triangles: np.ndarray, points: np.ndarray,
                       margin: float) -> np.ndarray:
     """(N,) bool, points at least margin from every triangle.  Bounding spheres of the
@@ -187,7 +170,7 @@ def sample_interior(vertices, triangles, count: int = 2000, margin: float | None
         shape = np.maximum(np.ceil(extent / step).astype(int), 1)
         grid = np.indices(shape).reshape(3, -1).T
         candidates = low + (grid + rng.random(grid.shape)) * (extent / shape)
-        keep = _inside(vertices, triangles, candidates)
+        keep = points_inside(vertices, triangles, candidates)
         kept = candidates[keep]
         kept = kept[_far_from_surface(vertices, triangles, kept, margin)]
         if len(kept) > len(found):
