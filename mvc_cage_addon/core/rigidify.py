@@ -5,18 +5,23 @@ H f_c = sum_i P[i, c] H lambda_i, with G (V,3) the gradients and H lambda_i (3,3
 the coordinates.  So "as smooth (as affine) as possible, with these pins and handles" is a linear
 least-squares problem in P, and one V x V matrix serves the x, y and z columns alike:
 
-    smoothness  E(P) = L^2 / S sum_s sum_c ||H f_c(eta_s)||_F^2 = trace(P^t Q P)
+    smoothness  E(P) = l^2 / S sum_s sum_c ||H f_c(eta_s)||_F^2 = trace(P^t Q P)
     rigidity    A(P) = 1 / S sum_s ||J f(eta_s) - R_s||_F^2,  R_s the closest rotation (ARAP)
     soft rows   w / L^2 ||lambda(q)^t P - t||^2 (points, pins),  w ||P^t G(q) - M||_F^2 (frames)
 
-with L the rest cage's bounding-box diagonal, so that every term is dimensionless and a weight
-means the same for a cage of size 0.01 and 100.  Hard pins are eliminated, hard handle rows are
-met in the least-squares sense (exactly when they are consistent) through the SVD of their rows,
-and the rest is minimised over the null space of those rows.  That reduced matrix is factored once
-by a symmetric eigen-decomposition, kept (a few at a time) for the pinned set, the handle
-locations and the weights, so a solve with moved targets is two matrix products.  Directions the
-constraints leave free (eigenvalues below UNDETERMINED relative to the largest) keep the current
-pose: the limit of a vanishing regularisation toward it, reported in the result's message.
+with L the rest cage's size (cage_size: the diameter of the sphere about the vertex mean that
+holds the vertices; unlike a bounding box, rotations leave it alone) and l^2 = trace of the
+gradient sum over trace of the Hessian sum (energy_scale, a squared length set by the cage's
+resolution: with it a bend's E and A are of one order, so rigidity = 1 balances smoothness = 1).
+Every term is dimensionless: a weight means the same for a cage of size 0.01 and 100.
+
+Hard pins are eliminated, hard handle rows are met in the least-squares sense (exactly when they
+are consistent) through the SVD of their rows, and the rest is minimised over the null space of
+those rows.  That reduced matrix is factored once by a symmetric eigen-decomposition, kept (a few
+at a time) for the pinned set, the handle locations and the weights, so a solve with moved targets
+is two matrix products.  Directions the constraints leave free (eigenvalues below UNDETERMINED
+relative to the largest) keep the current pose: the limit of a vanishing regularisation toward
+it, reported in the result's message.
 
 Fit to shape minimises ||Lambda P - X'||^2 / (N L^2) + alpha E(P) for the cage of a bound mesh
 with weights Lambda (N,V) and target positions X' (N,3).
@@ -43,9 +48,10 @@ __all__ = [
     "sample_interior",
     "closest_rotations",
     "DEFAULT_MARGIN",
+    "cage_size",
 ]
 
-#: Default sample margin from the cage surface, in rest-cage diagonals.  The Hessians grow like
+#: Default sample margin from the cage surface, in cage sizes (cage_size).  The Hessians grow like
 #: 1/distance near the surface; at 1% the Ju armadillo and horse cages keep most of their volume.
 DEFAULT_MARGIN = 0.01
 
@@ -58,7 +64,7 @@ UNDETERMINED = 1e-11
 #: dropped, and the handles solved in the least-squares sense.
 DEPENDENT_ROWS = 1e-9
 
-#: A hard constraint residual above this (in rest-cage diagonals) is reported as conflicting.
+#: A hard constraint residual above this (in cage sizes) is reported as conflicting.
 CONFLICT = 1e-9
 
 # Factorisations kept per solver: a live session alternates few pin and handle sets.
@@ -85,7 +91,7 @@ class SolveResult:
     rigidity_energy : A(P), 0 for a rigid motion of the rest cage; None when rigidity is 0
         (CageSolver.rigidity_energy computes it for any pose).
     objective : the minimised total (weighted energies plus soft constraint terms).
-    constraint_residual : largest hard-constraint residual in rest-cage diagonals (positions
+    constraint_residual : largest hard-constraint residual in rest-cage sizes (positions
         divided by L, frame handles' Jacobian entries as they are).
     soft_residual : largest soft-constraint residual, same units (fit: the largest misfit).
     energies : (k+1,) objective of the smoothness-only start and after each of the k
@@ -118,6 +124,12 @@ class SolveResult:
 # Sampling
 
 
+def cage_size(topology) -> float:
+    """L of a prepared cage: twice the largest distance of a vertex from the vertex mean.
+    Invariant under rigid motions and linear in scale, so energies and weights are too."""
+    return 2.0 * float(topology.radius)
+
+
 def _far_from_surface(vertices: np.ndarray, triangles: np.ndarray, points: np.ndarray,
                       margin: float) -> np.ndarray:
     """(N,) bool, points at least margin from every triangle.  Bounding spheres of the
@@ -147,7 +159,7 @@ def sample_interior(vertices, triangles, count: int = 2000, margin: float | None
     """About count points spread through the closed cage, at least margin from its surface.
 
     vertices : (V,3); triangles : (F,3); margin : absolute length (default DEFAULT_MARGIN times
-    the bounding-box diagonal).  A jittered grid (one seeded random point per cell) over the
+    cage_size).  A jittered grid (one seeded random point per cell) over the
     bounding box, filtered by an inside test and the margin, refined until count points pass;
     then count of them chosen at random.  Returns samples (S,3) float64, S <= count, and a
     warning ('' if S == count).  Raises RigidifyError when no point can be placed.
@@ -157,7 +169,7 @@ def sample_interior(vertices, triangles, count: int = 2000, margin: float | None
     low, high = vertices.min(axis=0), vertices.max(axis=0)
     extent = np.maximum(high - low, 1e-12 * topology.diagonal)
     if margin is None:
-        margin = DEFAULT_MARGIN * topology.diagonal
+        margin = DEFAULT_MARGIN * cage_size(topology)
     rng = np.random.default_rng(seed)
     # The inside share of the bounding box, less a margin-deep shell: most cages need one round.
     volume = abs(topology.diagnostics.signed_volume)
@@ -308,10 +320,11 @@ class CageSolver:
 
     rest_vertices : (V,3) the cage at bind; triangles : (F,3) int, closed.
     samples : (S,3) points inside the rest cage, or None to place sample_count of them
-    (sample_interior with margin, an absolute length, default DEFAULT_MARGIN diagonals, and seed).
+    (sample_interior with margin, an absolute length, default DEFAULT_MARGIN sizes, and seed).
 
-    Attributes: samples (S,3); size L (rest diagonal); Q (V,V) with E(P) = trace(P^t Q P);
-    M (V,V) = 1/S sum_s G_s G_s^t; gradients (V,3S) the sample gradients, column 3 s + a;
+    Attributes: samples (S,3); size L (cage_size of the rest cage); energy_scale l^2; Q (V,V) with
+    E(P) = trace(P^t Q P); M (V,V) = 1/S sum_s G_s G_s^t; gradients (V,3S) the sample
+    gradients, column 3 s + a;
     warnings (tuple of str, e.g. fewer samples than asked).  Memory: Q and M 8 V^2 bytes each,
     gradients 24 V S bytes, each kept factorisation about 24 V^2 bytes (at most four).
     Raises CageError for a bad cage, RigidifyError when no sample can be placed.
@@ -322,7 +335,7 @@ class CageSolver:
         topology = cached_cage(rest_vertices, triangles)
         self.rest_vertices = np.array(topology.vertices)
         self.triangles = np.array(topology.triangles)
-        self.size = float(topology.diagonal)
+        self.size = cage_size(topology)
         self.margin = DEFAULT_MARGIN * self.size if margin is None else float(margin)
         warnings = []
         if samples is None:
@@ -346,13 +359,14 @@ class CageSolver:
         self.samples = samples
         n_samples, n_vertices = len(samples), len(self.rest_vertices)
         hessians = coordinates.hessians.transpose(1, 0, 2, 3).reshape(n_vertices, -1)
-        self.Q = hessians @ hessians.T * (self.size**2 / n_samples)
-        self.Q = 0.5 * (self.Q + self.Q.T)
+        raw = hessians @ hessians.T / n_samples
         del hessians, coordinates.hessians
         self.gradients = np.ascontiguousarray(
             coordinates.gradients.transpose(1, 0, 2).reshape(n_vertices, 3 * n_samples))
         self.M = self.gradients @ self.gradients.T / n_samples
         self.M = 0.5 * (self.M + self.M.T)
+        self.energy_scale = float(np.trace(self.M) / np.trace(raw))
+        self.Q = (0.5 * self.energy_scale) * (raw + raw.T)
         self.warnings = tuple(warnings)
         self._factors: OrderedDict = OrderedDict()
         self._handle_cache: OrderedDict = OrderedDict()
