@@ -171,10 +171,18 @@ def sample_interior(vertices, triangles, count: int = 2000, margin: float | None
     if margin is None:
         margin = DEFAULT_MARGIN * cage_size(topology)
     rng = np.random.default_rng(seed)
-    # The inside share of the bounding box, less a margin-deep shell: most cages need one round.
     volume = abs(topology.diagnostics.signed_volume)
-    shell = margin * topology.areas.sum()
-    fraction = min(max((volume - shell) / np.prod(extent), 1e-3), 1.0) / 1.1
+    # A ball inside the cage has at most its volume: no point is farther from the surface.
+    if margin >= (3 * volume / (4 * np.pi)) ** (1 / 3):
+        raise RigidifyError(
+            f"no sample point can lie inside the cage at least {margin:.3g} from its surface: "
+            "the cage is too thin for the margin (pass a smaller margin, or samples)")
+    # The share of the bounding box farther than margin inside, as if the cage were a ball of
+    # radius 3 volume / area (exact for a ball, right to first order for a slab): most cages
+    # need one round.
+    radius = 3 * volume / topology.areas.sum()
+    inner = volume * max(1 - margin / radius, 0.0) ** 3
+    fraction = min(max(inner / np.prod(extent), 1e-4), 1.0) / 1.1
     found = np.zeros((0, 3))
     for _ in range(_SAMPLING_ROUNDS):
         cells = int(min(_MAX_CANDIDATES, 1.3 * count / fraction))
