@@ -5,7 +5,7 @@ import time
 import bpy
 from bpy.app.handlers import persistent
 
-from . import binding, nodes
+from . import bind_job, diagnostics, live_update, nodes, storage
 
 
 def _active_mesh(context) -> bool:
@@ -18,7 +18,7 @@ def _is_cage_candidate(settings, obj):
 
 def _update_modifier(settings, context):
     target = settings.id_data
-    modifier = target.modifiers.get(nodes.MODIFIER_NAME)
+    modifier = nodes.find_modifier(target)
     if modifier is None:
         return
     nodes.set_strength(modifier, settings.strength)
@@ -28,21 +28,35 @@ def _update_modifier(settings, context):
     target.update_tag()
 
 
+# Library overrides of a bound character may change these (a local carrier, a posed cage).
+OVERRIDABLE = {"LIBRARY_OVERRIDABLE"}
+
+
+def _cage_changed(settings, context):
+    # The live update compares the field with the bound cage: let it run.
+    settings.id_data.update_tag()
+
+
 class MVCCageSettings(bpy.types.PropertyGroup):
     cage: bpy.props.PointerProperty(name="Cage", type=bpy.types.Object, poll=_is_cage_candidate,
+                                    update=_cage_changed, override=OVERRIDABLE,
                                     description="Closed mesh that deforms this one")
     carrier: bpy.props.PointerProperty(
-        name="Positions", type=bpy.types.Object,
+        name="Positions", type=bpy.types.Object, override=OVERRIDABLE,
         description="Faces-free mesh holding the deformed positions (managed by the add-on)")
-    allow_open: bpy.props.BoolProperty(name="Allow Open Cage", default=False,
+    allow_open: bpy.props.BoolProperty(name="Allow Open Cage", default=False, override=OVERRIDABLE,
                                        description="Bind to a cage with holes (with a warning)")
     strength: bpy.props.FloatProperty(name="Strength", default=1.0, min=0.0, max=1.0,
-                                      update=_update_modifier)
+                                      update=_update_modifier, override=OVERRIDABLE)
     vertex_group: bpy.props.StringProperty(name="Vertex Group", update=_update_modifier,
+                                           override=OVERRIDABLE,
                                            description="Only deform these vertices")
-    invert_mask: bpy.props.BoolProperty(name="Invert", update=_update_modifier)
-    show_viewport: bpy.props.BoolProperty(name="Viewport", default=True, update=_update_modifier)
-    show_render: bpy.props.BoolProperty(name="Render", default=True, update=_update_modifier)
+    invert_mask: bpy.props.BoolProperty(name="Invert", update=_update_modifier,
+                                        override=OVERRIDABLE)
+    show_viewport: bpy.props.BoolProperty(name="Viewport", default=True, update=_update_modifier,
+                                          override=OVERRIDABLE)
+    show_render: bpy.props.BoolProperty(name="Render", default=True, update=_update_modifier,
+                                        override=OVERRIDABLE)
 
 
 class MVCCagePreferences(bpy.types.AddonPreferences):
@@ -79,7 +93,7 @@ class MVC_CAGE_OT_bind(bpy.types.Operator):
     def _start(self, context):
         target = context.active_object
         settings = target.mvc_cage
-        self._job = binding.BindJob(target, settings.cage, allow_open=settings.allow_open,
+        self._job = bind_job.BindJob(target, settings.cage, allow_open=settings.allow_open,
                                     memory_limit=_memory_limit(context))
         self._points_per_step = 256
         context.window_manager.progress_begin(0, 100)
@@ -94,8 +108,13 @@ class MVC_CAGE_OT_bind(bpy.types.Operator):
         context.window_manager.progress_end()
         # The job validated the cage it bound: its diagnostics, not a second read of the cage.
         boundary_edges = len(self._job.topology.diagnostics.boundary_edges)
+        notes = self._job.notes
         info = self._job.finish()
         self._job = None
+        for note in notes:
+            self.report({"WARNING"}, note)
+        if info["status"] and info["status"] not in notes:
+            self.report({"WARNING"}, info["status"])
         if boundary_edges:
             self.report({"WARNING"}, f"cage is open: {boundary_edges} boundary edges; the "
                                      "deformation may be uneven")
@@ -109,7 +128,7 @@ class MVC_CAGE_OT_bind(bpy.types.Operator):
     def execute(self, context):
         try:
             self._start(context)
-        except binding.BindError as error:
+        except bind_job.BindError as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
         last = -1
@@ -128,7 +147,7 @@ class MVC_CAGE_OT_bind(bpy.types.Operator):
             return self.execute(context)
         try:
             self._start(context)
-        except binding.BindError as error:
+        except bind_job.BindError as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
         window_manager = context.window_manager
@@ -160,7 +179,7 @@ class MVC_CAGE_OT_bind(bpy.types.Operator):
             self._stop_modal(context)
             try:
                 return self._finish(context)
-            except binding.BindError as error:
+            except bind_job.BindError as error:
                 self.report({"ERROR"}, str(error))
                 return {"CANCELLED"}
         return {"RUNNING_MODAL"}
@@ -175,10 +194,10 @@ class MVC_CAGE_OT_unbind(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return _active_mesh(context) and binding.stored(context.active_object) is not None
+        return _active_mesh(context) and storage.stored(context.active_object) is not None
 
     def execute(self, context):
-        binding.unbind(context.active_object)
+        bind_job.unbind(context.active_object)
         return {"FINISHED"}
 
 
@@ -196,15 +215,18 @@ class MVC_CAGE_PT_panel(bpy.types.Panel):
         layout = self.layout
         target = context.active_object
         settings = target.mvc_cage
-        info = binding.binding_info(target)
+        info = live_update.binding_info(target)
         layout.prop(settings, "cage")
         layout.prop(settings, "allow_open")
         row = layout.row(align=True)
         row.operator(MVC_CAGE_OT_bind.bl_idname, text="Rebind" if info else "Bind")
         row.operator(MVC_CAGE_OT_unbind.bl_idname)
         if info is None:
+            unbound = live_update.unbound_modifier_status(target)
+            if unbound:
+                layout.label(text=unbound, icon="ERROR")
             if settings.cage is not None and settings.cage.type == "MESH":
-                d = binding.cage_diagnostics(settings.cage, target,
+                d = diagnostics.cage_diagnostics(settings.cage, target,
                                              context.evaluated_depsgraph_get())
                 box = layout.box()
                 box.label(text=f"Cage: {d['faces']} triangles")
@@ -244,23 +266,34 @@ class MVC_CAGE_PT_panel(bpy.types.Panel):
 
 @persistent
 def _on_depsgraph_update(scene, depsgraph):
-    binding.update_all(scene, depsgraph, depsgraph.updates)
+    live_update.update_all(scene, depsgraph, depsgraph.updates)
 
 
 @persistent
 def _on_frame_change(scene, depsgraph):
-    binding.update_all(scene, depsgraph)
+    live_update.update_all(scene, depsgraph)
 
 
 @persistent
 def _on_load(_):
-    binding.clear_cache()
+    live_update.clear_cache()
+    live_update.after_load()
 
 
 @persistent
 def _on_undo(_scene, _=None):
     # Undo restores ID data (including the stored binding) but not our cache.
-    binding.clear_cache()
+    live_update.clear_cache()
+
+
+@persistent
+def _on_save(_):
+    live_update.before_save()
+
+
+@persistent
+def _on_render_end(_scene, _=None):
+    live_update.after_render()
 
 
 classes = (
@@ -277,13 +310,17 @@ _HANDLERS = (
     (bpy.app.handlers.load_post, _on_load),
     (bpy.app.handlers.undo_post, _on_undo),
     (bpy.app.handlers.redo_post, _on_undo),
+    (bpy.app.handlers.save_pre, _on_save),
+    (bpy.app.handlers.render_post, _on_render_end),
+    (bpy.app.handlers.render_cancel, _on_render_end),
 )
 
 
 def register():
     for cls in classes:
         bpy.utils.register_class(cls)
-    bpy.types.Object.mvc_cage = bpy.props.PointerProperty(type=MVCCageSettings)
+    bpy.types.Object.mvc_cage = bpy.props.PointerProperty(type=MVCCageSettings,
+                                                          override=OVERRIDABLE)
     for handlers, function in _HANDLERS:
         if function not in handlers:
             handlers.append(function)
@@ -296,4 +333,4 @@ def unregister():
     del bpy.types.Object.mvc_cage
     for cls in reversed(classes):
         bpy.utils.unregister_class(cls)
-    binding.shutdown()
+    live_update.shutdown()
