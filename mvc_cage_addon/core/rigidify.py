@@ -45,6 +45,7 @@ __all__ = [
     "SolveResult",
     "RigidifyError",
     "fit_cage",
+    "fit_cage_result",
     "sample_interior",
     "closest_rotations",
     "DEFAULT_MARGIN",
@@ -629,7 +630,7 @@ class CageSolver:
     def fit(self, weights, targets, smoothness: float = 0.0, pinned=None,
             current=None) -> SolveResult:
         """Cage pose whose deformation of a bound mesh best matches targets (see fit_cage)."""
-        return _fit(weights, targets, self, smoothness, pinned, current)
+        return fit_cage_result(weights, targets, self, smoothness, pinned, current)
 
 
 def _fit_key(weights: np.ndarray, smoothness: float, pins: np.ndarray) -> tuple:
@@ -639,8 +640,37 @@ def _fit_key(weights: np.ndarray, smoothness: float, pins: np.ndarray) -> tuple:
             (ramp @ weights).tobytes(), smoothness, pins.tobytes())
 
 
-def _fit(weights, targets, solver: CageSolver | None, smoothness: float, pinned,
-         current) -> SolveResult:
+# Rows of the weights converted to float64 at a time (8 MiB at V = 128).
+_FIT_ROWS = 8192
+
+
+def _blocks(weights: np.ndarray):
+    """(slice, float64 block) pairs of the rows of weights; raises on NaN."""
+    for start in range(0, len(weights), _FIT_ROWS):
+        piece = slice(start, min(start + _FIT_ROWS, len(weights)))
+        block = np.asarray(weights[piece], dtype=np.float64)
+        if not np.isfinite(block).all():
+            raise RigidifyError("weights have NaN or infinite values")
+        yield piece, block
+
+
+def _residual_products(weights: np.ndarray, targets: np.ndarray, pose: np.ndarray):
+    """(W^t (X' - W P) (V,3), row misfits |W P - X'| (N,)), one pass over the weights."""
+    product = np.zeros(pose.shape)
+    misfit = np.empty(len(targets))
+    for piece, block in _blocks(weights):
+        residual = targets[piece] - block @ pose
+        product += block.T @ residual
+        misfit[piece] = np.sqrt((residual**2).sum(axis=1))
+    return product, misfit
+
+
+def fit_cage_result(weights, targets, solver: CageSolver | None = None,
+                    smoothness: float = 0.0, pinned=None, current=None) -> SolveResult:
+    """fit_cage, returning the SolveResult: vertices, soft_residual (the largest misfit in cage
+    sizes), energy (None without a solver) and message.  current (V,3): the pose the directions
+    the targets leave free keep (default: the solver's rest pose, else zeros).  weights may be
+    float32 (a transposed view of the stored binding's): they are read in float64 blocks."""
     weights = np.asarray(weights)
     if weights.ndim != 2 or weights.dtype.kind not in "fiu":
         raise RigidifyError(f"weights must be an (N, V) float array, got {weights.shape}")
@@ -677,16 +707,16 @@ def _fit(weights, targets, solver: CageSolver | None, smoothness: float, pinned,
         current = rest if rest is not None else np.zeros((n_vertices, 3))
     else:
         current = _finite(current, "current", (n_vertices, 3))
-    if not np.isfinite(weights).all():
-        raise RigidifyError("weights have NaN or infinite values")
 
     scale = 1.0 / (n_points * size**2)
     cache = solver._fit_cache if solver is not None else None
     key = _fit_key(weights, smoothness, pins)
     factor = cache.get(key) if cache is not None else None
     if factor is None:
-        dense = np.asarray(weights, dtype=np.float64)
-        quadratic = (dense.T @ dense) * scale
+        quadratic = np.zeros((n_vertices, n_vertices))
+        for _, block in _blocks(weights):
+            quadratic += block.T @ block
+        quadratic *= scale
         if quadratic_extra is not None:
             quadratic = quadratic + quadratic_extra
         factor = _factorise(pins, quadratic, np.zeros((0, n_vertices)))
@@ -694,16 +724,20 @@ def _fit(weights, targets, solver: CageSolver | None, smoothness: float, pinned,
             cache[key] = factor
             while len(cache) > 2:
                 cache.popitem(last=False)
-    linear = (weights.T @ targets) * scale
-    pose = CageSolver._back_substitute(factor, linear, np.zeros((0, 3)), pin_positions, current)
-    # One step of iterative refinement: the residual's normal equations recover the digits the
+    linear = np.zeros((n_vertices, 3))
+    for piece, block in _blocks(weights):
+        linear += block.T @ targets[piece]
+    pose = CageSolver._back_substitute(factor, linear * scale, np.zeros((0, 3)), pin_positions,
+                                       current)
+    # Two steps of iterative refinement: the residual's normal equations recover the digits the
     # squared condition number of Lambda^t Lambda costs.
     for _ in range(2):
-        correction = (weights.T @ (targets - weights @ pose)) * scale
+        product, misfit = _residual_products(weights, targets, pose)
+        correction = product * scale
         if quadratic_extra is not None:
             correction -= quadratic_extra @ pose
         pose[factor.free] += factor.inverse @ correction[factor.free]
-    misfit = np.sqrt(((weights @ pose - targets) ** 2).sum(axis=1))
+    _, misfit = _residual_products(weights, targets, pose)
     energy = solver.energy(pose) if solver is not None else None
     notes = []
     if factor.free_dimensions:
@@ -728,6 +762,6 @@ def fit_cage(weights, targets, solver: CageSolver | None = None, smoothness: flo
     solver : the rest cage's CageSolver (needed when smoothness > 0; gives L and the free
     directions' fallback, the rest pose); pinned : (indices, positions), hard.
     With smoothness = 0 and N >> V well spread, a mesh deformed by a cage gives that cage back.
-    CageSolver.fit returns the SolveResult (misfit, message) instead of the pose only.
+    fit_cage_result (or CageSolver.fit) returns the SolveResult (misfit, message).
     """
-    return _fit(weights, targets, solver, smoothness, pinned, None).vertices
+    return fit_cage_result(weights, targets, solver, smoothness, pinned).vertices
