@@ -4,14 +4,19 @@
     info = api.bind(target, cage)       # dict, raises api.BindError with a message
     api.unbind(target)
     api.binding_info(target)            # dict or None
+    api.rigidify(cage, rigidity=1.0)    # dict, raises api.RigidifyError with a message
+    api.fit_cage(target, shape_key="Smile")  # dict
 """
 
+from .blender import rigidify as _rigidify
 from .blender.bind_job import BindError
 from .blender.bind_job import bind as _bind
 from .blender.bind_job import unbind as _unbind
 from .blender.live_update import binding_info
+from .core.rigidify import RigidifyError
 
-__all__ = ["bind", "unbind", "binding_info", "BindError"]
+__all__ = ["bind", "unbind", "binding_info", "BindError", "rigidify", "fit_cage", "add_handle",
+           "RigidifyError"]
 
 
 def bind(target, cage, *, allow_open: bool = False, memory_limit: int | None = None,
@@ -25,3 +30,41 @@ def bind(target, cage, *, allow_open: bool = False, memory_limit: int | None = N
 def unbind(target) -> bool:
     """Remove target's binding; True when there was one."""
     return _unbind(target)
+
+
+def rigidify(cage, **options) -> dict:
+    """Solve the free vertices of a bound cage from its pins and handles and write them.
+
+    cage : the mesh object a target is bound to.  Pins: the cage's vertex group "mvc_pin" (or,
+    with use_selection=True, its selected vertices) at their current positions.  Handles: the
+    Empties made by add_handle (or bpy.ops.mvc_cage.add_handle) for this cage.
+    options (default: the cage's panel settings, cage.mvc_rigidify): smoothness, rigidity,
+    iterations, use_selection, sample_count, margin (in cage sizes), seed, write (False: solve
+    only).  Returns a dict: vertices ((V,3) float64, cage local), energy_before, energy,
+    rigidity_energy (None without rigidity), energies and rigidity_energies (per iteration),
+    iterations, constraint_residual and soft_residual (in cage sizes), message, warnings,
+    regularised, conflicting, pins, point_handles, frame_handles, samples, margin (absolute).
+    Raises RigidifyError (a ValueError) with a message; the cage is unchanged then.
+    """
+    return _rigidify.rigidify(cage, **options)
+
+
+def fit_cage(target, *, shape_key: str | None = None, positions=None, source=None,
+             smoothness: float = 0.0, write: bool = True) -> dict:
+    """Pose the cage of a bound target so that the deformed target matches a shape.
+
+    One of shape_key (a shape key of the target), positions ((N,3) in the target's object
+    space, N its bound vertex count) or source (a mesh object with N vertices, its local
+    positions).  smoothness : weight of the Hessian energy (0: the least-squares fit).  Returns
+    a dict: vertices ((V,3) cage local), misfit (largest, in cage sizes), energy (None when
+    smoothness is 0), message, warnings, regularised, cage (its name).  Raises RigidifyError.
+    """
+    return _rigidify.fit_to_shape(target, shape_key=shape_key, positions=positions,
+                                  source=source, smoothness=smoothness, write=write)
+
+
+def add_handle(cage, location) -> object:
+    """A handle Empty for a bound cage at a world location (3,); returns the Empty.  Its
+    settings (empty.mvc_handle: use_point, use_frame, weight with 0 = hard) choose the
+    constraint; its world matrix is the target."""
+    return _rigidify.add_handle(cage, location)

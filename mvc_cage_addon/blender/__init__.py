@@ -5,7 +5,7 @@ import time
 import bpy
 from bpy.app.handlers import persistent
 
-from . import bind_job, diagnostics, live_update, nodes, storage
+from . import bind_job, diagnostics, live_update, nodes, rigidify_ops, storage
 
 
 def _active_mesh(context) -> bool:
@@ -324,9 +324,11 @@ def register():
     for handlers, function in _HANDLERS:
         if function not in handlers:
             handlers.append(function)
+    rigidify_ops.register()
 
 
 def unregister():
+    rigidify_ops.unregister()
     for handlers, function in _HANDLERS:
         if function in handlers:
             handlers.remove(function)

@@ -1,0 +1,384 @@
+"""Rigidify and fit to shape on Blender objects: the cage's rest pose, pins, handles and solvers.
+
+A cage's rest pose is the one stored with the bindings of its targets (storage.rest_cage_vertices,
+cage local space).  Pins are the cage vertices in the vertex group "mvc_pin" (or the edit-mode
+selection) at their current positions; handles are Empties whose settings (Object.mvc_handle)
+name the cage, with the rest location and frame captured when the handle was added.  Solvers
+(samples, Hessian energy matrix, factorisations: core.rigidify.CageSolver) are kept for the
+session by the content of the rest pose and the sampling settings, and rebuilt on first use
+after reopening a file.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+
+import bmesh
+import bpy
+import numpy as np
+from mathutils import Matrix
+
+from ..core.cage import cached_cage
+from ..core.errors import CageError
+from ..core.mvc import mean_value_coordinates
+from ..core.rigidify import CageSolver, RigidifyError, cage_size, fit_cage, fit_cage_result
+from . import nodes, registry, storage
+from .mesh_data import cage_to_target, mesh_vertices, transform
+
+PIN_GROUP = "mvc_pin"
+
+# Solvers kept for the session: (V^2 matrices, 24 V S bytes of sample gradients each).
+_SOLVERS_KEPT = 4
+_solvers: OrderedDict = OrderedDict()
+
+
+def clear_cache() -> None:
+    """Forget the session's solvers (they are rebuilt on first use)."""
+    _solvers.clear()
+
+
+def solver_memory() -> int:
+    """Bytes the kept solvers hold (matrices, sample gradients, factorisations)."""
+    total = 0
+    for solver in _solvers.values():
+        total += solver.Q.nbytes + solver.M.nbytes + solver.gradients.nbytes
+        for factor in solver._factors.values():
+            total += sum(getattr(factor, name).nbytes for name in
+                         ("system_free", "system_pinned", "inverse", "keep", "particular"))
+    return total
+
+
+# ---------------------------------------------------------------------------------------------
+# The cage and its bound targets
+
+
+def bound_cage(target):
+    """The cage object a bound target's modifier follows, or None."""
+    if storage.current(target) is None:
+        return None
+    modifier = nodes.find_modifier(target)
+    cage = nodes.get_input(modifier, "Cage") if modifier is not None else None
+    return cage if cage is not None else target.mvc_cage.cage
+
+
+def bound_targets(cage) -> list:
+    """The targets bound (in the current format) to this cage."""
+    return [t for t in registry.targets() if t != cage and bound_cage(t) == cage]
+
+
+def cage_of(obj):
+    """The cage an object stands for: itself when it is a bound cage, its cage for a handle."""
+    if obj is None:
+        return None
+    if obj.type == "EMPTY":
+        return obj.mvc_handle.cage
+    if obj.type == "MESH" and bound_targets(obj):
+        return obj
+    return None
+
+
+def rest_pose(cage):
+    """(V,3) rest vertices (cage local), (F,3) triangles and the bound targets of a cage.
+
+    Raises RigidifyError for an unbound cage, a cage whose vertex count changed since binding,
+    and a cage bound by several targets at different rest poses.
+    """
+    targets = bound_targets(cage)
+    if not targets:
+        raise RigidifyError(f"'{cage.name}' is not the cage of a bound mesh: bind a mesh to it "
+                            "first")
+    rest = storage.rest_cage_vertices(targets[0])
+    triangles = storage.cage_triangles(targets[0]).astype(np.int64)
+    if len(rest) != len(cage.data.vertices):
+        raise RigidifyError(f"'{cage.name}' has {len(cage.data.vertices)} vertices, "
+                            f"{len(rest)} when '{targets[0].name}' was bound: rebind")
+    size = float(np.linalg.norm(np.ptp(rest, axis=0))) or 1.0
+    for other in targets[1:]:
+        other_rest = storage.rest_cage_vertices(other)
+        if other_rest.shape != rest.shape or np.abs(other_rest - rest).max() > 1e-6 * size:
+            raise RigidifyError(f"'{cage.name}' is bound by '{targets[0].name}' and "
+                                f"'{other.name}' at different rest poses: rebind them at one "
+                                "pose")
+    return rest, triangles, targets
+
+
+def get_solver(rest: np.ndarray, triangles: np.ndarray, sample_count: int, margin: float,
+               seed: int) -> CageSolver:
+    """The session's CageSolver for this rest pose; margin in cage sizes."""
+    key = (storage.fingerprint(rest, triangles), int(sample_count), float(margin), int(seed))
+    solver = _solvers.get(key)
+    if solver is None:
+        try:
+            size = cage_size(cached_cage(rest, triangles))
+        except CageError as error:
+            raise RigidifyError(f"the rest cage: {error}") from None
+        solver = CageSolver(rest, triangles, sample_count=int(sample_count),
+                            margin=float(margin) * size, seed=int(seed))
+        _solvers[key] = solver
+        while len(_solvers) > _SOLVERS_KEPT:
+            _solvers.popitem(last=False)
+    _solvers.move_to_end(key)
+    return solver
+
+
+# ---------------------------------------------------------------------------------------------
+# Reading and writing the cage
+
+
+def _shape_key(cage):
+    keys = cage.data.shape_keys
+    return cage.active_shape_key if keys is not None and cage.active_shape_key else None
+
+
+def cage_positions(cage) -> np.ndarray:
+    """(V,3) float64 current cage positions in its local space: the edit mesh in edit mode, else
+    the active shape key when it has shape keys, else the mesh."""
+    if cage.mode == "EDIT":
+        mesh = bmesh.from_edit_mesh(cage.data)
+        mesh.verts.ensure_lookup_table()
+        return np.array([v.co[:] for v in mesh.verts], dtype=np.float64)
+    key = _shape_key(cage)
+    if key is not None:
+        buffer = np.empty(len(key.data) * 3, dtype=np.float32)
+        key.data.foreach_get("co", buffer)
+        return buffer.reshape(-1, 3).astype(np.float64)
+    return mesh_vertices(cage.data)
+
+
+def write_cage(cage, vertices: np.ndarray) -> None:
+    """Write (V,3) positions (cage local) where cage_positions reads them."""
+    if cage.mode == "EDIT":
+        mesh = bmesh.from_edit_mesh(cage.data)
+        mesh.verts.ensure_lookup_table()
+        for vertex, co in zip(mesh.verts, vertices):
+            vertex.co = co
+        bmesh.update_edit_mesh(cage.data)
+        return
+    buffer = np.ascontiguousarray(vertices, dtype=np.float32).ravel()
+    key = _shape_key(cage)
+    if key is not None:
+        key.data.foreach_set("co", buffer)
+    else:
+        cage.data.vertices.foreach_set("co", buffer)
+    cage.data.update()
+
+
+def pinned_vertices(cage, use_selection: bool = False) -> np.ndarray:
+    """Indices of the pinned cage vertices: the vertex group "mvc_pin" (weight > 0), or the
+    selection (edit mode: the edit mesh's)."""
+    if cage.mode == "EDIT":
+        mesh = bmesh.from_edit_mesh(cage.data)
+        if use_selection:
+            return np.array([v.index for v in mesh.verts if v.select], dtype=np.int64)
+        group = cage.vertex_groups.get(PIN_GROUP)
+        layer = mesh.verts.layers.deform.active
+        if group is None or layer is None:
+            return np.zeros(0, dtype=np.int64)
+        return np.array([v.index for v in mesh.verts if v[layer].get(group.index, 0.0) > 0],
+                        dtype=np.int64)
+    if use_selection:
+        selected = np.zeros(len(cage.data.vertices), dtype=bool)
+        cage.data.vertices.foreach_get("select", selected)
+        return np.flatnonzero(selected)
+    group = cage.vertex_groups.get(PIN_GROUP)
+    if group is None:
+        return np.zeros(0, dtype=np.int64)
+    index = group.index
+    return np.array([v.index for v in cage.data.vertices
+                     if any(g.group == index and g.weight > 0 for g in v.groups)],
+                    dtype=np.int64)
+
+
+# ---------------------------------------------------------------------------------------------
+# Handles
+
+
+def handles(cage) -> list:
+    """The handle Empties of a cage, by name."""
+    found = [obj for obj in bpy.data.objects
+             if obj.type == "EMPTY" and obj.mvc_handle.cage == cage]
+    return sorted(found, key=lambda obj: obj.name)
+
+
+def add_handle(cage, location_world, name: str = "MVC Handle"):
+    """A new handle Empty at a world location (the rest-space point it stands for is that
+    location in the cage's local space), placed where the current cage deformation takes that
+    point, so that adding it changes nothing.  Returns the Empty."""
+    rest, triangles, _ = rest_pose(cage)
+    to_local = np.array(cage.matrix_world.inverted(), dtype=np.float64)
+    q = transform(to_local, np.asarray(location_world, dtype=np.float64).reshape(1, 3))
+    coordinates = mean_value_coordinates(rest, triangles, q, order=1)
+    if coordinates.on_surface[0]:
+        raise RigidifyError("a handle cannot sit on the cage surface: move the 3D cursor")
+    current = cage_positions(cage)
+    image = coordinates.weights[0] @ current
+    jacobian = current.T @ coordinates.gradients[0]
+    empty = bpy.data.objects.new(name, None)
+    empty.empty_display_type = "ARROWS"
+    empty.empty_display_size = 0.08 * float(np.linalg.norm(np.ptp(rest, axis=0)))
+    collection = cage.users_collection[0] if cage.users_collection else \
+        bpy.context.scene.collection
+    collection.objects.link(empty)
+    empty.matrix_world = Matrix.Translation(cage.matrix_world @ Matrix.Translation(image)
+                                            .to_translation())
+    settings = empty.mvc_handle
+    settings.cage = cage
+    settings.rest_location = q[0]
+    settings.rest_jacobian = jacobian.ravel()
+    settings.rest_matrix = np.array(empty.matrix_world, dtype=np.float64).ravel()
+    return empty
+
+
+def handle_constraints(cage, objects) -> tuple[list, list]:
+    """(point_handles, frame_handles) for core.rigidify from handle Empties.
+
+    Point: f(q) = the Empty's location in cage local space.  Frame: J f(q) = D J0, with D the
+    change of the Empty's 3x3 frame since it was added (in cage local space) and J0 the Jacobian
+    there when it was added.  Weight 0 is a hard constraint.
+    """
+    # The evaluated matrices: animated and just-moved handles are where the scene shows them.
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    cage_world = np.array(cage.evaluated_get(depsgraph).matrix_world, dtype=np.float64)
+    to_local = np.linalg.inv(cage_world)
+    points, frames = [], []
+    for obj in objects:
+        settings = obj.mvc_handle
+        world = np.array(obj.evaluated_get(depsgraph).matrix_world, dtype=np.float64)
+        q = np.array(settings.rest_location, dtype=np.float64)
+        weight = settings.weight if settings.weight > 0 else None
+        if settings.use_point:
+            target = transform(to_local, world[:3, 3].reshape(1, 3))[0]
+            points.append((q, target, weight))
+        if settings.use_frame:
+            rest_world = np.array(settings.rest_matrix, dtype=np.float64).reshape(4, 4)
+            change = world[:3, :3] @ np.linalg.inv(rest_world[:3, :3])
+            local = to_local[:3, :3] @ change @ cage_world[:3, :3]
+            jacobian = np.array(settings.rest_jacobian, dtype=np.float64).reshape(3, 3)
+            frames.append((q, local @ jacobian, weight))
+    return points, frames
+
+
+# ---------------------------------------------------------------------------------------------
+# Solving
+
+
+def rigidify(cage, *, smoothness: float | None = None, rigidity: float | None = None,
+             iterations: int | None = None, use_selection: bool | None = None,
+             sample_count: int | None = None, margin: float | None = None,
+             seed: int | None = None, write: bool = True) -> dict:
+    """Solve the cage's pose from its pins and handles and write it (see api.rigidify).
+
+    Options default to the cage's panel settings (Object.mvc_rigidify).  Raises RigidifyError;
+    the cage is unchanged then.
+    """
+    settings = cage.mvc_rigidify
+    smoothness = settings.smoothness if smoothness is None else smoothness
+    rigidity = settings.rigidity if rigidity is None else rigidity
+    iterations = settings.iterations if iterations is None else iterations
+    use_selection = settings.use_selection if use_selection is None else use_selection
+    sample_count = settings.sample_count if sample_count is None else sample_count
+    margin = settings.margin if margin is None else margin
+    seed = settings.seed if seed is None else seed
+    rest, triangles, _ = rest_pose(cage)
+    current = cage_positions(cage)
+    pins = pinned_vertices(cage, use_selection)
+    points, frames = handle_constraints(cage, handles(cage))
+    solver = get_solver(rest, triangles, sample_count, margin, seed)
+    pinned = (pins, current[pins]) if len(pins) else None
+    result = solver.solve(pinned=pinned, point_handles=points, frame_handles=frames,
+                          rigidity=rigidity, iterations=iterations, current=current,
+                          smoothness=smoothness)
+    before = solver.energy(current)
+    if write:
+        write_cage(cage, result.vertices)
+    settings.energy_before = before
+    settings.energy_after = result.energy
+    settings.message = result.message
+    return {
+        "vertices": result.vertices,
+        "energy_before": before,
+        "energy": result.energy,
+        "rigidity_energy": result.rigidity_energy,
+        "energies": [float(e) for e in result.energies],
+        "rigidity_energies": [float(e) for e in result.rigidity_energies],
+        "iterations": result.iterations,
+        "constraint_residual": result.constraint_residual,
+        "soft_residual": result.soft_residual,
+        "message": result.message,
+        "warnings": list(result.warnings),
+        "regularised": result.regularised,
+        "conflicting": result.conflicting,
+        "pins": len(pins),
+        "point_handles": len(points),
+        "frame_handles": len(frames),
+        "samples": len(solver.samples),
+        "margin": solver.margin,
+    }
+
+
+def shape_key_positions(target, name: str) -> np.ndarray:
+    keys = target.data.shape_keys
+    block = keys.key_blocks.get(name) if keys is not None else None
+    if block is None:
+        raise RigidifyError(f"'{target.name}' has no shape key '{name}'")
+    buffer = np.empty(len(block.data) * 3, dtype=np.float32)
+    block.data.foreach_get("co", buffer)
+    return buffer.reshape(-1, 3).astype(np.float64)
+
+
+def fit_to_shape(target, *, shape_key: str | None = None, positions=None, source=None,
+                 smoothness: float = 0.0, write: bool = True) -> dict:
+    """The cage pose whose deformation of a bound target best matches a shape (see
+    api.fit_cage); written into the cage.  Raises RigidifyError; the cage is unchanged then."""
+    if storage.current(target) is None:
+        raise RigidifyError(f"'{target.name}' is not bound (in the current format): bind it")
+    cage = bound_cage(target)
+    if cage is None:
+        raise RigidifyError(f"the cage of '{target.name}' was deleted")
+    given = [x is not None for x in (shape_key, positions, source)]
+    if sum(given) != 1:
+        raise RigidifyError("give one of shape_key, positions or source")
+    if shape_key is not None:
+        wanted = shape_key_positions(target, shape_key)
+    elif source is not None:
+        if source.type != "MESH":
+            raise RigidifyError(f"'{source.name}' is not a mesh")
+        wanted = mesh_vertices(source.data)
+    else:
+        wanted = np.asarray(positions, dtype=np.float64)
+    weights = storage.weights_view(target).T  # (N,V) float32 view
+    if wanted.shape != (weights.shape[0], 3):
+        raise RigidifyError(f"the shape has {len(wanted)} vertices, the binding "
+                            f"{weights.shape[0]}")
+    rest_in_target = storage.rest_cage_in_target(target)
+    triangles = storage.cage_triangles(target).astype(np.int64)
+    solver = None
+    if smoothness > 0:
+        settings = cage.mvc_rigidify
+        solver = get_solver(rest_in_target, triangles, settings.sample_count, settings.margin,
+                            settings.seed)
+        result = solver.fit(weights, wanted, smoothness=smoothness)
+    else:
+        result = fit_cage_result(weights, wanted, current=rest_in_target)
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    to_cage = np.linalg.inv(cage_to_target(cage, target, depsgraph))
+    vertices = transform(to_cage, result.vertices)
+    if len(vertices) != len(cage.data.vertices):
+        raise RigidifyError(f"'{cage.name}' has {len(cage.data.vertices)} vertices, "
+                            f"{len(vertices)} when '{target.name}' was bound: rebind")
+    if write:
+        write_cage(cage, vertices)
+    cage.mvc_rigidify.message = result.message
+    return {
+        "vertices": vertices,
+        "misfit": result.soft_residual,
+        "energy": result.energy,
+        "message": result.message,
+        "warnings": list(result.warnings),
+        "regularised": result.regularised,
+        "cage": cage.name,
+    }
+
+
+__all__ = ["rigidify", "fit_to_shape", "fit_cage", "add_handle", "handles", "rest_pose",
+           "bound_targets", "pinned_vertices", "PIN_GROUP", "RigidifyError"]

@@ -1,0 +1,260 @@
+"""Rigidify and fit to shape in the UI: settings, handle settings, operators and the N-panel."""
+
+import bpy
+from mathutils import Vector
+
+from . import rigidify
+from .rigidify import RigidifyError
+
+
+class MVCRigidifySettings(bpy.types.PropertyGroup):
+    """Object.mvc_rigidify, on a cage: solver options and the last solve's outcome."""
+
+    sample_count: bpy.props.IntProperty(
+        name="Samples", default=2000, min=50, max=50_000,
+        description="Points inside the rest cage where smoothness and rigidity are measured")
+    margin: bpy.props.FloatProperty(
+        name="Margin", default=0.01, min=1e-4, max=0.45, precision=3,
+        description="Samples keep at least this distance from the cage surface, in cage sizes")
+    seed: bpy.props.IntProperty(name="Seed", default=0, min=0,
+                                description="Random seed of the sample placement")
+    smoothness: bpy.props.FloatProperty(
+        name="Smoothness", default=1.0, min=0.0, soft_max=10.0,
+        description="Weight of the Hessian energy: how affine the deformation stays")
+    rigidity: bpy.props.FloatProperty(
+        name="Rigidity", default=0.0, min=0.0, soft_max=10.0,
+        description="Weight of the as-rigid-as-possible term: rotate parts instead of shearing")
+    iterations: bpy.props.IntProperty(name="Iterations", default=10, min=1, max=500,
+                                      description="Local/global steps of the rigidity term")
+    use_selection: bpy.props.BoolProperty(
+        name="Pin Selection", default=False,
+        description="Pin the selected vertices instead of the vertex group 'mvc_pin'")
+    energy_before: bpy.props.FloatProperty(name="Energy Before")
+    energy_after: bpy.props.FloatProperty(name="Energy After")
+    message: bpy.props.StringProperty(name="Message")
+
+
+class MVCHandleSettings(bpy.types.PropertyGroup):
+    """Object.mvc_handle, on a handle Empty: its cage, rest frame and constraint kind."""
+
+    cage: bpy.props.PointerProperty(name="Cage", type=bpy.types.Object,
+                                    description="The cage this handle drives")
+    use_point: bpy.props.BoolProperty(name="Position", default=True,
+                                      description="The deformation takes the handle's rest "
+                                                  "point to the handle's location")
+    use_frame: bpy.props.BoolProperty(name="Rotation/Scale", default=False,
+                                      description="The deformation's Jacobian at the handle "
+                                                  "follows the handle's rotation and scale")
+    weight: bpy.props.FloatProperty(name="Weight", default=0.0, min=0.0,
+                                    description="0: a hard constraint; otherwise a soft one "
+                                                "with this weight")
+    rest_location: bpy.props.FloatVectorProperty(name="Rest Location", size=3,
+                                                 subtype="XYZ")
+    rest_jacobian: bpy.props.FloatVectorProperty(size=9)
+    rest_matrix: bpy.props.FloatVectorProperty(size=16)
+
+
+def _active_cage(context):
+    return rigidify.cage_of(context.active_object)
+
+
+def _say(operator, level: str, line: str) -> None:
+    operator.report({level}, line)
+    if bpy.app.background:
+        print(f"MVC rigidify: {line}", flush=True)
+
+
+class MVC_CAGE_OT_rigidify(bpy.types.Operator):
+    """Solve the active cage's free vertices from its pins (group 'mvc_pin') and handles, as
+    smooth (and rigid) as possible"""
+
+    bl_idname = "mvc_cage.rigidify"
+    bl_label = "Rigidify"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return _active_cage(context) is not None
+
+    def execute(self, context):
+        cage = _active_cage(context)
+        context.window_manager.progress_begin(0, 1)
+        try:
+            result = rigidify.rigidify(cage)
+        except RigidifyError as error:
+            cage.mvc_rigidify.message = str(error)
+            _say(self, "ERROR", str(error))
+            return {"CANCELLED"}
+        finally:
+            context.window_manager.progress_end()
+        level = "WARNING" if result["warnings"] else "INFO"
+        _say(self, level, result["message"])
+        return {"FINISHED"}
+
+
+class MVC_CAGE_OT_add_handle(bpy.types.Operator):
+    """Add a handle Empty for the active cage at the 3D cursor (or the selected cage
+    vertices' centre); move, rotate or scale it, then Rigidify"""
+
+    bl_idname = "mvc_cage.add_handle"
+    bl_label = "Add Handle"
+    bl_options = {"REGISTER", "UNDO"}
+
+    at_selection: bpy.props.BoolProperty(name="At Selection", default=False,
+                                         description="At the selected cage vertices' centre")
+
+    @classmethod
+    def poll(cls, context):
+        return _active_cage(context) is not None
+
+    def execute(self, context):
+        cage = _active_cage(context)
+        location = context.scene.cursor.location.copy()
+        if self.at_selection:
+            chosen = rigidify.pinned_vertices(cage, use_selection=True)
+            if len(chosen) == 0:
+                _say(self, "ERROR", "no cage vertex is selected")
+                return {"CANCELLED"}
+            centre = rigidify.cage_positions(cage)[chosen].mean(axis=0)
+            location = cage.matrix_world @ Vector(centre.tolist())
+        try:
+            empty = rigidify.add_handle(cage, location)
+        except RigidifyError as error:
+            _say(self, "ERROR", str(error))
+            return {"CANCELLED"}
+        _say(self, "INFO", f"added handle '{empty.name}' for '{cage.name}'")
+        return {"FINISHED"}
+
+
+class MVC_CAGE_OT_fit_to_shape(bpy.types.Operator):
+    """Pose the cage of the active bound mesh so that the deformed mesh matches a shape key or
+    another mesh with the same vertex count"""
+
+    bl_idname = "mvc_cage.fit_to_shape"
+    bl_label = "Fit Cage to Shape"
+    bl_options = {"REGISTER", "UNDO"}
+
+    shape_key: bpy.props.StringProperty(name="Shape Key",
+                                        description="The shape key to match")
+    source: bpy.props.StringProperty(name="Mesh Object",
+                                     description="A mesh object with the same vertex count "
+                                                 "(its local positions), used when no shape "
+                                                 "key is given")
+    smoothness: bpy.props.FloatProperty(name="Smoothness", default=0.0, min=0.0,
+                                        description="Weight of the Hessian energy (0: the "
+                                                    "closest fit)")
+
+    @classmethod
+    def poll(cls, context):
+        obj = context.active_object
+        return obj is not None and obj.type == "MESH" and rigidify.bound_cage(obj) is not None
+
+    def execute(self, context):
+        target = context.active_object
+        try:
+            if self.shape_key:
+                result = rigidify.fit_to_shape(target, shape_key=self.shape_key,
+                                               smoothness=self.smoothness)
+            elif self.source:
+                source = bpy.data.objects.get(self.source)
+                if source is None:
+                    raise RigidifyError(f"no object '{self.source}'")
+                result = rigidify.fit_to_shape(target, source=source,
+                                               smoothness=self.smoothness)
+            else:
+                raise RigidifyError("choose a shape key or a mesh object to fit")
+        except RigidifyError as error:
+            _say(self, "ERROR", str(error))
+            return {"CANCELLED"}
+        _say(self, "WARNING" if result["warnings"] else "INFO", result["message"])
+        return {"FINISHED"}
+
+
+class MVC_CAGE_PT_rigidify(bpy.types.Panel):
+    bl_label = "MVC Rigidify"
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "MVC Cage"
+
+    @classmethod
+    def poll(cls, context):
+        return _active_cage(context) is not None
+
+    def draw(self, context):
+        layout = self.layout
+        cage = _active_cage(context)
+        settings = cage.mvc_rigidify
+        handles = rigidify.handles(cage)
+        pins = rigidify.pinned_vertices(cage, settings.use_selection)
+        layout.label(text=f"Cage '{cage.name}': {len(pins)} pinned vertices")
+        layout.prop(settings, "use_selection")
+        box = layout.box()
+        box.label(text=f"Handles: {len(handles)}")
+        for handle in handles:
+            row = box.row(align=True)
+            row.label(text=handle.name)
+            row.prop(handle.mvc_handle, "use_point", text="", icon="EMPTY_AXIS")
+            row.prop(handle.mvc_handle, "use_frame", text="", icon="ORIENTATION_GIMBAL")
+            row.prop(handle.mvc_handle, "weight", text="")
+        box.operator(MVC_CAGE_OT_add_handle.bl_idname)
+        column = layout.column(align=True)
+        column.prop(settings, "sample_count")
+        column.prop(settings, "margin")
+        column.prop(settings, "smoothness")
+        column.prop(settings, "rigidity")
+        column.prop(settings, "iterations")
+        layout.operator(MVC_CAGE_OT_rigidify.bl_idname, text="Solve")
+        box = layout.box()
+        box.label(text=f"Energy {settings.energy_before:.3g} -> {settings.energy_after:.3g}")
+        if settings.message:
+            for part in settings.message.split("; "):
+                box.label(text=part)
+
+
+class MVC_CAGE_PT_fit(bpy.types.Panel):
+    bl_label = "MVC Fit Cage to Shape"
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "MVC Cage"
+
+    @classmethod
+    def poll(cls, context):
+        obj = context.active_object
+        return obj is not None and obj.type == "MESH" and rigidify.bound_cage(obj) is not None
+
+    def draw(self, context):
+        target = context.active_object
+        keys = target.data.shape_keys
+        if keys is None:
+            self.layout.label(text="No shape keys: fit from a script (api.fit_cage)")
+            return
+        for block in keys.key_blocks[1:]:
+            operator = self.layout.operator(MVC_CAGE_OT_fit_to_shape.bl_idname,
+                                            text=f"Fit to '{block.name}'")
+            operator.shape_key = block.name
+
+
+classes = (
+    MVCRigidifySettings,
+    MVCHandleSettings,
+    MVC_CAGE_OT_rigidify,
+    MVC_CAGE_OT_add_handle,
+    MVC_CAGE_OT_fit_to_shape,
+    MVC_CAGE_PT_rigidify,
+    MVC_CAGE_PT_fit,
+)
+
+
+def register():
+    for cls in classes:
+        bpy.utils.register_class(cls)
+    bpy.types.Object.mvc_rigidify = bpy.props.PointerProperty(type=MVCRigidifySettings)
+    bpy.types.Object.mvc_handle = bpy.props.PointerProperty(type=MVCHandleSettings)
+
+
+def unregister():
+    del bpy.types.Object.mvc_handle
+    del bpy.types.Object.mvc_rigidify
+    for cls in reversed(classes):
+        bpy.utils.unregister_class(cls)
+    rigidify.clear_cache()

@@ -1,0 +1,238 @@
+"""Rigidify and fit to shape under the bpy module: the operators, handles, the API, bad input."""
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from blender_helpers import evaluated_positions, mesh_object, own_positions, set_vertices  # noqa: E402
+
+from mvc_cage_addon import api  # noqa: E402
+from mvc_cage_addon.blender import rigidify as glue  # noqa: E402
+from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
+
+from cages import character  # noqa: E402
+from points import interior_points  # noqa: E402
+
+# Cage positions are float32 in Blender: 1e-6 of the cage size covers their rounding.
+FLOAT32_TOLERANCE = 1e-6
+
+
+def size_of(points):
+    return float(np.linalg.norm(np.ptp(points, axis=0)))
+
+
+def bound_character(rng, name="Target", count=300, location=(0.0, 0.0, 0.0)):
+    vertices, triangles = character()
+    cage = mesh_object("Cage", vertices, triangles)
+    cage.location = location
+    points = interior_points(vertices, triangles, count, rng)
+    target = mesh_object(name, points + np.array(location), [])
+    api.bind(target, cage)
+    bpy.context.view_layer.update()
+    return cage, target
+
+
+def pin(cage, indices):
+    group = cage.vertex_groups.get(glue.PIN_GROUP) or cage.vertex_groups.new(name=glue.PIN_GROUP)
+    group.add([int(i) for i in indices], 1.0, "REPLACE")
+
+
+def spread(vertices, count):
+    chosen = [0]
+    distance = np.linalg.norm(vertices - vertices[0], axis=1)
+    for _ in range(count - 1):
+        chosen.append(int(distance.argmax()))
+        distance = np.minimum(distance, np.linalg.norm(vertices - vertices[chosen[-1]], axis=1))
+    return np.array(chosen)
+
+
+def run(operator, obj, **properties):
+    """The operator's result set on obj, or "ERROR: message" for an error it reported (Blender
+    turns those into a RuntimeError when called from Python)."""
+    bpy.context.view_layer.objects.active = obj
+    with bpy.context.temp_override(active_object=obj, object=obj):
+        try:
+            return operator(**properties)
+        except RuntimeError as error:
+            return f"ERROR: {error}"
+
+
+def test_operators_are_undoable(addon):
+    from mvc_cage_addon.blender import rigidify_ops
+
+    for operator in (rigidify_ops.MVC_CAGE_OT_rigidify, rigidify_ops.MVC_CAGE_OT_add_handle,
+                     rigidify_ops.MVC_CAGE_OT_fit_to_shape):
+        assert {"REGISTER", "UNDO"} <= operator.bl_options
+
+
+def test_rigidify_operator_reproduces_an_affine_map(scene, rng):
+    cage, target = bound_character(rng)
+    rest = own_positions(cage).astype(float)
+    points = own_positions(target).astype(float)
+    linear = np.eye(3) + 0.25 * rng.normal(size=(3, 3))
+    shift = rng.normal(size=3)
+    pins = spread(rest, 5)
+    pin(cage, pins)
+    posed = rest.copy()
+    posed[pins] = rest[pins] @ linear.T + shift
+    set_vertices(cage, posed)
+    pinned_before = own_positions(cage)[pins].copy()
+    assert run(bpy.ops.mvc_cage.rigidify, cage) == {"FINISHED"}
+    after = own_positions(cage).astype(float)
+    assert np.abs(after - (rest @ linear.T + shift)).max() <= FLOAT32_TOLERANCE * size_of(rest)
+    # Only the free vertices were written.
+    assert np.array_equal(own_positions(cage)[pins], pinned_before)
+    settings = cage.mvc_rigidify
+    assert settings.energy_after <= 1e-9 < settings.energy_before
+    assert "solved 55 free vertices (5 pinned" in settings.message
+    bpy.context.view_layer.update()
+    expected = points @ linear.T + shift
+    assert np.abs(evaluated_positions(target) - expected).max() <= 1e-5 * size_of(points)
+
+
+def test_rigidify_changes_only_the_free_vertices_and_reports(scene, rng):
+    cage, _ = bound_character(rng)
+    rest = own_positions(cage).astype(float)
+    pins = spread(rest, 8)
+    pin(cage, pins)
+    posed = rest.copy()
+    posed[pins] += 0.3 * rng.normal(size=(len(pins), 3))
+    set_vertices(cage, posed)
+    before = own_positions(cage).copy()
+    result = api.rigidify(cage, rigidity=1.0, iterations=5)
+    after = own_positions(cage)
+    assert np.array_equal(after[pins], before[pins])
+    free = np.setdiff1d(np.arange(len(rest)), pins)
+    assert np.abs(after[free] - before[free]).max() > 1e-3
+    assert np.allclose(after, result["vertices"], atol=1e-6)
+    for key in ("energy_before", "energy", "rigidity_energy", "energies", "rigidity_energies",
+                "constraint_residual", "message", "pins", "point_handles", "frame_handles"):
+        assert key in result
+    assert result["pins"] == 8 and result["iterations"] == len(result["energies"]) - 1
+    assert result["energy"] < result["energy_before"]
+    assert result["constraint_residual"] == 0.0
+
+
+def test_handles_drive_the_cage(scene, rng):
+    cage, target = bound_character(rng, location=(1.0, -2.0, 0.5))
+    rest = own_positions(cage).astype(float)
+    feet = np.flatnonzero(rest[:, 2] < 0.2)
+    pin(cage, feet)
+    world = np.array(cage.matrix_world)
+    head = np.array([1.5, 0.5, 4.5])
+    bpy.context.scene.cursor.location = (world[:3, :3] @ head + world[:3, 3]).tolist()
+    assert run(bpy.ops.mvc_cage.add_handle, cage) == {"FINISHED"}
+    handle = glue.handles(cage)[0]
+    assert handle.mvc_handle.cage == cage
+    assert np.allclose(handle.mvc_handle.rest_location, head)
+    # Adding a handle changes nothing: solving now keeps the cage.
+    result = api.rigidify(cage, write=False)
+    assert np.abs(result["vertices"] - rest).max() <= FLOAT32_TOLERANCE * size_of(rest)
+    # Move and turn the handle; the deformation follows it there.
+    handle.location.x += 0.8
+    handle.rotation_euler = (0.0, 0.4, 0.0)
+    handle.mvc_handle.use_frame = True
+    bpy.context.view_layer.update()
+    assert run(bpy.ops.mvc_cage.rigidify, cage) == {"FINISHED"}
+    after = own_positions(cage).astype(float)
+    coordinates = mean_value_coordinates(rest, cage_triangles(cage), head[None], order=1)
+    reached = coordinates.weights[0] @ after + world[:3, 3]
+    assert np.abs(reached - np.array(handle.matrix_world.translation)).max() <= 1e-5
+    jacobian = after.T @ coordinates.gradients[0]
+    turn = np.array(handle.matrix_world)[:3, :3]
+    assert np.abs(jacobian - turn).max() <= 1e-5
+    assert np.array_equal(own_positions(cage)[feet], rest[feet].astype(np.float32))
+    assert cage.mvc_rigidify.message.startswith("solved")
+
+
+def cage_triangles(cage):
+    return glue.rest_pose(cage)[1]
+
+
+def test_bad_input_leaves_the_cage_unchanged(scene, rng):
+    cage, target = bound_character(rng)
+    rest = own_positions(cage).copy()
+    # No pins and no handles.
+    assert "no pinned vertices and no handles" in run(bpy.ops.mvc_cage.rigidify, cage)
+    assert "no pinned vertices and no handles" in cage.mvc_rigidify.message
+    assert np.array_equal(own_positions(cage), rest)
+    # All vertices pinned.
+    pin(cage, range(len(rest)))
+    assert "all 60 cage vertices are pinned" in run(bpy.ops.mvc_cage.rigidify, cage)
+    cage.vertex_groups.remove(cage.vertex_groups[glue.PIN_GROUP])
+    # A NaN in a handle.
+    handle = api.add_handle(cage, (1.5, 0.5, 2.5))
+    handle.location.x = float("nan")
+    bpy.context.view_layer.update()
+    with pytest.raises(api.RigidifyError, match="NaN"):
+        api.rigidify(cage)
+    assert "NaN" in run(bpy.ops.mvc_cage.rigidify, cage)
+    assert np.array_equal(own_positions(cage), rest)
+    # A handle outside the cage: allowed, with a warning.
+    bpy.data.objects.remove(handle)
+    outside = api.add_handle(cage, (8.0, 0.5, 2.5))
+    outside.mvc_handle.weight = 1.0
+    pin(cage, spread(rest.astype(float), 4))
+    result = api.rigidify(cage)
+    assert "1 handle(s) lie outside the cage" in result["message"]
+    # The operator also runs with a handle active (it stands for its cage).
+    assert run(bpy.ops.mvc_cage.rigidify, outside) == {"FINISHED"}
+    assert np.abs(own_positions(cage) - rest).max() <= FLOAT32_TOLERANCE * size_of(rest)
+    # An unbound cage: the operator does not run, the API says why.
+    other = mesh_object("Loose", *character())
+    bpy.context.view_layer.objects.active = other
+    assert not bpy.ops.mvc_cage.rigidify.poll()
+    with pytest.raises(api.RigidifyError, match="not the cage of a bound mesh"):
+        api.rigidify(other)
+    # Too thin for the margin.
+    with pytest.raises(api.RigidifyError, match="too thin for the margin"):
+        api.rigidify(cage, margin=0.45)
+
+
+def test_targets_bound_at_different_rest_poses_are_refused(scene, rng):
+    cage, _ = bound_character(rng)
+    rest = own_positions(cage).astype(float)
+    set_vertices(cage, rest * 1.1)
+    second = mesh_object("Second", interior_points(*character(), 50, rng) * 1.1, [])
+    api.bind(second, cage)
+    pin(cage, spread(rest, 4))
+    before = own_positions(cage).copy()
+    with pytest.raises(api.RigidifyError, match="different rest poses"):
+        api.rigidify(cage)
+    assert "different rest poses" in run(bpy.ops.mvc_cage.rigidify, cage)
+    assert np.array_equal(own_positions(cage), before)
+
+
+def test_fit_to_shape_from_a_shape_key_and_positions(scene, rng):
+    cage, target = bound_character(rng, location=(0.5, 0.0, -1.0))
+    rest = own_positions(cage).astype(float)
+    points = own_positions(target).astype(float)
+    posed = rest + 0.15 * rng.normal(size=rest.shape)
+    triangles = cage_triangles(cage)
+    # The target's positions (its object space) deformed by the posed cage.
+    offset = np.array(target.matrix_world)[:3, 3] - np.array(cage.matrix_world)[:3, 3]
+    weights = mean_value_coordinates(rest - offset, triangles, points, order=0).weights
+    shape = weights @ (posed - offset)
+    target.shape_key_add(name="Basis")
+    key = target.shape_key_add(name="Pose")
+    key.data.foreach_set("co", shape.astype(np.float32).ravel())
+    key.value = 0.0
+    assert run(bpy.ops.mvc_cage.fit_to_shape, target, shape_key="Pose") == {"FINISHED"}
+    fitted = own_positions(cage).astype(float)
+    assert np.abs(fitted - posed).max() <= 1e-4 * size_of(rest)
+    assert "fitted 60 cage vertices to 300 targets" in cage.mvc_rigidify.message
+    bpy.context.view_layer.update()
+    assert np.abs(evaluated_positions(target) - shape).max() <= 1e-5 * size_of(points)
+    # The same through the API from positions, with a smoothness term: smoother than posed.
+    set_vertices(cage, rest)
+    result = api.fit_cage(target, positions=shape, smoothness=1.0)
+    assert result["energy"] is not None and result["misfit"] > 0
+    solver = glue.get_solver(rest, triangles, 2000, 0.01, 0)
+    assert solver.energy(result["vertices"]) < solver.energy(posed)
+    with pytest.raises(api.RigidifyError, match="one of shape_key, positions or source"):
+        api.fit_cage(target)
+    with pytest.raises(api.RigidifyError, match="vertices, the binding 300"):
+        api.fit_cage(target, positions=shape[:10])
+    assert "no shape key 'Missing'" in run(bpy.ops.mvc_cage.fit_to_shape, target,
+                                           shape_key="Missing")
