@@ -236,3 +236,31 @@ def test_fit_to_shape_from_a_shape_key_and_positions(scene, rng):
         api.fit_cage(target, positions=shape[:10])
     assert "no shape key 'Missing'" in run(bpy.ops.mvc_cage.fit_to_shape, target,
                                            shape_key="Missing")
+
+
+def test_rigidify_in_edit_mode_writes_the_edit_mesh(scene, rng):
+    cage, _ = bound_character(rng)
+    rest = own_positions(cage).astype(float)
+    pins = spread(rest, 5)
+    linear = np.eye(3) + 0.2 * rng.normal(size=(3, 3))
+    posed = rest.copy()
+    posed[pins] = rest[pins] @ linear.T
+    set_vertices(cage, posed)
+    bpy.context.view_layer.objects.active = cage
+    cage.select_set(True)
+    bpy.ops.object.mode_set(mode="EDIT")
+    try:
+        import bmesh
+
+        mesh = bmesh.from_edit_mesh(cage.data)
+        for vertex in mesh.verts:
+            vertex.select = vertex.index in set(pins.tolist())
+        cage.mvc_rigidify.use_selection = True
+        assert run(bpy.ops.mvc_cage.rigidify, cage) == {"FINISHED"}
+        assert "5 pinned" in cage.mvc_rigidify.message
+        edited = np.array([v.co[:] for v in bmesh.from_edit_mesh(cage.data).verts])
+    finally:
+        bpy.ops.object.mode_set(mode="OBJECT")
+    expected = rest @ linear.T
+    assert np.abs(edited - expected).max() <= FLOAT32_TOLERANCE * size_of(rest)
+    assert np.abs(own_positions(cage) - expected).max() <= FLOAT32_TOLERANCE * size_of(rest)

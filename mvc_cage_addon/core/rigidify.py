@@ -281,7 +281,8 @@ class _Factor:
     hard_pinned: np.ndarray  # (h,p)
     particular: np.ndarray  # (f,h) least-squares solution operator of the hard rows
     inverse: np.ndarray  # (f,f) solution operator within the hard rows' null space
-    keep: np.ndarray  # (f,f) projector onto the free directions (they keep the current pose)
+    keep: np.ndarray  # (f,f) projector onto the free directions (they keep the current pose);
+    # (0,0) when there are none
     free_dimensions: int
     dependent_rows: int
 
@@ -316,7 +317,8 @@ def _factorise(pinned: np.ndarray, quadratic: np.ndarray, hard_rows: np.ndarray)
     loose = vectors[:, ~good]
     return _Factor(free, pinned, quadratic[np.ix_(free, free)],
                    quadratic[np.ix_(free, pinned)], hard_free, hard_pinned, particular,
-                   (determined / values[good]) @ determined.T, loose @ loose.T,
+                   (determined / values[good]) @ determined.T,
+                   loose @ loose.T if loose.shape[1] else np.zeros((0, 0)),
                    int((~good).sum()), dependent)
 
 
