@@ -264,3 +264,38 @@ def test_rigidify_in_edit_mode_writes_the_edit_mesh(scene, rng):
     expected = rest @ linear.T
     assert np.abs(edited - expected).max() <= FLOAT32_TOLERANCE * size_of(rest)
     assert np.abs(own_positions(cage) - expected).max() <= FLOAT32_TOLERANCE * size_of(rest)
+
+
+def test_live_mode_follows_an_animated_handle_without_lag(scene, rng):
+    cage, target = bound_character(rng)
+    rest = own_positions(cage).astype(float)
+    points = own_positions(target).astype(float)
+    weights = mean_value_coordinates(rest, cage_triangles(cage), points, order=0).weights
+    pin(cage, np.flatnonzero(rest[:, 2] < 0.2))
+    handle = api.add_handle(cage, (1.5, 0.5, 4.5))
+    handle.location = (1.5, 0.5, 4.5)
+    handle.keyframe_insert("location", frame=1)
+    handle.location = (3.5, 0.5, 4.0)
+    handle.keyframe_insert("location", frame=11)
+    cage.mvc_rigidify.live = True
+    previous = None
+    for frame in (6, 11, 3):
+        bpy.context.scene.frame_set(frame)
+        cage_now = own_positions(cage).astype(float)
+        solved = api.rigidify(cage, write=False)["vertices"]
+        assert np.abs(cage_now - solved).max() <= FLOAT32_TOLERANCE * size_of(rest)
+        expected = weights @ cage_now
+        assert np.abs(evaluated_positions(target) - expected).max() <= 1e-5 * size_of(points)
+        assert previous is None or np.abs(cage_now - previous).max() > 1e-2
+        previous = cage_now
+    # Moving the handle by hand re-solves too; switched off, nothing follows.
+    handle.animation_data_clear()
+    handle.location = (2.0, 0.5, 5.0)
+    bpy.context.view_layer.update()
+    assert np.abs(own_positions(cage) - api.rigidify(cage, write=False)["vertices"]).max() \
+        <= FLOAT32_TOLERANCE * size_of(rest)
+    cage.mvc_rigidify.live = False
+    before = own_positions(cage).copy()
+    handle.location = (1.0, 0.5, 4.0)
+    bpy.context.view_layer.update()
+    assert np.array_equal(own_positions(cage), before)

@@ -33,8 +33,9 @@ _solvers: OrderedDict = OrderedDict()
 
 
 def clear_cache() -> None:
-    """Forget the session's solvers (they are rebuilt on first use)."""
+    """Forget the session's solvers (they are rebuilt on first use) and live-mode states."""
     _solvers.clear()
+    _live_state.clear()
 
 
 def solver_memory() -> int:
@@ -378,6 +379,68 @@ def fit_to_shape(target, *, shape_key: str | None = None, positions=None, source
         "regularised": result.regularised,
         "cage": cage.name,
     }
+
+
+# ---------------------------------------------------------------------------------------------
+# Live mode
+
+
+# cage.session_uid -> the constraint state last solved for (handle matrices, pinned positions)
+_live_state: dict = {}
+
+
+def live_cages() -> list:
+    return [obj for obj in bpy.data.objects
+            if obj.type == "MESH" and obj.mvc_rigidify.live and obj.library is None]
+
+
+def _state(cage, depsgraph) -> bytes:
+    """What a live solve depends on: the handles' matrices and settings, the pins' positions and
+    the solver settings."""
+    settings = cage.mvc_rigidify
+    parts = [repr((settings.smoothness, settings.rigidity, settings.iterations,
+                   settings.use_selection, settings.sample_count, settings.margin,
+                   settings.seed)).encode(),
+             np.array(cage.evaluated_get(depsgraph).matrix_world).tobytes()]
+    for handle in handles(cage):
+        h = handle.mvc_handle
+        parts.append(np.array(handle.evaluated_get(depsgraph).matrix_world).tobytes())
+        parts.append(repr((handle.name, h.use_point, h.use_frame, h.weight)).encode())
+    pins = pinned_vertices(cage, settings.use_selection)
+    parts.append(pins.tobytes())
+    parts.append(cage_positions(cage)[pins].tobytes())
+    return b"".join(parts)
+
+
+def update_live(depsgraph) -> list:
+    """Re-solve every live cage whose handles or pins changed; returns the cages written.
+
+    A solve leaves the pins where they are, so the update its own write causes finds the same
+    state and stops there.  Errors freeze the cage and are shown as its message.
+    """
+    written = []
+    for cage in live_cages():
+        if cage.mode == "EDIT":
+            continue  # the edit mesh is written by the operator, not on every update
+        try:
+            state = _state(cage, depsgraph)
+        except ReferenceError:
+            continue
+        if _live_state.get(cage.session_uid) == state:
+            continue
+        _live_state[cage.session_uid] = state
+        try:
+            rigidify(cage)
+        except RigidifyError as error:
+            cage.mvc_rigidify.message = f"live: {error}"
+            print(f"MVC rigidify: live, '{cage.name}': {error}", flush=True)
+            continue
+        written.append(cage)
+    return written
+
+
+def clear_live_state() -> None:
+    _live_state.clear()
 
 
 __all__ = ["rigidify", "fit_to_shape", "fit_cage", "add_handle", "handles", "rest_pose",

@@ -1,6 +1,7 @@
 """Rigidify and fit to shape in the UI: settings, handle settings, operators and the N-panel."""
 
 import bpy
+from bpy.app.handlers import persistent
 from mathutils import Vector
 
 from . import rigidify
@@ -29,6 +30,10 @@ class MVCRigidifySettings(bpy.types.PropertyGroup):
     use_selection: bpy.props.BoolProperty(
         name="Pin Selection", default=False,
         description="Pin the selected vertices instead of the vertex group 'mvc_pin'")
+    live: bpy.props.BoolProperty(
+        name="Live", default=False,
+        description="Re-solve whenever a handle or a pinned vertex moves, and on every frame "
+                    "change (animated handles)")
     energy_before: bpy.props.FloatProperty(name="Energy Before")
     energy_after: bpy.props.FloatProperty(name="Energy After")
     message: bpy.props.StringProperty(name="Message")
@@ -203,7 +208,9 @@ class MVC_CAGE_PT_rigidify(bpy.types.Panel):
         column.prop(settings, "smoothness")
         column.prop(settings, "rigidity")
         column.prop(settings, "iterations")
-        layout.operator(MVC_CAGE_OT_rigidify.bl_idname, text="Solve")
+        row = layout.row(align=True)
+        row.operator(MVC_CAGE_OT_rigidify.bl_idname, text="Solve")
+        row.prop(settings, "live", toggle=True)
         box = layout.box()
         box.label(text=f"Energy {settings.energy_before:.3g} -> {settings.energy_after:.3g}")
         if settings.message:
@@ -234,6 +241,49 @@ class MVC_CAGE_PT_fit(bpy.types.Panel):
             operator.shape_key = block.name
 
 
+_updating = False
+
+
+def _live(depsgraph) -> None:
+    """Solve the live cages; the cage writes are evaluated before returning, so that the bound
+    targets show this frame's solved cage (no one-frame lag)."""
+    global _updating
+    if _updating:
+        return
+    _updating = True
+    try:
+        if rigidify.update_live(depsgraph):
+            depsgraph.update()
+    finally:
+        _updating = False
+
+
+@persistent
+def _on_frame_change(_scene, depsgraph):
+    _live(depsgraph)
+
+
+@persistent
+def _on_depsgraph_update(_scene, depsgraph):
+    _live(depsgraph)
+
+
+@persistent
+def _on_load(*_):
+    rigidify.clear_cache()
+
+
+# Live solves run before the binding's own handlers, so those deform the targets by the cage
+# just solved, in the same update.
+_HANDLERS = (
+    (bpy.app.handlers.frame_change_post, _on_frame_change),
+    (bpy.app.handlers.depsgraph_update_post, _on_depsgraph_update),
+    (bpy.app.handlers.load_post, _on_load),
+    (bpy.app.handlers.undo_post, _on_load),
+    (bpy.app.handlers.redo_post, _on_load),
+)
+
+
 classes = (
     MVCRigidifySettings,
     MVCHandleSettings,
@@ -250,9 +300,15 @@ def register():
         bpy.utils.register_class(cls)
     bpy.types.Object.mvc_rigidify = bpy.props.PointerProperty(type=MVCRigidifySettings)
     bpy.types.Object.mvc_handle = bpy.props.PointerProperty(type=MVCHandleSettings)
+    for handlers, function in _HANDLERS:
+        if function not in handlers:
+            handlers.insert(0, function)
 
 
 def unregister():
+    for handlers, function in _HANDLERS:
+        if function in handlers:
+            handlers.remove(function)
     del bpy.types.Object.mvc_handle
     del bpy.types.Object.mvc_rigidify
     for cls in reversed(classes):
