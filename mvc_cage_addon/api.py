@@ -16,7 +16,7 @@ from .blender.live_update import binding_info
 from .core.rigidify import RigidifyError
 
 __all__ = ["bind", "unbind", "binding_info", "BindError", "rigidify", "fit_cage", "add_handle",
-           "RigidifyError"]
+           "distortion_maps", "RigidifyError"]
 
 
 def bind(target, cage, *, allow_open: bool = False, memory_limit: int | None = None,
@@ -68,3 +68,14 @@ def add_handle(cage, location) -> object:
     settings (empty.mvc_handle: use_point, use_frame, weight with 0 = hard) choose the
     constraint; its world matrix is the target."""
     return _rigidify.add_handle(cage, location)
+
+
+def distortion_maps(target, progress=None) -> dict:
+    """Write the point attributes "mvc_stretch" (largest / smallest singular value of J f),
+    "mvc_volume" (det J f) and "mvc_hessian" (||H f||) on a bound target's mesh for its cage's
+    current pose, in bounded-memory chunks.  Returns {"vertices", "on_surface", "stretch_max",
+    "volume_min", "hessian_max", "seconds"}.  Raises RigidifyError.  With
+    target.mvc_rigidify.distortion_maps on, rigidify and fit_cage rewrite them."""
+    from .blender.distortion import write_distortion_maps
+
+    return write_distortion_maps(target, progress=progress)

@@ -299,3 +299,40 @@ def test_live_mode_follows_an_animated_handle_without_lag(scene, rng):
     handle.location = (1.0, 0.5, 4.0)
     bpy.context.view_layer.update()
     assert np.array_equal(own_positions(cage), before)
+
+
+def test_distortion_maps_of_an_affine_deformation(scene, rng):
+    cage, target = bound_character(rng, count=120)
+    rest = own_positions(cage).astype(float)
+    linear = np.diag([1.5, 0.8, 1.1]) @ random_turn(rng)
+    set_vertices(cage, rest @ linear.T + rng.normal(size=3))
+    bpy.context.view_layer.update()
+    info = api.distortion_maps(target)
+    assert info["vertices"] == 120 and info["on_surface"] == 0
+    attributes = {}
+    for name in ("mvc_stretch", "mvc_volume", "mvc_hessian"):
+        values = np.empty(120, dtype=np.float32)
+        target.data.attributes[name].data.foreach_get("value", values)
+        attributes[name] = values
+    # The cage went through float32: 1e-5 relative.
+    assert np.allclose(attributes["mvc_stretch"], 1.5 / 0.8, rtol=1e-5)
+    assert np.allclose(attributes["mvc_volume"], np.linalg.det(linear), rtol=1e-5)
+    assert np.abs(attributes["mvc_hessian"]).max() <= 1e-4
+    # They reach the evaluated mesh (for shaders) and follow rigidify when switched on.
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    assert "mvc_volume" in target.evaluated_get(depsgraph).data.attributes
+    target.mvc_rigidify.distortion_maps = True
+    pins = spread(rest, 6)
+    pin(cage, pins)
+    posed = own_positions(cage).astype(float)
+    posed[pins[:3]] += 0.5
+    set_vertices(cage, posed)
+    api.rigidify(cage)
+    target.data.attributes["mvc_hessian"].data.foreach_get("value", attributes["mvc_hessian"])
+    assert attributes["mvc_hessian"].max() > 1e-2
+
+
+def random_turn(rng):
+    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
+    q = q * np.sign(np.diag(r))
+    return q if np.linalg.det(q) > 0 else -q

@@ -292,6 +292,7 @@ def rigidify(cage, *, smoothness: float | None = None, rigidity: float | None = 
     before = solver.energy(current)
     if write:
         write_cage(cage, result.vertices)
+        refresh_distortion_maps(cage)
     settings.energy_before = before
     settings.energy_after = result.energy
     settings.message = result.message
@@ -369,6 +370,7 @@ def fit_to_shape(target, *, shape_key: str | None = None, positions=None, source
                             f"{len(vertices)} when '{target.name}' was bound: rebind")
     if write:
         write_cage(cage, vertices)
+        refresh_distortion_maps(cage)
     cage.mvc_rigidify.message = result.message
     return {
         "vertices": vertices,
@@ -379,6 +381,19 @@ def fit_to_shape(target, *, shape_key: str | None = None, positions=None, source
         "regularised": result.regularised,
         "cage": cage.name,
     }
+
+
+def refresh_distortion_maps(cage) -> list:
+    """Rewrite the distortion maps of the cage's bound targets that have them switched on
+    (target.mvc_rigidify.distortion_maps); returns their names."""
+    from .distortion import write_distortion_maps
+
+    done = []
+    for target in bound_targets(cage):
+        if target.mvc_rigidify.distortion_maps:
+            write_distortion_maps(target)
+            done.append(target.name)
+    return done
 
 
 # ---------------------------------------------------------------------------------------------

@@ -34,6 +34,10 @@ class MVCRigidifySettings(bpy.types.PropertyGroup):
         name="Live", default=False,
         description="Re-solve whenever a handle or a pinned vertex moves, and on every frame "
                     "change (animated handles)")
+    distortion_maps: bpy.props.BoolProperty(
+        name="Distortion Maps", default=False,
+        description="On a bound mesh: rewrite its attributes mvc_stretch, mvc_volume and "
+                    "mvc_hessian whenever Rigidify or Fit changes its cage")
     energy_before: bpy.props.FloatProperty(name="Energy Before")
     energy_after: bpy.props.FloatProperty(name="Energy After")
     message: bpy.props.StringProperty(name="Message")
@@ -175,6 +179,43 @@ class MVC_CAGE_OT_fit_to_shape(bpy.types.Operator):
         return {"FINISHED"}
 
 
+class MVC_CAGE_OT_distortion_maps(bpy.types.Operator):
+    """Write the point attributes mvc_stretch, mvc_volume and mvc_hessian of the active bound
+    mesh for its cage's current pose (for shaders: Attribute node)"""
+
+    bl_idname = "mvc_cage.distortion_maps"
+    bl_label = "Distortion Maps"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        obj = context.active_object
+        return obj is not None and obj.type == "MESH" and rigidify.bound_cage(obj) is not None
+
+    def execute(self, context):
+        from .distortion import write_distortion_maps
+
+        window_manager = context.window_manager
+        window_manager.progress_begin(0, 100)
+        try:
+            info = write_distortion_maps(
+                context.active_object,
+                progress=lambda done, total: window_manager.progress_update(
+                    int(100 * done / max(total, 1))))
+        except RigidifyError as error:
+            _say(self, "ERROR", str(error))
+            return {"CANCELLED"}
+        finally:
+            window_manager.progress_end()
+        line = (f"distortion maps of {info['vertices']} vertices in {info['seconds']:.2f} s: "
+                f"stretch up to {info['stretch_max']:.3g}, volume down to "
+                f"{info['volume_min']:.3g}, Hessian up to {info['hessian_max']:.3g}")
+        if info["on_surface"]:
+            line += f"; {info['on_surface']} vertices on the cage surface got 0"
+        _say(self, "WARNING" if info["on_surface"] else "INFO", line)
+        return {"FINISHED"}
+
+
 class MVC_CAGE_PT_rigidify(bpy.types.Panel):
     bl_label = "MVC Rigidify"
     bl_space_type = "VIEW_3D"
@@ -219,7 +260,7 @@ class MVC_CAGE_PT_rigidify(bpy.types.Panel):
 
 
 class MVC_CAGE_PT_fit(bpy.types.Panel):
-    bl_label = "MVC Fit Cage to Shape"
+    bl_label = "MVC Fit and Distortion"
     bl_space_type = "VIEW_3D"
     bl_region_type = "UI"
     bl_category = "MVC Cage"
@@ -231,6 +272,9 @@ class MVC_CAGE_PT_fit(bpy.types.Panel):
 
     def draw(self, context):
         target = context.active_object
+        row = self.layout.row(align=True)
+        row.operator(MVC_CAGE_OT_distortion_maps.bl_idname)
+        row.prop(target.mvc_rigidify, "distortion_maps", text="Keep Updated")
         keys = target.data.shape_keys
         if keys is None:
             self.layout.label(text="No shape keys: fit from a script (api.fit_cage)")
@@ -290,6 +334,7 @@ classes = (
     MVC_CAGE_OT_rigidify,
     MVC_CAGE_OT_add_handle,
     MVC_CAGE_OT_fit_to_shape,
+    MVC_CAGE_OT_distortion_maps,
     MVC_CAGE_PT_rigidify,
     MVC_CAGE_PT_fit,
 )
