@@ -245,8 +245,18 @@ def test_rigidity_lowers_the_rigidity_energy_of_a_bend(character_solver):
 
 def test_closest_rotations_are_proper():
     rng = np.random.default_rng(4)
-    matrices = rng.normal(size=(50, 3, 3))
+    # Random (half with det < 0), near rotations (the Newton path), tiny and rank-deficient ones.
+    matrices = np.concatenate([rng.normal(size=(50, 3, 3)),
+                               np.eye(3) + 0.3 * rng.normal(size=(50, 3, 3)),
+                               1e-9 * (np.eye(3) + 0.1 * rng.normal(size=(5, 3, 3))),
+                               np.array([np.diag([1.0, 2.0, 0.0]), np.zeros((3, 3))])])
     rotations = closest_rotations(matrices)
+    u, _, vt = np.linalg.svd(matrices)
+    d = np.sign(np.linalg.det(u @ vt))
+    u[:, :, 2] *= d[:, None]
+    reference = u @ vt
+    well_defined = np.linalg.svd(matrices, compute_uv=False)[:, 1] > 1e-12  # unique answer
+    assert np.abs(rotations - reference)[well_defined].max() <= 1e-12
     assert np.allclose(rotations @ rotations.transpose(0, 2, 1), np.eye(3), atol=1e-12)
     assert np.allclose(np.linalg.det(rotations), 1.0)
     # Closest: no random rotation is closer.
