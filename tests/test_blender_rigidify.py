@@ -11,7 +11,7 @@ from mvc_cage_addon import api  # noqa: E402
 from mvc_cage_addon.blender import rigidify as glue  # noqa: E402
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
 
-from cages import character  # noqa: E402
+from cages import character, icosphere  # noqa: E402
 from points import interior_points  # noqa: E402
 
 # Cage positions are float32 in Blender: 1e-6 of the cage size covers their rounding.
@@ -336,3 +336,49 @@ def random_turn(rng):
     q, r = np.linalg.qr(rng.normal(size=(3, 3)))
     q = q * np.sign(np.diag(r))
     return q if np.linalg.det(q) > 0 else -q
+
+
+def test_live_mode_in_an_animation_render(scene, tmp_path):
+    """Rendering frame 11 of an animated handle shows that frame's solved cage."""
+    vertices, triangles = character()
+    cage = mesh_object("Cage", vertices, triangles)
+    cage.hide_render = True
+    ball, ball_faces = icosphere(2)
+    target = mesh_object("Ball", 0.4 * ball + np.array([1.5, 0.5, 4.4]), ball_faces)
+    api.bind(target, cage)
+    pin(cage, np.flatnonzero(vertices[:, 2] < 2.2))
+    handle = api.add_handle(cage, (1.5, 0.5, 4.5))
+    handle.location = (1.5, 0.5, 4.5)
+    handle.keyframe_insert("location", frame=1)
+    handle.location = (3.5, 0.5, 4.5)
+    handle.keyframe_insert("location", frame=11)
+    cage.mvc_rigidify.live = True
+    camera = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    bpy.context.scene.collection.objects.link(camera)
+    camera.location = (1.5, -14.0, 2.5)
+    camera.rotation_euler = (np.pi / 2, 0.0, 0.0)
+    scene = bpy.context.scene
+    scene.camera = camera
+    scene.render.engine = "BLENDER_WORKBENCH"
+    scene.render.resolution_x, scene.render.resolution_y = 160, 120
+    scene.render.resolution_percentage = 100
+
+    def columns(path):
+        image = bpy.data.images.load(str(path))
+        pixels = np.array(image.pixels[:]).reshape(120, 160, 4)
+        bpy.data.images.remove(image)
+        background = pixels[0, 0, :3]
+        found = np.flatnonzero((np.abs(pixels[..., :3] - background).sum(axis=2) > 0.1)
+                               .any(axis=0))
+        return found.min(), found.max()
+
+    scene.frame_set(1)
+    scene.render.filepath = str(tmp_path / "first.png")
+    bpy.ops.render.render(write_still=True)
+    scene.frame_start = scene.frame_end = 11
+    scene.render.filepath = str(tmp_path / "frame_")
+    bpy.ops.render.render(animation=True)
+    left_1, right_1 = columns(tmp_path / "first.png")
+    left_11, right_11 = columns(tmp_path / "frame_0011.png")
+    # The handle moved 2 units right (about 1/7 of the 160-pixel view at this distance).
+    assert left_11 - left_1 > 15 and right_11 - right_1 > 15

@@ -230,7 +230,7 @@ def add_handle(cage, location_world, name: str = "MVC Handle"):
     return empty
 
 
-def handle_constraints(cage, objects) -> tuple[list, list]:
+def handle_constraints(cage, objects, depsgraph=None) -> tuple[list, list]:
     """(point_handles, frame_handles) for core.rigidify from handle Empties.
 
     Point: f(q) = the Empty's location in cage local space.  Frame: J f(q) = D J0, with D the
@@ -238,7 +238,8 @@ def handle_constraints(cage, objects) -> tuple[list, list]:
     there when it was added.  Weight 0 is a hard constraint.
     """
     # The evaluated matrices: animated and just-moved handles are where the scene shows them.
-    depsgraph = bpy.context.evaluated_depsgraph_get()
+    if depsgraph is None:
+        depsgraph = bpy.context.evaluated_depsgraph_get()
     cage_world = np.array(cage.evaluated_get(depsgraph).matrix_world, dtype=np.float64)
     to_local = np.linalg.inv(cage_world)
     points, frames = [], []
@@ -266,11 +267,12 @@ def handle_constraints(cage, objects) -> tuple[list, list]:
 def rigidify(cage, *, smoothness: float | None = None, rigidity: float | None = None,
              iterations: int | None = None, use_selection: bool | None = None,
              sample_count: int | None = None, margin: float | None = None,
-             seed: int | None = None, write: bool = True) -> dict:
+             seed: int | None = None, write: bool = True, depsgraph=None) -> dict:
     """Solve the cage's pose from its pins and handles and write it (see api.rigidify).
 
-    Options default to the cage's panel settings (Object.mvc_rigidify).  Raises RigidifyError;
-    the cage is unchanged then.
+    Options default to the cage's panel settings (Object.mvc_rigidify); depsgraph: where the
+    handles are read (default: the context's).  Raises RigidifyError; the cage is unchanged
+    then.
     """
     settings = cage.mvc_rigidify
     smoothness = settings.smoothness if smoothness is None else smoothness
@@ -283,7 +285,7 @@ def rigidify(cage, *, smoothness: float | None = None, rigidity: float | None = 
     rest, triangles, _ = rest_pose(cage)
     current = cage_positions(cage)
     pins = pinned_vertices(cage, use_selection)
-    points, frames = handle_constraints(cage, handles(cage))
+    points, frames = handle_constraints(cage, handles(cage), depsgraph)
     solver = get_solver(rest, triangles, sample_count, margin, seed)
     pinned = (pins, current[pins]) if len(pins) else None
     result = solver.solve(pinned=pinned, point_handles=points, frame_handles=frames,
@@ -445,7 +447,7 @@ def update_live(depsgraph) -> list:
             continue
         _live_state[cage.session_uid] = state
         try:
-            rigidify(cage)
+            rigidify(cage, depsgraph=depsgraph)
         except RigidifyError as error:
             cage.mvc_rigidify.message = f"live: {error}"
             print(f"MVC rigidify: live, '{cage.name}': {error}", flush=True)
