@@ -16,7 +16,7 @@ from .blender.live_update import binding_info
 from .core.rigidify import RigidifyError
 
 __all__ = ["bind", "unbind", "binding_info", "BindError", "rigidify", "fit_cage", "add_handle",
-           "distortion_maps", "RigidifyError"]
+           "distortion_maps", "fit_cage_frames", "RigidifyError"]
 
 
 def bind(target, cage, *, allow_open: bool = False, memory_limit: int | None = None,
@@ -39,18 +39,19 @@ def rigidify(cage, **options) -> dict:
     with use_selection=True, its selected vertices) at their current positions.  Handles: the
     Empties made by add_handle (or bpy.ops.mvc_cage.add_handle) for this cage.
     options (default: the cage's panel settings, cage.mvc_rigidify): smoothness, rigidity,
-    iterations, use_selection, sample_count, margin (in cage sizes), seed, write (False: solve
-    only).  Returns a dict: vertices ((V,3) float64, cage local), energy_before, energy,
-    rigidity_energy (None without rigidity), energies and rigidity_energies (per iteration),
-    iterations, constraint_residual and soft_residual (in cage sizes), message, warnings,
-    regularised, conflicting, pins, point_handles, frame_handles, samples, margin (absolute).
+    iterations, use_selection, sample_count, margin (in cage sizes), seed, keyframe (key the
+    written pose at the current frame), write (False: solve only).  Returns a dict: vertices
+    ((V,3) float64, cage local), energy_before, energy, rigidity_energy (None without
+    rigidity), energies and rigidity_energies (per iteration), iterations,
+    constraint_residual and soft_residual (in cage sizes), message, warnings, regularised,
+    conflicting, pins, point_handles, frame_handles, samples, margin (absolute).
     Raises RigidifyError (a ValueError) with a message; the cage is unchanged then.
     """
     return _rigidify.rigidify(cage, **options)
 
 
 def fit_cage(target, *, shape_key: str | None = None, positions=None, source=None,
-             smoothness: float = 0.0, write: bool = True) -> dict:
+             smoothness: float = 0.0, write: bool = True, keyframe: bool = False) -> dict:
     """Pose the cage of a bound target so that the deformed target matches a shape.
 
     One of shape_key (a shape key of the target), positions ((N,3) in the target's object
@@ -60,7 +61,16 @@ def fit_cage(target, *, shape_key: str | None = None, positions=None, source=Non
     smoothness is 0), message, warnings, regularised, cage (its name).  Raises RigidifyError.
     """
     return _rigidify.fit_to_shape(target, shape_key=shape_key, positions=positions,
-                                  source=source, smoothness=smoothness, write=write)
+                                  source=source, smoothness=smoothness, write=write,
+                                  keyframe=keyframe)
+
+
+def fit_cage_frames(target, source, frame_start: int, frame_end: int,
+                    smoothness: float = 0.0) -> dict:
+    """fit_cage on every frame of a range, from source's evaluated mesh (a mesh sequence or an
+    animated mesh with the target's vertex count), keying the cage on each frame.  Returns
+    {"frames", "misfits", "message"}; the scene returns to its current frame."""
+    return _rigidify.fit_frames(target, source, frame_start, frame_end, smoothness)
 
 
 def add_handle(cage, location) -> object:

@@ -382,3 +382,41 @@ def test_live_mode_in_an_animation_render(scene, tmp_path):
     left_11, right_11 = columns(tmp_path / "frame_0011.png")
     # The handle moved 2 units right (about 1/7 of the 160-pixel view at this distance).
     assert left_11 - left_1 > 15 and right_11 - right_1 > 15
+
+
+def test_keyed_results_and_a_fitted_frame_range_play_back(scene, rng):
+    cage, target = bound_character(rng, count=200)
+    rest = own_positions(cage).astype(float)
+    points = own_positions(target).astype(float)
+    weights = mean_value_coordinates(rest, cage_triangles(cage), points, order=0).weights
+    posed = rest + 0.2 * rng.normal(size=rest.shape)
+    # An animated mesh with the target's vertex count: its "Pose" key goes 0 -> 1 over 1-5.
+    source = mesh_object("Sequence", points, [])
+    source.shape_key_add(name="Basis")
+    key = source.shape_key_add(name="Pose")
+    key.data.foreach_set("co", (weights @ posed).astype(np.float32).ravel())
+    for frame, value in ((1, 0.0), (5, 1.0)):
+        key.value = value
+        key.keyframe_insert("value", frame=frame)
+    bpy.context.scene.frame_set(2)
+    result = api.fit_cage_frames(target, source, 1, 5)
+    assert result["frames"] == [1, 2, 3, 4, 5] and max(result["misfits"]) < 1e-6
+    assert bpy.context.scene.frame_current == 2
+    # Played back, the keyed cage is the fit of each frame, and the target follows.
+    for frame in (1, 3, 5):
+        bpy.context.scene.frame_set(frame)
+        value = source.data.shape_keys.key_blocks["Pose"].value
+        expected = rest + value * (posed - rest)
+        assert np.abs(own_positions(cage) - expected).max() <= 1e-5 * size_of(rest)
+        assert np.abs(evaluated_positions(target) - weights @ expected).max() \
+            <= 1e-5 * size_of(points)
+    # Rigidify with Key Result keys the solved pose at the current frame.
+    cage.data.animation_data_clear()
+    pins = spread(rest, 5)
+    pin(cage, pins)
+    bpy.context.scene.frame_set(7)
+    solved = api.rigidify(cage, keyframe=True)["vertices"]
+    assert cage.data.animation_data is not None and cage.data.animation_data.action is not None
+    set_vertices(cage, rest)  # the animation puts the keyed pose back on a frame change
+    bpy.context.scene.frame_set(8)
+    assert np.abs(own_positions(cage) - solved).max() <= 1e-5 * size_of(rest)

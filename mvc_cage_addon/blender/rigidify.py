@@ -164,6 +164,18 @@ def write_cage(cage, vertices: np.ndarray) -> None:
     cage.data.update()
 
 
+def key_cage(cage, frame: int | None = None) -> None:
+    """Keyframe every cage vertex position (or the active shape key's) at frame (default: the
+    current one), so that the solved poses play back as animation."""
+    if cage.mode == "EDIT":
+        raise RigidifyError("leave edit mode to keyframe the cage")
+    frame = bpy.context.scene.frame_current if frame is None else int(frame)
+    key = _shape_key(cage)
+    points = key.data if key is not None else cage.data.vertices
+    for point in points:
+        point.keyframe_insert("co", frame=frame)
+
+
 def pinned_vertices(cage, use_selection: bool = False) -> np.ndarray:
     """Indices of the pinned cage vertices: the vertex group "mvc_pin" (weight > 0), or the
     selection (edit mode: the edit mesh's)."""
@@ -267,10 +279,12 @@ def handle_constraints(cage, objects, depsgraph=None) -> tuple[list, list]:
 def rigidify(cage, *, smoothness: float | None = None, rigidity: float | None = None,
              iterations: int | None = None, use_selection: bool | None = None,
              sample_count: int | None = None, margin: float | None = None,
-             seed: int | None = None, write: bool = True, depsgraph=None) -> dict:
+             seed: int | None = None, write: bool = True, keyframe: bool | None = None,
+             depsgraph=None) -> dict:
     """Solve the cage's pose from its pins and handles and write it (see api.rigidify).
 
-    Options default to the cage's panel settings (Object.mvc_rigidify); depsgraph: where the
+    Options default to the cage's panel settings (Object.mvc_rigidify); keyframe: key the
+    written pose at the current frame (key_cage); depsgraph: where the
     handles are read (default: the context's).  Raises RigidifyError; the cage is unchanged
     then.
     """
@@ -282,6 +296,7 @@ def rigidify(cage, *, smoothness: float | None = None, rigidity: float | None = 
     sample_count = settings.sample_count if sample_count is None else sample_count
     margin = settings.margin if margin is None else margin
     seed = settings.seed if seed is None else seed
+    keyframe = settings.keyframe if keyframe is None else keyframe
     rest, triangles, _ = rest_pose(cage)
     current = cage_positions(cage)
     pins = pinned_vertices(cage, use_selection)
@@ -294,6 +309,8 @@ def rigidify(cage, *, smoothness: float | None = None, rigidity: float | None = 
     before = solver.energy(current)
     if write:
         write_cage(cage, result.vertices)
+        if keyframe:
+            key_cage(cage)
         refresh_distortion_maps(cage)
     settings.energy_before = before
     settings.energy_after = result.energy
@@ -331,9 +348,10 @@ def shape_key_positions(target, name: str) -> np.ndarray:
 
 
 def fit_to_shape(target, *, shape_key: str | None = None, positions=None, source=None,
-                 smoothness: float = 0.0, write: bool = True) -> dict:
+                 smoothness: float = 0.0, write: bool = True, keyframe: bool = False) -> dict:
     """The cage pose whose deformation of a bound target best matches a shape (see
-    api.fit_cage); written into the cage.  Raises RigidifyError; the cage is unchanged then."""
+    api.fit_cage); written into the cage (and keyed at the current frame with keyframe).
+    Raises RigidifyError; the cage is unchanged then."""
     if storage.current(target) is None:
         raise RigidifyError(f"'{target.name}' is not bound (in the current format): bind it")
     cage = bound_cage(target)
@@ -372,6 +390,8 @@ def fit_to_shape(target, *, shape_key: str | None = None, positions=None, source
                             f"{len(vertices)} when '{target.name}' was bound: rebind")
     if write:
         write_cage(cage, vertices)
+        if keyframe:
+            key_cage(cage)
         refresh_distortion_maps(cage)
     cage.mvc_rigidify.message = result.message
     return {
@@ -396,6 +416,40 @@ def refresh_distortion_maps(cage) -> list:
             write_distortion_maps(target)
             done.append(target.name)
     return done
+
+
+def fit_frames(target, source, frame_start: int, frame_end: int,
+               smoothness: float = 0.0) -> dict:
+    """Fit the cage to source's evaluated mesh (a mesh sequence, an animated mesh with the
+    target's vertex count, its local positions) on every frame of the range, keying the cage
+    on each.  The normal matrix is factored once for the whole range.  Returns {"frames",
+    "misfits" (largest per frame, in cage sizes), "message"}.  Raises RigidifyError."""
+    if source.type != "MESH":
+        raise RigidifyError(f"'{source.name}' is not a mesh")
+    scene = bpy.context.scene
+    start_frame = scene.frame_current
+    frames = list(range(int(frame_start), int(frame_end) + 1))
+    if not frames:
+        raise RigidifyError("the frame range is empty")
+    misfits = []
+    try:
+        for frame in frames:
+            scene.frame_set(frame)
+            depsgraph = bpy.context.evaluated_depsgraph_get()
+            evaluated = source.evaluated_get(depsgraph)
+            mesh = evaluated.to_mesh()
+            try:
+                positions = mesh_vertices(mesh)
+            finally:
+                evaluated.to_mesh_clear()
+            result = fit_to_shape(target, positions=positions, smoothness=smoothness,
+                                  keyframe=True)
+            misfits.append(result["misfit"])
+    finally:
+        scene.frame_set(start_frame)
+    message = (f"fitted and keyed {len(frames)} frames ({frames[0]}-{frames[-1]}): largest "
+               f"misfit {max(misfits):.2e} of the cage size")
+    return {"frames": frames, "misfits": misfits, "message": message}
 
 
 # ---------------------------------------------------------------------------------------------

@@ -30,6 +30,9 @@ class MVCRigidifySettings(bpy.types.PropertyGroup):
     use_selection: bpy.props.BoolProperty(
         name="Pin Selection", default=False,
         description="Pin the selected vertices instead of the vertex group 'mvc_pin'")
+    keyframe: bpy.props.BoolProperty(
+        name="Key Result", default=False,
+        description="Keyframe the solved cage at the current frame, for animation")
     live: bpy.props.BoolProperty(
         name="Live", default=False,
         description="Re-solve whenever a handle or a pinned vertex moves, and on every frame "
@@ -249,6 +252,7 @@ class MVC_CAGE_PT_rigidify(bpy.types.Panel):
         column.prop(settings, "smoothness")
         column.prop(settings, "rigidity")
         column.prop(settings, "iterations")
+        column.prop(settings, "keyframe")
         row = layout.row(align=True)
         row.operator(MVC_CAGE_OT_rigidify.bl_idname, text="Solve")
         row.prop(settings, "live", toggle=True)
