@@ -420,3 +420,50 @@ def test_keyed_results_and_a_fitted_frame_range_play_back(scene, rng):
     set_vertices(cage, rest)  # the animation puts the keyed pose back on a frame change
     bpy.context.scene.frame_set(8)
     assert np.abs(own_positions(cage) - solved).max() <= 1e-5 * size_of(rest)
+
+
+class _Layout:
+    """Stands in for a panel's UILayout (there is no UI under the bpy module): records labels
+    and checks that every drawn property exists."""
+
+    def __init__(self, lines):
+        self.lines = lines
+
+    def label(self, text="", icon="NONE"):
+        self.lines.append(text)
+
+    def prop(self, data, name, **_):
+        assert hasattr(data, name), name
+
+    def operator(self, idname, **_):
+        self.lines.append(f"[{idname}]")
+        return type("Properties", (), {})()
+
+    def row(self, **_):
+        return self
+
+    column = box = row
+
+
+def test_panels_draw(scene, rng):
+    from mvc_cage_addon.blender import rigidify_ops
+
+    cage, target = bound_character(rng)
+    pin(cage, [0, 1, 2])
+    api.add_handle(cage, (1.5, 0.5, 2.5))
+    api.rigidify(cage)
+    context = type("Context", (), {"active_object": cage})()
+    assert rigidify_ops.MVC_CAGE_PT_rigidify.poll(context)
+    lines = []
+    panel = type("Panel", (), {"layout": _Layout(lines)})()
+    rigidify_ops.MVC_CAGE_PT_rigidify.draw(panel, context)
+    assert "Cage 'Cage': 3 pinned vertices" in lines and "Handles: 1" in lines
+    assert any(line.startswith("solved") for line in lines)
+    target.shape_key_add(name="Basis")
+    target.shape_key_add(name="Pose")
+    context.active_object = target
+    assert rigidify_ops.MVC_CAGE_PT_fit.poll(context)
+    assert not rigidify_ops.MVC_CAGE_PT_rigidify.poll(context)
+    lines.clear()
+    rigidify_ops.MVC_CAGE_PT_fit.draw(panel, context)
+    assert "[mvc_cage.fit_to_shape]" in lines and "[mvc_cage.distortion_maps]" in lines
