@@ -57,8 +57,9 @@ __all__ = [
 DEFAULT_MARGIN = 0.01
 
 #: Eigenvalues of the reduced system below this fraction of the largest count as free directions.
-#: The affine null space of Q sits below 1e-16 of its largest eigenvalue; the first non-affine
-#: eigenvalue at 1e-5 (Ju armadillo cage) to 3e-7 (642-vertex icosphere), S = 2000.
+#: The affine null space of Q sits below 2e-16 of its largest eigenvalue; the first non-affine
+#: eigenvalue at 1e-3 (Ju armadillo cage), 4e-3 (horse), 4e-4 (642-vertex icosphere), S = 2000
+#: and the default margin.
 UNDETERMINED = 1e-11
 
 #: Singular values of the hard handle rows below this fraction of the largest are dependent rows:
