@@ -16,7 +16,6 @@ from mvc_cage_addon.core.rigidify import (
 )
 
 from cages import DATA, character, icosphere, jittered_sphere, ju_cage, read_obj
-from conftest import needs_ju_data
 from points import interior_points
 
 
@@ -40,8 +39,6 @@ def sphere_solver():
 
 @pytest.fixture(scope="module")
 def armadillo_solver():
-    if not DATA.is_dir():
-        pytest.skip(f"shared MVC paper data not found at {DATA}")
     vertices, triangles = ju_cage("armadillo")
     return CageSolver(vertices, triangles)
 
@@ -163,7 +160,6 @@ def test_affine_handles_give_the_affine_cage(character_solver, rng):
         assert not result.regularised, result.message
 
 
-@needs_ju_data
 def test_affine_reproduction_on_the_armadillo_cage(armadillo_solver, rng):
     solver = armadillo_solver
     rest = solver.rest_vertices
@@ -475,7 +471,6 @@ def test_fit_recovers_a_random_cage(character_solver, rng):
         fit_cage(weights, weights @ cage, smoothness=1.0)
 
 
-@needs_ju_data
 @pytest.mark.parametrize("model, rest_file, poses", [
     ("armadillo/armadilloman.obj", "armadillo/bounding_mesh.obj",
      ["armadillo/deformed_fixed_1.obj", "armadillo/deformed_fixed_7.obj",
