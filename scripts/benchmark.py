@@ -88,10 +88,10 @@ def kernel_floor(name, vertices, triangles, points, threads=2) -> None:
     """The order-0 scalar kernel alone (no outputs written, no band fix, no normalisation), each
     thread repeating one chunk so that its arrays stay in cache: what this formulation costs on
     this machine at best, per chunk size."""
-    from mvc_cage_addon.core import mvc
+    from mvc_cage_addon.core import scalar_weights
 
     topology = cage_module.cached_cage(vertices, triangles)
-    tables = mvc._scalar_tables(topology)
+    tables = scalar_weights.build_scalar_tables(topology)
     line = []
     for pairs in (8_000, 16_000, 32_000, 48_000):
         size = max(1, pairs // len(triangles))
@@ -101,11 +101,11 @@ def kernel_floor(name, vertices, triangles, points, threads=2) -> None:
             chunk = points[k * size:(k + 1) * size]
             with np.errstate(all="ignore"):
                 for _ in range(3):
-                    mvc._scalar_corner_weights(topology, tables, chunk, 0)
+                    scalar_weights.corner_weights(topology, tables, chunk, 0)
                 for _ in range(REPEATS + 2):
                     start = time.perf_counter()
                     for _ in range(10):
-                        mvc._scalar_corner_weights(topology, tables, chunk, 0)
+                        scalar_weights.corner_weights(topology, tables, chunk, 0)
                     seconds[k] = min(seconds[k], (time.perf_counter() - start) / 10)
 
         workers = [threading.Thread(target=run, args=(k,)) for k in range(threads)]

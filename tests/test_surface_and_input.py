@@ -131,12 +131,12 @@ def test_core_imports_without_bpy():
 
 
 def test_no_scratch_memory_is_kept_after_a_call(rng):
-    from mvc_cage_addon.core import mvc
+    from mvc_cage_addon.core.workspace import workspace
 
     vertices, triangles = jittered_sphere()
     points = rng.uniform(-0.5, 0.5, (200, 3))
     mean_value_coordinates(vertices, triangles, points, order=0, threads=1)
-    assert mvc._workspace.arrays == {}
+    assert workspace.arrays == {}
 
 
 def test_loose_cage_vertices_change_nothing(rng):

@@ -1,0 +1,82 @@
+"""The pass after all chunks: fix the support-plane pairs, copy the raw sums when asked for, turn
+the raw sums w, grad w, H w into the coordinates lambda = w / W and their derivatives, and give
+points on the surface their exact linear interpolation (and NaN derivatives).
+"""
+
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+
+from .support_plane import fix_pairs
+from .vector_path import SYM
+
+
+def fix_and_normalise(topology, points, order, outputs, found, threads) -> None:
+    """Fix support-plane pairs and surface points in the raw rows, then normalise every row."""
+    weights, gradients, hessians, on_surface, raw, inside = outputs
+    tri = topology.triangles
+    surface = fix_pairs(topology, points, order, outputs, found)
+    if raw is not None:
+        for target, source in zip(raw, (weights, gradients, hessians)):
+            if target is not None:
+                target[:] = source
+
+    orientation = 1.0 if topology.diagnostics.outward else -1.0
+    row_bytes = weights.shape[1] * 8 * (1 + 3 * (order >= 1) + 9 * (order >= 2)) * 4
+    block = max(1, (8 * 2**20) // row_bytes)
+
+    def normalise(piece: slice) -> None:
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            total = weights[piece].sum(axis=1)
+            inside[piece] = total * orientation > 0
+            inv_total = (1.0 / total)[:, None]
+            lam = weights[piece]
+            lam *= inv_total
+            if order >= 1:
+                g = gradients[piece]
+                # Per component: operations on (P,V,3) with a broadcast last axis run inner
+                # loops of length 3 (4x slower here).
+                g_total = np.empty((len(g), 1, 3))  # (P,1,3)
+                for k in range(3):
+                    np.sum(g[:, :, k], axis=1, out=g_total[:, 0, k])
+            if order >= 2:
+                # H lambda = (H w - lam H W - (g G^t + G g^t) / W + 2 lam G G^t / W) / W with
+                # g = grad w, G = grad W, per component (a, b) on (P,V) views.
+                h = hessians[piece]
+                scaled_total = g_total[:, 0] * inv_total  # (P,3) G / W
+                term = np.empty(lam.shape)
+                for a, b in SYM:
+                    component = h[:, :, a, b]
+                    per_point = component.sum(axis=1)
+                    per_point -= 2.0 * g_total[:, 0, a] * scaled_total[:, b]
+                    component -= np.multiply(lam, per_point[:, None], out=term)
+                    component -= np.multiply(g[:, :, a], scaled_total[:, b, None], out=term)
+                    component -= np.multiply(g[:, :, b], scaled_total[:, a, None], out=term)
+                    component *= inv_total
+                    if a != b:
+                        h[:, :, b, a] = component
+            if order >= 1:
+                for k in range(3):
+                    component = g[:, :, k]
+                    component -= lam * g_total[:, :, k]
+                g.reshape(len(g), -1)[:] *= inv_total
+
+    blocks = [slice(a, min(a + block, len(weights))) for a in range(0, len(weights), block)]
+    if threads > 1 and len(blocks) > 1:
+        with ThreadPoolExecutor(max_workers=threads) as pool:
+            list(pool.map(normalise, blocks))
+    else:
+        for piece in blocks:
+            normalise(piece)
+
+    if surface:
+        rows = np.fromiter(surface.keys(), dtype=np.int64)
+        weights[rows] = 0.0
+        for row, (_, t, bc) in zip(rows, surface.values()):
+            np.add.at(weights[row], tri[t], bc)
+        if raw is not None:
+            raw[0][rows] = np.nan
+        for array in (gradients, hessians) + ((raw[1], raw[2]) if raw else ()):
+            if array is not None:
+                array[rows] = np.nan
+        inside[rows] = False

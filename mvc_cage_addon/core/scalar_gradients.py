@@ -1,0 +1,241 @@
+"""The scalar order-1 path: gradients in each triangle's basis u_0, u_1, u_2 with scalar
+coefficients, summed into vertices by one small matrix product per vertex (BLAS).
+
+It starts from the order-0 path's intermediates (scalar_weights.corner_weights).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import series
+from .cage import CageTopology
+from .corner_sums import write_raw_rows, write_vertex_rows
+from .scalar_weights import ScalarTables, corner_weights
+from .tolerances import BAND_KAPPA, SCALAR_EQ1_SWITCH
+from .vector_path import cross3
+from .workspace import workspace
+
+
+@dataclass(frozen=True)
+class GradientTables:
+    """Constant tables of the scalar order-1 path's vertex sums (see write_rows).
+
+    classes : per valence v, (slots, rows, constants, omega_rows, normal_constants): slots, a
+    slice of CageTopology.slot_vertices; rows (U_v * 3v,) rows of the coefficients (9F + F, P):
+    beta (3 o, 3F) flattened as o 3F + j F + f, then omega / 2 (F); constants (U_v, 4, 3v):
+    [p - centre; 1] of the vertex t[f, j + o]; omega_rows (U_v * v,) 9F + f of the vertex's
+    corners; normal_constants (U_v, 6, v): 2 [A_j; e_j] of those corners (see
+    write_rows).
+    oriented_rows : (6F,) rows of [alpha; alpha'] (2E) giving A_j (on u_{j+1}) then B_j (on
+    u_{j+2}) for the edges j = 0 1 2 as the triangle runs them.
+    corner_vertices : (3F,) t[:, 0], t[:, 1], t[:, 2].
+    """
+
+    classes: tuple
+    oriented_rows: np.ndarray
+    corner_vertices: np.ndarray
+
+
+def build_gradient_tables(topology: CageTopology, tables: ScalarTables) -> GradientTables:
+    tri = topology.triangles
+    n_triangles = len(tri)
+    p = topology.vertices - topology.centre
+    slots = tables.corner_slots
+    valence = np.zeros(len(topology.slot_vertices), dtype=np.int64)
+    for corner_slot in slots:
+        valence[:len(corner_slot)] += 1
+    classes = []
+    for v in np.unique(valence)[::-1]:
+        members = np.flatnonzero(valence == v)
+        corners = np.stack([slots[k][members] for k in range(v)], axis=1)  # (U_v, v), j F + f
+        j, f = np.divmod(corners, n_triangles)
+        offsets = np.arange(3)
+        # rows[u, k, o] and the vertex t[f, j + o] it multiplies.
+        rows = offsets[None, None, :] * 3 * n_triangles + corners[:, :, None]
+        vertex = tri[f[:, :, None], (j[:, :, None] + offsets) % 3]
+        constants = np.concatenate([p[vertex], np.ones(vertex.shape + (1,))], axis=-1)
+        constants = constants.reshape(len(members), 3 * v, 4).transpose(0, 2, 1)
+        # N_j = A_j + e_j x x (centred): A_j = p_{j+1} x p_{j+2}, e_j = p_{j+2} - p_{j+1}.
+        after, before = p[tri[f, (j + 1) % 3]], p[tri[f, (j + 2) % 3]]  # (U_v, v, 3)
+        cross = np.stack(cross3(np.moveaxis(after, -1, 0), np.moveaxis(before, -1, 0)), axis=-1)
+        normal_constants = 2.0 * np.concatenate([cross, before - after], axis=-1)
+        # Valences decrease along the slots, so each class is a contiguous range of them.
+        classes.append((slice(members[0], members[-1] + 1), rows.ravel(),
+                        np.ascontiguousarray(constants), (9 * n_triangles + f).ravel(),
+                        np.ascontiguousarray(normal_constants.transpose(0, 2, 1))))
+    te = topology.triangle_edges  # doubled-list index d: A_j = alpha_d, B_j = alpha_(d+E mod 2E)
+    n_edges = len(topology.edges)
+    oriented_rows = np.concatenate([te[:, j] for j in range(3)]
+                                   + [(te[:, j] + n_edges) % (2 * n_edges) for j in range(3)])
+    return GradientTables(tuple(classes), oriented_rows,
+                          np.concatenate([tri[:, j] for j in range(3)]))
+
+
+def write_rows(topology: CageTopology, tables: ScalarTables,
+               gradient_tables: GradientTables, x: np.ndarray, piece: slice, outputs):
+    """Order 1 by the scalar path: writes raw weights and gradients of rows `piece`; returns
+    (slow (P,), candidates, total (P,)).
+
+    With H_e = theta_e / (2 |N_e|) and G_jk = N_j . N_k, w_j = sum_e H_e G_je / D and
+    D grad w_j = sum_e G_je grad H_e + W N_j + N_j x eps,  eps = sum_e H_e (b_e - a_e),
+    W = sum_j w_j (the W N_j and N_j x eps terms are sum_e H_e grad G_je less the gradient of D).
+    The first and last terms lie in the basis u_0, u_1, u_2 of the triangle with scalar
+    coefficients: grad H_e = alpha_e u_a + alpha'_e u_b from grad |u|^2 = -2 u and
+    grad (u_a . u_b) = -(u_a + u_b); N_j x eps = t_{j+1} u_{j+2} - t_{j+2} u_{j+1},
+    t_m = u_m . eps.  So grad w_j = sum_o beta_{j,o} u_{j+o} + omega N_j with omega = W / D and
+    N_j = A_j + e_j x x (A_j = p_{j+1} x p_{j+2}, e_j = p_{j+2} - p_{j+1}).  The vertex sums,
+    sum beta (p - x) and sum omega (A + e x x), are small matrix products per vertex with the
+    constants [p; 1] and [A; e] (BLAS), then a few operations with x per vertex, instead of
+    3-term sums per corner and component.  (N_j = sum_k G_jk u_k / D would lose (L / h)^2 at a
+    height h over a face.)
+    """
+    ws = workspace
+    n_vertices, n_edges, n_triangles = (len(topology.vertices), len(topology.edges),
+                                        len(topology.triangles))
+    n = len(x)
+    w, slow, candidates = corner_weights(topology, tables, x, piece.start,
+                                         kappa=BAND_KAPPA[1], zero=False)
+    shape = (n_triangles, n)
+    linear = ws.get("linear", (n_triangles + n_vertices + n_edges, n))
+    det_scale = ws.get("inv_det", shape)  # 1 / (2 D)
+    r_sq = linear[n_triangles:n_triangles + n_vertices]
+    c = linear[n_triangles + n_vertices:]
+    ends = ws.get("ends", (2 * n_edges, n))
+    s, q = ends[:n_edges], ends[n_edges:]
+    f_edge = ws.get("hh", (2 * n_edges, n))[:n_edges]  # theta / |N|
+    g = ws.get("g", (3,) + shape)  # G_{j, j+1}
+    cc = ws.get("cr", (6 * n_triangles, n))[:3 * n_triangles].reshape((3,) + shape)  # c_j
+    hc = ws.get("hs", (6 * n_triangles, n))[:3 * n_triangles].reshape((3,) + shape)  # 2 H_j
+
+    # Per edge: alpha (on u_a) and alpha' (on u_b), stacked [alpha; alpha'] (2E, P).
+    e_tmp = ws.get("edge_tmp", (4, n_edges, n))
+    l_sq, inv_l, sin, theta = e_tmp
+    np.multiply(c, c, out=l_sq)
+    l_sq += q
+    np.sqrt(l_sq, out=inv_l)
+    np.divide(1.0, inv_l, out=inv_l)
+    np.multiply(s, inv_l, out=sin)
+    np.multiply(f_edge, s, out=theta)
+    cos = np.multiply(c, inv_l, out=ws.get("edge_cos", (n_edges, n)))
+    eq1 = np.multiply(cos, sin, out=cos)
+    eq1 -= theta
+    sin3 = np.multiply(sin, sin, out=l_sq)  # l_sq no longer needed: 1/L^2 = inv_l^2
+    sin3 *= sin
+    eq1 /= sin3
+    if theta.min() < SCALAR_EQ1_SWITCH:  # rare: an edge seen under < 1e-3 (tiny or end-on)
+        small = np.flatnonzero(theta < SCALAR_EQ1_SWITCH)
+        eq1.flat[small] = series.eq1_series(theta.flat[small])
+    # H_q = eq1 / (4 L^3), H_c = -1 / (2 L^2); alpha = 2 H_q (c - R_b) - H_c.  Everything below
+    # is kept doubled (2 alpha, 2 t, 2 beta, omega / 2) and halved once by det_scale = 1 / (2D).
+    inv_l2 = np.multiply(inv_l, inv_l, out=sin)  # -2 H_c
+    four_hq = np.multiply(eq1, inv_l2, out=eq1)
+    four_hq *= inv_l
+    ab = ws.get("alpha", (2 * n_edges, n))
+    rab = np.take(r_sq, tables.edge_ends, axis=0, mode="clip",
+                  out=ws.get("edge_ends", (2 * n_edges, n)))
+    alpha, alpha_b = ab[:n_edges], ab[n_edges:]
+    np.subtract(c, rab[n_edges:], out=alpha)
+    alpha *= four_hq
+    alpha += inv_l2
+    np.subtract(c, rab[:n_edges], out=alpha_b)
+    alpha_b *= four_hq
+    alpha_b += inv_l2
+
+    # Per triangle, oriented: A_j on u_{j+1}, B_j on u_{j+2} (doubled alphas), q_j, R_j.
+    oriented = np.take(ab, gradient_tables.oriented_rows, axis=0, mode="clip",
+                       out=ws.get("oriented", (6 * n_triangles, n)))
+    a_c = oriented[:3 * n_triangles].reshape((3,) + shape)
+    b_c = oriented[3 * n_triangles:].reshape((3,) + shape)
+    qr = ws.get("qr", (6 * n_triangles, n))
+    np.take(q, tables.gather_h[:3 * n_triangles], axis=0, mode="clip", out=qr[:3 * n_triangles])
+    np.take(r_sq, gradient_tables.corner_vertices, axis=0, mode="clip", out=qr[3 * n_triangles:])
+    q_c = qr[:3 * n_triangles].reshape((3,) + shape)
+    r_c = qr[3 * n_triangles:].reshape((3,) + shape)
+
+    coefficients = ws.get("coefficients", (10 * n_triangles, n))  # [beta (9F); omega / 2 (F)]
+    beta = coefficients[:9 * n_triangles].reshape((3, 3) + shape)  # [o, j]: on u_{j+o}
+    half_omega = coefficients[9 * n_triangles:]  # W / (2D); normal_constants are doubled
+    np.add(w[0], w[1], out=half_omega)
+    half_omega += w[2]
+    half_omega *= det_scale
+    # phi_k = H_{k+1} - H_{k+2}; t_m = phi_m R_m + phi_{m+1} c_{m+2} + phi_{m+2} c_{m+1}.
+    phi = ws.get("phi", (3,) + shape)
+    t = ws.get("t", (3,) + shape)
+    tmp = ws.get("tmp", shape)
+    for k in range(3):
+        np.subtract(hc[(k + 1) % 3], hc[(k + 2) % 3], out=phi[k])
+    for m in range(3):
+        m1, m2 = (m + 1) % 3, (m + 2) % 3
+        np.multiply(phi[m], r_c[m], out=t[m])
+        t[m] += np.multiply(phi[m1], cc[m2], out=tmp)
+        t[m] += np.multiply(phi[m2], cc[m1], out=tmp)
+
+    for j in range(3):
+        j1, j2 = (j + 1) % 3, (j + 2) % 3
+        b0, b1, b2 = beta[0, j], beta[1, j], beta[2, j]
+        np.multiply(g[j2], a_c[j2], out=b0)
+        b0 += np.multiply(g[j], b_c[j1], out=tmp)
+        np.multiply(q_c[j], a_c[j], out=b1)
+        b1 += np.multiply(g[j2], b_c[j2], out=tmp)
+        b1 -= t[j2]
+        np.multiply(g[j], a_c[j1], out=b2)
+        b2 += np.multiply(q_c[j], b_c[j], out=tmp)
+        b2 += t[j1]
+    beta *= det_scale
+
+    # Candidates: their contributions leave the sums (fixed and put back by fix_and_normalise).
+    point_index = candidates.points - piece.start
+    triangle_index = candidates.triangles
+    if len(point_index):
+        tri = topology.triangles[triangle_index]  # (K,3)
+        coefficient = beta[:, :, triangle_index, point_index]  # (3 o, 3 j, K)
+        u = topology.vertices[tri] - x[point_index][:, None, :]  # (K, 3 corners, 3)
+        grad = np.zeros((len(point_index), 3, 3))  # (K, component, corner j)
+        omega_k = 2.0 * half_omega[triangle_index, point_index]
+        for j in range(3):
+            for o in range(3):
+                grad[:, :, j] += coefficient[o, j][:, None] * u[:, (j + o) % 3]
+            a, b = u[:, (j + 1) % 3].T, u[:, (j + 2) % 3].T
+            for k, component in enumerate(cross3(a, b)):  # N_j
+                grad[:, k, j] += omega_k * component
+        candidates.grad = grad
+        beta[:, :, triangle_index, point_index] = 0.0
+        half_omega[triangle_index, point_index] = 0.0
+        w[:, triangle_index, point_index] = 0.0
+    else:
+        candidates.grad = np.zeros((0, 3, 3))
+
+    total = write_raw_rows(topology, 0, (w.reshape(-1, n), None, None), tables.corner_slots,
+                           piece, outputs)
+    # Vertex sums by BLAS: sum beta (p - c), sum beta, sum omega A, sum omega e per vertex; then
+    # grad = sum beta (p - c) - (x - c) sum beta + sum omega A + (sum omega e) x (x - c).
+    # (W N_j / D from the u_k expansion N_j = sum_k G_jk u_k / D would lose (L / h)^2 near a
+    # face, h the height over it; A + e x x is exact up to the centred coordinates' size.)
+    # Component-major sums (10, U, P): the combination below runs on contiguous (U, P) blocks.
+    sums = ws.get("vertex_sums", (10, len(topology.slot_vertices), n))
+    for members, rows, constants, omega_rows, normal_constants in gradient_tables.classes:
+        gathered = np.take(coefficients, rows, axis=0, mode="clip",
+                           out=ws.get(f"class_{len(rows)}", (len(rows), n)))
+        np.matmul(constants, gathered.reshape(len(constants), -1, n),
+                  out=sums[:4, members].transpose(1, 0, 2))
+        gathered = np.take(coefficients, omega_rows, axis=0, mode="clip",
+                           out=ws.get(f"omega_{len(omega_rows)}", (len(omega_rows), n)))
+        np.matmul(normal_constants, gathered.reshape(len(constants), -1, n),
+                  out=sums[4:, members].transpose(1, 0, 2))
+    xc = np.ascontiguousarray((x - topology.centre).T)  # (3, P)
+    grad_v = sums[:3]
+    grad_v += sums[4:7]
+    edge_sum = sums[7:]
+    product = ws.get("vertex_tmp", sums.shape[1:])
+    for k in range(3):
+        k1, k2 = (k + 1) % 3, (k + 2) % 3
+        grad_v[k] -= np.multiply(sums[3], xc[k], out=product)
+        grad_v[k] += np.multiply(edge_sum[k1], xc[k2], out=product)
+        grad_v[k] -= np.multiply(edge_sum[k2], xc[k1], out=product)
+    write_vertex_rows(topology, outputs[1], piece, [((k,), grad_v[k]) for k in range(3)],
+                      scratch=product)
+    return slow, candidates, total
+
