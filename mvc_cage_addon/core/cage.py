@@ -1,14 +1,22 @@
 """Cage validation and the topology tables the MVC evaluation shares between points."""
 
+from __future__ import annotations
+
 import hashlib
 import threading
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .errors import CageError
 from .tolerances import DEGENERATE_AREA
+
+if TYPE_CHECKING:
+    from .scalar_gradients import GradientTables
+    from .scalar_weights import ScalarTables
 
 
 @dataclass(frozen=True)
@@ -64,9 +72,46 @@ class CageTopology:
     centre: np.ndarray  # (3,) mean of the used vertices
     radius: float  # max distance of a used vertex from centre
     diagnostics: CageDiagnostics
-    # Tables the evaluation derives from this cage, built on first use (mvc._derived).  The
-    # arrays above never change after prepare_cage, so these never go stale.
+    # Tables the evaluation derives from this cage, built on first use (see derived_table).
+    # The arrays above never change after prepare_cage, so these never go stale.
     derived: dict = field(default_factory=dict, compare=False, repr=False)
+
+    def derived_table(self, name: str, build: Callable[[CageTopology], object]):
+        """build(self), kept in self.derived under name and made read-only: the topology is
+        read-only, so the tables built from it stay valid for its lifetime (repeated
+        evaluations of one cage skip 2-6 ms)."""
+        value = self.derived.get(name)
+        if value is None:
+            value = build(self)
+            read_only(value)
+            self.derived[name] = value
+        return value
+
+    def smallest_triangle_ratio(self) -> float:
+        """Diagonal over the longest edge of the smallest triangle (see
+        tolerances.SCALAR_WEIGHT_SIZE_RATIO), computed once."""
+        return self.derived_table("smallest_triangle_ratio", _smallest_triangle_ratio)
+
+    def scalar_tables(self) -> ScalarTables:
+        """The scalar order-0 path's constant tables (scalar_weights.ScalarTables), built once."""
+        from .scalar_weights import build_scalar_tables
+
+        return self.derived_table("scalar_tables", build_scalar_tables)
+
+    def gradient_tables(self) -> GradientTables:
+        """The scalar order-1 path's constant tables (scalar_gradients.GradientTables), built
+        once (with the scalar tables they extend)."""
+        from .scalar_gradients import build_gradient_tables
+
+        tables = self.scalar_tables()
+        return self.derived_table("gradient_tables",
+                                  lambda cage: build_gradient_tables(cage, tables))
+
+
+def _smallest_triangle_ratio(topology: CageTopology) -> float:
+    corners = topology.vertices[topology.triangles]
+    longest = np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2).max(axis=1)
+    return float(topology.diagonal / longest.min())
 
 
 def _format_items(items: np.ndarray, limit: int = 8) -> str:

@@ -18,6 +18,7 @@ from . import scalar_gradients, scalar_weights, vector_path
 from .cage import CageTopology
 from .corner_sums import write_raw_rows
 from .errors import ComputationCancelled
+from .outputs import Outputs
 from .support_plane import Candidates, band_kappa
 from .workspace import workspace
 
@@ -42,23 +43,8 @@ def memory_per_point(triangle_count: int, order: int) -> int:
     return BYTES_PER_PAIR[order] * triangle_count
 
 
-def allocate(n_points: int, n_vertices: int, order: int, unnormalised: bool):
-    """Output arrays: (weights, gradients, hessians, on_surface, raw, inside); raw is None or
-    (raw_weights, raw_gradients, raw_hessians)."""
-    raw = None
-    if unnormalised:
-        raw = (np.empty((n_points, n_vertices)),
-               np.empty((n_points, n_vertices, 3)) if order >= 1 else None,
-               np.empty((n_points, n_vertices, 3, 3)) if order >= 2 else None)
-    return (np.empty((n_points, n_vertices)),
-            np.empty((n_points, n_vertices, 3)) if order >= 1 else None,
-            np.empty((n_points, n_vertices, 3, 3)) if order >= 2 else None,
-            np.zeros(n_points, dtype=bool),
-            raw,
-            np.zeros(n_points, dtype=bool))
-
-
-def evaluate_chunk(topology: CageTopology, x: np.ndarray, order: int, piece: slice, outputs,
+def evaluate_chunk(topology: CageTopology, x: np.ndarray, order: int, piece: slice,
+                   outputs: Outputs,
                    tables: scalar_weights.ScalarTables | None = None,
                    gradient_tables: scalar_gradients.GradientTables | None = None) -> Candidates:
     """Write the raw (unnormalised) rows `piece` of the outputs for the points x (P,3).
@@ -93,10 +79,10 @@ def evaluate_chunk(topology: CageTopology, x: np.ndarray, order: int, piece: sli
         if slow.any():
             rows = np.flatnonzero(slow)
             global_rows = piece.start + rows
-            sub = allocate(len(rows), len(topology.vertices), order, False)
+            sub = Outputs.allocate(len(rows), len(topology.vertices), order, False)
             vector = evaluate_chunk(topology, x[rows], order, slice(0, len(rows)), sub)
-            for k in range(order + 1):
-                outputs[k][global_rows] = sub[k]
+            for target, source in zip(outputs.sums[:order + 1], sub.sums):
+                target[global_rows] = source
             candidates = candidates.without(global_rows).merge(vector.shifted(global_rows))
     return candidates
 
@@ -115,7 +101,7 @@ def chunk_size(n_points: int, n_triangles: int, order: int, threads: int, max_me
     return chunk
 
 
-def run_chunks(topology: CageTopology, points: np.ndarray, order: int, outputs, tables,
+def run_chunks(topology: CageTopology, points: np.ndarray, order: int, outputs: Outputs, tables,
                gradient_tables, threads: int, max_memory: int,
                progress: Callable[[int, int], bool | None] | None) -> list:
     """Evaluate all chunks of points (N,3) into the raw rows of outputs, on `threads` worker

@@ -56,7 +56,7 @@ def write_raw_rows(topology, order, corners, slots, piece, outputs) -> np.ndarra
     slots (see reduce_corners).
     """
     w, grad, hess = corners
-    weights_out, gradients_out, hessians_out = outputs[:3]
+    weights_out, gradients_out, hessians_out = outputs.sums
     w_v = reduce_corners(w, slots)  # (U,P)
     write_vertex_rows(topology, weights_out, piece, [((), w_v)])
     if order >= 1:

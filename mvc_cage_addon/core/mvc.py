@@ -53,11 +53,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .cage import CageTopology, as_points, cached_cage, read_only
-from .chunks import allocate, memory_per_point, run_chunks
+from .cage import CageTopology, as_points, cached_cage
+from .chunks import memory_per_point, run_chunks
 from .normalise import fix_and_normalise
-from .scalar_gradients import build_gradient_tables
-from .scalar_weights import build_scalar_tables
+from .outputs import Outputs
 from .tolerances import SCALAR_GRADIENT_SIZE_RATIO, SCALAR_WEIGHT_SIZE_RATIO
 
 __all__ = [
@@ -140,42 +139,21 @@ def evaluate(
     n_vertices = len(topology.vertices)
     threads = max(1, threads if threads is not None else (os.cpu_count() or 1))
 
-    outputs = allocate(n_points, n_vertices, order, unnormalised)
+    outputs = Outputs.allocate(n_points, n_vertices, order, unnormalised)
     # The scalar paths, for cages without triangles too small for them (tolerances).
     tables = gradient_tables = None
     if order <= 1:
-        ratio = _derived(topology, "smallest_triangle_ratio", _smallest_triangle_ratio)
+        ratio = topology.smallest_triangle_ratio()
         if order == 0 and ratio <= SCALAR_WEIGHT_SIZE_RATIO:
-            tables = _derived(topology, "scalar_tables", build_scalar_tables)
+            tables = topology.scalar_tables()
         elif order == 1 and ratio <= SCALAR_GRADIENT_SIZE_RATIO:
-            tables = _derived(topology, "scalar_tables", build_scalar_tables)
-            gradient_tables = _derived(topology, "gradient_tables",
-                                       lambda cage: build_gradient_tables(cage, tables))
+            tables = topology.scalar_tables()
+            gradient_tables = topology.gradient_tables()
 
     found = run_chunks(topology, points, order, outputs, tables, gradient_tables, threads,
                        max_memory, progress)
     fix_and_normalise(topology, points, order, outputs, found, threads)
-    weights, gradients, hessians, on_surface, raw, inside = outputs
-    result = MeanValueCoordinates(weights, gradients, hessians, on_surface, inside)
-    if raw is not None:
-        result.raw_weights, result.raw_gradients, result.raw_hessians = raw
-    return result
-
-
-def _derived(topology: CageTopology, name: str, build: Callable[[CageTopology], object]):
-    """build(topology), kept in topology.derived: the topology is read-only, so the tables
-    built from it stay valid for its lifetime (repeated evaluations of one cage skip 2-6 ms)."""
-    value = topology.derived.get(name)
-    if value is None:
-        value = build(topology)
-        read_only(value)
-        topology.derived[name] = value
-    return value
-
-
-def _smallest_triangle_ratio(topology: CageTopology) -> float:
-    """Diagonal over the longest edge of the smallest triangle (tolerances)."""
-    corners = topology.vertices[topology.triangles]
-    longest = np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2).max(axis=1)
-    return float(topology.diagonal / longest.min())
+    return MeanValueCoordinates(outputs.weights, outputs.gradients, outputs.hessians,
+                                outputs.on_surface, outputs.inside, outputs.raw_weights,
+                                outputs.raw_gradients, outputs.raw_hessians)
 

@@ -13,13 +13,13 @@ from .vector_path import SYM
 
 def fix_and_normalise(topology, points, order, outputs, found, threads) -> None:
     """Fix support-plane pairs and surface points in the raw rows, then normalise every row."""
-    weights, gradients, hessians, on_surface, raw, inside = outputs
+    weights, gradients, hessians = outputs.sums
+    inside = outputs.inside
     tri = topology.triangles
     surface = fix_pairs(topology, points, order, outputs, found)
-    if raw is not None:
-        for target, source in zip(raw, (weights, gradients, hessians)):
-            if target is not None:
-                target[:] = source
+    for target, source in zip(outputs.raw_sums, outputs.sums):
+        if target is not None:
+            target[:] = source
 
     orientation = 1.0 if topology.diagnostics.outward else -1.0
     row_bytes = weights.shape[1] * 8 * (1 + 3 * (order >= 1) + 9 * (order >= 2)) * 4
@@ -74,9 +74,9 @@ def fix_and_normalise(topology, points, order, outputs, found, threads) -> None:
         weights[rows] = 0.0
         for row, (_, t, bc) in zip(rows, surface.values()):
             np.add.at(weights[row], tri[t], bc)
-        if raw is not None:
-            raw[0][rows] = np.nan
-        for array in (gradients, hessians) + ((raw[1], raw[2]) if raw else ()):
+        if outputs.raw_weights is not None:
+            outputs.raw_weights[rows] = np.nan
+        for array in (gradients, hessians, outputs.raw_gradients, outputs.raw_hessians):
             if array is not None:
                 array[rows] = np.nan
         inside[rows] = False

@@ -235,7 +235,7 @@ def write_rows(topology: CageTopology, tables: ScalarTables,
         grad_v[k] -= np.multiply(sums[3], xc[k], out=product)
         grad_v[k] += np.multiply(edge_sum[k1], xc[k2], out=product)
         grad_v[k] -= np.multiply(edge_sum[k2], xc[k1], out=product)
-    write_vertex_rows(topology, outputs[1], piece, [((k,), grad_v[k]) for k in range(3)],
+    write_vertex_rows(topology, outputs.gradients, piece, [((k,), grad_v[k]) for k in range(3)],
                       scratch=product)
     return slow, candidates, total
 

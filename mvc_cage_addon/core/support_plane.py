@@ -165,9 +165,10 @@ def fix_pairs(topology, points, order, outputs, found) -> dict:
     per chunk) and put every other pair's contribution back into the raw rows of outputs.
 
     Returns the surface points: {row: (distance, triangle, barycentric (3,))}, the closest
-    triangle of each; on_surface (outputs[3]) is set for them.
+    triangle of each; outputs.on_surface is set for them.
     """
-    weights, gradients, hessians, on_surface, raw, inside = outputs
+    weights, gradients, hessians = outputs.sums
+    on_surface = outputs.on_surface
     tri = topology.triangles
     found = [c for c in found if c is not None and len(c.points)]
     surface: dict = {}
