@@ -56,28 +56,28 @@ def evaluate_chunk(topology: CageTopology, x: np.ndarray, order: int, piece: sli
     """
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         if order == 0 and tables is not None:
-            w, slow, candidates = scalar_weights.corner_weights(topology, tables, x, piece.start)
+            w, needs_vector, candidates, _ = scalar_weights.corner_weights(topology, tables, x,
+                                                                           piece.start)
             total = write_raw_rows(topology, order, (w.reshape(-1, len(x)), None, None),
                                    tables.corner_slots, piece, outputs)
         elif order == 1 and gradient_tables is not None:
-            slow, candidates, total = scalar_gradients.write_rows(topology, tables,
-                                                                  gradient_tables, x, piece,
-                                                                  outputs)
+            needs_vector, candidates, total = scalar_gradients.write_rows(
+                topology, tables, gradient_tables, x, piece, outputs)
         else:
             w, grad, hess, det, r_t0_sq = vector_path.corner_terms(topology, x, order)
-            slow = None
+            needs_vector = None
             kappa, _ = band_kappa(topology, x, order)
             candidates = Candidates.find(topology, det, r_t0_sq, kappa, w, grad, hess,
                                          piece.start)
             flat = tuple(None if a is None else a.reshape(a.shape[:-3] + (-1, len(x)))
                          for a in (w, grad, hess))
             total = write_raw_rows(topology, order, flat, topology.corner_slots, piece, outputs)
-    if slow is not None:
+    if needs_vector is not None:
         # Outside the cage the sum over triangles cancels: the scalar path's round-off grows.
         orientation = 1.0 if topology.diagnostics.outward else -1.0
-        slow |= ~(total * orientation > 0)
-        if slow.any():
-            rows = np.flatnonzero(slow)
+        needs_vector |= ~(total * orientation > 0)
+        if needs_vector.any():
+            rows = np.flatnonzero(needs_vector)
             global_rows = piece.start + rows
             sub = Outputs.allocate(len(rows), len(topology.vertices), order, False)
             vector = evaluate_chunk(topology, x[rows], order, slice(0, len(rows)), sub)

@@ -77,7 +77,7 @@ def build_gradient_tables(topology: CageTopology, tables: ScalarTables) -> Gradi
 def write_rows(topology: CageTopology, tables: ScalarTables,
                gradient_tables: GradientTables, x: np.ndarray, piece: slice, outputs):
     """Order 1 by the scalar path: writes raw weights and gradients of rows `piece`; returns
-    (slow (P,), candidates, total (P,)).
+    (needs_vector (P,) bool, candidates, total (P,) float64).
 
     With H_e = theta_e / (2 |N_e|) and G_jk = N_j . N_k, w_j = sum_e H_e G_je / D and
     D grad w_j = sum_e G_je grad H_e + W N_j + N_j x eps,  eps = sum_e H_e (b_e - a_e),
@@ -93,36 +93,30 @@ def write_rows(topology: CageTopology, tables: ScalarTables,
     height h over a face.)
     """
     ws = workspace
-    n_vertices, n_edges, n_triangles = (len(topology.vertices), len(topology.edges),
-                                        len(topology.triangles))
+    n_edges, n_triangles = len(topology.edges), len(topology.triangles)
     n = len(x)
-    w, slow, candidates = corner_weights(topology, tables, x, piece.start,
-                                         kappa=BAND_KAPPA[1], zero=False)
+    w, needs_vector, candidates, terms = corner_weights(topology, tables, x, piece.start,
+                                                        kappa=BAND_KAPPA[1],
+                                                        remove_candidates=False)
     shape = (n_triangles, n)
-    linear = ws.get("linear", (n_triangles + n_vertices + n_edges, n))
-    det_scale = ws.get("inv_det", shape)  # 1 / (2 D)
-    r_sq = linear[n_triangles:n_triangles + n_vertices]
-    c = linear[n_triangles + n_vertices:]
-    ends = ws.get("ends", (2 * n_edges, n))
-    s, q = ends[:n_edges], ends[n_edges:]
-    f_edge = ws.get("hh", (2 * n_edges, n))[:n_edges]  # theta / |N|
-    g = ws.get("g", (3,) + shape)  # G_{j, j+1}
-    cc = ws.get("cr", (6 * n_triangles, n))[:3 * n_triangles].reshape((3,) + shape)  # c_j
-    hc = ws.get("hs", (6 * n_triangles, n))[:3 * n_triangles].reshape((3,) + shape)  # 2 H_j
+    det_scale = terms.det_scale  # 1 / (2 D)
+    r_sq, c, s, q = terms.r_sq, terms.c, terms.s, terms.q
+    gram = terms.gram  # G_{j, j+1}
+    c_tri = terms.c_tri  # c_j
+    f_tri = terms.f_tri  # F_j = 2 H_j
 
-    # Per edge: alpha (on u_a) and alpha' (on u_b), stacked [alpha; alpha'] (2E, P).
-    e_tmp = ws.get("edge_tmp", (4, n_edges, n))
-    l_sq, inv_l, sin, theta = e_tmp
-    np.multiply(c, c, out=l_sq)
-    l_sq += q
-    np.sqrt(l_sq, out=inv_l)
-    np.divide(1.0, inv_l, out=inv_l)
-    np.multiply(s, inv_l, out=sin)
-    np.multiply(f_edge, s, out=theta)
+    # Per edge: alpha (on u_a) and alpha' (on u_b), stacked [alpha; alpha'] (2E, P).  Four
+    # scratch rows per edge, each reused once its value is no longer needed.
+    edge_scratch = ws.get("edge_scratch", (4, n_edges, n))
+    l_sq = np.multiply(c, c, out=edge_scratch[0])
+    l_sq += q  # L^2 = c^2 + |N|^2
+    inv_l = np.divide(1.0, np.sqrt(l_sq, out=edge_scratch[1]), out=edge_scratch[1])
+    sin = np.multiply(s, inv_l, out=edge_scratch[2])
+    theta = np.multiply(terms.f, s, out=edge_scratch[3])
     cos = np.multiply(c, inv_l, out=ws.get("edge_cos", (n_edges, n)))
     eq1 = np.multiply(cos, sin, out=cos)
     eq1 -= theta
-    sin3 = np.multiply(sin, sin, out=l_sq)  # l_sq no longer needed: 1/L^2 = inv_l^2
+    sin3 = np.multiply(sin, sin, out=edge_scratch[0])  # in l_sq's rows: 1/L^2 = inv_l^2
     sin3 *= sin
     eq1 /= sin3
     if theta.min() < SCALAR_EQ1_SWITCH:  # rare: an edge seen under < 1e-3 (tiny or end-on)
@@ -130,30 +124,32 @@ def write_rows(topology: CageTopology, tables: ScalarTables,
         eq1.flat[small] = series.eq1_series(theta.flat[small])
     # H_q = eq1 / (4 L^3), H_c = -1 / (2 L^2); alpha = 2 H_q (c - R_b) - H_c.  Everything below
     # is kept doubled (2 alpha, 2 t, 2 beta, omega / 2) and halved once by det_scale = 1 / (2D).
-    inv_l2 = np.multiply(inv_l, inv_l, out=sin)  # -2 H_c
+    inv_l2 = np.multiply(inv_l, inv_l, out=edge_scratch[2])  # -2 H_c, in sin's rows
     four_hq = np.multiply(eq1, inv_l2, out=eq1)
     four_hq *= inv_l
-    ab = ws.get("alpha", (2 * n_edges, n))
-    rab = np.take(r_sq, tables.edge_ends, axis=0, mode="clip",
-                  out=ws.get("edge_ends", (2 * n_edges, n)))
-    alpha, alpha_b = ab[:n_edges], ab[n_edges:]
-    np.subtract(c, rab[n_edges:], out=alpha)
+    alphas = ws.get("alpha", (2 * n_edges, n))
+    end_r_sq = np.take(r_sq, tables.edge_ends, axis=0, mode="clip",
+                       out=ws.get("edge_ends", (2 * n_edges, n)))
+    alpha, alpha_b = alphas[:n_edges], alphas[n_edges:]
+    np.subtract(c, end_r_sq[n_edges:], out=alpha)
     alpha *= four_hq
     alpha += inv_l2
-    np.subtract(c, rab[:n_edges], out=alpha_b)
+    np.subtract(c, end_r_sq[:n_edges], out=alpha_b)
     alpha_b *= four_hq
     alpha_b += inv_l2
 
     # Per triangle, oriented: A_j on u_{j+1}, B_j on u_{j+2} (doubled alphas), q_j, R_j.
-    oriented = np.take(ab, gradient_tables.oriented_rows, axis=0, mode="clip",
+    oriented = np.take(alphas, gradient_tables.oriented_rows, axis=0, mode="clip",
                        out=ws.get("oriented", (6 * n_triangles, n)))
-    a_c = oriented[:3 * n_triangles].reshape((3,) + shape)
-    b_c = oriented[3 * n_triangles:].reshape((3,) + shape)
-    qr = ws.get("qr", (6 * n_triangles, n))
-    np.take(q, tables.gather_h[:3 * n_triangles], axis=0, mode="clip", out=qr[:3 * n_triangles])
-    np.take(r_sq, gradient_tables.corner_vertices, axis=0, mode="clip", out=qr[3 * n_triangles:])
-    q_c = qr[:3 * n_triangles].reshape((3,) + shape)
-    r_c = qr[3 * n_triangles:].reshape((3,) + shape)
+    a_tri = oriented[:3 * n_triangles].reshape((3,) + shape)
+    b_tri = oriented[3 * n_triangles:].reshape((3,) + shape)
+    q_and_r = ws.get("q_and_r", (6 * n_triangles, n))
+    np.take(q, tables.gather_h[:3 * n_triangles], axis=0, mode="clip",
+            out=q_and_r[:3 * n_triangles])
+    np.take(r_sq, gradient_tables.corner_vertices, axis=0, mode="clip",
+            out=q_and_r[3 * n_triangles:])
+    q_tri = q_and_r[:3 * n_triangles].reshape((3,) + shape)
+    r_tri = q_and_r[3 * n_triangles:].reshape((3,) + shape)
 
     coefficients = ws.get("coefficients", (10 * n_triangles, n))  # [beta (9F); omega / 2 (F)]
     beta = coefficients[:9 * n_triangles].reshape((3, 3) + shape)  # [o, j]: on u_{j+o}
@@ -161,28 +157,28 @@ def write_rows(topology: CageTopology, tables: ScalarTables,
     np.add(w[0], w[1], out=half_omega)
     half_omega += w[2]
     half_omega *= det_scale
-    # phi_k = H_{k+1} - H_{k+2}; t_m = phi_m R_m + phi_{m+1} c_{m+2} + phi_{m+2} c_{m+1}.
+    # phi_k = H_{k+1} - H_{k+2}; t_i = phi_i R_i + phi_{i+1} c_{i+2} + phi_{i+2} c_{i+1}.
     phi = ws.get("phi", (3,) + shape)
     t = ws.get("t", (3,) + shape)
     tmp = ws.get("tmp", shape)
     for k in range(3):
-        np.subtract(hc[(k + 1) % 3], hc[(k + 2) % 3], out=phi[k])
-    for m in range(3):
-        m1, m2 = (m + 1) % 3, (m + 2) % 3
-        np.multiply(phi[m], r_c[m], out=t[m])
-        t[m] += np.multiply(phi[m1], cc[m2], out=tmp)
-        t[m] += np.multiply(phi[m2], cc[m1], out=tmp)
+        np.subtract(f_tri[(k + 1) % 3], f_tri[(k + 2) % 3], out=phi[k])
+    for i in range(3):
+        i1, i2 = (i + 1) % 3, (i + 2) % 3
+        np.multiply(phi[i], r_tri[i], out=t[i])
+        t[i] += np.multiply(phi[i1], c_tri[i2], out=tmp)
+        t[i] += np.multiply(phi[i2], c_tri[i1], out=tmp)
 
     for j in range(3):
         j1, j2 = (j + 1) % 3, (j + 2) % 3
         b0, b1, b2 = beta[0, j], beta[1, j], beta[2, j]
-        np.multiply(g[j2], a_c[j2], out=b0)
-        b0 += np.multiply(g[j], b_c[j1], out=tmp)
-        np.multiply(q_c[j], a_c[j], out=b1)
-        b1 += np.multiply(g[j2], b_c[j2], out=tmp)
+        np.multiply(gram[j2], a_tri[j2], out=b0)
+        b0 += np.multiply(gram[j], b_tri[j1], out=tmp)
+        np.multiply(q_tri[j], a_tri[j], out=b1)
+        b1 += np.multiply(gram[j2], b_tri[j2], out=tmp)
         b1 -= t[j2]
-        np.multiply(g[j], a_c[j1], out=b2)
-        b2 += np.multiply(q_c[j], b_c[j], out=tmp)
+        np.multiply(gram[j], a_tri[j1], out=b2)
+        b2 += np.multiply(q_tri[j], b_tri[j], out=tmp)
         b2 += t[j1]
     beta *= det_scale
 
@@ -237,5 +233,5 @@ def write_rows(topology: CageTopology, tables: ScalarTables,
         grad_v[k] -= np.multiply(edge_sum[k2], xc[k1], out=product)
     write_vertex_rows(topology, outputs.gradients, piece, [((k,), grad_v[k]) for k in range(3)],
                       scratch=product)
-    return slow, candidates, total
+    return needs_vector, candidates, total
 

@@ -77,21 +77,48 @@ def build_scalar_tables(topology: CageTopology) -> ScalarTables:
                         far_sq=(SCALAR_FAR * diagonal) ** 2)
 
 
+@dataclass(frozen=True)
+class OrderZeroTerms:
+    """What corner_weights computes on the way that the scalar order-1 path (scalar_gradients)
+    reuses.  Views into this thread's workspace: valid until its next corner_weights call.
+
+    Per cage vertex i, edge e = (a, b) and triangle T, with the corner (or edge) j = 0 1 2 of
+    T on the first axis of the (3,F,P) arrays:
+    r_sq : (V,P) R_i = |u_i|^2.  c : (E,P) u_a . u_b.  s : (E,P) |N_e|.  q : (E,P) |N_e|^2.
+    f : (E,P) F_e = theta_e / |N_e|.  gram : (3,F,P) G_{j,j+1} = N_j . N_{j+1}.
+    c_tri, f_tri : (3,F,P) c and F of the edge opposite corner j.  det_scale : (F,P)
+    1 / (2 det A_T).
+    """
+
+    r_sq: np.ndarray
+    c: np.ndarray
+    s: np.ndarray
+    q: np.ndarray
+    f: np.ndarray
+    gram: np.ndarray
+    c_tri: np.ndarray
+    f_tri: np.ndarray
+    det_scale: np.ndarray
+
+
 def corner_weights(topology: CageTopology, tables: ScalarTables, x: np.ndarray,
-                   offset: int, kappa: float = BAND_KAPPA[0], zero: bool = True):
-    """Order-0 corner weights from dot products only: w (3,F,P) corner-major, slow (P,),
-    candidates.
+                   offset: int, kappa: float = BAND_KAPPA[0], remove_candidates: bool = True):
+    """Order-0 corner weights from dot products only, for the points x (P,3) float64 of the
+    chunk whose first global row is offset.
+
+    Returns w : (3,F,P) float64 corner-major (scratch space of this thread, valid until its
+    next call), needs_vector : (P,) bool, the points to hand to the vector path, candidates :
+    support_plane.Candidates, and the OrderZeroTerms the order-1 path reuses.
 
     With R_k = |u_k|^2 and c_j = u_{j+1} . u_{j+2} = (R_{j+1} + R_{j+2} - |edge_j|^2) / 2:
     |N_j|^2 = R_{j+1} R_{j+2} - c_j^2 (Lagrange) and N_j . N_k = c_j c_k - c_l R_l
-    (Binet-Cauchy), so w_j = sum_k h_k N_j . N_k / det with h_k = theta_k / (2 |N_k|).  These
-    cancel near a vertex, near an edge's segment and far away: such points are flagged `slow`
-    for the vector path (as are rows that came out NaN, on the line through an edge).  Values of
-    the three corners (edges) are stacked so that each step is one numpy call over 3F rows:
-    numpy's per-call overhead, not arithmetic, bounds how small (cache-resident) a chunk can be.
-    The returned w is scratch space of this thread, valid until its next call.  kappa : the band
-    width the candidates must cover (a superset of |h| < kappa dist); zero : take the candidates'
-    contributions out of w (else the caller does).
+    (Binet-Cauchy), so w_j = sum_k F_k N_j . N_k / (2 det) with F_k = theta_k / |N_k|.  These
+    cancel near a vertex, near an edge's segment and far away: such points need the vector path
+    (as do rows that come out NaN, on the line through an edge: evaluate_chunk adds those).
+    Values of the three corners (edges) are stacked so that each step is one numpy call over 3F
+    rows: numpy's per-call overhead, not arithmetic, bounds how small (cache-resident) a chunk
+    can be.  kappa : the band width the candidates must cover (a superset of |h| < kappa dist);
+    remove_candidates : take the candidates' contributions out of w (else the caller does).
     """
     ws = workspace
     n_vertices, n_edges, n_triangles = (len(topology.vertices), len(topology.edges),
@@ -110,52 +137,54 @@ def corner_weights(topology: CageTopology, tables: ScalarTables, x: np.ndarray,
     c = linear[n_triangles + n_vertices:]
 
     # mode="clip" on every take: with the default "raise", take buffers its output (3x slower).
-    ends = np.take(r_sq, tables.edge_ends, axis=0, mode="clip",
-                   out=ws.get("ends", (2 * n_edges, n)))
-    ra, rb = ends[:n_edges], ends[n_edges:]
-    np.add(ra, rb, out=c)
+    # Per edge: R_a and R_b, then (in the same rows) s = |N| and q = |N|^2.
+    edge_rows = np.take(r_sq, tables.edge_ends, axis=0, mode="clip",
+                        out=ws.get("edge_s_q", (2 * n_edges, n)))
+    r_a, r_b = edge_rows[:n_edges], edge_rows[n_edges:]
+    np.add(r_a, r_b, out=c)
     c -= tables.edge_length_sq
     c *= 0.5
-    ra *= rb
-    q = np.multiply(c, c, out=rb)
-    np.subtract(ra, q, out=q)
-    s = np.sqrt(q, out=ra)
-    hh = ws.get("hh", (2 * n_edges, n))  # [h (E), h q (E)]
-    h = np.arctan2(s, c, out=hh[:n_edges])
+    r_a *= r_b  # R_a R_b
+    c_sq = np.multiply(c, c, out=r_b)
+    q = np.subtract(r_a, c_sq, out=c_sq)
+    s = np.sqrt(q, out=r_a)
+    f_terms = ws.get("f_terms", (2 * n_edges, n))  # [F (E); F q (E)]
+    theta = np.arctan2(s, c, out=f_terms[:n_edges])
     # Beside an edge's segment: sin(theta) < SCALAR_NEAR_EDGE with theta near pi.
-    slow = h.max(axis=0) > np.pi - SCALAR_NEAR_EDGE
+    needs_vector = theta.max(axis=0) > np.pi - SCALAR_NEAR_EDGE
     nearest = r_sq.min(axis=0)
-    slow |= nearest < tables.near_vertex_sq
-    slow |= nearest > tables.far_sq
-    np.multiply(h, s, out=hh[n_edges:])  # theta |N| = h q
-    h /= s  # theta / |N|; the 1/2 of h = theta / (2 |N|) is in half_scale
+    needs_vector |= nearest < tables.near_vertex_sq
+    needs_vector |= nearest > tables.far_sq
+    np.multiply(theta, s, out=f_terms[n_edges:])  # theta |N| = F q
+    f = np.divide(theta, s, out=theta)  # F = theta / |N|; the 1/2 of w is in half_scale
 
     shape = (n_triangles, n)
-    cr = np.take(linear[n_triangles:], tables.gather_rc, axis=0, mode="clip",
-                 out=ws.get("cr", (6 * n_triangles, n)))
-    cc = cr[:3 * n_triangles].reshape((3,) + shape)  # c0 c1 c2
-    rr = cr[3 * n_triangles:].reshape((3,) + shape)  # R2 R0 R1
-    hs = np.take(hh, tables.gather_h, axis=0, mode="clip",
-                 out=ws.get("hs", (6 * n_triangles, n)))
-    hc = hs[:3 * n_triangles].reshape((3,) + shape)  # h0 h1 h2
-    hq = hs[3 * n_triangles:].reshape((3,) + shape)  # h q of 0 1 2
+    c_and_r = np.take(linear[n_triangles:], tables.gather_rc, axis=0, mode="clip",
+                      out=ws.get("c_and_r", (6 * n_triangles, n)))
+    c_tri = c_and_r[:3 * n_triangles].reshape((3,) + shape)  # c0 c1 c2
+    r_tri = c_and_r[3 * n_triangles:].reshape((3,) + shape)  # R2 R0 R1
+    f_and_fq = np.take(f_terms, tables.gather_h, axis=0, mode="clip",
+                       out=ws.get("f_and_fq", (6 * n_triangles, n)))
+    f_tri = f_and_fq[:3 * n_triangles].reshape((3,) + shape)  # F0 F1 F2
+    fq_tri = f_and_fq[3 * n_triangles:].reshape((3,) + shape)  # F q of 0 1 2
     # Corner-shifted products are taken in two pieces (no shifted copies): index j + 1 is
     # [1:3] then [0], index j + 2 is [2] then [0:2].
-    # g_j = N_j . N_{j+1} = c_j c_{j+1} - c_{j+2} R_{j+2}
-    g = ws.get("g", (3,) + shape)
-    np.multiply(cc[0:2], cc[1:3], out=g[0:2])
-    np.multiply(cc[2], cc[0], out=g[2])
-    rr[0] *= cc[2]
-    rr[1:3] *= cc[0:2]
-    g -= rr
-    # w_j = h_j q_j + h_{j+1} g_j + h_{j+2} g_{j+2}
+    # gram_j = N_j . N_{j+1} = c_j c_{j+1} - c_{j+2} R_{j+2}
+    gram = ws.get("gram", (3,) + shape)
+    np.multiply(c_tri[0:2], c_tri[1:3], out=gram[0:2])
+    np.multiply(c_tri[2], c_tri[0], out=gram[2])
+    c_r = r_tri  # c_{j+2} R_{j+2}, in place of R (not needed after)
+    c_r[0] *= c_tri[2]
+    c_r[1:3] *= c_tri[0:2]
+    gram -= c_r
+    # w_j = F_j q_j + F_{j+1} gram_j + F_{j+2} gram_{j+2}
     w = ws.get("w", (3,) + shape)
-    np.multiply(hc[1:3], g[0:2], out=w[0:2])
-    np.multiply(hc[0], g[2], out=w[2])
-    product = np.multiply(hc, g, out=rr)
+    np.multiply(f_tri[1:3], gram[0:2], out=w[0:2])
+    np.multiply(f_tri[0], gram[2], out=w[2])
+    product = np.multiply(f_tri, gram, out=c_r)
     w[0] += product[2]
     w[1:3] += product[0:2]
-    w += hq
+    w += fq_tri
 
     # Band and surface candidates: |h_T| < kappa (|x - centre| + radius) + tol, a superset of
     # |h_T| < kappa dist(x, T) and of |h_T| <= tol (|det| scale_T = |h_T| / kappa).
@@ -163,16 +192,18 @@ def corner_weights(topology: CageTopology, tables: ScalarTables, x: np.ndarray,
     bound += topology.radius
     bound *= kappa / BAND_KAPPA[0]
     bound += tables.band_offset
-    inv_det = ws.get("inv_det", shape)
-    near = np.less(np.abs(det, out=inv_det), bound, out=ws.get("near", shape, bool))
-    np.divide(tables.half_scale, det, out=inv_det)
-    w *= inv_det
+    det_scale = ws.get("det_scale", shape)
+    # |det| in det_scale's rows before they get 1 / (2 det A_T).
+    near = np.less(np.abs(det, out=det_scale), bound, out=ws.get("near", shape, bool))
+    np.divide(tables.half_scale, det, out=det_scale)
+    w *= det_scale
     flat = np.flatnonzero(near)
     triangle_index, point_index = np.divmod(flat, n)
     candidates = Candidates(offset + point_index, triangle_index,
                             -BAND_KAPPA[0] * det[triangle_index, point_index],
                             w[:, triangle_index, point_index].T, None, None)
-    if zero:
+    if remove_candidates:
         w[:, triangle_index, point_index] = 0.0
-    return w, slow, candidates
-
+    terms = OrderZeroTerms(r_sq=r_sq, c=c, s=s, q=q, f=f, gram=gram, c_tri=c_tri, f_tri=f_tri,
+                           det_scale=det_scale)
+    return w, needs_vector, candidates, terms
