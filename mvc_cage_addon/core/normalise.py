@@ -33,33 +33,33 @@ def fix_and_normalise(topology, points, order, outputs, found, threads) -> None:
             lam = weights[piece]
             lam *= inv_total
             if order >= 1:
-                g = gradients[piece]
+                grad = gradients[piece]
                 # Per component: operations on (P,V,3) with a broadcast last axis run inner
                 # loops of length 3 (4x slower here).
-                g_total = np.empty((len(g), 1, 3))  # (P,1,3)
+                grad_total = np.empty((len(grad), 1, 3))  # (P,1,3) grad W
                 for k in range(3):
-                    np.sum(g[:, :, k], axis=1, out=g_total[:, 0, k])
+                    np.sum(grad[:, :, k], axis=1, out=grad_total[:, 0, k])
             if order >= 2:
-                # H lambda = (H w - lam H W - (g G^t + G g^t) / W + 2 lam G G^t / W) / W with
-                # g = grad w, G = grad W, per component (a, b) on (P,V) views.
-                h = hessians[piece]
-                scaled_total = g_total[:, 0] * inv_total  # (P,3) G / W
+                # H lambda = (H w - lam H W - (d G^t + G d^t) / W + 2 lam G G^t / W) / W with
+                # d = grad w, G = grad W, per component (a, b) on (P,V) views.
+                hess = hessians[piece]
+                scaled_total = grad_total[:, 0] * inv_total  # (P,3) G / W
                 term = np.empty(lam.shape)
                 for a, b in SYM:
-                    component = h[:, :, a, b]
+                    component = hess[:, :, a, b]
                     per_point = component.sum(axis=1)
-                    per_point -= 2.0 * g_total[:, 0, a] * scaled_total[:, b]
+                    per_point -= 2.0 * grad_total[:, 0, a] * scaled_total[:, b]
                     component -= np.multiply(lam, per_point[:, None], out=term)
-                    component -= np.multiply(g[:, :, a], scaled_total[:, b, None], out=term)
-                    component -= np.multiply(g[:, :, b], scaled_total[:, a, None], out=term)
+                    component -= np.multiply(grad[:, :, a], scaled_total[:, b, None], out=term)
+                    component -= np.multiply(grad[:, :, b], scaled_total[:, a, None], out=term)
                     component *= inv_total
                     if a != b:
-                        h[:, :, b, a] = component
+                        hess[:, :, b, a] = component
             if order >= 1:
                 for k in range(3):
-                    component = g[:, :, k]
-                    component -= lam * g_total[:, :, k]
-                g.reshape(len(g), -1)[:] *= inv_total
+                    component = grad[:, :, k]
+                    component -= lam * grad_total[:, :, k]
+                grad.reshape(len(grad), -1)[:] *= inv_total
 
     blocks = [slice(a, min(a + block, len(weights))) for a in range(0, len(weights), block)]
     if threads > 1 and len(blocks) > 1:

@@ -51,10 +51,11 @@ def build_scalar_tables(topology: CageTopology) -> ScalarTables:
     p = topology.vertices - centre
     tri = topology.triangles
     t0, t1, t2 = (p[tri[:, k]] for k in range(3))
-    m = np.cross(t1 - t0, t2 - t0)
+    area_normal = np.cross(t1 - t0, t2 - t0)  # 2 area_T n_T
     scale = 1.0 / (BAND_KAPPA[0] * 2.0 * topology.areas)
-    rows = [
-        np.hstack([-m, (t0 * m).sum(1, keepdims=True), np.zeros((len(m), 1))]) * scale[:, None],
+    rows = [  # det(A_T) = (p_0 - x) . area_normal
+        np.hstack([-area_normal, (t0 * area_normal).sum(1, keepdims=True),
+                   np.zeros((len(area_normal), 1))]) * scale[:, None],
         np.hstack([-2.0 * p, (p * p).sum(1, keepdims=True), np.ones((len(p), 1))]),  # |p - x|^2
     ]
     edges = topology.edges

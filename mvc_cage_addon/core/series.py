@@ -97,16 +97,16 @@ def eq4_series(theta) -> np.ndarray:
 def eq1(theta, sin=None, cos=None) -> np.ndarray:
     """eq1(theta) on [0, pi), series below the switch.  sin, cos : optional, same shape as theta."""
     theta, sin, cos = _trig(theta, sin, cos)
-    return _blend(theta, lambda m: eq1_closed(theta[m], sin[m], cos[m]), _EQ1_SERIES)
+    return _blend(theta, lambda mask: eq1_closed(theta[mask], sin[mask], cos[mask]), _EQ1_SERIES)
 
 
 def eq2(theta, sin=None, cos=None) -> np.ndarray:
     """eq2(theta) = theta / sin(theta) on [0, pi)."""
     theta, sin, cos = _trig(theta, sin, cos)
-    return _blend(theta, lambda m: eq2_closed(theta[m], sin[m], cos[m]), _EQ2_SERIES)
+    return _blend(theta, lambda mask: eq2_closed(theta[mask], sin[mask], cos[mask]), _EQ2_SERIES)
 
 
 def eq4(theta, sin=None, cos=None) -> np.ndarray:
     """eq4(theta) = 3 eq1 - eq6 on [0, pi)."""
     theta, sin, cos = _trig(theta, sin, cos)
-    return _blend(theta, lambda m: eq4_closed(theta[m], sin[m], cos[m]), _EQ4_SERIES)
+    return _blend(theta, lambda mask: eq4_closed(theta[mask], sin[mask], cos[mask]), _EQ4_SERIES)

@@ -71,9 +71,9 @@ def edge_terms(a, b, ra, rb, e, order):
     cos = c / length
     e1 = series.eq1(theta, sin, cos)
     e1_l3 = e1 * inv_l2 / length
-    m = cross3((n0, n1, n2), e)
-    sum_ab = (a[0] + b[0], a[1] + b[1], a[2] + b[2])
-    grad_f = [e1_l3 * m[k] + sum_ab[k] * inv_l2 for k in range(3)]
+    n_cross_e = cross3((n0, n1, n2), e)  # grad q / 2
+    sum_ab = (a[0] + b[0], a[1] + b[1], a[2] + b[2])  # -grad c
+    grad_f = [e1_l3 * n_cross_e[k] + sum_ab[k] * inv_l2 for k in range(3)]
     skew = _skew(e)
     jg = np.empty((3, 3) + theta.shape)
     for k in range(3):
@@ -86,23 +86,24 @@ def edge_terms(a, b, ra, rb, e, order):
         return normal, g, jg, None
 
     e4 = series.eq4(theta, sin, cos)
-    # Halved once here (hg = H(F N) / 2): c_mm = -eq4 / (2 L^5), c_ms = -1 / L^4, c_ss = c / L^4.
+    # The F_qq, F_qc, F_cc terms of H F, halved once here (hg = H(F N) / 2): c_qq = -eq4 / (2 L^5)
+    # on (N x e)(N x e)^t, c_qc = -1 / L^4 on the cross terms, c_cc = c / L^4 on (a + b)(a + b)^t.
     half_inv_l4 = inv_l2 * inv_l2
     half_inv_l4 *= 0.5
-    c_mm = -e4 * half_inv_l4 / length
-    c_ms = -2.0 * half_inv_l4
-    c_ss = 2.0 * c * half_inv_l4
+    c_qq = -e4 * half_inv_l4 / length
+    c_qc = -2.0 * half_inv_l4
+    c_cc = 2.0 * c * half_inv_l4
     half_e1_l3 = 0.5 * e1_l3
     e_sq = e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
     diagonal = half_e1_l3 * e_sq - inv_l2
-    # H F / 2 = sum over (p, r) of A_p m_r + B_p s_r - e1_l3 e_p e_r / 2 (+ diagonal), with
-    # A = c_mm m + c_ms s, B = c_ms m + c_ss s, m = N x e, s = a + b.
-    a_vec = [c_mm * m[p] + c_ms * sum_ab[p] for p in range(3)]
-    b_vec = [c_ms * m[p] + c_ss * sum_ab[p] for p in range(3)]
+    # H F / 2 = sum over (p, r) of A_p (N x e)_r + B_p (a + b)_r - e1_l3 e_p e_r / 2 (+ diagonal),
+    # with A = c_qq (N x e) + c_qc (a + b), B = c_qc (N x e) + c_cc (a + b).
+    a_vec = [c_qq * n_cross_e[p] + c_qc * sum_ab[p] for p in range(3)]
+    b_vec = [c_qc * n_cross_e[p] + c_cc * sum_ab[p] for p in range(3)]
     hg = np.empty((3, 6) + theta.shape)
     half_grad_f = [0.5 * component for component in grad_f]
     for index, (p, r) in enumerate(SYM):
-        hf = a_vec[p] * m[r]
+        hf = a_vec[p] * n_cross_e[r]
         hf += b_vec[p] * sum_ab[r]
         hf -= half_e1_l3 * (e[p] * e[r])
         if p == r:
