@@ -79,7 +79,7 @@ class CageTopology:
     def derived_table(self, name: str, build: Callable[[CageTopology], object]):
         """build(self), kept in self.derived under name and made read-only: the topology is
         read-only, so the tables built from it stay valid for its lifetime (repeated
-        evaluations of one cage skip 2-6 ms)."""
+        evaluations of one cage skip building them)."""
         value = self.derived.get(name)
         if value is None:
             value = build(self)

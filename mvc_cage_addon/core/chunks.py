@@ -22,19 +22,12 @@ from .outputs import Outputs
 from .support_plane import Candidates, band_kappa
 from .workspace import workspace
 
-# Pairs per chunk that keep a chunk's temporaries in the L2/L3 caches while amortising numpy's
-# per-call overhead (~200 us per order-0 chunk).  Order 0: flat within this machine's noise
-# (+-15%) from 24k to 64k pairs, slower at 16k and below and at 96k and above (horse and
-# icosphere cases of scripts/benchmark.py, 2 threads).
-# Order 1 (its scalar path): 32k was ~10% slower than 48k-64k in both cases in two interleaved
-# sweeps, 64k-128k flat (2026-12-16, Skylake-SP machine).
-# Order 2 (the vector path: per-call overheads weigh more): 24k-36k were 15-20% faster than
-# 12k in four interleaved rounds of both cases (best 1615-1655 against 1948 ns/pair on the horse,
-# 1506-1517 against 1898 on the icosphere), same machine.
+# (point, triangle) pairs per chunk, per order: a chunk's temporaries stay in the L2/L3 caches
+# while numpy's per-call overhead is amortised.  Chosen by scripts/benchmark.py's chunk sweep;
+# figures in docs/benchmarks.md.
 PAIRS_PER_CHUNK = (48_000, 64_000, 32_000)
-# Bytes of temporaries per (point, triangle) pair: tracemalloc peaks of 248, 759, 2302 per pair
-# of a chunk (icosphere with 1280 triangles, 2000 points, one thread; order 2 keeps its triangle
-# sums' scratch arrays between chunks; 2255-2267 with its 32k chunks), plus 40% or more.
+# Bytes of temporaries per (point, triangle) pair, per order: a chunk's tracemalloc peak plus
+# 40% or more (figures in docs/benchmarks.md).
 BYTES_PER_PAIR = (500, 1_100, 3_300)
 
 

@@ -18,7 +18,7 @@ def reduce_corners(flat: np.ndarray, slots: tuple, name: str = "reduce"):
     CageTopology.slot_vertices order; slots : CageTopology.corner_slots for that corner layout.
     Scratch arrays of this thread's workspace."""
     lead, n = flat.shape[:-2], flat.shape[-1]
-    # mode="clip": with the default "raise", take buffers its output (3x slower here).
+    # mode="clip": with the default "raise", take buffers its output (slower).
     total = np.take(flat, slots[0], axis=-2, mode="clip",
                     out=workspace.get(name, lead + (len(slots[0]), n)))
     rows = math.prod(lead) * n
@@ -34,8 +34,8 @@ def write_vertex_rows(topology, target, piece, blocks, scratch=None) -> None:
     """Write target[piece] (P,V,...) from blocks: (index, block) pairs, block (U,P) the values
     of target[:, :, *index] for the used vertices in slot order (CageTopology.slot_vertices).
 
-    One 2-D transposed copy per component: 2.6x faster here than one 3-D transpose of the
-    stacked components.  scratch : optional (V,P) array for the reordering gather.
+    One 2-D transposed copy per component: faster than one 3-D transpose of the stacked
+    components.  scratch : optional (V,P) array for the reordering gather.
     """
     slot_vertices = topology.slot_vertices
     all_used = len(slot_vertices) == target.shape[1]

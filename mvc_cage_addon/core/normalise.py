@@ -35,7 +35,7 @@ def fix_and_normalise(topology, points, order, outputs, found, threads) -> None:
             if order >= 1:
                 grad = gradients[piece]
                 # Per component: operations on (P,V,3) with a broadcast last axis run inner
-                # loops of length 3 (4x slower here).
+                # loops of length 3 (slower).
                 grad_total = np.empty((len(grad), 1, 3))  # (P,1,3) grad W
                 for k in range(3):
                     np.sum(grad[:, :, k], axis=1, out=grad_total[:, 0, k])

@@ -137,7 +137,7 @@ def corner_weights(topology: CageTopology, tables: ScalarTables, x: np.ndarray,
     r_sq = linear[n_triangles:n_triangles + n_vertices]
     c = linear[n_triangles + n_vertices:]
 
-    # mode="clip" on every take: with the default "raise", take buffers its output (3x slower).
+    # mode="clip" on every take: with the default "raise", take buffers its output (slower).
     # Per edge: R_a and R_b, then (in the same rows) s = |N| and q = |N|^2.
     edge_rows = np.take(r_sq, tables.edge_ends, axis=0, mode="clip",
                         out=ws.get("edge_s_q", (2 * n_edges, n)))

@@ -189,8 +189,8 @@ def fix_pairs(topology, points, order, outputs, found) -> dict:
         in_band = ~on_surface[candidates.points] & (np.abs(candidates.heights) < kappa * dist)
         # Put every candidate's contribution back into the sums: the band's interpolated one,
         # or the closed form's where the pair is off the band (surface rows are replaced below).
-        # Once for all chunks: these many small numpy calls cost 1-2 ms a call whatever the
-        # number of pairs (per chunk, order 0 on the Ju horse went from 90 to 137 ns/pair).
+        # Once for all chunks: these many small numpy calls cost the same whatever the number
+        # of pairs, too much per chunk (figures in docs/benchmarks.md).
         for band, (width, nodes) in ((in_band & ~far, BAND[order]), (in_band & far, FAR_BAND)):
             if not band.any():
                 continue

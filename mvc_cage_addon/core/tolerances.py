@@ -27,13 +27,11 @@ BAND_NODES = 6
 
 #: Order 2 at points outside the cage's bounding sphere (centred on the vertex mean) uses a wider
 #: band with more nodes.  There the per-triangle Hessians cancel by factors up to ~1e4 in the sum
-#: over the cage, which magnifies both errors above.  Measured on the character cage (18 points at
-#: 2-5x its size, worst Hessian error against the 60-digit reference): 6 nodes gave 1e-5 / 9e-6 /
-#: 4e-6 / 5e-5 at kappa 1e-3 .. 5e-2 (1e-2 / 2e-2 / 3e-2 / 5e-2: 9e-6 / 4e-6 / 5e-5 / 1e-3), 10
-#: nodes 1e-5 / 5.3e-7 / 4.6e-7 / 8e-6 at 1e-2 / 2e-2 / 3e-2 / 5e-2.  2.5e-2 sits between the
-#: round-off side (eps/kappa^3 = 1.4e-11) and the truncation side ((5 kappa)^10 = 9e-10) of that
-#: minimum.  Inside the sphere the narrow band is as accurate and costs 2.7x fewer band pairs of
-#: 10/6 the work each (Ju horse, order 2: 2002 against 5405 pairs).
+#: over the cage, which magnifies both errors above.  Chosen by a sweep of kappa and node count
+#: (worst Hessian error at 2-5x the character cage's size against the 60-digit reference; figures
+#: in docs/benchmarks.md): 2.5e-2 with 10 nodes sits between the round-off side
+#: (eps/kappa^3 = 1.4e-11) and the truncation side ((5 kappa)^10 = 9e-10) of that minimum.
+#: Inside the sphere the narrow band is as accurate and has fewer band pairs.
 FAR_BAND_KAPPA = 2.5e-2
 FAR_BAND_NODES = 10
 
@@ -59,14 +57,13 @@ SCALAR_EQ1_SWITCH = 1e-3
 #: The scalar order-1 path is used only for cages whose smallest triangle (its longest edge) is
 #: at least 1/SCALAR_GRADIENT_SIZE_RATIO of the diagonal.  Its u_k basis is conditioned like
 #: D / l for a triangle of size l at distance D, and the gradients lose about 4e-3 eps (D/l)^3
-#: (measured, square frustum with a tiny top face, against the vector formulas: 3e-9 at
-#: diagonal / l = 1500, 3e-6 at 15000, 1.3e-10 at 500).  At 300: about 3e-11.  Other cages take
-#: the vector formulas for order 1.  The Ju and test cages are at 2-30.
+#: (fitted on a square frustum with a tiny top face, against the vector formulas; figures in
+#: docs/benchmarks.md).  At 300: about 3e-11.  Other cages take the vector formulas for order 1.
+#: The Ju and test cages are at 2-30.
 SCALAR_GRADIENT_SIZE_RATIO = 300.0
 
-#: Likewise for the scalar order-0 path, which loses about eps (D/l)^2: against the vector
-#: formulas on the same frustum, 8.3e-12 at diagonal / l = 1500 and 5.2e-10 at 15000.  At 3000:
-#: about 3e-11, well below the weights' 1e-9.
+#: Likewise for the scalar order-0 path, which loses about eps (D/l)^2 (same frustum; figures in
+#: docs/benchmarks.md).  At 3000: about 3e-11, well below the weights' 1e-9.
 SCALAR_WEIGHT_SIZE_RATIO = 3000.0
 
 #: Extrapolation range: at points farther than EXTRAPOLATION_RANGE cage diagonals from the cage's

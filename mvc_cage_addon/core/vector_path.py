@@ -131,7 +131,7 @@ def triangle_terms(normals, det, m, jm, hm, order):
         np.multiply(dot3(nj, m), inv_det, out=w[..., j, :])
     if order == 0:
         return w, None, None
-    # Explicit adds: a sum over this short middle axis is ~3x slower in numpy (small inner loops).
+    # Explicit adds: a numpy sum over this short middle axis is slower (small inner loops).
     w_total = w[..., 0, :] + w[..., 1, :]
     w_total += w[..., 2, :]
     grad = np.empty((3,) + lead + (3,) + last)

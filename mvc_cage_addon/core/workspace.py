@@ -8,8 +8,8 @@ import numpy as np
 class Workspace(threading.local):
     """Per-thread scratch arrays reused across chunks.
 
-    Fresh temporaries of a chunk's size (~1 MB) come from mmap here and page-fault on first
-    touch: reusing them made the scalar path 2.5x faster on one thread (scripts/benchmark.py).
+    Fresh temporaries of a chunk's size (~1 MB) come from mmap and page-fault on first touch:
+    reusing them makes the scalar path much faster (scripts/benchmark.py; docs/benchmarks.md).
     """
 
     def __init__(self):
