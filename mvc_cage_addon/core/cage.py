@@ -1,4 +1,18 @@
-"""Cage validation and the topology tables the MVC evaluation shares between points."""
+"""Cage validation and the topology tables the MVC evaluation shares between points.
+
+Example:
+
+    >>> import numpy as np
+    >>> from mvc_cage_addon.core.cage import diagnose_cage, prepare_cage
+    >>> vertices = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    >>> triangles = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    >>> cage = prepare_cage(vertices, triangles)
+    >>> cage.edges.shape, cage.triangle_edges.shape, cage.diagnostics.outward
+    ((6, 2), (4, 3), True)
+    >>> flipped = np.vstack([triangles[:3], triangles[3:, ::-1]])  # one face turned over
+    >>> diagnose_cage(vertices, flipped).misoriented_edges.tolist()
+    [[1, 2], [1, 3], [2, 3]]
+"""
 
 from __future__ import annotations
 
@@ -122,7 +136,9 @@ def _format_items(items: np.ndarray, limit: int = 8) -> str:
 
 
 def as_points(points, name: str = "points") -> np.ndarray:
-    """Check and convert an (N,3) array of finite real coordinates to float64."""
+    """Check and convert points : (N,3) array-like of finite real coordinates; returns (N,3)
+    float64, C-contiguous (the input itself when it already is).  Raises CageError naming
+    `name` and the offending rows."""
     try:
         array = np.asarray(points)
     except ValueError as error:  # ragged nested sequences
@@ -218,7 +234,8 @@ def _inverse(order: np.ndarray, size: int) -> np.ndarray:
 def diagnose_cage(vertices, triangles) -> CageDiagnostics:
     """Check shapes and indices (raising CageError) and report the cage's topological defects.
 
-    vertices : (V,3) float; triangles : (F,3) int.
+    vertices : (V,3) float; triangles : (F,3) int.  The CageDiagnostics arrays are (K,2) int64
+    edges or (K,) int64 indices.
     """
     return _check(vertices, triangles).diagnostics
 
@@ -227,7 +244,8 @@ def prepare_cage(vertices, triangles, allow_open: bool = False) -> CageTopology:
     """Validate a cage (raising CageError naming the problem) and build its topology tables.
 
     vertices : (V,3) float; triangles : (F,3) int, consistently oriented (outward or inward).
-    allow_open : accept boundary and non-manifold edges.
+    allow_open : accept boundary and non-manifold edges.  Returns a read-only CageTopology
+    (vertices (V,3) float64, triangles (F,3) int64 copies, see its fields).
     """
     checked = _check(vertices, triangles)
     diagnostics = checked.diagnostics
@@ -329,7 +347,10 @@ def _content_key(vertices, triangles, allow_open: bool) -> tuple | None:
 def cached_cage(vertices, triangles, allow_open: bool = False) -> CageTopology:
     """prepare_cage, remembering the last few cages by a hash of their content: calling again
     with equal arrays returns the same CageTopology (and the tables the evaluation derived from
-    it); any change to the arrays gives a new one."""
+    it); any change to the arrays gives a new one.
+
+    vertices : (V,3) float; triangles : (F,3) int (shapes and dtypes are part of the key).
+    """
     key = _content_key(vertices, triangles, allow_open)
     if key is None:
         return prepare_cage(vertices, triangles, allow_open=allow_open)

@@ -1,9 +1,31 @@
 """Chunks of points: their size, the worker threads, and the path each chunk takes.
 
 A chunk writes the raw (unnormalised) rows of its points and returns the pairs near a support
-plane (support_plane.Candidates); evaluate_chunk picks the scalar path (orders 0 and 1, where
-the cage allows it) or the vector path, and sends the points the scalar path flags to the
-vector path.
+plane (support_plane.Candidates).  The scalar paths are gated here, in two steps:
+scalar_path_tables decides per cage (orders 0 and 1, cages without triangles too small for
+them, see tolerances), evaluate_chunk per point (the points scalar_weights flags, and those the
+raw sums put outside the cage, go to the vector path).  path_hook lets tests see which rows the
+scalar path served.
+
+Example (the raw rows of four points, in one chunk, then the pass after all chunks):
+
+    >>> import numpy as np
+    >>> from mvc_cage_addon.core.cage import prepare_cage
+    >>> from mvc_cage_addon.core.chunks import run_chunks, scalar_path_tables
+    >>> from mvc_cage_addon.core.normalise import fix_and_normalise
+    >>> from mvc_cage_addon.core.outputs import Outputs
+    >>> cage = prepare_cage(np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]),
+    ...                     [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    >>> points = np.array([[0.1, 0.2, 0.3], [0.2, 0.2, 0.2], [2.0, 2.0, 2.0], [0.0, 0.0, 0.5]])
+    >>> outputs = Outputs.allocate(len(points), 4, order=0, unnormalised=False)
+    >>> tables, gradient_tables = scalar_path_tables(cage, 0)
+    >>> found = run_chunks(cage, points, 0, outputs, tables, gradient_tables, threads=1,
+    ...                    max_memory=2**20, progress=None)
+    >>> fix_and_normalise(cage, points, 0, outputs, found, threads=1)
+    >>> outputs.on_surface.tolist(), outputs.inside.tolist()
+    ([False, False, False, True], [True, True, False, False])
+    >>> np.round(outputs.weights[0], 12).tolist()
+    [0.4, 0.1, 0.2, 0.3]
 """
 
 from __future__ import annotations
@@ -20,6 +42,7 @@ from .corner_sums import write_raw_rows
 from .errors import ComputationCancelled
 from .outputs import Outputs
 from .support_plane import Candidates, band_kappa
+from .tolerances import SCALAR_GRADIENT_SIZE_RATIO, SCALAR_WEIGHT_SIZE_RATIO
 from .workspace import workspace
 
 # (point, triangle) pairs per chunk, per order: a chunk's temporaries stay in the L2/L3 caches
@@ -31,16 +54,42 @@ PAIRS_PER_CHUNK = (48_000, 64_000, 32_000)
 BYTES_PER_PAIR = (500, 1_100, 3_300)
 
 
+#: Debug hook for tests: None, or a callable that evaluate_chunk calls once per chunk, from the
+#: worker thread, as path_hook(order, rows, scalar) with rows : (P,) int64 the chunk's global
+#: rows and scalar : (P,) bool, True where the scalar path's result was kept (False where the
+#: vector path served the row).  Costs one test per chunk while None.
+path_hook: Callable[[int, np.ndarray, np.ndarray], None] | None = None
+
+
 def memory_per_point(triangle_count: int, order: int) -> int:
     """Bytes of temporaries the evaluation needs per point (outputs not included)."""
     return BYTES_PER_PAIR[order] * triangle_count
 
 
+def scalar_path_tables(topology: CageTopology, order: int) -> tuple:
+    """(tables, gradient_tables) for the scalar path of this order on this cage, None where the
+    vector path must serve every point: order 2, and cages with triangles too small for the
+    scalar identities (tolerances.SCALAR_WEIGHT_SIZE_RATIO, SCALAR_GRADIENT_SIZE_RATIO)."""
+    tables = gradient_tables = None
+    if order <= 1:
+        ratio = topology.smallest_triangle_ratio()
+        if order == 0 and ratio <= SCALAR_WEIGHT_SIZE_RATIO:
+            tables = topology.scalar_tables()
+        elif order == 1 and ratio <= SCALAR_GRADIENT_SIZE_RATIO:
+            tables = topology.scalar_tables()
+            gradient_tables = topology.gradient_tables()
+    return tables, gradient_tables
+
+
 def evaluate_chunk(topology: CageTopology, x: np.ndarray, order: int, piece: slice,
                    outputs: Outputs,
                    tables: scalar_weights.ScalarTables | None = None,
-                   gradient_tables: scalar_gradients.GradientTables | None = None) -> Candidates:
-    """Write the raw (unnormalised) rows `piece` of the outputs for the points x (P,3).
+                   gradient_tables: scalar_gradients.GradientTables | None = None,
+                   report: bool = True) -> Candidates:
+    """Write the raw (unnormalised) rows `piece` of the outputs for the points x : (P,3)
+    float64.  tables, gradient_tables : from scalar_path_tables (None: the vector path only).
+    report : call path_hook (False for the vector-path pass over the rows the scalar path
+    handed back).
 
     Returns the (point, triangle) pairs near a support plane or on the surface, for
     fix_and_normalise.  Arrays are laid out with the points last, (..., V|E|F, P), so that every
@@ -73,16 +122,20 @@ def evaluate_chunk(topology: CageTopology, x: np.ndarray, order: int, piece: sli
             rows = np.flatnonzero(needs_vector)
             global_rows = piece.start + rows
             sub = Outputs.allocate(len(rows), len(topology.vertices), order, False)
-            vector = evaluate_chunk(topology, x[rows], order, slice(0, len(rows)), sub)
+            vector = evaluate_chunk(topology, x[rows], order, slice(0, len(rows)), sub,
+                                    report=False)
             for target, source in zip(outputs.sums[:order + 1], sub.sums):
                 target[global_rows] = source
             candidates = candidates.without(global_rows).merge(vector.shifted(global_rows))
+    if report and path_hook is not None:
+        scalar = np.zeros(len(x), bool) if needs_vector is None else ~needs_vector
+        path_hook(order, np.arange(piece.start, piece.stop), scalar)
     return candidates
 
 
 def chunk_size(n_points: int, n_triangles: int, order: int, threads: int, max_memory: int) -> int:
-    """Points per chunk: within max_memory for all threads, within PAIRS_PER_CHUNK, and equal
-    chunks, a multiple of `threads` of them."""
+    """Points per chunk: within max_memory (bytes) for all threads, within PAIRS_PER_CHUNK, and
+    equal chunks, a multiple of `threads` of them."""
     per_point = memory_per_point(n_triangles, order)
     by_memory = max(1, int(max_memory // (threads * per_point)))
     by_cache = max(1, PAIRS_PER_CHUNK[order] // n_triangles)
@@ -94,12 +147,14 @@ def chunk_size(n_points: int, n_triangles: int, order: int, threads: int, max_me
     return chunk
 
 
-def run_chunks(topology: CageTopology, points: np.ndarray, order: int, outputs: Outputs, tables,
-               gradient_tables, threads: int, max_memory: int,
-               progress: Callable[[int, int], bool | None] | None) -> list:
-    """Evaluate all chunks of points (N,3) into the raw rows of outputs, on `threads` worker
-    threads; returns every chunk's candidate pairs (support_plane.Candidates).  progress as in
-    mvc.evaluate (ComputationCancelled when it returns False)."""
+def run_chunks(topology: CageTopology, points: np.ndarray, order: int, outputs: Outputs,
+               tables: scalar_weights.ScalarTables | None,
+               gradient_tables: scalar_gradients.GradientTables | None, threads: int,
+               max_memory: int, progress: Callable[[int, int], bool | None] | None) -> list:
+    """Evaluate all chunks of points : (N,3) float64 into the raw rows of outputs, on `threads`
+    worker threads; returns every chunk's candidate pairs (support_plane.Candidates).  tables,
+    gradient_tables : from scalar_path_tables.  progress as in mvc.evaluate
+    (ComputationCancelled when it returns False)."""
     n_points = len(points)
     chunk = chunk_size(n_points, len(topology.triangles), order, threads, max_memory)
     cancelled = threading.Event()

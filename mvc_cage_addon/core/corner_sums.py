@@ -3,20 +3,37 @@
 Corner values (3F rows, or 3F rows per component) are summed per vertex by gathers over
 CageTopology.corner_slots (one gather and one add per corner slot), giving the used vertices in
 slot order, then written back to vertex order in the (N,V,...) outputs.
+
+Example (a tetrahedron's 12 corners, each holding its vertex index + 1, summed per vertex):
+
+    >>> import numpy as np
+    >>> from mvc_cage_addon.core.cage import prepare_cage
+    >>> from mvc_cage_addon.core.corner_sums import reduce_corners
+    >>> cage = prepare_cage(np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]),
+    ...                     [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    >>> corners = (cage.triangles.reshape(-1, 1) + 1.0)  # (3F, P=1), layout 3 f + j
+    >>> sums = reduce_corners(corners, cage.corner_slots)  # (U, 1), slot order
+    >>> sums[cage.slot_inverse, 0].tolist()  # vertex order: valence 3 times (index + 1)
+    [3.0, 6.0, 9.0, 12.0]
 """
+
+from __future__ import annotations
 
 import math
 
 import numpy as np
 
+from .cage import CageTopology
+from .outputs import Outputs
 from .vector_path import SYM_INDEX
 from .workspace import workspace
 
 
-def reduce_corners(flat: np.ndarray, slots: tuple, name: str = "reduce"):
-    """Sum corner contributions flat (...,3F,P) into the used vertices: (...,U,P), the vertices in
-    CageTopology.slot_vertices order; slots : CageTopology.corner_slots for that corner layout.
-    Scratch arrays of this thread's workspace."""
+def reduce_corners(flat: np.ndarray, slots: tuple, name: str = "reduce") -> np.ndarray:
+    """Sum corner contributions flat : (...,3F,P) float64 into the used vertices: returns
+    (...,U,P) float64, the vertices in CageTopology.slot_vertices order; slots :
+    CageTopology.corner_slots for that corner layout.  The result is a scratch array of this
+    thread's workspace (under name), valid until the next call with that name."""
     lead, n = flat.shape[:-2], flat.shape[-1]
     # mode="clip": with the default "raise", take buffers its output (slower).
     total = np.take(flat, slots[0], axis=-2, mode="clip",
@@ -30,9 +47,11 @@ def reduce_corners(flat: np.ndarray, slots: tuple, name: str = "reduce"):
     return total
 
 
-def write_vertex_rows(topology, target, piece, blocks, scratch=None) -> None:
-    """Write target[piece] (P,V,...) from blocks: (index, block) pairs, block (U,P) the values
-    of target[:, :, *index] for the used vertices in slot order (CageTopology.slot_vertices).
+def write_vertex_rows(topology: CageTopology, target: np.ndarray, piece: slice, blocks: list,
+                      scratch: np.ndarray | None = None) -> None:
+    """Write target[piece] ((P,V,...) float64) from blocks: (index, block) pairs, block (U,P)
+    float64 the values of target[:, :, *index] for the used vertices in slot order
+    (CageTopology.slot_vertices).
 
     One 2-D transposed copy per component: faster than one 3-D transpose of the stacked
     components.  scratch : optional (V,P) array for the reordering gather.
@@ -49,11 +68,13 @@ def write_vertex_rows(topology, target, piece, blocks, scratch=None) -> None:
             target[(piece, slot_vertices) + index] = block.T
 
 
-def write_raw_rows(topology, order, corners, slots, piece, outputs) -> np.ndarray:
-    """Sum corners into vertices and write the raw rows `piece`; returns their totals (P,).
+def write_raw_rows(topology: CageTopology, order: int, corners: tuple, slots: tuple,
+                   piece: slice, outputs: Outputs) -> np.ndarray:
+    """Sum corners into vertices and write the raw rows `piece` of outputs up to order; returns
+    their weight totals W : (P,) float64.
 
-    corners : (w (3F,P), grad (3,3F,P) or None, hess (6,3F,P) or None) in the corner layout of
-    slots (see reduce_corners).
+    corners : (w (3F,P), grad (3,3F,P) or None, hess (6,3F,P) or None), float64, in the corner
+    layout of slots (see reduce_corners).
     """
     w, grad, hess = corners
     weights_out, gradients_out, hessians_out = outputs.sums

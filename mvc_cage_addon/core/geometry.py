@@ -1,4 +1,14 @@
-"""Vectorised point-triangle closest points (Ericson, Real-Time Collision Detection, 5.1.5)."""
+"""Vectorised point-triangle closest points (Ericson, Real-Time Collision Detection, 5.1.5).
+
+Example (a point above the unit right triangle in z = 0, and one beyond its hypotenuse):
+
+    >>> import numpy as np
+    >>> from mvc_cage_addon.core.geometry import closest_point_on_triangle
+    >>> a, b, c = np.zeros((2, 3)), np.array([[1., 0, 0]] * 2), np.array([[0., 1, 0]] * 2)
+    >>> dist, bary = closest_point_on_triangle(np.array([[0.2, 0.2, 1.0], [1., 1, 0]]), a, b, c)
+    >>> np.round(dist, 12).tolist(), np.round(bary, 12).tolist()
+    ([1.0, 0.707106781187], [[0.6, 0.2, 0.2], [0.0, 0.5, 0.5]])
+"""
 
 import numpy as np
 
@@ -9,7 +19,8 @@ def closest_point_on_triangle(
     """Distances and barycentric coordinates of the closest points on triangles.
 
     points, a, b, c : (K,3) float, one triangle (a, b, c) per point.
-    Returns dist : (K,) float and bary : (K,3) float (closest = bary @ [a, b, c], rows sum to 1).
+    Returns dist : (K,) float64 and bary : (K,3) float64 (closest = bary @ [a, b, c], rows sum
+    to 1).
     """
     ab = b - a
     ac = c - a

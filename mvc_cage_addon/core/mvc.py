@@ -43,6 +43,20 @@ Where is what (modules of this package):
     cage.py              validation, topology tables, the prepared-cage cache
     series.py            the eq_k helpers and their Taylor series
     tolerances.py        every numerical tolerance, with where its value comes from
+
+Example (in a tetrahedron the coordinates are the barycentric ones):
+
+    >>> import numpy as np
+    >>> from mvc_cage_addon.core.mvc import mean_value_coordinates
+    >>> vertices = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    >>> triangles = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    >>> c = mean_value_coordinates(vertices, triangles, [[0.1, 0.2, 0.3]], order=2)
+    >>> c.weights.shape, c.gradients.shape, c.hessians.shape
+    ((1, 4), (1, 4, 3), (1, 4, 3, 3))
+    >>> np.round(c.weights, 12).tolist(), bool(c.inside[0])
+    ([[0.4, 0.1, 0.2, 0.3]], True)
+    >>> np.allclose(c.gradients[0], [[-1, -1, -1], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    True
 """
 
 from __future__ import annotations
@@ -54,10 +68,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .cage import CageTopology, as_points, cached_cage
-from .chunks import memory_per_point, run_chunks
+from .chunks import memory_per_point, run_chunks, scalar_path_tables
 from .normalise import fix_and_normalise
 from .outputs import Outputs
-from .tolerances import SCALAR_GRADIENT_SIZE_RATIO, SCALAR_WEIGHT_SIZE_RATIO
 
 __all__ = [
     "MeanValueCoordinates",
@@ -110,7 +123,8 @@ def mean_value_coordinates(
 
     cage_vertices : (V,3) float; cage_triangles : (F,3) int, closed, consistently oriented
     (outward or inward); points : (N,3) float.  order : 0 (weights), 1 (+ gradients),
-    2 (+ Hessians).
+    2 (+ Hessians).  Returns MeanValueCoordinates: weights (N,V), gradients (N,V,3) and
+    hessians (N,V,3,3) float64, on_surface and inside (N,) bool.
     progress : called as progress(done_points, total_points); returning False cancels
     (ComputationCancelled).  max_memory : bound in bytes for the temporaries.  threads : worker
     threads (default: all cores).  unnormalised : also return the raw weights and derivatives.
@@ -131,7 +145,8 @@ def evaluate(
     threads: int | None = None,
     unnormalised: bool = False,
 ) -> MeanValueCoordinates:
-    """mean_value_coordinates for an already prepared cage (see cage.prepare_cage)."""
+    """mean_value_coordinates for an already prepared cage (cage.prepare_cage or
+    cage.cached_cage) and points : (N,3) float; returns MeanValueCoordinates as there."""
     if order not in (0, 1, 2):
         raise ValueError(f"order must be 0, 1 or 2, got {order!r}")
     points = as_points(points)
@@ -140,16 +155,7 @@ def evaluate(
     threads = max(1, threads if threads is not None else (os.cpu_count() or 1))
 
     outputs = Outputs.allocate(n_points, n_vertices, order, unnormalised)
-    # The scalar paths, for cages without triangles too small for them (tolerances).
-    tables = gradient_tables = None
-    if order <= 1:
-        ratio = topology.smallest_triangle_ratio()
-        if order == 0 and ratio <= SCALAR_WEIGHT_SIZE_RATIO:
-            tables = topology.scalar_tables()
-        elif order == 1 and ratio <= SCALAR_GRADIENT_SIZE_RATIO:
-            tables = topology.scalar_tables()
-            gradient_tables = topology.gradient_tables()
-
+    tables, gradient_tables = scalar_path_tables(topology, order)
     found = run_chunks(topology, points, order, outputs, tables, gradient_tables, threads,
                        max_memory, progress)
     fix_and_normalise(topology, points, order, outputs, found, threads)

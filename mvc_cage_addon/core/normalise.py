@@ -1,18 +1,30 @@
 """The pass after all chunks: fix the support-plane pairs, copy the raw sums when asked for, turn
 the raw sums w, grad w, H w into the coordinates lambda = w / W and their derivatives, and give
 points on the surface their exact linear interpolation (and NaN derivatives).
+
+See chunks.py's docstring for an example.
 """
+
+from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from .cage import CageTopology
+from .outputs import Outputs
 from .support_plane import fix_pairs
 from .vector_path import SYM
 
 
-def fix_and_normalise(topology, points, order, outputs, found, threads) -> None:
-    """Fix support-plane pairs and surface points in the raw rows, then normalise every row."""
+def fix_and_normalise(topology: CageTopology, points: np.ndarray, order: int, outputs: Outputs,
+                      found: list, threads: int) -> None:
+    """Fix support-plane pairs and surface points in the raw rows of outputs, then normalise
+    every row in place.
+
+    points : (N,3) float64, all points of the evaluation; found : the candidate pairs of every
+    chunk (chunks.run_chunks); threads : worker threads for the normalisation.
+    """
     weights, gradients, hessians = outputs.sums
     inside = outputs.inside
     tri = topology.triangles

@@ -1,4 +1,14 @@
-"""The output arrays of one evaluation, which every chunk writes its rows into."""
+"""The output arrays of one evaluation, which every chunk writes its rows into.
+
+Example:
+
+    >>> from mvc_cage_addon.core.outputs import Outputs
+    >>> outputs = Outputs.allocate(5, 8, order=1, unnormalised=True)
+    >>> outputs.weights.shape, outputs.gradients.shape, outputs.hessians
+    ((5, 8), (5, 8, 3), None)
+    >>> [None if a is None else a.shape for a in outputs.raw_sums]
+    [(5, 8), (5, 8, 3), None]
+"""
 
 from __future__ import annotations
 

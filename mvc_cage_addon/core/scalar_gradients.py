@@ -1,7 +1,22 @@
 """The scalar order-1 path: gradients in each triangle's basis u_0, u_1, u_2 with scalar
 coefficients, summed into vertices by one small matrix product per vertex (BLAS).
 
-It starts from the order-0 path's intermediates (scalar_weights.corner_weights).
+It starts from the order-0 path's intermediates (scalar_weights.OrderZeroTerms).
+
+Example (raw weights and gradients of one point written into an Outputs, as a chunk does):
+
+    >>> import numpy as np
+    >>> from mvc_cage_addon.core.cage import prepare_cage
+    >>> from mvc_cage_addon.core.outputs import Outputs
+    >>> from mvc_cage_addon.core.scalar_gradients import write_rows
+    >>> cage = prepare_cage(np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]),
+    ...                     [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    >>> outputs = Outputs.allocate(1, 4, order=1, unnormalised=False)
+    >>> needs_vector, candidates, total = write_rows(
+    ...     cage, cage.scalar_tables(), cage.gradient_tables(), np.array([[0.1, 0.2, 0.3]]),
+    ...     slice(0, 1), outputs)
+    >>> outputs.gradients.shape, needs_vector.tolist(), bool(total[0] > 0)
+    ((1, 4, 3), [False], True)
 """
 
 from __future__ import annotations
@@ -13,6 +28,7 @@ import numpy as np
 from . import series
 from .cage import CageTopology
 from .corner_sums import write_raw_rows, write_vertex_rows
+from .outputs import Outputs
 from .scalar_weights import ScalarTables, corner_weights
 from .tolerances import BAND_KAPPA, SCALAR_EQ1_SWITCH
 from .vector_path import cross3
@@ -40,6 +56,8 @@ class GradientTables:
 
 
 def build_gradient_tables(topology: CageTopology, tables: ScalarTables) -> GradientTables:
+    """The constant tables of write_rows for this cage, given its scalar tables
+    (CageTopology.gradient_tables keeps them on the cage)."""
     tri = topology.triangles
     n_triangles = len(tri)
     p = topology.vertices - topology.centre
@@ -75,9 +93,12 @@ def build_gradient_tables(topology: CageTopology, tables: ScalarTables) -> Gradi
 
 
 def write_rows(topology: CageTopology, tables: ScalarTables,
-               gradient_tables: GradientTables, x: np.ndarray, piece: slice, outputs):
-    """Order 1 by the scalar path: writes raw weights and gradients of rows `piece`; returns
-    (needs_vector (P,) bool, candidates, total (P,) float64).
+               gradient_tables: GradientTables, x: np.ndarray, piece: slice,
+               outputs: Outputs) -> tuple:
+    """Order 1 by the scalar path: writes the raw weights and gradients of rows `piece` of
+    outputs for the points x : (P,3) float64.  Returns needs_vector : (P,) bool, the points to
+    hand to the vector path, candidates (support_plane.Candidates, global rows, with grad set)
+    and total : (P,) float64, each row's raw weight sum W.
 
     With H_e = theta_e / (2 |N_e|) and G_jk = N_j . N_k, w_j = sum_e H_e G_je / D and
     D grad w_j = sum_e G_je grad H_e + W N_j + N_j x eps,  eps = sum_e H_e (b_e - a_e),

@@ -3,6 +3,18 @@
 |u|^2 and det(A_T) are linear in [x, 1, |x|^2] (one matrix product), u_a . u_b follows from
 |u_a|^2, |u_b|^2 and the edge length, |N|^2 from Lagrange's identity and every N_j . N_k from
 Binet-Cauchy's.  Points where these identities lose digits are flagged for the vector path.
+
+Example (raw corner weights of a tetrahedron at one point, corner-major (3,F,P)):
+
+    >>> import numpy as np
+    >>> from mvc_cage_addon.core.cage import prepare_cage
+    >>> from mvc_cage_addon.core.scalar_weights import corner_weights
+    >>> cage = prepare_cage(np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]),
+    ...                     [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    >>> w, needs_vector, candidates, terms = corner_weights(
+    ...     cage, cage.scalar_tables(), np.array([[0.1, 0.2, 0.3]]), offset=0)
+    >>> w.shape, needs_vector.tolist(), terms.gram.shape
+    ((3, 4, 1), [False], (3, 4, 1))
 """
 
 from __future__ import annotations
@@ -47,6 +59,8 @@ class ScalarTables:
 
 
 def build_scalar_tables(topology: CageTopology) -> ScalarTables:
+    """The constant tables of corner_weights for this cage (CageTopology.scalar_tables keeps
+    them on the cage)."""
     centre = topology.centre
     p = topology.vertices - centre
     tri = topology.triangles

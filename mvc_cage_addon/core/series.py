@@ -1,7 +1,18 @@
 """The eq_k helper functions of the note, accurate for theta in [0, pi).
 
 Closed forms cancel catastrophically near theta = 0, so below SERIES_SWITCH_ANGLE a Taylor series
-in theta^2 is used (coefficients from sympy, exact rationals rounded to float64).
+in theta^2 is used (coefficients from sympy, exact rationals rounded to float64).  Every function
+takes theta : (...) float array-like (optional sin and cos of the same shape) and returns a
+(...) float64 array of that shape.
+
+Example:
+
+    >>> import numpy as np
+    >>> from mvc_cage_addon.core import series
+    >>> series.eq2(np.array([0.0, np.pi / 2])).tolist()  # theta / sin(theta)
+    [1.0, 1.5707963267948966]
+    >>> float(series.eq1(np.array(0.0)))  # the limit of (cos x sin x - x) / sin^3 x
+    -0.6666666666666666
 """
 
 import numpy as np
@@ -80,33 +91,37 @@ def eq4_closed(theta, sin=None, cos=None) -> np.ndarray:
 
 
 def eq1_series(theta) -> np.ndarray:
-    """Taylor series of eq1 in theta^2 (accurate for theta <= SERIES_SWITCH_ANGLE)."""
+    """Taylor series of eq1 in theta^2 (accurate for theta <= SERIES_SWITCH_ANGLE).
+    theta : (...) float."""
     return _horner(_EQ1_SERIES, np.asarray(theta, dtype=np.float64) ** 2)
 
 
 def eq2_series(theta) -> np.ndarray:
-    """Taylor series of eq2 in theta^2 (accurate for theta <= SERIES_SWITCH_ANGLE)."""
+    """Taylor series of eq2 in theta^2 (accurate for theta <= SERIES_SWITCH_ANGLE).
+    theta : (...) float."""
     return _horner(_EQ2_SERIES, np.asarray(theta, dtype=np.float64) ** 2)
 
 
 def eq4_series(theta) -> np.ndarray:
-    """Taylor series of eq4 in theta^2 (accurate for theta <= SERIES_SWITCH_ANGLE)."""
+    """Taylor series of eq4 in theta^2 (accurate for theta <= SERIES_SWITCH_ANGLE).
+    theta : (...) float."""
     return _horner(_EQ4_SERIES, np.asarray(theta, dtype=np.float64) ** 2)
 
 
 def eq1(theta, sin=None, cos=None) -> np.ndarray:
-    """eq1(theta) on [0, pi), series below the switch.  sin, cos : optional, same shape as theta."""
+    """eq1(theta) on [0, pi), series below the switch.  theta : (...) float; sin, cos :
+    optional, same shape as theta."""
     theta, sin, cos = _trig(theta, sin, cos)
     return _blend(theta, lambda mask: eq1_closed(theta[mask], sin[mask], cos[mask]), _EQ1_SERIES)
 
 
 def eq2(theta, sin=None, cos=None) -> np.ndarray:
-    """eq2(theta) = theta / sin(theta) on [0, pi)."""
+    """eq2(theta) = theta / sin(theta) on [0, pi).  theta : (...) float; sin, cos as eq1."""
     theta, sin, cos = _trig(theta, sin, cos)
     return _blend(theta, lambda mask: eq2_closed(theta[mask], sin[mask], cos[mask]), _EQ2_SERIES)
 
 
 def eq4(theta, sin=None, cos=None) -> np.ndarray:
-    """eq4(theta) = 3 eq1 - eq6 on [0, pi)."""
+    """eq4(theta) = 3 eq1 - eq6 on [0, pi).  theta : (...) float; sin, cos as eq1."""
     theta, sin, cos = _trig(theta, sin, cos)
     return _blend(theta, lambda mask: eq4_closed(theta[mask], sin[mask], cos[mask]), _EQ4_SERIES)

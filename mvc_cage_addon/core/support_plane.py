@@ -5,6 +5,19 @@ of the raw sums; fix_pairs, run once after all chunks, detects points on the sur
 every other pair's contribution back: interpolated from evaluations at heights off the plane
 for the pairs inside the band (tolerances.BAND_KAPPA, FAR_BAND_KAPPA), the closed form's for
 the others.
+
+Example (a point on the support plane of the tetrahedron's face z = 0, outside that face):
+
+    >>> import numpy as np
+    >>> from mvc_cage_addon.core.cage import prepare_cage
+    >>> from mvc_cage_addon.core.support_plane import BAND, band_terms
+    >>> cage = prepare_cage(np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]),
+    ...                     [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    >>> kappa, nodes = BAND[0]
+    >>> w, grad, hess = band_terms(cage, np.array([[2.0, 2.0, 0.0]]), np.array([0]),
+    ...                            np.array([0.0]), np.array([2.0]), 0, kappa, nodes)
+    >>> w.shape, grad is None, bool(np.isfinite(w).all())
+    ((3, 1), True, True)
 """
 
 from __future__ import annotations
@@ -15,6 +28,7 @@ import numpy as np
 
 from .cage import CageTopology
 from .geometry import closest_point_on_triangle
+from .outputs import Outputs
 from .tolerances import (
     BAND_KAPPA,
     BAND_NODES,
@@ -35,23 +49,27 @@ BAND = tuple((kappa, _nodes(BAND_NODES)) for kappa in BAND_KAPPA)
 FAR_BAND = (FAR_BAND_KAPPA, _nodes(FAR_BAND_NODES))
 
 
-def band_kappa(topology: CageTopology, x: np.ndarray, order: int):
-    """Band width per point x (P,3) at this order (see tolerances): kappa (P,) and far (P,) bool,
-    the points of order 2 outside the cage's bounding sphere (they get the wider band)."""
+def band_kappa(topology: CageTopology, x: np.ndarray, order: int) -> tuple:
+    """Band width per point x : (P,3) float64 at this order (see tolerances): kappa (P,)
+    float64 and far (P,) bool, the points of order 2 outside the cage's bounding sphere (they
+    get the wider band)."""
     far = np.zeros(len(x), dtype=bool)
     if order == 2:
         far = ((x - topology.centre) ** 2).sum(axis=1) > topology.radius ** 2
     return np.where(far, FAR_BAND_KAPPA, BAND_KAPPA[order]), far
 
 
-def band_terms(topology, points, triangles, heights, distances, order, kappa, nodes):
+def band_terms(topology: CageTopology, points: np.ndarray, triangles: np.ndarray,
+               heights: np.ndarray, distances: np.ndarray, order: int, kappa: float,
+               nodes: np.ndarray) -> tuple:
     """Contributions of (point, triangle) pairs near the triangle's support plane.
 
-    points : (K,3); triangles : (K,) int; heights : (K,) signed distance to the support plane;
-    distances : (K,) distance to the triangle; kappa : the band width; nodes : (M,) heights in
-    units of kappa * distance.  Evaluates the closed forms at those heights off the plane and
-    interpolates (Lagrange) to the point's own height.  Returns like triangle_terms with (K,)
-    trailing shape.
+    points : (K,3) float64; triangles : (K,) int; heights : (K,) float64 signed distance to the
+    support plane; distances : (K,) float64 distance to the triangle; kappa : the band width;
+    nodes : (M,) float64 heights in units of kappa * distance.  Evaluates the closed forms at
+    those heights off the plane and interpolates (Lagrange) to the point's own height.
+    Returns w : (3,K), grad : (3,3,K) [component, corner, pair] or None, hess : (6,3,K) or None,
+    float64.
     """
     normal = topology.normals[triangles]  # (K,3)
     step = kappa * distances  # (K,)
@@ -97,9 +115,9 @@ class Candidates:
     """(point, triangle) pairs near a support plane or on the surface, with their current
     contributions (so that a fix can add the difference to the raw vertex sums).
 
-    points : (K,) global rows; triangles : (K,) int; heights : (K,) signed distance to the
-    support plane; w : (K,3) corner weights; grad : (K,3,3) [pair, component, corner] or None;
-    hess : (K,6,3) or None.
+    points : (K,) int64 global rows; triangles : (K,) int64; heights : (K,) float64 signed
+    distance to the support plane; w : (K,3) float64 corner weights; grad : (K,3,3) float64
+    [pair, component, corner] or None; hess : (K,6,3) float64 (SYM order) or None.
     """
 
     points: np.ndarray
@@ -110,10 +128,17 @@ class Candidates:
     hess: np.ndarray | None
 
     @classmethod
-    def find(cls, topology, det, r_t0_sq, kappa, w, grad, hess, offset) -> Candidates:
+    def find(cls, topology: CageTopology, det: np.ndarray, r_t0_sq: np.ndarray,
+             kappa: np.ndarray, w: np.ndarray, grad: np.ndarray | None,
+             hess: np.ndarray | None, offset: int) -> Candidates:
         """Pairs with det^2 < (kappa 2A)^2 |u_t0|^2 + (tol 2A)^2, a superset of the band and
         the surface: det = -2 area h, h the signed distance to the support plane, and the band
-        is |h| < kappa dist <= kappa |u_t0|, the surface |h| <= tol.  kappa : (P,) per point."""
+        is |h| < kappa dist <= kappa |u_t0|, the surface |h| <= tol.
+
+        det, r_t0_sq : (F,P) float64; kappa : (P,) float64 per point; w, grad, hess : as
+        vector_path.corner_terms returns them, the pairs found are set to 0 there; offset : the
+        global row of the chunk's first point.
+        """
         two_area = 2.0 * topology.areas
         threshold = r_t0_sq * (two_area ** 2)[:, None]
         threshold *= (kappa ** 2)[None, :]
@@ -136,20 +161,24 @@ class Candidates:
         return found
 
     def select(self, keep) -> Candidates:
+        """The pairs keep selects (a (K,) bool mask, indices or a slice)."""
         return Candidates(self.points[keep], self.triangles[keep], self.heights[keep],
                           self.w[keep], None if self.grad is None else self.grad[keep],
                           None if self.hess is None else self.hess[keep])
 
-    def without(self, rows) -> Candidates:
+    def without(self, rows: np.ndarray) -> Candidates:
+        """The pairs whose point is not among rows : (R,) int global rows."""
         return self.select(~np.isin(self.points, rows))
 
-    def shifted(self, rows) -> Candidates:
-        """Local rows 0..n-1 of a sub-evaluation mapped to global rows."""
+    def shifted(self, rows: np.ndarray) -> Candidates:
+        """Local rows 0..n-1 of a sub-evaluation mapped to global rows : (n,) int."""
         moved = self.select(slice(None))
         moved.points = rows[self.points]
         return moved
 
-    def merge(self, other) -> Candidates:
+    def merge(self, other: Candidates) -> Candidates:
+        """Both sets of pairs, self's first."""
+
         def join(a, b):
             return None if a is None else np.concatenate([a, b])
 
@@ -160,9 +189,12 @@ class Candidates:
                           join(self.hess, other.hess))
 
 
-def fix_pairs(topology, points, order, outputs, found) -> dict:
+def fix_pairs(topology: CageTopology, points: np.ndarray, order: int, outputs: Outputs,
+              found: list) -> dict:
     """Detect surface points among the candidate pairs found (a list of Candidates, or None,
     per chunk) and put every other pair's contribution back into the raw rows of outputs.
+
+    points : (N,3) float64, all points of the evaluation.
 
     Returns the surface points: {row: (distance, triangle, barycentric (3,))}, the closest
     triangle of each; outputs.on_surface is set for them.

@@ -2,7 +2,23 @@
 Jacobians and Hessians (the errata's corrected eq. 16/17).
 
 Every point at order 2, and the points the scalar paths hand back at orders 0 and 1, take these.
+Arrays are laid out component first and points last: a (3,V,P) array holds the vectors from P
+points to V cage vertices.  Symmetric 3x3 Hessians are stored as their 6 upper-triangle
+components in SYM order.
+
+Example (the raw corner weights of a tetrahedron at one point; their sum is the raw W > 0):
+
+    >>> import numpy as np
+    >>> from mvc_cage_addon.core.cage import prepare_cage
+    >>> from mvc_cage_addon.core.vector_path import corner_terms
+    >>> cage = prepare_cage(np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]),
+    ...                     [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    >>> w, grad, hess, det, r_t0_sq = corner_terms(cage, np.array([[0.1, 0.2, 0.3]]), order=1)
+    >>> w.shape, grad.shape, hess is None, bool(w.sum() > 0)
+    ((4, 3, 1), (3, 4, 3, 1), True, True)
 """
+
+from __future__ import annotations
 
 import numpy as np
 
@@ -19,14 +35,19 @@ _TINY = 1e-300
 
 
 def dot3(a, b):
-    """Sum over the first axis of a * b (faster here than einsum for three components)."""
+    """a . b for a, b : (3,...) float64 (or sequences of three arrays); returns (...) float64.
+
+    Sum over the first axis of a * b (faster here than einsum for three components).
+    """
     result = a[0] * b[0]
     result += a[1] * b[1]
     result += a[2] * b[2]
     return result
 
 
-def cross3(a, b):
+def cross3(a, b) -> tuple:
+    """a x b for a, b : (3,...) float64 (or sequences of three arrays); returns a tuple of
+    three (...) float64 arrays."""
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
@@ -35,12 +56,14 @@ def _skew(e):
     return ((0.0, -e[2], e[1]), (e[2], 0.0, -e[0]), (-e[1], e[0], 0.0))
 
 
-def edge_terms(a, b, ra, rb, e, order):
+def edge_terms(a: np.ndarray, b: np.ndarray, ra: np.ndarray, rb: np.ndarray, e: np.ndarray,
+               order: int) -> tuple:
     """g = F N / 2 and its Jacobian and Hessian for the directed edge from a to b.
 
-    a, b : (3,...) vectors from the point to the edge's ends; ra, rb : (...) their norms;
-    e : (3,...) b - a (broadcastable).  Returns N (3,...), g (3,...), Jg (3,3,...) with
-    Jg[k, l] = d g_k / d eta_l and Hg (3,6,...) in SYM storage; None for orders not asked for.
+    a, b : (3,...) float64 vectors from the point to the edge's ends; ra, rb : (...) float64
+    their norms; e : (3,...) float64 b - a (broadcastable).  Returns N (3,...), g (3,...),
+    Jg (3,3,...) with Jg[k, l] = d g_k / d eta_l and Hg (3,6,...) in SYM storage, all float64;
+    None for orders not asked for.
     """
     normal = np.empty(np.broadcast_shapes(a.shape, b.shape))
     n0, n1, n2 = normal
@@ -117,12 +140,14 @@ def edge_terms(a, b, ra, rb, e, order):
     return normal, g, jg, hg
 
 
-def triangle_terms(normals, det, m, jm, hm, order):
+def triangle_terms(normals: list, det: np.ndarray, m: np.ndarray, jm: np.ndarray | None,
+                   hm: np.ndarray | None, order: int) -> tuple:
     """Corner contributions w_j^T and derivatives from the triangle's m and its derivatives.
 
-    normals : three (3,...,P) arrays N_j; det : (...,P) det(A_T); m : (3,...,P); jm : (3,3,...,P);
-    hm : (3,6,...,P).  Returns w (...,3,P), grad (3,...,3,P), hess (6,...,3,P): the corner j on
-    the second-to-last axis.
+    normals : three (3,...,P) float64 arrays N_j; det : (...,P) det(A_T); m : (3,...,P);
+    jm : (3,3,...,P) or None; hm : (3,6,...,P) or None.  Returns w (...,3,P), grad (3,...,3,P)
+    and hess (6,...,3,P) float64 (None for orders not asked for): the corner j on the
+    second-to-last axis.
     """
     inv_det = 1.0 / det
     lead, last = det.shape[:-1], det.shape[-1:]
@@ -154,8 +179,14 @@ def triangle_terms(normals, det, m, jm, hm, order):
     return w, grad, hess
 
 
-def corner_terms(topology: CageTopology, x: np.ndarray, order: int):
-    """Corner contributions by the vector formulas: w (F,3,P), grad, hess, det (F,P), |u_t0|^2."""
+def corner_terms(topology: CageTopology, x: np.ndarray, order: int) -> tuple:
+    """Corner contributions of every triangle at the points x : (P,3) float64, by the vector
+    formulas.
+
+    Returns w : (F,3,P), grad : (3,F,3,P) or None, hess : (6,F,3,P) or None (SYM order),
+    det : (F,P) det(A_T), and r_t0_sq : (F,P) |u_{t[0]}|^2, all float64; the corner j on the
+    second-to-last axis.  Some are scratch arrays of this thread (valid until its next call).
+    """
     vertices = topology.vertices
     edges = topology.edges
     tri = topology.triangles

@@ -1,4 +1,13 @@
-"""Per-thread scratch arrays that the chunk kernels reuse from one chunk to the next."""
+"""Per-thread scratch arrays that the chunk kernels reuse from one chunk to the next.
+
+Example:
+
+    >>> from mvc_cage_addon.core.workspace import workspace
+    >>> a = workspace.get("example", (2, 3))
+    >>> a is workspace.get("example", (2, 3)), a.shape, a.dtype
+    (True, (2, 3), dtype('float64'))
+    >>> workspace.arrays.clear()
+"""
 
 import threading
 
@@ -16,6 +25,8 @@ class Workspace(threading.local):
         self.arrays: dict = {}
 
     def get(self, name: str, shape: tuple, dtype=np.float64) -> np.ndarray:
+        """This thread's array under name; a new (uninitialised) one of shape and dtype when
+        there is none or it has another shape."""
         array = self.arrays.get(name)
         if array is None or array.shape != shape:
             array = self.arrays[name] = np.empty(shape, dtype)
