@@ -125,3 +125,17 @@ def ju_cage(name: str) -> tuple[np.ndarray, np.ndarray]:
     """'horse' or 'armadillo' rest cage from the shared data (caller skips when absent)."""
     file = {"horse": "horse/bounding_meshb.obj", "armadillo": "armadillo/bounding_mesh.obj"}[name]
     return read_obj(DATA / file)
+
+
+#: The core tests' cage catalogue: name -> function returning (vertices (n,3) float, triangles
+#: (m,3) int).  The Ju cages need the data at DATA (conftest.cage_params marks them).
+CATALOGUE = {
+    "cube": cube,
+    "l_shape": l_shape,
+    "jittered_sphere": jittered_sphere,
+    "character": character,
+    "tiny_top_frustum": tiny_top_frustum,
+    "horse": lambda: ju_cage("horse"),
+    "armadillo": lambda: ju_cage("armadillo"),
+}
+JU_CAGES = ("horse", "armadillo")

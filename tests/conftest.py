@@ -36,3 +36,36 @@ def scene(addon):
 
     reset_scene()
     yield
+
+
+def cage_params(*names):
+    """pytest parameters for the named cages of cages.CATALOGUE (ids: their names), the Ju
+    cages marked needs_ju_data."""
+    from cages import CATALOGUE, JU_CAGES
+
+    return [pytest.param(CATALOGUE[name], id=name,
+                         marks=[needs_ju_data] if name in JU_CAGES else [])
+            for name in names]
+
+
+@pytest.fixture
+def scalar_rows(monkeypatch):
+    """served(order, n) -> (n,) bool, True for the rows that the scalar path served in the
+    evaluations at that order (of n points) since the test started (chunks.path_hook)."""
+    from mvc_cage_addon.core import chunks
+
+    records = []
+    monkeypatch.setattr(chunks, "path_hook",
+                        lambda order, rows, scalar: records.append((order, rows, scalar)))
+
+    def served(order: int, n: int) -> np.ndarray:
+        mask = np.zeros(n, dtype=bool)
+        seen = np.zeros(n, dtype=bool)
+        for recorded_order, rows, scalar in records:
+            if recorded_order == order:
+                mask[rows] = scalar
+                seen[rows] = True
+        assert seen.all(), "path_hook did not report every row"
+        return mask
+
+    return served

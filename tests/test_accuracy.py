@@ -8,8 +8,8 @@ from mvc_cage_addon.core.cage import prepare_cage
 from mvc_cage_addon.core.geometry import closest_point_on_triangle
 from mvc_cage_addon.core.mvc import mean_value_coordinates
 
-from cages import character, cube, jittered_sphere, ju_cage, l_shape
-from conftest import needs_ju_data
+from cages import character, ju_cage, l_shape
+from conftest import cage_params, needs_ju_data
 from points import (
     far_outside,
     interior_points,
@@ -60,11 +60,8 @@ def check(vertices, triangles, points, targets):
                                            point, error)
 
 
-CAGES = {"cube": cube, "l_shape": l_shape, "jittered_sphere": jittered_sphere,
-         "character": character}
-
-
-@pytest.mark.parametrize("make_cage", list(CAGES.values()), ids=list(CAGES))
+@pytest.mark.parametrize("make_cage",
+                         cage_params("cube", "l_shape", "jittered_sphere", "character"))
 def test_interior_and_far_points(make_cage, rng):
     vertices, triangles = make_cage()
     check(vertices, triangles, interior_points(vertices, triangles, 3, rng), TARGET)
@@ -75,8 +72,7 @@ def test_interior_and_far_points(make_cage, rng):
 @pytest.mark.parametrize("distance", [1e-4, 1e-5, 1e-6, 1e-7])
 @pytest.mark.parametrize("where", [near_face, near_edge, near_vertex],
                          ids=["face", "edge", "vertex"])
-@pytest.mark.parametrize("make_cage", [cube, jittered_sphere, character],
-                         ids=["cube", "sphere", "character"])
+@pytest.mark.parametrize("make_cage", cage_params("cube", "jittered_sphere", "character"))
 def test_near_the_surface(make_cage, where, distance, rng):
     vertices, triangles = make_cage()
     check(vertices, triangles, where(vertices, triangles, distance, rng),
@@ -86,15 +82,14 @@ def test_near_the_surface(make_cage, where, distance, rng):
 OFFSETS = [0.0, 1e-12, 1e-10, 1e-8, -1e-7, 1e-6]
 
 
-@pytest.mark.parametrize("make_cage", [l_shape, character], ids=["l_shape", "character"])
+@pytest.mark.parametrize("make_cage", cage_params("l_shape", "character"))
 def test_support_planes_inside_a_nonconvex_cage(make_cage, rng):
     vertices, triangles = make_cage()
     check(vertices, triangles, support_plane_points(vertices, triangles, OFFSETS, rng, True),
           TARGET)
 
 
-@pytest.mark.parametrize("make_cage", [cube, l_shape, jittered_sphere],
-                         ids=["cube", "l_shape", "sphere"])
+@pytest.mark.parametrize("make_cage", cage_params("cube", "l_shape", "jittered_sphere"))
 def test_support_planes_outside(make_cage, rng):
     vertices, triangles = make_cage()
     check(vertices, triangles, support_plane_points(vertices, triangles, OFFSETS, rng, False),

@@ -23,14 +23,35 @@ def test_equal_content_gives_the_same_prepared_cage_and_any_change_a_new_one():
     assert cached_cage(vertices.astype(np.float32), triangles) is not first
 
 
-def test_the_cache_keeps_the_last_few_cages_only():
-    cages = [icosphere(1)[0] * (1.0 + 0.1 * k) for k in range(cage_module._PREPARED_CAGES + 1)]
+def test_the_cache_keeps_the_last_few_cages_only(monkeypatch):
+    prepared = []
+    original = cage_module.prepare_cage
+
+    def counting_prepare(vertices, triangles, allow_open=False):
+        prepared.append(np.asarray(vertices)[0, 0])
+        return original(vertices, triangles, allow_open=allow_open)
+
+    monkeypatch.setattr(cage_module, "prepare_cage", counting_prepare)
+    kept = cage_module._PREPARED_CAGES
     triangles = icosphere(1)[1]
+    cages = [icosphere(1)[0] * (1.0 + 0.1 * k) for k in range(kept + 1)]
     first = cached_cage(cages[0], triangles)
+    evaluate(first, np.zeros((1, 3)), order=0)  # tables derived on the first cage
+    assert "scalar_tables" in first.derived
     for vertices in cages[1:]:
         cached_cage(vertices, triangles)
-    assert cached_cage(cages[0], triangles) is not first  # evicted, prepared again
-    assert cached_cage(cages[-1], triangles) is cached_cage(cages[-1], triangles)
+    assert len(prepared) == kept + 1
+    # The last `kept` cages are still cached: asking again prepares nothing.
+    for vertices in cages[1:]:
+        cached_cage(vertices, triangles)
+    assert len(prepared) == kept + 1
+    # The first was evicted: it is prepared again, as a new topology without derived tables.
+    again = cached_cage(cages[0], triangles)
+    assert len(prepared) == kept + 2 and prepared[-1] == cages[0][0, 0]
+    assert again is not first and again.derived == {}
+    np.testing.assert_array_equal(again.vertices, first.vertices)
+    assert cached_cage(cages[0], triangles) is again
+    assert len(prepared) == kept + 2
 
 
 def test_an_input_array_changed_in_place_is_prepared_again(rng):

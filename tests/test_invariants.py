@@ -5,16 +5,8 @@ import pytest
 
 from mvc_cage_addon.core.mvc import mean_value_coordinates
 
-from cages import (
-    character,
-    cube,
-    icosphere,
-    jittered_sphere,
-    ju_cage,
-    l_shape,
-    tiny_top_frustum,
-)
-from conftest import needs_ju_data
+from cages import character, icosphere, l_shape, tiny_top_frustum
+from conftest import cage_params
 from points import far_outside, interior_points, winding_number
 
 # Round-off bounds relative to max |value| at a point (float64 reaches 1e-13 .. 1e-10, errata).
@@ -22,14 +14,21 @@ WEIGHT_TOLERANCE = 1e-11
 GRADIENT_TOLERANCE = 1e-8
 HESSIAN_TOLERANCE = 1e-7
 
-CAGES = {
-    "cube": cube,
-    "l_shape": l_shape,
-    "jittered_sphere": jittered_sphere,
-    "character": character,
-    "horse": pytest.param(lambda: ju_cage("horse"), marks=needs_ju_data),
-    "armadillo": pytest.param(lambda: ju_cage("armadillo"), marks=needs_ju_data),
-}
+IDENTITY_CAGES = ("cube", "l_shape", "jittered_sphere", "character", "horse", "armadillo")
+# The frustum's top triangles are 1/15000 of its diagonal, beyond both scalar paths' size ratios
+# (tolerances.SCALAR_WEIGHT_SIZE_RATIO, SCALAR_GRADIENT_SIZE_RATIO): the vector formulas serve it.
+SCALAR_CAGES = IDENTITY_CAGES + ("tiny_top_frustum",)
+# Of the other cages' test points, at least this fraction must be served by the scalar path
+# (the others are near a vertex or an edge's line, or outside the cage).
+SCALAR_SHARE = 0.5
+
+
+def check_scalar_rows(served, make_cage):
+    """The rows the comparison covers were served by the scalar path (none on the frustum)."""
+    if make_cage is tiny_top_frustum:
+        assert not served.any(), "the frustum's tiny triangles must take the vector formulas"
+    else:
+        assert served.mean() >= SCALAR_SHARE, f"scalar path served {served.mean():.0%} only"
 
 
 def sample_points(vertices, triangles, rng):
@@ -43,7 +42,7 @@ def relative(error, scale):
     return np.max(np.abs(error)) / np.max(np.abs(scale))
 
 
-@pytest.mark.parametrize("make_cage", list(CAGES.values()), ids=list(CAGES))
+@pytest.mark.parametrize("make_cage", cage_params(*IDENTITY_CAGES))
 def test_reproduction_identities(make_cage, rng):
     vertices, triangles = make_cage()
     points = sample_points(vertices, triangles, rng)
@@ -68,7 +67,7 @@ def random_rotation(rng):
     return q if np.linalg.det(q) > 0 else -q
 
 
-@pytest.mark.parametrize("make_cage", [l_shape, jittered_sphere], ids=["l_shape", "sphere"])
+@pytest.mark.parametrize("make_cage", cage_params("l_shape", "jittered_sphere"))
 def test_similarity_invariance(make_cage, rng):
     vertices, triangles = make_cage()
     points = sample_points(vertices, triangles, rng)
@@ -133,9 +132,8 @@ def test_unnormalised_weights_follow_the_integral_convention():
     assert 4 * np.pi / 2.0 < total < 1.01 * 4 * np.pi / 2.0
 
 
-@pytest.mark.parametrize("make_cage", list(CAGES.values()) + [tiny_top_frustum],
-                         ids=list(CAGES) + ["tiny_top_frustum"])
-def test_scalar_order_zero_path_matches_the_vector_path(make_cage, rng):
+@pytest.mark.parametrize("make_cage", cage_params(*SCALAR_CAGES))
+def test_scalar_order_zero_path_matches_the_vector_path(make_cage, rng, scalar_rows):
     # Order 0 uses dot-product identities for points away from vertices, edges and the outside;
     # order 2 computes the same weights from the vector formulas.  The frustum (top triangles
     # 1/15000 of the diagonal, beyond tolerances.SCALAR_WEIGHT_SIZE_RATIO) takes them too.
@@ -146,14 +144,14 @@ def test_scalar_order_zero_path_matches_the_vector_path(make_cage, rng):
         points = rng.uniform([-0.5, -0.5, 0.05], [0.5, 0.5, 0.5], (300, 3))
     scalar = mean_value_coordinates(vertices, triangles, points, order=0)
     vector = mean_value_coordinates(vertices, triangles, points, order=2)
+    check_scalar_rows(scalar_rows(0, len(points)), make_cage)
     error = np.abs(scalar.weights - vector.weights).max(axis=1) / np.abs(vector.weights).max(1)
     assert error.max() < 1e-11
     np.testing.assert_array_equal(scalar.inside, vector.inside)
 
 
-@pytest.mark.parametrize("make_cage", list(CAGES.values()) + [tiny_top_frustum],
-                         ids=list(CAGES) + ["tiny_top_frustum"])
-def test_scalar_order_one_path_matches_the_vector_path(make_cage, rng):
+@pytest.mark.parametrize("make_cage", cage_params(*SCALAR_CAGES))
+def test_scalar_order_one_path_matches_the_vector_path(make_cage, rng, scalar_rows):
     # Order 1 uses the dot-product path with gradients in each triangle's u_k basis; order 2
     # computes the same gradients from the vector formulas (eq1 with its own series switch).
     # The frustum's top triangles are 1/15000 of its diagonal: order 1 takes the vector
@@ -166,6 +164,7 @@ def test_scalar_order_one_path_matches_the_vector_path(make_cage, rng):
         points = rng.uniform([-0.5, -0.5, 0.05], [0.5, 0.5, 0.5], (200, 3))
     first = mean_value_coordinates(vertices, triangles, points, order=1)
     second = mean_value_coordinates(vertices, triangles, points, order=2)
+    check_scalar_rows(scalar_rows(1, len(points)), make_cage)
     for name, tolerance in (("weights", WEIGHT_TOLERANCE), ("gradients", GRADIENT_TOLERANCE)):
         a, b = getattr(first, name), getattr(second, name)
         scale = np.abs(b).max(axis=tuple(range(1, b.ndim)))
