@@ -13,11 +13,11 @@ Example (the raw rows of four points, in one chunk, then the pass after all chun
     >>> from mvc_cage_addon.core.cage import prepare_cage
     >>> from mvc_cage_addon.core.chunks import run_chunks, scalar_path_tables
     >>> from mvc_cage_addon.core.normalise import fix_and_normalise
-    >>> from mvc_cage_addon.core.outputs import Outputs
+    >>> from mvc_cage_addon.core.outputs import MeanValueCoordinates
     >>> cage = prepare_cage(np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]),
     ...                     [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
     >>> points = np.array([[0.1, 0.2, 0.3], [0.2, 0.2, 0.2], [2.0, 2.0, 2.0], [0.0, 0.0, 0.5]])
-    >>> outputs = Outputs.allocate(len(points), 4, order=0, unnormalised=False)
+    >>> outputs = MeanValueCoordinates.allocate(len(points), 4, order=0, unnormalised=False)
     >>> tables, gradient_tables = scalar_path_tables(cage, 0)
     >>> found = run_chunks(cage, points, 0, outputs, tables, gradient_tables, threads=1,
     ...                    max_memory=2**20, progress=None)
@@ -40,7 +40,7 @@ from . import scalar_gradients, scalar_weights, vector_path
 from .cage import CageTopology
 from .corner_sums import write_raw_rows
 from .errors import ComputationCancelled
-from .outputs import Outputs
+from .outputs import MeanValueCoordinates
 from .support_plane import Candidates, band_kappa
 from .tolerances import SCALAR_GRADIENT_SIZE_RATIO, SCALAR_WEIGHT_SIZE_RATIO
 from .workspace import workspace
@@ -82,7 +82,7 @@ def scalar_path_tables(topology: CageTopology, order: int) -> tuple:
 
 
 def evaluate_chunk(topology: CageTopology, x: np.ndarray, order: int, piece: slice,
-                   outputs: Outputs,
+                   outputs: MeanValueCoordinates,
                    tables: scalar_weights.ScalarTables | None = None,
                    gradient_tables: scalar_gradients.GradientTables | None = None,
                    report: bool = True) -> Candidates:
@@ -121,7 +121,7 @@ def evaluate_chunk(topology: CageTopology, x: np.ndarray, order: int, piece: sli
         if needs_vector.any():
             rows = np.flatnonzero(needs_vector)
             global_rows = piece.start + rows
-            sub = Outputs.allocate(len(rows), len(topology.vertices), order, False)
+            sub = MeanValueCoordinates.allocate(len(rows), len(topology.vertices), order, False)
             vector = evaluate_chunk(topology, x[rows], order, slice(0, len(rows)), sub,
                                     report=False)
             for target, source in zip(outputs.sums[:order + 1], sub.sums):
@@ -147,8 +147,8 @@ def chunk_size(n_points: int, n_triangles: int, order: int, threads: int, max_me
     return chunk
 
 
-def run_chunks(topology: CageTopology, points: np.ndarray, order: int, outputs: Outputs,
-               tables: scalar_weights.ScalarTables | None,
+def run_chunks(topology: CageTopology, points: np.ndarray, order: int,
+               outputs: MeanValueCoordinates, tables: scalar_weights.ScalarTables | None,
                gradient_tables: scalar_gradients.GradientTables | None, threads: int,
                max_memory: int, progress: Callable[[int, int], bool | None] | None) -> list:
     """Evaluate all chunks of points : (N,3) float64 into the raw rows of outputs, on `threads`

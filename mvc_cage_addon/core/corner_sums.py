@@ -24,7 +24,7 @@ import math
 import numpy as np
 
 from .cage import CageTopology
-from .outputs import Outputs
+from .outputs import MeanValueCoordinates
 from .vector_path import SYM_INDEX
 from .workspace import workspace
 
@@ -69,7 +69,7 @@ def write_vertex_rows(topology: CageTopology, target: np.ndarray, piece: slice, 
 
 
 def write_raw_rows(topology: CageTopology, order: int, corners: tuple, slots: tuple,
-                   piece: slice, outputs: Outputs) -> np.ndarray:
+                   piece: slice, outputs: MeanValueCoordinates) -> np.ndarray:
     """Sum corners into vertices and write the raw rows `piece` of outputs up to order; returns
     their weight totals W : (P,) float64.
 

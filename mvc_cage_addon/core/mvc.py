@@ -29,7 +29,8 @@ points on the surface and normalises.
 
 Where is what (modules of this package):
 
-    mvc.py               the public API: mean_value_coordinates, evaluate, MeanValueCoordinates
+    mvc.py               the public API: mean_value_coordinates, evaluate (MeanValueCoordinates
+                         from outputs.py)
     chunks.py            chunk sizes, worker threads, and the path each chunk of points takes
     vector_path.py       the vector formulas: edge and triangle terms, their closed-form
                          Jacobians and Hessians (every point at order 2)
@@ -39,6 +40,7 @@ Where is what (modules of this package):
                          interpolation (and the wider far band), surface detection
     corner_sums.py       sums from triangle corners into vertices, written into the outputs
     normalise.py         the pass after all chunks: fix pairs, normalise, surface rows
+    outputs.py           MeanValueCoordinates, also the arrays the chunks write into
     workspace.py         per-thread scratch arrays reused between chunks
     cage.py              validation, topology tables, the prepared-cage cache
     series.py            the eq_k helpers and their Taylor series
@@ -63,14 +65,11 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
-from dataclasses import dataclass
-
-import numpy as np
 
 from .cage import CageTopology, as_points, cached_cage
 from .chunks import memory_per_point, run_chunks, scalar_path_tables
 from .normalise import fix_and_normalise
-from .outputs import Outputs
+from .outputs import MeanValueCoordinates
 
 __all__ = [
     "MeanValueCoordinates",
@@ -82,29 +81,6 @@ __all__ = [
 
 #: Default bound for the temporaries of all threads together.
 DEFAULT_MAX_MEMORY = 256 * 2**20
-
-
-@dataclass
-class MeanValueCoordinates:
-    """Normalised coordinates and their derivatives at N points for a cage of V vertices.
-
-    weights : (N,V) float64, rows sum to 1.
-    gradients : (N,V,3) d lambda_i / d x_a, or None (order < 1).
-    hessians : (N,V,3,3) d2 lambda_i / dx_a dx_b, or None (order < 2).
-    on_surface : (N,) bool, points on the cage (derivatives NaN there).
-    inside : (N,) bool, points strictly inside a closed cage (from the sign of the raw weights).
-    raw_weights, raw_gradients, raw_hessians : the unnormalised w_i of the note's integral
-        convention (half of Ju et al.'s pseudo-code weights) and their derivatives, when asked for.
-    """
-
-    weights: np.ndarray
-    gradients: np.ndarray | None
-    hessians: np.ndarray | None
-    on_surface: np.ndarray
-    inside: np.ndarray
-    raw_weights: np.ndarray | None = None
-    raw_gradients: np.ndarray | None = None
-    raw_hessians: np.ndarray | None = None
 
 
 def mean_value_coordinates(
@@ -154,12 +130,10 @@ def evaluate(
     n_vertices = len(topology.vertices)
     threads = max(1, threads if threads is not None else (os.cpu_count() or 1))
 
-    outputs = Outputs.allocate(n_points, n_vertices, order, unnormalised)
+    outputs = MeanValueCoordinates.allocate(n_points, n_vertices, order, unnormalised)
     tables, gradient_tables = scalar_path_tables(topology, order)
     found = run_chunks(topology, points, order, outputs, tables, gradient_tables, threads,
                        max_memory, progress)
     fix_and_normalise(topology, points, order, outputs, found, threads)
-    return MeanValueCoordinates(outputs.weights, outputs.gradients, outputs.hessians,
-                                outputs.on_surface, outputs.inside, outputs.raw_weights,
-                                outputs.raw_gradients, outputs.raw_hessians)
+    return outputs
 

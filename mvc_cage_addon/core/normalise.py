@@ -12,13 +12,13 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from .cage import CageTopology
-from .outputs import Outputs
+from .outputs import MeanValueCoordinates
 from .support_plane import fix_pairs
 from .vector_path import SYM
 
 
-def fix_and_normalise(topology: CageTopology, points: np.ndarray, order: int, outputs: Outputs,
-                      found: list, threads: int) -> None:
+def fix_and_normalise(topology: CageTopology, points: np.ndarray, order: int,
+                      outputs: MeanValueCoordinates, found: list, threads: int) -> None:
     """Fix support-plane pairs and surface points in the raw rows of outputs, then normalise
     every row in place.
 

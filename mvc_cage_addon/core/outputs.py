@@ -1,9 +1,10 @@
-"""The output arrays of one evaluation, which every chunk writes its rows into.
+"""MeanValueCoordinates: the result of an evaluation, and the arrays every chunk writes its rows
+into while it runs (raw sums first; normalise.py turns them into the coordinates in place).
 
 Example:
 
-    >>> from mvc_cage_addon.core.outputs import Outputs
-    >>> outputs = Outputs.allocate(5, 8, order=1, unnormalised=True)
+    >>> from mvc_cage_addon.core.outputs import MeanValueCoordinates
+    >>> outputs = MeanValueCoordinates.allocate(5, 8, order=1, unnormalised=True)
     >>> outputs.weights.shape, outputs.gradients.shape, outputs.hessians
     ((5, 8), (5, 8, 3), None)
     >>> [None if a is None else a.shape for a in outputs.raw_sums]
@@ -17,16 +18,21 @@ from dataclasses import dataclass
 import numpy as np
 
 
-@dataclass(frozen=True)
-class Outputs:
-    """Arrays for N points and a cage of V vertices, filled row by row.
+@dataclass
+class MeanValueCoordinates:
+    """Normalised coordinates and their derivatives at N points for a cage of V vertices.
 
-    weights : (N,V) float64; gradients : (N,V,3) float64 or None (order < 1); hessians :
-    (N,V,3,3) float64 or None (order < 2).  The chunks write raw sums into them, normalise.py
-    turns them into the coordinates in place.
-    on_surface, inside : (N,) bool.
-    raw_weights, raw_gradients, raw_hessians : like weights, gradients, hessians, or None: the
-    raw sums copied before normalising (allocated only when asked for).
+    weights : (N,V) float64, rows sum to 1.
+    gradients : (N,V,3) float64 d lambda_i / d x_a, or None (order < 1).
+    hessians : (N,V,3,3) float64 d2 lambda_i / dx_a dx_b, or None (order < 2).
+    on_surface : (N,) bool, points on the cage (derivatives NaN there).
+    inside : (N,) bool, points strictly inside a closed cage (from the sign of the raw weights).
+    raw_weights, raw_gradients, raw_hessians : the unnormalised w_i of the note's integral
+        convention (half of Ju et al.'s pseudo-code weights) and their derivatives, when asked for.
+
+    During the evaluation weights, gradients and hessians hold the raw sums that the chunks
+    write row by row (chunks.py), until normalise.py copies them to the raw_* arrays (when
+    asked for) and normalises them in place.
     """
 
     weights: np.ndarray
@@ -39,8 +45,10 @@ class Outputs:
     raw_hessians: np.ndarray | None = None
 
     @classmethod
-    def allocate(cls, n_points: int, n_vertices: int, order: int, unnormalised: bool) -> Outputs:
-        """Uninitialised arrays for order 0, 1 or 2; the flags start False."""
+    def allocate(cls, n_points: int, n_vertices: int, order: int,
+                 unnormalised: bool) -> MeanValueCoordinates:
+        """Uninitialised arrays for order 0, 1 or 2 (and the raw_* ones when unnormalised);
+        the flags start False."""
         raw = (None, None, None)
         if unnormalised:
             raw = (np.empty((n_points, n_vertices)),

@@ -3,15 +3,15 @@ coefficients, summed into vertices by one small matrix product per vertex (BLAS)
 
 It starts from the order-0 path's intermediates (scalar_weights.OrderZeroTerms).
 
-Example (raw weights and gradients of one point written into an Outputs, as a chunk does):
+Example (raw weights and gradients of one point written into the outputs, as a chunk does):
 
     >>> import numpy as np
     >>> from mvc_cage_addon.core.cage import prepare_cage
-    >>> from mvc_cage_addon.core.outputs import Outputs
+    >>> from mvc_cage_addon.core.outputs import MeanValueCoordinates
     >>> from mvc_cage_addon.core.scalar_gradients import write_rows
     >>> cage = prepare_cage(np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]),
     ...                     [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
-    >>> outputs = Outputs.allocate(1, 4, order=1, unnormalised=False)
+    >>> outputs = MeanValueCoordinates.allocate(1, 4, order=1, unnormalised=False)
     >>> needs_vector, candidates, total = write_rows(
     ...     cage, cage.scalar_tables(), cage.gradient_tables(), np.array([[0.1, 0.2, 0.3]]),
     ...     slice(0, 1), outputs)
@@ -28,7 +28,7 @@ import numpy as np
 from . import series
 from .cage import CageTopology
 from .corner_sums import write_raw_rows, write_vertex_rows
-from .outputs import Outputs
+from .outputs import MeanValueCoordinates
 from .scalar_weights import ScalarTables, corner_weights
 from .tolerances import BAND_KAPPA, SCALAR_EQ1_SWITCH
 from .vector_path import cross3
@@ -94,7 +94,7 @@ def build_gradient_tables(topology: CageTopology, tables: ScalarTables) -> Gradi
 
 def write_rows(topology: CageTopology, tables: ScalarTables,
                gradient_tables: GradientTables, x: np.ndarray, piece: slice,
-               outputs: Outputs) -> tuple:
+               outputs: MeanValueCoordinates) -> tuple:
     """Order 1 by the scalar path: writes the raw weights and gradients of rows `piece` of
     outputs for the points x : (P,3) float64.  Returns needs_vector : (P,) bool, the points to
     hand to the vector path, candidates (support_plane.Candidates, global rows, with grad set)

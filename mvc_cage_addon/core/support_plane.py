@@ -28,7 +28,7 @@ import numpy as np
 
 from .cage import CageTopology
 from .geometry import closest_point_on_triangle
-from .outputs import Outputs
+from .outputs import MeanValueCoordinates
 from .tolerances import (
     BAND_KAPPA,
     BAND_NODES,
@@ -189,7 +189,7 @@ class Candidates:
                           join(self.hess, other.hess))
 
 
-def fix_pairs(topology: CageTopology, points: np.ndarray, order: int, outputs: Outputs,
+def fix_pairs(topology: CageTopology, points: np.ndarray, order: int, outputs: MeanValueCoordinates,
               found: list) -> dict:
     """Detect surface points among the candidate pairs found (a list of Candidates, or None,
     per chunk) and put every other pair's contribution back into the raw rows of outputs.
