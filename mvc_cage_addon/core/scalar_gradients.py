@@ -165,7 +165,7 @@ def write_rows(topology: CageTopology, tables: ScalarTables,
     a_tri = oriented[:3 * n_triangles].reshape((3,) + shape)
     b_tri = oriented[3 * n_triangles:].reshape((3,) + shape)
     q_and_r = ws.get("q_and_r", (6 * n_triangles, n))
-    np.take(q, tables.gather_h[:3 * n_triangles], axis=0, mode="clip",
+    np.take(q, tables.gather_f[:3 * n_triangles], axis=0, mode="clip",
             out=q_and_r[:3 * n_triangles])
     np.take(r_sq, gradient_tables.corner_vertices, axis=0, mode="clip",
             out=q_and_r[3 * n_triangles:])

@@ -49,9 +49,9 @@ class ScalarTables:
     edge_length_sq: np.ndarray  # (E,1) |p_b - p_a|^2
     edge_ends: np.ndarray  # (2E,) [edges[:, 0], edges[:, 1]]
     # (6F,) rows of [|u|^2 (V), c (E)]: c of the edges opposite corners 0 1 2, then |u|^2 of
-    # corners 2 0 1; and of [h (E), h q (E)]: h of the edges 0 1 2, then h q of 0 1 2.
+    # corners 2 0 1; and of [F (E), F q (E)]: F of the edges 0 1 2, then F q of 0 1 2.
     gather_rc: np.ndarray
-    gather_h: np.ndarray
+    gather_f: np.ndarray
     corner_slots: tuple  # CageTopology.corner_slots for the corner-major layout j F + f
     band_offset: float  # SURFACE_DISTANCE * diagonal / BAND_KAPPA[0]
     near_vertex_sq: float
@@ -78,7 +78,7 @@ def build_scalar_tables(topology: CageTopology) -> ScalarTables:
     te = topology.triangle_edges % n_edges
     gather_rc = np.concatenate([n_vertices + te[:, j] for j in range(3)]
                                + [tri[:, k] for k in (2, 0, 1)])
-    gather_h = np.concatenate([te[:, j] for j in range(3)] + [n_edges + te[:, j] for j in range(3)])
+    gather_f = np.concatenate([te[:, j] for j in range(3)] + [n_edges + te[:, j] for j in range(3)])
     corner_slots = tuple((index % 3) * n_triangles + index // 3
                          for index in topology.corner_slots)
     diagonal = topology.diagonal
@@ -86,7 +86,7 @@ def build_scalar_tables(topology: CageTopology) -> ScalarTables:
                         half_scale=0.5 * scale[:, None],
                         edge_length_sq=(edge * edge).sum(1, keepdims=True),
                         edge_ends=np.concatenate([edges[:, 0], edges[:, 1]]),
-                        gather_rc=gather_rc, gather_h=gather_h, corner_slots=corner_slots,
+                        gather_rc=gather_rc, gather_f=gather_f, corner_slots=corner_slots,
                         band_offset=SURFACE_DISTANCE * diagonal / BAND_KAPPA[0],
                         near_vertex_sq=(SCALAR_NEAR_VERTEX * diagonal) ** 2,
                         far_sq=(SCALAR_FAR * diagonal) ** 2)
@@ -178,7 +178,7 @@ def corner_weights(topology: CageTopology, tables: ScalarTables, x: np.ndarray,
                       out=ws.get("c_and_r", (6 * n_triangles, n)))
     c_tri = c_and_r[:3 * n_triangles].reshape((3,) + shape)  # c0 c1 c2
     r_tri = c_and_r[3 * n_triangles:].reshape((3,) + shape)  # R2 R0 R1
-    f_and_fq = np.take(f_terms, tables.gather_h, axis=0, mode="clip",
+    f_and_fq = np.take(f_terms, tables.gather_f, axis=0, mode="clip",
                        out=ws.get("f_and_fq", (6 * n_triangles, n)))
     f_tri = f_and_fq[:3 * n_triangles].reshape((3,) + shape)  # F0 F1 F2
     fq_tri = f_and_fq[3 * n_triangles:].reshape((3,) + shape)  # F q of 0 1 2
