@@ -20,12 +20,13 @@ follows from Lagrange's identity and every N_j . N_k from Binet-Cauchy's, so no 
 formed (scalar_weights.py).  Order 1 extends it: each corner's gradient is written in
 the triangle's basis u_0, u_1, u_2 with scalar coefficients, and the sums into vertices are one
 small matrix product per vertex (scalar_gradients.py).  Order 2 and the points the scalar
-identities lose digits at take the vector formulas.
+identities lose digits at take the vector formulas (vector_path.py).
 
 Pairs whose point lies near the triangle's support plane (a 0/0 in the formula above) get their
-contribution interpolated from evaluations off the plane (see tolerances.BAND_KAPPA).  Chunks
-of points write raw sums and hand such pairs back; one pass after all chunks fixes them, detects
-points on the surface and normalises.
+contribution interpolated from evaluations off the plane (support_plane.py, and
+tolerances.BAND_KAPPA).  Chunks of points write raw sums and hand such pairs back (chunks.py);
+one pass after all chunks fixes them, detects points on the surface and normalises
+(normalise.py).
 
 Where is what (modules of this package):
 

@@ -140,6 +140,14 @@ def edge_terms(a: np.ndarray, b: np.ndarray, ra: np.ndarray, rb: np.ndarray, e: 
     return normal, g, jg, hg
 
 
+def _corner_sum(values: np.ndarray) -> np.ndarray:
+    """Sum of values : (...,3,P) over the corner axis: (...,P).  Explicit adds: a numpy sum over
+    this short axis is slower (small inner loops)."""
+    total = values[..., 0, :] + values[..., 1, :]
+    total += values[..., 2, :]
+    return total
+
+
 def triangle_terms(normals: list, det: np.ndarray, m: np.ndarray, jm: np.ndarray | None,
                    hm: np.ndarray | None, order: int) -> tuple:
     """Corner contributions w_j^T and derivatives from the triangle's m and its derivatives.
@@ -156,9 +164,7 @@ def triangle_terms(normals: list, det: np.ndarray, m: np.ndarray, jm: np.ndarray
         np.multiply(dot3(nj, m), inv_det, out=w[..., j, :])
     if order == 0:
         return w, None, None
-    # Explicit adds: a numpy sum over this short middle axis is slower (small inner loops).
-    w_total = w[..., 0, :] + w[..., 1, :]
-    w_total += w[..., 2, :]
+    w_total = _corner_sum(w)
     grad = np.empty((3,) + lead + (3,) + last)
     for j, nj in enumerate(normals):
         for col in range(3):
@@ -167,8 +173,7 @@ def triangle_terms(normals: list, det: np.ndarray, m: np.ndarray, jm: np.ndarray
             np.multiply(value, inv_det, out=grad[col, ..., j, :])
     if order == 1:
         return w, grad, None
-    grad_total = grad[..., 0, :] + grad[..., 1, :]
-    grad_total += grad[..., 2, :]
+    grad_total = _corner_sum(grad)
     hess = np.empty((6,) + lead + (3,) + last)
     for j, nj in enumerate(normals):
         for index, (p, r) in enumerate(SYM):
