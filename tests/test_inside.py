@@ -136,3 +136,28 @@ def test_winding_number_decides_when_rays_disagree(monkeypatch):
     points[:, 2] = rng.uniform(0.0, 1.0, 1000)
     np.testing.assert_array_equal(points_inside(vertices, triangles, points),
                                   _reference(vertices, triangles, points))
+
+
+def test_beside_a_sliver_within_round_off():
+    """A rotated cube whose top face is split about a point 1e-7 from one of its edges: points
+    on the face's plane over the sliver, 1e-13 to 1e-10 off it on either side, are within
+    round-off of the sliver's float64 plane; the exact ray parity decides."""
+    from test_fuzz import random_rotation, ray_parity
+
+    vertices, triangles = cube()
+    rng = np.random.default_rng(9)
+    top = np.flatnonzero((vertices[triangles][:, :, 2] == 1.0).all(axis=1))[0]
+    a, b, c = triangles[top]
+    split = 0.5 * (1 - 1e-7) * (vertices[a] + vertices[b]) + 1e-7 * vertices[c]
+    vertices = np.vstack([vertices, split])
+    k = len(vertices) - 1
+    triangles = np.vstack([np.delete(triangles, top, axis=0), [(a, b, k), (b, c, k), (c, a, k)]])
+    rotation = random_rotation(rng)
+    moved = vertices @ rotation.T + np.array([0.3, -0.2, 0.1])
+    t = rng.uniform(0.1, 0.9, 400)[:, None]
+    base = vertices[a] + t * (vertices[b] - vertices[a]) + 3e-8 * (vertices[c] - vertices[a])
+    base[:, 2] += rng.choice([-1, 1], 400) * 10 ** rng.uniform(-13, -10, 400)
+    points = base @ rotation.T + np.array([0.3, -0.2, 0.1])
+    expected = ray_parity(moved, triangles, points, rng)
+    assert 50 < expected.sum() < 350
+    np.testing.assert_array_equal(points_inside(moved, triangles, points), expected)

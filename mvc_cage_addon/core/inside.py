@@ -6,12 +6,16 @@ one side value per undirected edge, shared by the two triangles of that edge, so
 through an edge or a vertex is still counted consistently (it is credited to exactly one of the
 triangles around it).  Points whose three rays disagree (a ray grazing a silhouette within
 round-off) get the generalised winding number (solid angles, van Oosterom and Strackee) instead.
+Which side of a triangle's plane the point lies on is decided exactly (rational arithmetic) when
+float64 cannot tell, so points within round-off of the surface (beside slivers too) are right.
 
 Everything the rays need is linear in the point, so a chunk of points costs three matrix
 products and a few boolean operations per (point, triangle) pair.
 """
 
 from __future__ import annotations
+
+from fractions import Fraction
 
 import numpy as np
 
@@ -46,6 +50,21 @@ def _edges(triangles: np.ndarray):
     size = int(triangles.max()) + 1
     edges = np.stack([unique // size, unique % size], axis=1)
     return edges, index.reshape(-1, 3), directed[:, :, 0] != low
+
+
+def _exact_height_signs(vertices, triangles, points) -> np.ndarray:
+    """Exact signs (K,) of n . (p0 - x) for triangles (K,3) and points (K,3), n = (p1 - p0) x
+    (p2 - p0): rational arithmetic on the float64 inputs."""
+    signs = np.empty(len(points), dtype=np.int8)
+    for k, (triangle, x) in enumerate(zip(triangles, points)):
+        p0, p1, p2 = ([Fraction(float(c)) for c in vertices[i]] for i in triangle)
+        a = [p1[i] - p0[i] for i in range(3)]
+        b = [p2[i] - p0[i] for i in range(3)]
+        u = [p0[i] - Fraction(float(x[i])) for i in range(3)]
+        value = ((a[1] * b[2] - a[2] * b[1]) * u[0] + (a[2] * b[0] - a[0] * b[2]) * u[1]
+                 + (a[0] * b[1] - a[1] * b[0]) * u[2])
+        signs[k] = (value > 0) - (value < 0)
+    return signs
 
 
 def winding_numbers(vertices: np.ndarray, triangles: np.ndarray, points: np.ndarray,
@@ -115,11 +134,33 @@ def points_inside(vertices: np.ndarray, triangles: np.ndarray, points: np.ndarra
         behind = ((normals @ d) <= 0.0)[:, None]
         per_direction.append((side_normals, side_constants, behind))
 
+    # Round-off bound of a height n . x - n . p0 (centred): n loses about eps |e1| |e2| per
+    # component and the dot products eps |n| (|x| + |p0|); |x| is at most the box's half diagonal.
+    # Within the bound (a point within round-off of a triangle's plane, e.g. beside a sliver) the
+    # sign is recomputed exactly.
+    edge_products = (np.linalg.norm(p[triangles[:, 1]] - p0, axis=1)
+                     * np.linalg.norm(p[triangles[:, 2]] - p0, axis=1))
+    height_bound = (64 * np.finfo(float).eps * edge_products
+                    * (np.linalg.norm(p0, axis=1) + 0.5 * np.linalg.norm(high - low)))[:, None]
+
     chunk = max(1, int(max_memory // (_BYTES_PER_PAIR * len(triangles))))
     votes = np.zeros(len(candidates), dtype=np.int8)
     for start in range(0, len(candidates), chunk):
-        x = points[candidates[start:start + chunk]] - centre  # (P,3)
-        positive_height = (normals @ x.T) < height_constant[:, None]  # (F,P): n . (p0 - x) > 0
+        rows = candidates[start:start + chunk]
+        x = points[rows] - centre  # (P,3)
+        heights = normals @ x.T  # (F,P): n . (x - p0) once height_constant is taken off
+        heights -= height_constant[:, None]
+        positive_height = heights < 0.0  # n . (p0 - x) > 0
+        in_plane = None
+        unsure = np.abs(heights) < height_bound
+        if unsure.any():
+            triangle_index, point_index = np.nonzero(unsure)
+            signs = _exact_height_signs(vertices, triangles[triangle_index],
+                                        points[rows[point_index]])
+            positive_height[triangle_index, point_index] = signs > 0
+            if (signs == 0).any():  # x in the plane: the ray cannot cross that triangle
+                in_plane = np.zeros_like(unsure)
+                in_plane[triangle_index[signs == 0], point_index[signs == 0]] = True
         count = votes[start:start + chunk]
         for side_normals, side_constants, behind in per_direction:
             side = side_normals @ x.T  # (E,P)
@@ -128,6 +169,8 @@ def points_inside(vertices: np.ndarray, triangles: np.ndarray, points: np.ndarra
             crossed = np.equal(s0 ^ s1, flip01, out=s0)
             crossed &= np.equal(s1 ^ s2, flip12, out=s1)
             crossed &= positive_height ^ behind
+            if in_plane is not None:
+                crossed &= ~in_plane
             count += (np.count_nonzero(crossed, axis=0) & 1).astype(np.int8)
     inside[candidates] = votes >= 2
     # Rays that disagree graze an edge or vertex within round-off: decide by the winding number.
