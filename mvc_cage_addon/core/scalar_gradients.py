@@ -13,8 +13,9 @@ import numpy as np
 from . import series
 from .cage import CageTopology
 from .corner_sums import write_raw_rows, write_vertex_rows
+from .geometry import closest_point_on_triangle
 from .scalar_weights import ScalarTables, corner_weights
-from .tolerances import BAND_KAPPA, SCALAR_EQ1_SWITCH
+from .tolerances import BAND_KAPPA, SCALAR_EQ1_SWITCH, SCALAR_GRADIENT_NEAR_SURFACE
 from .vector_path import cross3
 from .workspace import workspace
 
@@ -74,6 +75,20 @@ def build_gradient_tables(topology: CageTopology, tables: ScalarTables) -> Gradi
                           np.concatenate([tri[:, j] for j in range(3)]))
 
 
+def near_surface(topology: CageTopology, x: np.ndarray, candidates, offset: int,
+                 distance: float) -> np.ndarray:
+    """Local rows of the points x (P,3) closer than `distance` to a triangle, among the
+    candidate pairs (support_plane.Candidates, global rows from `offset`; they include every pair
+    whose plane is that close)."""
+    close = np.flatnonzero(np.abs(candidates.heights) < distance)
+    if not len(close):
+        return close
+    rows = candidates.points[close] - offset
+    corners = topology.vertices[topology.triangles[candidates.triangles[close]]]
+    dist, _ = closest_point_on_triangle(x[rows], corners[:, 0], corners[:, 1], corners[:, 2])
+    return np.unique(rows[dist < distance])
+
+
 def write_rows(topology: CageTopology, tables: ScalarTables,
                gradient_tables: GradientTables, x: np.ndarray, piece: slice, outputs):
     """Order 1 by the scalar path: writes raw weights and gradients of rows `piece`; returns
@@ -98,6 +113,8 @@ def write_rows(topology: CageTopology, tables: ScalarTables,
     n = len(x)
     w, slow, candidates = corner_weights(topology, tables, x, piece.start,
                                          kappa=BAND_KAPPA[1], zero=False)
+    slow[near_surface(topology, x, candidates, piece.start,
+                      SCALAR_GRADIENT_NEAR_SURFACE * topology.diagonal)] = True
     shape = (n_triangles, n)
     linear = ws.get("linear", (n_triangles + n_vertices + n_edges, n))
     det_scale = ws.get("inv_det", shape)  # 1 / (2 D)

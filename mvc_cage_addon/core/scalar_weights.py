@@ -86,7 +86,7 @@ def corner_weights(topology: CageTopology, tables: ScalarTables, x: np.ndarray,
     |N_j|^2 = R_{j+1} R_{j+2} - c_j^2 (Lagrange) and N_j . N_k = c_j c_k - c_l R_l
     (Binet-Cauchy), so w_j = sum_k h_k N_j . N_k / det with h_k = theta_k / (2 |N_k|).  These
     cancel near a vertex, near an edge's segment and far away: such points are flagged `slow`
-    for the vector path (as are rows that came out NaN, on the line through an edge).  Values of
+    for the vector path (as are points where theta came out NaN, beside an edge).  Values of
     the three corners (edges) are stacked so that each step is one numpy call over 3F rows:
     numpy's per-call overhead, not arithmetic, bounds how small (cache-resident) a chunk can be.
     The returned w is scratch space of this thread, valid until its next call.  kappa : the band
@@ -122,8 +122,10 @@ def corner_weights(topology: CageTopology, tables: ScalarTables, x: np.ndarray,
     s = np.sqrt(q, out=ra)
     hh = ws.get("hh", (2 * n_edges, n))  # [h (E), h q (E)]
     h = np.arctan2(s, c, out=hh[:n_edges])
-    # Beside an edge's segment: sin(theta) < SCALAR_NEAR_EDGE with theta near pi.
-    slow = h.max(axis=0) > np.pi - SCALAR_NEAR_EDGE
+    # Beside an edge's segment: sin(theta) < SCALAR_NEAR_EDGE with theta near pi.  Within about
+    # sqrt(eps) |edge| of the segment, Lagrange's |N|^2 = R_a R_b - c^2 rounds below zero and theta
+    # is NaN: written as "not <=" so that those points are flagged too (NaN > x is False).
+    slow = ~(h.max(axis=0) <= np.pi - SCALAR_NEAR_EDGE)
     nearest = r_sq.min(axis=0)
     slow |= nearest < tables.near_vertex_sq
     slow |= nearest > tables.far_sq

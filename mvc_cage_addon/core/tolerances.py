@@ -64,6 +64,13 @@ SCALAR_EQ1_SWITCH = 1e-3
 #: the vector formulas for order 1.  The Ju and test cages are at 2-30.
 SCALAR_GRADIENT_SIZE_RATIO = 300.0
 
+#: The scalar order-1 path's gradients lose about 10 eps L / d at a distance d from a face, a
+#: few times more than the vector formulas, and faster than that below 1e-10 (worst relative
+#: errors against the 60-digit reference: 1.2e-7 at d = 1e-8, 3.9e-6 at 1e-9, 1.3e-2 at 2e-12 of
+#: the diagonal, where the accuracy target 30 eps / d is 3.3e-3).  Points closer than this (of
+#: the diagonal) to a triangle take the vector formulas for order 1.
+SCALAR_GRADIENT_NEAR_SURFACE = 1e-8
+
 #: Likewise for the scalar order-0 path, which loses about eps (D/l)^2: against the vector
 #: formulas on the same frustum, 8.3e-12 at diagonal / l = 1500 and 5.2e-10 at 15000.  At 3000:
 #: about 3e-11, well below the weights' 1e-9.
