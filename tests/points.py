@@ -54,6 +54,23 @@ def near_edge(vertices, triangles, distance, rng, count=1):
     return np.array(result)
 
 
+def beside_edge(vertices, triangles, distance, rng, count=1):
+    """Points beside random edges: a point of the edge (0.3 to 0.7 along it) moved by `distance`
+    (relative to the cage diagonal) along the mean normal of its two faces, either way."""
+    size = np.linalg.norm(vertices.max(0) - vertices.min(0))
+    normals = _normals(vertices, triangles)
+    result = []
+    for f in rng.choice(len(triangles), count, replace=False):
+        i, j = triangles[f, 0], triangles[f, 1]
+        other = [g for g in range(len(triangles)) if g != f and {i, j} <= set(triangles[g])][0]
+        normal = normals[f] + normals[other]
+        normal /= np.linalg.norm(normal)
+        t = rng.uniform(0.3, 0.7)
+        side = rng.choice([-1.0, 1.0])
+        result.append((1 - t) * vertices[i] + t * vertices[j] + side * distance * size * normal)
+    return np.array(result)
+
+
 def near_vertex(vertices, triangles, distance, rng, count=1):
     size = np.linalg.norm(vertices.max(0) - vertices.min(0))
     normals = _normals(vertices, triangles)

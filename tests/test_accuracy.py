@@ -7,10 +7,12 @@ from mvc_cage_addon.core import series
 from mvc_cage_addon.core.cage import prepare_cage
 from mvc_cage_addon.core.geometry import closest_point_on_triangle
 from mvc_cage_addon.core.mvc import mean_value_coordinates
+from mvc_cage_addon.core.tolerances import SURFACE_DISTANCE
 
 from cages import character, cube, jittered_sphere, ju_cage, l_shape
 from conftest import needs_ju_data
 from points import (
+    beside_edge,
     far_outside,
     interior_points,
     near_edge,
@@ -19,7 +21,7 @@ from points import (
     support_plane_points,
     winding_number,
 )
-from reference import reference
+from reference import distance_to_cage, reference
 
 EPS = np.finfo(float).eps
 # The issue's targets on well-conditioned points (relative to max |reference| at the point).
@@ -81,6 +83,44 @@ def test_near_the_surface(make_cage, where, distance, rng):
     vertices, triangles = make_cage()
     check(vertices, triangles, where(vertices, triangles, distance, rng),
           near_surface_target(distance))
+
+
+def around_vertex(vertices, triangles, distance, rng, count=2):
+    """Points at `distance` (of the diagonal) from random vertices along their mean face normal,
+    inside then outside."""
+    inner = near_vertex(vertices, triangles, distance, rng, count)
+    size = np.linalg.norm(np.ptp(vertices, axis=0))
+    nearest = np.argmin(np.linalg.norm(vertices[None] - inner[:, None], axis=2), axis=1)
+    outer = 2 * vertices[nearest] - inner  # the vertex's other side
+    return np.concatenate([inner[::2], outer[1::2]]) if size else inner
+
+
+def around_face(vertices, triangles, distance, rng, count=2):
+    """Points at `distance` (of the diagonal) from random faces, either side."""
+    return np.concatenate([near_face(vertices, triangles, sign * distance, rng)
+                           for sign in (1.0, -1.0)][:count])
+
+
+# Down to a few times the surface tolerance (tolerances.SURFACE_DISTANCE): no band between
+# "on the surface" and "computed stably".  Beside edges the scalar paths used to return NaN
+# from about 1e-9 down (Lagrange's |N|^2 rounding below zero); near faces the scalar order-1
+# path lost up to 4x the gradient target below 1e-10.
+@pytest.mark.parametrize(("where", "distance"),
+                         [(beside_edge, d) for d in (1e-9, 1e-10, 1e-11, 3e-12)]
+                         + [(around_vertex, d) for d in (1e-10, 3e-12)]
+                         + [(around_face, d) for d in (1e-10, 3e-12)],
+                         ids=lambda value: (value.__name__ if callable(value)
+                                            else f"{value:.0e}"))
+@pytest.mark.parametrize("make_cage", [jittered_sphere, l_shape], ids=["sphere", "l_shape"])
+def test_down_to_the_surface_tolerance(make_cage, where, distance, rng):
+    vertices, triangles = make_cage()
+    points = where(vertices, triangles, distance, rng, count=2)
+    size = np.linalg.norm(np.ptp(vertices, axis=0))
+    gaps = np.array([distance_to_cage(vertices, triangles, p) for p in points]) / size
+    assert (gaps <= 1.01 * distance).all() and (gaps > 1.1 * SURFACE_DISTANCE).all()
+    assert not mean_value_coordinates(vertices, triangles, points, order=0).on_surface.any()
+    for point, gap in zip(points, gaps):  # the target at the point's own distance
+        check(vertices, triangles, point[None], near_surface_target(gap))
 
 
 OFFSETS = [0.0, 1e-12, 1e-10, 1e-8, -1e-7, 1e-6]

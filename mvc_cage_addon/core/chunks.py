@@ -18,7 +18,7 @@ from . import scalar_gradients, scalar_weights, vector_path
 from .cage import CageTopology
 from .corner_sums import write_raw_rows
 from .errors import ComputationCancelled
-from .support_plane import Candidates, band_kappa
+from .support_plane import Candidates, band_kappa, far_field_points
 from .workspace import workspace
 
 # Pairs per chunk that keep a chunk's temporaries in the L2/L3 caches while amortising numpy's
@@ -78,7 +78,12 @@ def evaluate_chunk(topology: CageTopology, x: np.ndarray, order: int, piece: sli
                                                                   gradient_tables, x, piece,
                                                                   outputs)
         else:
-            w, grad, hess, det, r_t0_sq = vector_path.corner_terms(topology, x, order)
+            far_field = far_field_points(topology, x)
+            if far_field.any() and not far_field.all():  # one form per call: split the chunk
+                candidates = evaluate_rows(topology, x, order, piece, outputs, far_field)
+                return evaluate_rows(topology, x, order, piece, outputs, ~far_field, candidates)
+            w, grad, hess, det, r_t0_sq = vector_path.corner_terms(topology, x, order,
+                                                                   bool(far_field.all()))
             slow = None
             kappa, _ = band_kappa(topology, x, order)
             candidates = Candidates.find(topology, det, r_t0_sq, kappa, w, grad, hess,
@@ -91,14 +96,22 @@ def evaluate_chunk(topology: CageTopology, x: np.ndarray, order: int, piece: sli
         orientation = 1.0 if topology.diagnostics.outward else -1.0
         slow |= ~(total * orientation > 0)
         if slow.any():
-            rows = np.flatnonzero(slow)
-            global_rows = piece.start + rows
-            sub = allocate(len(rows), len(topology.vertices), order, False)
-            vector = evaluate_chunk(topology, x[rows], order, slice(0, len(rows)), sub)
-            for k in range(order + 1):
-                outputs[k][global_rows] = sub[k]
-            candidates = candidates.without(global_rows).merge(vector.shifted(global_rows))
+            candidates = evaluate_rows(topology, x, order, piece, outputs, slow, candidates)
     return candidates
+
+
+def evaluate_rows(topology: CageTopology, x: np.ndarray, order: int, piece: slice, outputs,
+                  selected: np.ndarray, candidates: Candidates | None = None) -> Candidates:
+    """Evaluate the selected points (P,) bool of the chunk x (P,3) by the vector path and write
+    their raw rows; returns candidates (of the chunk's other rows) merged with theirs."""
+    rows = np.flatnonzero(selected)
+    global_rows = piece.start + rows
+    sub = allocate(len(rows), len(topology.vertices), order, False)
+    vector = evaluate_chunk(topology, x[rows], order, slice(0, len(rows)), sub)
+    for k in range(order + 1):
+        outputs[k][global_rows] = sub[k]
+    moved = vector.shifted(global_rows)
+    return moved if candidates is None else candidates.without(global_rows).merge(moved)
 
 
 def chunk_size(n_points: int, n_triangles: int, order: int, threads: int, max_memory: int) -> int:

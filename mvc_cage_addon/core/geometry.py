@@ -35,6 +35,7 @@ def closest_point_on_triangle(
         t_ab = d1 / (d1 - d3)
         t_ac = d2 / (d2 - d6)
         t_bc = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        u_face = 1.0 - v_face - w_face  # inf - inf where a region below applies instead
     regions = [
         (d1 <= 0) & (d2 <= 0),  # vertex a
         (d3 >= 0) & (d4 <= d3),  # vertex b
@@ -50,7 +51,7 @@ def closest_point_on_triangle(
     choices_w = [zero, zero, one, zero, t_ac, t_bc]
     bary[:, 1] = np.select(regions, choices_v, default=v_face)
     bary[:, 2] = np.select(regions, choices_w, default=w_face)
-    bary[:, 0] = np.select(regions, choices_u, default=1.0 - v_face - w_face)
+    bary[:, 0] = np.select(regions, choices_u, default=u_face)
     closest = bary[:, :1] * a + bary[:, 1:2] * b + bary[:, 2:] * c
     dist = np.linalg.norm(points - closest, axis=1)
     return dist, bary

@@ -7,15 +7,28 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from .inside import points_inside
 from .support_plane import fix_pairs
 from .vector_path import SYM
+
+
+def fix_inside(topology, points, inside, check) -> None:
+    """Correct inside (N,) where the sign of the raw total is unreliable: points outside the
+    cage's bounding box are outside (far away the total cancels to round-off, and its sign with
+    it), and the rows `check` (points within tolerances.SIGN_NEAR_SURFACE of a triangle, or
+    whose total is not a nonzero number) take the robust test of inside.py."""
+    used = topology.vertices[topology.slot_vertices]
+    low, high = used.min(axis=0), used.max(axis=0)
+    inside &= ((points >= low) & (points <= high)).all(axis=1)
+    if len(check):
+        inside[check] = points_inside(topology.vertices, topology.triangles, points[check])
 
 
 def fix_and_normalise(topology, points, order, outputs, found, threads) -> None:
     """Fix support-plane pairs and surface points in the raw rows, then normalise every row."""
     weights, gradients, hessians, on_surface, raw, inside = outputs
     tri = topology.triangles
-    surface = fix_pairs(topology, points, order, outputs, found)
+    surface, close = fix_pairs(topology, points, order, outputs, found)
     if raw is not None:
         for target, source in zip(raw, (weights, gradients, hessians)):
             if target is not None:
@@ -25,10 +38,13 @@ def fix_and_normalise(topology, points, order, outputs, found, threads) -> None:
     row_bytes = weights.shape[1] * 8 * (1 + 3 * (order >= 1) + 9 * (order >= 2)) * 4
     block = max(1, (8 * 2**20) // row_bytes)
 
+    unsure = np.zeros(len(weights), dtype=bool)
+
     def normalise(piece: slice) -> None:
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             total = weights[piece].sum(axis=1)
             inside[piece] = total * orientation > 0
+            unsure[piece] = ~(np.isfinite(total) & (total != 0.0))
             inv_total = (1.0 / total)[:, None]
             lam = weights[piece]
             lam *= inv_total
@@ -69,6 +85,7 @@ def fix_and_normalise(topology, points, order, outputs, found, threads) -> None:
         for piece in blocks:
             normalise(piece)
 
+    fix_inside(topology, points, inside, np.union1d(close, np.flatnonzero(unsure)))
     if surface:
         rows = np.fromiter(surface.keys(), dtype=np.int64)
         weights[rows] = 0.0

@@ -20,6 +20,8 @@ from .tolerances import (
     BAND_NODES,
     FAR_BAND_KAPPA,
     FAR_BAND_NODES,
+    FAR_FIELD,
+    SIGN_NEAR_SURFACE,
     SURFACE_DISTANCE,
 )
 from .vector_path import SYM_INDEX, edge_terms, triangle_terms
@@ -44,7 +46,14 @@ def band_kappa(topology: CageTopology, x: np.ndarray, order: int):
     return np.where(far, FAR_BAND_KAPPA, BAND_KAPPA[order]), far
 
 
-def band_terms(topology, points, triangles, heights, distances, order, kappa, nodes):
+def far_field_points(topology: CageTopology, x: np.ndarray) -> np.ndarray:
+    """(P,) bool: the points x (P,3) farther than tolerances.FAR_FIELD diagonals from the centre
+    (they take the vector formulas' far-field form)."""
+    return ((x - topology.centre) ** 2).sum(axis=1) > (FAR_FIELD * topology.diagonal) ** 2
+
+
+def band_terms(topology, points, triangles, heights, distances, order, kappa, nodes,
+               far_field=False):
     """Contributions of (point, triangle) pairs near the triangle's support plane.
 
     points : (K,3); triangles : (K,) int; heights : (K,) signed distance to the support plane;
@@ -69,14 +78,18 @@ def band_terms(topology, points, triangles, heights, distances, order, kappa, no
     for j in range(3):
         start, end = (j + 1) % 3, (j + 2) % 3
         e = (corners[:, end] - corners[:, start]).T[:, None, :]  # (3,1,K)
-        n, g, jg, hg = edge_terms(u[:, start], u[:, end], r[start], r[end], e, order)
+        n, g, jg, hg = edge_terms(u[:, start], u[:, end], r[start], r[end], e, order, far_field)
         normals.append(n)
         m = m + g
         if order >= 1:
             jm = jm + jg
         if order >= 2:
             hm = hm + hg
-    det = u[0, 0] * normals[0][0] + u[1, 0] * normals[0][1] + u[2, 0] * normals[0][2]
+    if far_field:  # n_T . u_0 (vector_path.far_field_det)
+        n = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]).T  # (3,K)
+        det = u[0, 0] * n[0] + u[1, 0] * n[1] + u[2, 0] * n[2]
+    else:
+        det = u[0, 0] * normals[0][0] + u[1, 0] * normals[0][1] + u[2, 0] * normals[0][2]
     w, grad, hess = triangle_terms(normals, det, m, jm, hm, order)  # (node, corner, pair)
     # Lagrange basis at t = height / step over the nodes, (K, 6).
     t = heights / step
@@ -160,17 +173,19 @@ class Candidates:
                           join(self.hess, other.hess))
 
 
-def fix_pairs(topology, points, order, outputs, found) -> dict:
+def fix_pairs(topology, points, order, outputs, found) -> tuple[dict, np.ndarray]:
     """Detect surface points among the candidate pairs found (a list of Candidates, or None,
     per chunk) and put every other pair's contribution back into the raw rows of outputs.
 
     Returns the surface points: {row: (distance, triangle, barycentric (3,))}, the closest
-    triangle of each; on_surface (outputs[3]) is set for them.
+    triangle of each (on_surface, outputs[3], is set for them), and the rows (M,) of the points
+    within tolerances.SIGN_NEAR_SURFACE of a triangle (surface points included).
     """
     weights, gradients, hessians, on_surface, raw, inside = outputs
     tri = topology.triangles
     found = [c for c in found if c is not None and len(c.points)]
     surface: dict = {}
+    close = np.zeros(0, dtype=np.int64)
     if found:
         candidates = found[0]
         for other in found[1:]:
@@ -179,6 +194,7 @@ def fix_pairs(topology, points, order, outputs, found) -> dict:
         dist, bary = closest_point_on_triangle(points[candidates.points], corners[:, 0],
                                                corners[:, 1], corners[:, 2])
         touching = np.flatnonzero(dist <= SURFACE_DISTANCE * topology.diagonal)
+        close = np.unique(candidates.points[dist < SIGN_NEAR_SURFACE * topology.diagonal])
         for k in touching:
             p = candidates.points[k]
             if p not in surface or dist[k] < surface[p][0]:
@@ -190,13 +206,18 @@ def fix_pairs(topology, points, order, outputs, found) -> dict:
         # or the closed form's where the pair is off the band (surface rows are replaced below).
         # Once for all chunks: these many small numpy calls cost 1-2 ms a call whatever the
         # number of pairs (per chunk, order 0 on the Ju horse went from 90 to 137 ns/pair).
-        for band, (width, nodes) in ((in_band & ~far, BAND[order]), (in_band & far, FAR_BAND)):
+        far_field = far_field_points(topology, points[candidates.points])
+        for band, (width, nodes), field in (
+                (in_band & ~far & ~far_field, BAND[order], False),
+                (in_band & ~far & far_field, BAND[order], True),
+                (in_band & far & ~far_field, FAR_BAND, False),
+                (in_band & far & far_field, FAR_BAND, True)):
             if not band.any():
                 continue
             with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
                 bw, bg, bh = band_terms(topology, points[candidates.points[band]],
                                         candidates.triangles[band], candidates.heights[band],
-                                        dist[band], order, width, nodes)
+                                        dist[band], order, width, nodes, field)
             candidates.w[band] = bw.T
             if order >= 1:
                 candidates.grad[band] = bg.transpose(2, 0, 1)
@@ -212,4 +233,4 @@ def fix_pairs(topology, points, order, outputs, found) -> dict:
         if order >= 2:
             full = candidates.hess[keep].transpose(0, 2, 1)[..., SYM_INDEX]
             np.add.at(hessians, (rows, columns), full.reshape(-1, 3, 3))
-    return surface
+    return surface, close

@@ -76,7 +76,26 @@ SCALAR_GRADIENT_NEAR_SURFACE = 1e-8
 #: about 3e-11, well below the weights' 1e-9.
 SCALAR_WEIGHT_SIZE_RATIO = 3000.0
 
+#: Points farther than FAR_FIELD diagonals from the cage's centre take the vector formulas in
+#: their far-field form: N = u_a x (p_b - p_a) and det(A_T) = n_T . u_0 instead of u_a x u_b and
+#: u_0 . (u_1 x u_2), the same quantities without the cancellation of products of size r^2 (for
+#: r diagonals away) down to size r l (edges of length l), which lost eps r / l in each and
+#: made linear precision fall like eps r^3 instead of eps r^2 (perturbed icosphere: 1.9e-9 /
+#: 3.2e-6 / 8.2e-4 of the distance at r = 1e2 / 1e3 / 1e4 against 2.4e-11 / 3.4e-9 / 2.3e-7).
+#: Nearer points keep the standard form, unchanged to the bit (the test points reach 5).
+FAR_FIELD = 10.0
+
+#: The inside flag comes from the sign of the raw total weight, which the alternating hits of
+#: every direction make positive inside and negative outside.  Within this distance (of the
+#: diagonal) of a triangle that sign can be round-off: det(A_T) of a sliver of area A, at a
+#: height h over it, is 2 A h against a round-off of eps |u|^3, and flips for h below
+#: eps |u|^3 / A (a point 1.5e-11 of the diagonal from a sliver of area 4e-7 did).  Such points
+#: take inside.points_inside.  Points outside the bounding box are outside.
+SIGN_NEAR_SURFACE = 1e-6
+
 #: Extrapolation range: at points farther than EXTRAPOLATION_RANGE cage diagonals from the cage's
 #: centre, linear precision (|sum_i lambda_i p_i - x| / distance) is no longer within 1e-6: the
-#: outside weights cancel and lose about eps r^2 at r diagonals.  Results stay finite beyond it.
-EXTRAPOLATION_RANGE = 1e3
+#: outside weights cancel in the sums over the cage and lose about eps r^2 at r diagonals (worst
+#: over 300 points around 30 random cages of the fuzz test: 3.9e-7 at 1e4, 2.4e-6 at 3e4).
+#: Results stay finite beyond it (checked to 1e6 diagonals, where linear precision is 1e-2).
+EXTRAPOLATION_RANGE = 1e4

@@ -35,21 +35,24 @@ def _skew(e):
     return ((0.0, -e[2], e[1]), (e[2], 0.0, -e[0]), (-e[1], e[0], 0.0))
 
 
-def edge_terms(a, b, ra, rb, e, order):
+def edge_terms(a, b, ra, rb, e, order, far_field=False):
     """g = F N / 2 and its Jacobian and Hessian for the directed edge from a to b.
 
     a, b : (3,...) vectors from the point to the edge's ends; ra, rb : (...) their norms;
     e : (3,...) b - a (broadcastable).  Returns N (3,...), g (3,...), Jg (3,3,...) with
     Jg[k, l] = d g_k / d eta_l and Hg (3,6,...) in SYM storage; None for orders not asked for.
+    far_field : form N = a x e instead of a x b (the same vector): far from the edge, a x b
+    cancels (|a| |b| ~ r^2 against |N| ~ r |e|) and loses eps r / |e| (tolerances.FAR_FIELD).
     """
     normal = np.empty(np.broadcast_shapes(a.shape, b.shape))
     n0, n1, n2 = normal
-    np.multiply(a[1], b[2], out=n0)
-    n0 -= a[2] * b[1]
-    np.multiply(a[2], b[0], out=n1)
-    n1 -= a[0] * b[2]
-    np.multiply(a[0], b[1], out=n2)
-    n2 -= a[1] * b[0]
+    right = e if far_field else b
+    np.multiply(a[1], right[2], out=n0)
+    n0 -= a[2] * right[1]
+    np.multiply(a[2], right[0], out=n1)
+    n1 -= a[0] * right[2]
+    np.multiply(a[0], right[1], out=n2)
+    n2 -= a[1] * right[0]
     c = dot3(a, b)
     s = np.sqrt(dot3(normal, normal))
     length = ra * rb
@@ -153,8 +156,25 @@ def triangle_terms(normals, det, m, jm, hm, order):
     return w, grad, hess
 
 
-def corner_terms(topology: CageTopology, x: np.ndarray, order: int):
-    """Corner contributions by the vector formulas: w (F,3,P), grad, hess, det (F,P), |u_t0|^2."""
+def triangle_normals(topology: CageTopology) -> np.ndarray:
+    """(F,3) (p1 - p0) x (p2 - p0) of every triangle (twice the area times the unit normal)."""
+    corners = topology.vertices[topology.triangles]
+    return np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+
+
+def far_field_det(topology: CageTopology, u0):
+    """det(A_T) = u_0 . (u_1 x u_2) as n_T . u_0, n_T the triangle's (p1 - p0) x (p2 - p0): no
+    cancellation far away.  u0 : (3,F,...) vectors from the points to each triangle's corner 0.
+    """
+    n = triangle_normals(topology).T.reshape((3, -1) + (1,) * (u0.ndim - 2))
+    return dot3(u0, n)
+
+
+def corner_terms(topology: CageTopology, x: np.ndarray, order: int, far_field: bool = False):
+    """Corner contributions by the vector formulas: w (F,3,P), grad, hess, det (F,P), |u_t0|^2.
+
+    far_field : the formulation for points far from the cage (edge_terms, tolerances.FAR_FIELD).
+    """
     vertices = topology.vertices
     edges = topology.edges
     tri = topology.triangles
@@ -164,7 +184,7 @@ def corner_terms(topology: CageTopology, x: np.ndarray, order: int):
     r = np.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
     e = (vertices[edges[:, 1]] - vertices[edges[:, 0]]).T[:, :, None]
     normal, g, jg, hg = edge_terms(u[:, edges[:, 0]], u[:, edges[:, 1]], r[edges[:, 0]],
-                                   r[edges[:, 1]], e, order)
+                                   r[edges[:, 1]], e, order, far_field)
 
     n_edges, n_triangles = len(edges), len(tri)
 
@@ -187,7 +207,10 @@ def corner_terms(topology: CageTopology, x: np.ndarray, order: int):
     m = triangle_sum(g, "vector_m")
     jm = triangle_sum(jg, "vector_jm") if order >= 1 else None
     hm = triangle_sum(hg, "vector_hm") if order >= 2 else None
-    det = dot3(u[:, tri[:, 0]], normals[0])  # (F,P)
+    if far_field:
+        det = far_field_det(topology, u[:, tri[:, 0]])
+    else:
+        det = dot3(u[:, tri[:, 0]], normals[0])  # (F,P)
     w, grad, hess = triangle_terms(normals, det, m, jm, hm, order)
     r_t0 = r[tri[:, 0]]
     return w, grad, hess, det, np.multiply(r_t0, r_t0, out=r_t0)
