@@ -123,6 +123,34 @@ def test_down_to_the_surface_tolerance(make_cage, where, distance, rng):
         check(vertices, triangles, point[None], near_surface_target(gap))
 
 
+# (face, barycentric, side) where the scalar order-1 path's gradients were 2-8x the target.
+BY_THEIR_EDGES = {
+    "sphere": (jittered_sphere, [(1, (0.0748, 0.9226, 0.0026), 1),
+                                 (57, (0.3075, 0.0041, 0.6885), 1),
+                                 (43, (0.941, 0.0047, 0.0543), -1)]),
+    "l_shape": (l_shape, [(19, (0.0018, 0.8939, 0.1043), 1), (22, (0.0013, 0.1229, 0.8758), 1),
+                          (19, (0.9615, 0.0357, 0.0027), 1)]),
+}
+
+
+@pytest.mark.parametrize("name", sorted(BY_THEIR_EDGES))
+def test_near_faces_by_their_edges(name):
+    """3e-12 of the diagonal off a face and a few 1e-3 (barycentric) from one of its edges the
+    scalar order-1 path's gradients were up to 8x the target (tolerances.
+    SCALAR_GRADIENT_NEAR_SURFACE now hands such points to the vector formulas)."""
+    make_cage, cases = BY_THEIR_EDGES[name]
+    vertices, triangles = make_cage()
+    size = np.linalg.norm(np.ptp(vertices, axis=0))
+    for face, bary, side in cases:
+        corners = vertices[triangles[face]]
+        normal = np.cross(corners[1] - corners[0], corners[2] - corners[0])
+        bary = np.array(bary) / sum(bary)
+        point = bary @ corners + side * 3e-12 * size * normal / np.linalg.norm(normal)
+        gap = distance_to_cage(vertices, triangles, point) / size
+        assert 2 * SURFACE_DISTANCE < gap < 4e-12
+        check(vertices, triangles, point[None], near_surface_target(gap))
+
+
 OFFSETS = [0.0, 1e-12, 1e-10, 1e-8, -1e-7, 1e-6]
 
 
