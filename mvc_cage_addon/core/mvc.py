@@ -22,6 +22,9 @@ the triangle's basis u_0, u_1, u_2 with scalar coefficients, and the sums into v
 small matrix product per vertex (scalar_gradients.py).  Order 2 and the points the scalar
 identities lose digits at take the vector formulas.
 
+Points farther than tolerances.FAR_FIELD diagonals take the vector formulas in a far-field form
+(N = u_a x (p_b - p_a), det(A_T) = n_T . u_0) that avoids products of size r^2 cancelling.
+
 Pairs whose point lies near the triangle's support plane (a 0/0 in the formula above) get their
 contribution interpolated from evaluations off the plane (see tolerances.BAND_KAPPA).  Chunks
 of points write raw sums and hand such pairs back; one pass after all chunks fixes them, detects
@@ -38,7 +41,9 @@ Where is what (modules of this package):
     support_plane.py     the 0/0 on a triangle's support plane: candidate pairs, band
                          interpolation (and the wider far band), surface detection
     corner_sums.py       sums from triangle corners into vertices, written into the outputs
-    normalise.py         the pass after all chunks: fix pairs, normalise, surface rows
+    normalise.py         the pass after all chunks: fix pairs, normalise, surface rows, and
+                         the inside flag where the total's sign is unreliable
+    inside.py            robust inside test (bounding box, ray parity, exact plane signs)
     workspace.py         per-thread scratch arrays reused between chunks
     cage.py              validation, topology tables, the prepared-cage cache
     series.py            the eq_k helpers and their Taylor series
@@ -80,7 +85,9 @@ class MeanValueCoordinates:
     gradients : (N,V,3) d lambda_i / d x_a, or None (order < 1).
     hessians : (N,V,3,3) d2 lambda_i / dx_a dx_b, or None (order < 2).
     on_surface : (N,) bool, points on the cage (derivatives NaN there).
-    inside : (N,) bool, points strictly inside a closed cage (from the sign of the raw weights).
+    inside : (N,) bool, points strictly inside a closed cage: the sign of the raw total weight,
+        False outside the cage's bounding box, and inside.points_inside (exact ray parity)
+        within 1e-6 of the diagonal from the surface (tolerances.SIGN_NEAR_SURFACE).
     raw_weights, raw_gradients, raw_hessians : the unnormalised w_i of the note's integral
         convention (half of Ju et al.'s pseudo-code weights) and their derivatives, when asked for.
     """
@@ -116,6 +123,15 @@ def mean_value_coordinates(
     (ComputationCancelled).  max_memory : bound in bytes for the temporaries.  threads : worker
     threads (default: all cores).  unnormalised : also return the raw weights and derivatives.
     allow_open : accept open or non-manifold cages.  Raises CageError on bad input.
+
+    Accuracy: every point not on the surface (within tolerances.SURFACE_DISTANCE = 1e-12 of
+    the diagonal) gets finite weights, gradients and Hessians, down to that distance beside
+    edges, vertices and faces.  Outside the cage the coordinates extrapolate: linear precision
+    (|sum_i lambda_i p_i - x| / distance) holds to 1e-6 up to tolerances.EXTRAPOLATION_RANGE
+    (1e4) diagonals from the cage's centre and degrades like eps r^2 beyond (about 1e-2 at
+    1e6 diagonals); results stay finite.  Triangles much thinner than their length (aspect
+    ratio longest edge^2 / twice the area above about 1e4) lose linear precision near their
+    support planes.
     """
     topology = cached_cage(cage_vertices, cage_triangles, allow_open=allow_open)
     return evaluate(topology, points, order, progress=progress, max_memory=max_memory,
