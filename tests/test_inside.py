@@ -5,11 +5,11 @@ import pytest
 
 from mvc_cage_addon.core.inside import _DIRECTIONS, points_inside, winding_numbers
 
-from cages import character, cube, icosphere, jittered_sphere, l_shape
+from cages import CATALOGUE, character, cube, icosphere, jittered_sphere, l_shape
 from points import winding_number
 
-CAGES = {"cube": cube, "l_shape": l_shape, "character": character,
-         "jittered_sphere": jittered_sphere, "icosphere": lambda: icosphere(2)}
+CAGES = {name: CATALOGUE[name] for name in ("cube", "l_shape", "character", "jittered_sphere")}
+CAGES["icosphere"] = lambda: icosphere(2)
 
 
 def _reference(vertices, triangles, points):

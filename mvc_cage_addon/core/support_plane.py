@@ -5,6 +5,19 @@ of the raw sums; fix_pairs, run once after all chunks, detects points on the sur
 every other pair's contribution back: interpolated from evaluations at heights off the plane
 for the pairs inside the band (tolerances.BAND_KAPPA, FAR_BAND_KAPPA), the closed form's for
 the others.
+
+Example (a point on the support plane of the tetrahedron's face z = 0, outside that face):
+
+    >>> import numpy as np
+    >>> from mvc_cage_addon.core.cage import prepare_cage
+    >>> from mvc_cage_addon.core.support_plane import BAND, band_terms
+    >>> cage = prepare_cage(np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]),
+    ...                     [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    >>> kappa, nodes = BAND[0]
+    >>> w, grad, hess = band_terms(cage, np.array([[2.0, 2.0, 0.0]]), np.array([0]),
+    ...                            np.array([0.0]), np.array([2.0]), 0, kappa, nodes)
+    >>> w.shape, grad is None, bool(np.isfinite(w).all())
+    ((3, 1), True, True)
 """
 
 from __future__ import annotations
@@ -15,6 +28,7 @@ import numpy as np
 
 from .cage import CageTopology
 from .geometry import closest_point_on_triangle
+from .outputs import MeanValueCoordinates
 from .tolerances import (
     BAND_KAPPA,
     BAND_NODES,
@@ -37,9 +51,10 @@ BAND = tuple((kappa, _nodes(BAND_NODES)) for kappa in BAND_KAPPA)
 FAR_BAND = (FAR_BAND_KAPPA, _nodes(FAR_BAND_NODES))
 
 
-def band_kappa(topology: CageTopology, x: np.ndarray, order: int):
-    """Band width per point x (P,3) at this order (see tolerances): kappa (P,) and far (P,) bool,
-    the points of order 2 outside the cage's bounding sphere (they get the wider band)."""
+def band_kappa(topology: CageTopology, x: np.ndarray, order: int) -> tuple:
+    """Band width per point x : (P,3) float64 at this order (see tolerances): kappa (P,)
+    float64 and far (P,) bool, the points of order 2 outside the cage's bounding sphere (they
+    get the wider band)."""
     far = np.zeros(len(x), dtype=bool)
     if order == 2:
         far = ((x - topology.centre) ** 2).sum(axis=1) > topology.radius ** 2
@@ -47,20 +62,22 @@ def band_kappa(topology: CageTopology, x: np.ndarray, order: int):
 
 
 def far_field_points(topology: CageTopology, x: np.ndarray) -> np.ndarray:
-    """(P,) bool: the points x (P,3) farther than tolerances.FAR_FIELD diagonals from the centre
-    (they take the vector formulas' far-field form)."""
+    """(P,) bool: the points x : (P,3) float64 farther than tolerances.FAR_FIELD diagonals from
+    the cage's centre (they take the vector formulas' far-field form)."""
     return ((x - topology.centre) ** 2).sum(axis=1) > (FAR_FIELD * topology.diagonal) ** 2
 
 
-def band_terms(topology, points, triangles, heights, distances, order, kappa, nodes,
-               far_field=False):
+def band_terms(topology: CageTopology, points: np.ndarray, triangles: np.ndarray,
+               heights: np.ndarray, distances: np.ndarray, order: int, kappa: float,
+               nodes: np.ndarray, far_field: bool = False) -> tuple:
     """Contributions of (point, triangle) pairs near the triangle's support plane.
 
-    points : (K,3); triangles : (K,) int; heights : (K,) signed distance to the support plane;
-    distances : (K,) distance to the triangle; kappa : the band width; nodes : (M,) heights in
-    units of kappa * distance.  Evaluates the closed forms at those heights off the plane and
-    interpolates (Lagrange) to the point's own height.  Returns like triangle_terms with (K,)
-    trailing shape.
+    points : (K,3) float64; triangles : (K,) int; heights : (K,) float64 signed distance to the
+    support plane; distances : (K,) float64 distance to the triangle; kappa : the band width;
+    nodes : (M,) float64 heights in units of kappa * distance.  Evaluates the closed forms at
+    those heights off the plane and interpolates (Lagrange) to the point's own height.
+    Returns w : (3,K), grad : (3,3,K) [component, corner, pair] or None, hess : (6,3,K) or None,
+    float64.  far_field : the closed forms' far-field form (vector_path.edge_terms).
     """
     normal = topology.normals[triangles]  # (K,3)
     step = kappa * distances  # (K,)
@@ -110,9 +127,9 @@ class Candidates:
     """(point, triangle) pairs near a support plane or on the surface, with their current
     contributions (so that a fix can add the difference to the raw vertex sums).
 
-    points : (K,) global rows; triangles : (K,) int; heights : (K,) signed distance to the
-    support plane; w : (K,3) corner weights; grad : (K,3,3) [pair, component, corner] or None;
-    hess : (K,6,3) or None.
+    points : (K,) int64 global rows; triangles : (K,) int64; heights : (K,) float64 signed
+    distance to the support plane; w : (K,3) float64 corner weights; grad : (K,3,3) float64
+    [pair, component, corner] or None; hess : (K,6,3) float64 (SYM order) or None.
     """
 
     points: np.ndarray
@@ -123,10 +140,17 @@ class Candidates:
     hess: np.ndarray | None
 
     @classmethod
-    def find(cls, topology, det, r_t0_sq, kappa, w, grad, hess, offset) -> Candidates:
+    def find(cls, topology: CageTopology, det: np.ndarray, r_t0_sq: np.ndarray,
+             kappa: np.ndarray, w: np.ndarray, grad: np.ndarray | None,
+             hess: np.ndarray | None, offset: int) -> Candidates:
         """Pairs with det^2 < (kappa 2A)^2 |u_t0|^2 + (tol 2A)^2, a superset of the band and
         the surface: det = -2 area h, h the signed distance to the support plane, and the band
-        is |h| < kappa dist <= kappa |u_t0|, the surface |h| <= tol.  kappa : (P,) per point."""
+        is |h| < kappa dist <= kappa |u_t0|, the surface |h| <= tol.
+
+        det, r_t0_sq : (F,P) float64; kappa : (P,) float64 per point; w, grad, hess : as
+        vector_path.corner_terms returns them, the pairs found are set to 0 there; offset : the
+        global row of the chunk's first point.
+        """
         two_area = 2.0 * topology.areas
         threshold = r_t0_sq * (two_area ** 2)[:, None]
         threshold *= (kappa ** 2)[None, :]
@@ -149,20 +173,24 @@ class Candidates:
         return found
 
     def select(self, keep) -> Candidates:
+        """The pairs keep selects (a (K,) bool mask, indices or a slice)."""
         return Candidates(self.points[keep], self.triangles[keep], self.heights[keep],
                           self.w[keep], None if self.grad is None else self.grad[keep],
                           None if self.hess is None else self.hess[keep])
 
-    def without(self, rows) -> Candidates:
+    def without(self, rows: np.ndarray) -> Candidates:
+        """The pairs whose point is not among rows : (R,) int global rows."""
         return self.select(~np.isin(self.points, rows))
 
-    def shifted(self, rows) -> Candidates:
-        """Local rows 0..n-1 of a sub-evaluation mapped to global rows."""
+    def shifted(self, rows: np.ndarray) -> Candidates:
+        """Local rows 0..n-1 of a sub-evaluation mapped to global rows : (n,) int."""
         moved = self.select(slice(None))
         moved.points = rows[self.points]
         return moved
 
-    def merge(self, other) -> Candidates:
+    def merge(self, other: Candidates) -> Candidates:
+        """Both sets of pairs, self's first."""
+
         def join(a, b):
             return None if a is None else np.concatenate([a, b])
 
@@ -173,15 +201,19 @@ class Candidates:
                           join(self.hess, other.hess))
 
 
-def fix_pairs(topology, points, order, outputs, found) -> tuple[dict, np.ndarray]:
+def fix_pairs(topology: CageTopology, points: np.ndarray, order: int, outputs: MeanValueCoordinates,
+              found: list) -> tuple:
     """Detect surface points among the candidate pairs found (a list of Candidates, or None,
     per chunk) and put every other pair's contribution back into the raw rows of outputs.
 
+    points : (N,3) float64, all points of the evaluation.
+
     Returns the surface points: {row: (distance, triangle, barycentric (3,))}, the closest
-    triangle of each (on_surface, outputs[3], is set for them), and the rows (M,) of the points
-    within tolerances.SIGN_NEAR_SURFACE of a triangle (surface points included).
+    triangle of each (outputs.on_surface is set for them), and close : (M,) int64 the rows of
+    the points within tolerances.SIGN_NEAR_SURFACE of a triangle (surface points included).
     """
-    weights, gradients, hessians, on_surface, raw, inside = outputs
+    weights, gradients, hessians = outputs.sums
+    on_surface = outputs.on_surface
     tri = topology.triangles
     found = [c for c in found if c is not None and len(c.points)]
     surface: dict = {}
@@ -204,8 +236,8 @@ def fix_pairs(topology, points, order, outputs, found) -> tuple[dict, np.ndarray
         in_band = ~on_surface[candidates.points] & (np.abs(candidates.heights) < kappa * dist)
         # Put every candidate's contribution back into the sums: the band's interpolated one,
         # or the closed form's where the pair is off the band (surface rows are replaced below).
-        # Once for all chunks: these many small numpy calls cost 1-2 ms a call whatever the
-        # number of pairs (per chunk, order 0 on the Ju horse went from 90 to 137 ns/pair).
+        # Once for all chunks: these many small numpy calls cost the same whatever the number
+        # of pairs, too much per chunk (figures in docs/benchmarks.md).
         far_field = far_field_points(topology, points[candidates.points])
         for band, (width, nodes), field in (
                 (in_band & ~far & ~far_field, BAND[order], False),

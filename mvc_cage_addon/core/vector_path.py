@@ -2,7 +2,23 @@
 Jacobians and Hessians (the errata's corrected eq. 16/17).
 
 Every point at order 2, and the points the scalar paths hand back at orders 0 and 1, take these.
+Arrays are laid out component first and points last: a (3,V,P) array holds the vectors from P
+points to V cage vertices.  Symmetric 3x3 Hessians are stored as their 6 upper-triangle
+components in SYM order.
+
+Example (the raw corner weights of a tetrahedron at one point; their sum is the raw W > 0):
+
+    >>> import numpy as np
+    >>> from mvc_cage_addon.core.cage import prepare_cage
+    >>> from mvc_cage_addon.core.vector_path import corner_terms
+    >>> cage = prepare_cage(np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]),
+    ...                     [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    >>> w, grad, hess, det, r_t0_sq = corner_terms(cage, np.array([[0.1, 0.2, 0.3]]), order=1)
+    >>> w.shape, grad.shape, hess is None, bool(w.sum() > 0)
+    ((4, 3, 1), (3, 4, 3, 1), True, True)
 """
+
+from __future__ import annotations
 
 import numpy as np
 
@@ -19,14 +35,19 @@ _TINY = 1e-300
 
 
 def dot3(a, b):
-    """Sum over the first axis of a * b (faster here than einsum for three components)."""
+    """a . b for a, b : (3,...) float64 (or sequences of three arrays); returns (...) float64.
+
+    Sum over the first axis of a * b (faster here than einsum for three components).
+    """
     result = a[0] * b[0]
     result += a[1] * b[1]
     result += a[2] * b[2]
     return result
 
 
-def cross3(a, b):
+def cross3(a, b) -> tuple:
+    """a x b for a, b : (3,...) float64 (or sequences of three arrays); returns a tuple of
+    three (...) float64 arrays."""
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
@@ -35,14 +56,15 @@ def _skew(e):
     return ((0.0, -e[2], e[1]), (e[2], 0.0, -e[0]), (-e[1], e[0], 0.0))
 
 
-def edge_terms(a, b, ra, rb, e, order, far_field=False):
+def edge_terms(a: np.ndarray, b: np.ndarray, ra: np.ndarray, rb: np.ndarray, e: np.ndarray,
+               order: int, far_field: bool = False) -> tuple:
     """g = F N / 2 and its Jacobian and Hessian for the directed edge from a to b.
 
-    a, b : (3,...) vectors from the point to the edge's ends; ra, rb : (...) their norms;
-    e : (3,...) b - a (broadcastable).  Returns N (3,...), g (3,...), Jg (3,3,...) with
-    Jg[k, l] = d g_k / d eta_l and Hg (3,6,...) in SYM storage; None for orders not asked for.
-    far_field : form N = a x e instead of a x b (the same vector): far from the edge, a x b
-    cancels (|a| |b| ~ r^2 against |N| ~ r |e|) and loses eps r / |e| (tolerances.FAR_FIELD).
+    a, b : (3,...) float64 vectors from the point to the edge's ends; ra, rb : (...) float64
+    their norms; e : (3,...) float64 b - a (broadcastable).  Returns N (3,...), g (3,...),
+    Jg (3,3,...) with Jg[k, l] = d g_k / d eta_l and Hg (3,6,...) in SYM storage, all float64;
+    None for orders not asked for.  far_field : form N as a x e instead of a x b (the same
+    vector; far from the edge a x b cancels and loses eps r / |e|, tolerances.FAR_FIELD).
     """
     normal = np.empty(np.broadcast_shapes(a.shape, b.shape))
     n0, n1, n2 = normal
@@ -74,9 +96,9 @@ def edge_terms(a, b, ra, rb, e, order, far_field=False):
     cos = c / length
     e1 = series.eq1(theta, sin, cos)
     e1_l3 = e1 * inv_l2 / length
-    m = cross3((n0, n1, n2), e)
-    sum_ab = (a[0] + b[0], a[1] + b[1], a[2] + b[2])
-    grad_f = [e1_l3 * m[k] + sum_ab[k] * inv_l2 for k in range(3)]
+    n_cross_e = cross3((n0, n1, n2), e)  # grad q / 2
+    sum_ab = (a[0] + b[0], a[1] + b[1], a[2] + b[2])  # -grad c
+    grad_f = [e1_l3 * n_cross_e[k] + sum_ab[k] * inv_l2 for k in range(3)]
     skew = _skew(e)
     jg = np.empty((3, 3) + theta.shape)
     for k in range(3):
@@ -89,23 +111,24 @@ def edge_terms(a, b, ra, rb, e, order, far_field=False):
         return normal, g, jg, None
 
     e4 = series.eq4(theta, sin, cos)
-    # Halved once here (hg = H(F N) / 2): c_mm = -eq4 / (2 L^5), c_ms = -1 / L^4, c_ss = c / L^4.
+    # The F_qq, F_qc, F_cc terms of H F, halved once here (hg = H(F N) / 2): c_qq = -eq4 / (2 L^5)
+    # on (N x e)(N x e)^t, c_qc = -1 / L^4 on the cross terms, c_cc = c / L^4 on (a + b)(a + b)^t.
     half_inv_l4 = inv_l2 * inv_l2
     half_inv_l4 *= 0.5
-    c_mm = -e4 * half_inv_l4 / length
-    c_ms = -2.0 * half_inv_l4
-    c_ss = 2.0 * c * half_inv_l4
+    c_qq = -e4 * half_inv_l4 / length
+    c_qc = -2.0 * half_inv_l4
+    c_cc = 2.0 * c * half_inv_l4
     half_e1_l3 = 0.5 * e1_l3
     e_sq = e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
     diagonal = half_e1_l3 * e_sq - inv_l2
-    # H F / 2 = sum over (p, r) of A_p m_r + B_p s_r - e1_l3 e_p e_r / 2 (+ diagonal), with
-    # A = c_mm m + c_ms s, B = c_ms m + c_ss s, m = N x e, s = a + b.
-    a_vec = [c_mm * m[p] + c_ms * sum_ab[p] for p in range(3)]
-    b_vec = [c_ms * m[p] + c_ss * sum_ab[p] for p in range(3)]
+    # H F / 2 = sum over (p, r) of A_p (N x e)_r + B_p (a + b)_r - e1_l3 e_p e_r / 2 (+ diagonal),
+    # with A = c_qq (N x e) + c_qc (a + b), B = c_qc (N x e) + c_cc (a + b).
+    a_vec = [c_qq * n_cross_e[p] + c_qc * sum_ab[p] for p in range(3)]
+    b_vec = [c_qc * n_cross_e[p] + c_cc * sum_ab[p] for p in range(3)]
     hg = np.empty((3, 6) + theta.shape)
     half_grad_f = [0.5 * component for component in grad_f]
     for index, (p, r) in enumerate(SYM):
-        hf = a_vec[p] * m[r]
+        hf = a_vec[p] * n_cross_e[r]
         hf += b_vec[p] * sum_ab[r]
         hf -= half_e1_l3 * (e[p] * e[r])
         if p == r:
@@ -119,12 +142,22 @@ def edge_terms(a, b, ra, rb, e, order, far_field=False):
     return normal, g, jg, hg
 
 
-def triangle_terms(normals, det, m, jm, hm, order):
+def _corner_sum(values: np.ndarray) -> np.ndarray:
+    """Sum of values : (...,3,P) over the corner axis: (...,P).  Explicit adds: a numpy sum over
+    this short axis is slower (small inner loops)."""
+    total = values[..., 0, :] + values[..., 1, :]
+    total += values[..., 2, :]
+    return total
+
+
+def triangle_terms(normals: list, det: np.ndarray, m: np.ndarray, jm: np.ndarray | None,
+                   hm: np.ndarray | None, order: int) -> tuple:
     """Corner contributions w_j^T and derivatives from the triangle's m and its derivatives.
 
-    normals : three (3,...,P) arrays N_j; det : (...,P) det(A_T); m : (3,...,P); jm : (3,3,...,P);
-    hm : (3,6,...,P).  Returns w (...,3,P), grad (3,...,3,P), hess (6,...,3,P): the corner j on
-    the second-to-last axis.
+    normals : three (3,...,P) float64 arrays N_j; det : (...,P) det(A_T); m : (3,...,P);
+    jm : (3,3,...,P) or None; hm : (3,6,...,P) or None.  Returns w (...,3,P), grad (3,...,3,P)
+    and hess (6,...,3,P) float64 (None for orders not asked for): the corner j on the
+    second-to-last axis.
     """
     inv_det = 1.0 / det
     lead, last = det.shape[:-1], det.shape[-1:]
@@ -133,9 +166,7 @@ def triangle_terms(normals, det, m, jm, hm, order):
         np.multiply(dot3(nj, m), inv_det, out=w[..., j, :])
     if order == 0:
         return w, None, None
-    # Explicit adds: a sum over this short middle axis is ~3x slower in numpy (small inner loops).
-    w_total = w[..., 0, :] + w[..., 1, :]
-    w_total += w[..., 2, :]
+    w_total = _corner_sum(w)
     grad = np.empty((3,) + lead + (3,) + last)
     for j, nj in enumerate(normals):
         for col in range(3):
@@ -144,8 +175,7 @@ def triangle_terms(normals, det, m, jm, hm, order):
             np.multiply(value, inv_det, out=grad[col, ..., j, :])
     if order == 1:
         return w, grad, None
-    grad_total = grad[..., 0, :] + grad[..., 1, :]
-    grad_total += grad[..., 2, :]
+    grad_total = _corner_sum(grad)
     hess = np.empty((6,) + lead + (3,) + last)
     for j, nj in enumerate(normals):
         for index, (p, r) in enumerate(SYM):
@@ -157,23 +187,28 @@ def triangle_terms(normals, det, m, jm, hm, order):
 
 
 def triangle_normals(topology: CageTopology) -> np.ndarray:
-    """(F,3) (p1 - p0) x (p2 - p0) of every triangle (twice the area times the unit normal)."""
+    """(F,3) float64 (p1 - p0) x (p2 - p0) of every triangle (twice its area times its unit
+    normal)."""
     corners = topology.vertices[topology.triangles]
     return np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
 
 
-def far_field_det(topology: CageTopology, u0):
-    """det(A_T) = u_0 . (u_1 x u_2) as n_T . u_0, n_T the triangle's (p1 - p0) x (p2 - p0): no
-    cancellation far away.  u0 : (3,F,...) vectors from the points to each triangle's corner 0.
-    """
-    n = triangle_normals(topology).T.reshape((3, -1) + (1,) * (u0.ndim - 2))
-    return dot3(u0, n)
+def far_field_det(normals: np.ndarray, u0: np.ndarray) -> np.ndarray:
+    """det(A_T) = u_0 . (u_1 x u_2) as n_T . u_0, without the cancellation of the triple product
+    far away.  normals : (F,3) float64 triangle_normals; u0 : (3,F,...) float64 the vectors from
+    the points to each triangle's corner 0.  Returns (F,...) float64."""
+    return dot3(u0, normals.T.reshape((3, -1) + (1,) * (u0.ndim - 2)))
 
 
-def corner_terms(topology: CageTopology, x: np.ndarray, order: int, far_field: bool = False):
-    """Corner contributions by the vector formulas: w (F,3,P), grad, hess, det (F,P), |u_t0|^2.
+def corner_terms(topology: CageTopology, x: np.ndarray, order: int,
+                 far_field: bool = False) -> tuple:
+    """Corner contributions of every triangle at the points x : (P,3) float64, by the vector
+    formulas.
 
-    far_field : the formulation for points far from the cage (edge_terms, tolerances.FAR_FIELD).
+    Returns w : (F,3,P), grad : (3,F,3,P) or None, hess : (6,F,3,P) or None (SYM order),
+    det : (F,P) det(A_T), and r_t0_sq : (F,P) |u_{t[0]}|^2, all float64; the corner j on the
+    second-to-last axis.  Some are scratch arrays of this thread (valid until its next call).
+    far_field : the form for points far from the cage (edge_terms, tolerances.FAR_FIELD).
     """
     vertices = topology.vertices
     edges = topology.edges
@@ -208,7 +243,7 @@ def corner_terms(topology: CageTopology, x: np.ndarray, order: int, far_field: b
     jm = triangle_sum(jg, "vector_jm") if order >= 1 else None
     hm = triangle_sum(hg, "vector_hm") if order >= 2 else None
     if far_field:
-        det = far_field_det(topology, u[:, tri[:, 0]])
+        det = far_field_det(triangle_normals(topology), u[:, tri[:, 0]])
     else:
         det = dot3(u[:, tri[:, 0]], normals[0])  # (F,P)
     w, grad, hess = triangle_terms(normals, det, m, jm, hm, order)
