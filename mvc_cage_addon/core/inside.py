@@ -11,6 +11,15 @@ float64 cannot tell, so points within round-off of the surface (beside slivers t
 
 Everything the rays need is linear in the point, so a chunk of points costs three matrix
 products and a few boolean operations per (point, triangle) pair.
+
+Example (a unit tetrahedron; the last point is outside its bounding box):
+
+    >>> import numpy as np
+    >>> from mvc_cage_addon.core.inside import points_inside
+    >>> vertices = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    >>> triangles = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    >>> points_inside(vertices, triangles, [[0.1, 0.2, 0.3], [0.5, 0.5, 0.5], [2, 2, 2]]).tolist()
+    [True, False, False]
 """
 
 from __future__ import annotations
