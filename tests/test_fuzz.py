@@ -288,3 +288,26 @@ def test_fuzz(seed):
         assert ratio.max() < 1e-6, (order, ratio.max())
         np.testing.assert_array_equal(result.inside[off], expected_inside[off])
         assert not result.inside[surface].any()
+
+
+@pytest.mark.parametrize("order", [0, 1, 2])
+def test_far_points(order):
+    """The issue's recipe: a perturbed icosphere, 50 random directions at 10 to 1e9 diagonals.
+    Never inside (the raw total's sign was wrong for about half of them from 1e5 on), finite,
+    and linear precision within 1e-6 of the distance up to EXTRAPOLATION_RANGE (it was 5e-3 at
+    1e4 before the far-field form)."""
+    rng = np.random.default_rng(3)
+    vertices, triangles = icosphere(2)
+    vertices = vertices * rng.uniform(0.7, 1.3, (len(vertices), 1))
+    diagonal = np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0))
+    centre = vertices.mean(axis=0)
+    directions = unit_vectors(rng, 50)
+    for r in (10.0, 1e2, 1e3, EXTRAPOLATION_RANGE, 1e5, 1e6, 1e9):
+        points = centre + r * diagonal * directions
+        result = mean_value_coordinates(vertices, triangles, points, order=order)
+        assert not result.inside.any() and not result.on_surface.any()
+        for array in (result.weights, result.gradients, result.hessians)[:order + 1]:
+            assert np.isfinite(array).all()
+        if r <= EXTRAPOLATION_RANGE:
+            error = np.linalg.norm(result.weights @ vertices - points, axis=1) / (r * diagonal)
+            assert error.max() < 1e-6, (r, error.max())

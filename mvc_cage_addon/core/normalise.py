@@ -102,7 +102,8 @@ def fix_and_normalise(topology: CageTopology, points: np.ndarray, order: int,
         for piece in blocks:
             normalise(piece)
 
-    fix_inside(topology, points, inside, np.union1d(close, np.flatnonzero(unsure)))
+    check = np.union1d(close, np.flatnonzero(unsure))
+    fix_inside(topology, points, inside, check[~outputs.on_surface[check]])  # surface: False
     if surface:
         rows = np.fromiter(surface.keys(), dtype=np.int64)
         weights[rows] = 0.0
