@@ -41,7 +41,7 @@ from .cage import CageTopology
 from .corner_sums import write_raw_rows
 from .errors import ComputationCancelled
 from .outputs import MeanValueCoordinates
-from .support_plane import Candidates, band_kappa
+from .support_plane import Candidates, band_kappa, far_field_points
 from .tolerances import SCALAR_GRADIENT_SIZE_RATIO, SCALAR_WEIGHT_SIZE_RATIO
 from .workspace import workspace
 
@@ -106,31 +106,48 @@ def evaluate_chunk(topology: CageTopology, x: np.ndarray, order: int, piece: sli
             needs_vector, candidates, total = scalar_gradients.write_rows(
                 topology, tables, gradient_tables, x, piece, outputs)
         else:
-            w, grad, hess, det, r_t0_sq = vector_path.corner_terms(topology, x, order)
             needs_vector = None
-            kappa, _ = band_kappa(topology, x, order)
-            candidates = Candidates.find(topology, det, r_t0_sq, kappa, w, grad, hess,
-                                         piece.start)
-            flat = tuple(None if a is None else a.reshape(a.shape[:-3] + (-1, len(x)))
-                         for a in (w, grad, hess))
-            total = write_raw_rows(topology, order, flat, topology.corner_slots, piece, outputs)
+            far_field = far_field_points(topology, x)
+            if far_field.any() and not far_field.all():  # one form per call: split the chunk
+                candidates = evaluate_rows(topology, x, order, piece, outputs, far_field)
+                candidates = evaluate_rows(topology, x, order, piece, outputs, ~far_field,
+                                           candidates)
+            else:
+                w, grad, hess, det, r_t0_sq = vector_path.corner_terms(topology, x, order,
+                                                                       bool(far_field.all()))
+                kappa, _ = band_kappa(topology, x, order)
+                candidates = Candidates.find(topology, det, r_t0_sq, kappa, w, grad, hess,
+                                             piece.start)
+                flat = tuple(None if a is None else a.reshape(a.shape[:-3] + (-1, len(x)))
+                             for a in (w, grad, hess))
+                write_raw_rows(topology, order, flat, topology.corner_slots, piece, outputs)
     if needs_vector is not None:
         # Outside the cage the sum over triangles cancels: the scalar path's round-off grows.
         orientation = 1.0 if topology.diagnostics.outward else -1.0
         needs_vector |= ~(total * orientation > 0)
         if needs_vector.any():
-            rows = np.flatnonzero(needs_vector)
-            global_rows = piece.start + rows
-            sub = MeanValueCoordinates.allocate(len(rows), len(topology.vertices), order, False)
-            vector = evaluate_chunk(topology, x[rows], order, slice(0, len(rows)), sub,
-                                    report=False)
-            for target, source in zip(outputs.sums[:order + 1], sub.sums):
-                target[global_rows] = source
-            candidates = candidates.without(global_rows).merge(vector.shifted(global_rows))
+            candidates = evaluate_rows(topology, x, order, piece, outputs, needs_vector,
+                                       candidates)
     if report and path_hook is not None:
         scalar = np.zeros(len(x), bool) if needs_vector is None else ~needs_vector
         path_hook(order, np.arange(piece.start, piece.stop), scalar)
     return candidates
+
+
+def evaluate_rows(topology: CageTopology, x: np.ndarray, order: int, piece: slice,
+                  outputs: MeanValueCoordinates, selected: np.ndarray,
+                  candidates: Candidates | None = None) -> Candidates:
+    """Evaluate the points selected : (P,) bool of the chunk x : (P,3) float64 by the vector
+    path and write their raw rows; returns their candidates merged with `candidates` (those of
+    the chunk's other rows)."""
+    rows = np.flatnonzero(selected)
+    global_rows = piece.start + rows
+    sub = MeanValueCoordinates.allocate(len(rows), len(topology.vertices), order, False)
+    vector = evaluate_chunk(topology, x[rows], order, slice(0, len(rows)), sub, report=False)
+    for target, source in zip(outputs.sums[:order + 1], sub.sums):
+        target[global_rows] = source
+    moved = vector.shifted(global_rows)
+    return moved if candidates is None else candidates.without(global_rows).merge(moved)
 
 
 def chunk_size(n_points: int, n_triangles: int, order: int, threads: int, max_memory: int) -> int:

@@ -1,6 +1,7 @@
 """The pass after all chunks: fix the support-plane pairs, copy the raw sums when asked for, turn
-the raw sums w, grad w, H w into the coordinates lambda = w / W and their derivatives, and give
-points on the surface their exact linear interpolation (and NaN derivatives).
+the raw sums w, grad w, H w into the coordinates lambda = w / W and their derivatives, set the
+inside flag (fix_inside where the total's sign is unreliable), and give points on the surface
+their exact linear interpolation (and NaN derivatives).
 
 See chunks.py's docstring for an example.
 """
@@ -12,9 +13,26 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from .cage import CageTopology
+from .inside import points_inside
 from .outputs import MeanValueCoordinates
 from .support_plane import fix_pairs
 from .vector_path import SYM
+
+
+def fix_inside(topology: CageTopology, points: np.ndarray, inside: np.ndarray,
+               check: np.ndarray) -> None:
+    """Correct inside : (N,) bool where the sign of the raw total is unreliable: points outside
+    the cage's bounding box are outside (far away the total cancels to round-off, and its sign
+    with it), and the rows check : (M,) int (points within tolerances.SIGN_NEAR_SURFACE of a
+    triangle, or whose total is not a nonzero number) take inside.points_inside.
+
+    points : (N,3) float64, all points of the evaluation.
+    """
+    used = topology.vertices[topology.slot_vertices]
+    low, high = used.min(axis=0), used.max(axis=0)
+    inside &= ((points >= low) & (points <= high)).all(axis=1)
+    if len(check):
+        inside[check] = points_inside(topology.vertices, topology.triangles, points[check])
 
 
 def fix_and_normalise(topology: CageTopology, points: np.ndarray, order: int,
@@ -28,7 +46,7 @@ def fix_and_normalise(topology: CageTopology, points: np.ndarray, order: int,
     weights, gradients, hessians = outputs.sums
     inside = outputs.inside
     tri = topology.triangles
-    surface = fix_pairs(topology, points, order, outputs, found)
+    surface, close = fix_pairs(topology, points, order, outputs, found)
     for target, source in zip(outputs.raw_sums, outputs.sums):
         if target is not None:
             target[:] = source
@@ -37,10 +55,13 @@ def fix_and_normalise(topology: CageTopology, points: np.ndarray, order: int,
     row_bytes = weights.shape[1] * 8 * (1 + 3 * (order >= 1) + 9 * (order >= 2)) * 4
     block = max(1, (8 * 2**20) // row_bytes)
 
+    unsure = np.zeros(len(weights), dtype=bool)  # totals that are not a nonzero number
+
     def normalise(piece: slice) -> None:
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             total = weights[piece].sum(axis=1)
             inside[piece] = total * orientation > 0
+            unsure[piece] = ~(np.isfinite(total) & (total != 0.0))
             inv_total = (1.0 / total)[:, None]
             lam = weights[piece]
             lam *= inv_total
@@ -81,6 +102,8 @@ def fix_and_normalise(topology: CageTopology, points: np.ndarray, order: int,
         for piece in blocks:
             normalise(piece)
 
+    check = np.union1d(close, np.flatnonzero(unsure))
+    fix_inside(topology, points, inside, check[~outputs.on_surface[check]])  # surface: False
     if surface:
         rows = np.fromiter(surface.keys(), dtype=np.int64)
         weights[rows] = 0.0

@@ -26,7 +26,8 @@ class MeanValueCoordinates:
     gradients : (N,V,3) float64 d lambda_i / d x_a, or None (order < 1).
     hessians : (N,V,3,3) float64 d2 lambda_i / dx_a dx_b, or None (order < 2).
     on_surface : (N,) bool, points on the cage (derivatives NaN there).
-    inside : (N,) bool, points strictly inside a closed cage (from the sign of the raw weights).
+    inside : (N,) bool, points strictly inside a closed cage (the sign of the raw total weight,
+        corrected where it is unreliable: normalise.fix_inside).
     raw_weights, raw_gradients, raw_hessians : the unnormalised w_i of the note's integral
         convention (half of Ju et al.'s pseudo-code weights) and their derivatives, when asked for.
 

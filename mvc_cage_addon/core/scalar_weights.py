@@ -129,7 +129,8 @@ def corner_weights(topology: CageTopology, tables: ScalarTables, x: np.ndarray,
     |N_j|^2 = R_{j+1} R_{j+2} - c_j^2 (Lagrange) and N_j . N_k = c_j c_k - c_l R_l
     (Binet-Cauchy), so w_j = sum_k F_k N_j . N_k / (2 det) with F_k = theta_k / |N_k|.  These
     cancel near a vertex, near an edge's segment and far away: such points need the vector path
-    (as do rows that come out NaN, on the line through an edge: evaluate_chunk adds those).
+    (as do points where theta comes out NaN beside an edge, and rows whose total comes out NaN:
+    evaluate_chunk adds those).
     Values of the three corners (edges) are stacked so that each step is one numpy call over 3F
     rows: numpy's per-call overhead, not arithmetic, bounds how small (cache-resident) a chunk
     can be.  kappa : the band width the candidates must cover (a superset of |h| < kappa dist);
@@ -165,8 +166,10 @@ def corner_weights(topology: CageTopology, tables: ScalarTables, x: np.ndarray,
     s = np.sqrt(q, out=r_a)
     f_terms = ws.get("f_terms", (2 * n_edges, n))  # [F (E); F q (E)]
     theta = np.arctan2(s, c, out=f_terms[:n_edges])
-    # Beside an edge's segment: sin(theta) < SCALAR_NEAR_EDGE with theta near pi.
-    needs_vector = theta.max(axis=0) > np.pi - SCALAR_NEAR_EDGE
+    # Beside an edge's segment: sin(theta) < SCALAR_NEAR_EDGE with theta near pi.  Within about
+    # sqrt(eps) |edge| of the segment, Lagrange's |N|^2 = R_a R_b - c^2 rounds below zero and theta
+    # is NaN: written as "not <=" so that those points are flagged too (NaN > x is False).
+    needs_vector = ~(theta.max(axis=0) <= np.pi - SCALAR_NEAR_EDGE)
     nearest = r_sq.min(axis=0)
     needs_vector |= nearest < tables.near_vertex_sq
     needs_vector |= nearest > tables.far_sq

@@ -62,11 +62,34 @@ SCALAR_EQ1_SWITCH = 1e-3
 #: The Ju and test cages are at 2-30.
 SCALAR_GRADIENT_SIZE_RATIO = 300.0
 
+#: The scalar order-1 path's gradients lose about 10 eps L / d at a distance d from a face, a few
+#: times more than the vector formulas, and faster below 1e-10: they reached 4x the accuracy
+#: target 30 eps / d near 2e-12 (figures in docs/drafts/figures-core12.md).  Points closer than
+#: this (of the diagonal) to a triangle take the vector formulas for order 1.
+SCALAR_GRADIENT_NEAR_SURFACE = 1e-8
+
 #: Likewise for the scalar order-0 path, which loses about eps (D/l)^2 (same frustum; figures in
 #: docs/benchmarks.md).  At 3000: about 3e-11, well below the weights' 1e-9.
 SCALAR_WEIGHT_SIZE_RATIO = 3000.0
 
+#: Points farther than FAR_FIELD diagonals from the cage's centre take the vector formulas in
+#: their far-field form: N = u_a x (p_b - p_a) and det(A_T) = n_T . u_0 instead of u_a x u_b and
+#: u_0 . (u_1 x u_2), the same quantities without products of size r^2 (r diagonals away)
+#: cancelling to size r l (edges of length l), which lost eps r / l in each and made linear
+#: precision fall like eps r^3 instead of eps r^2 (figures in docs/drafts/figures-core12.md).
+#: Nearer points keep the standard form, unchanged to the bit (the test points reach 5).
+FAR_FIELD = 10.0
+
+#: The inside flag is the sign of the raw total weight (the alternating hits of every direction
+#: make it positive inside, negative outside).  Within this distance (of the diagonal) of a
+#: triangle that sign can be round-off: det(A_T) of a sliver of area A at a height h over it is
+#: 2 A h against a round-off of eps |u|^3 (a point 1.5e-11 from a sliver of area 4e-7 flipped).
+#: Such points take inside.points_inside; points outside the bounding box are outside.
+SIGN_NEAR_SURFACE = 1e-6
+
 #: Extrapolation range: at points farther than EXTRAPOLATION_RANGE cage diagonals from the cage's
 #: centre, linear precision (|sum_i lambda_i p_i - x| / distance) is no longer within 1e-6: the
-#: outside weights cancel and lose about eps r^2 at r diagonals.  Results stay finite beyond it.
-EXTRAPOLATION_RANGE = 1e3
+#: outside weights cancel in the sums over the cage and lose about eps r^2 at r diagonals (worst
+#: over the fuzz test's cages: 3.9e-7 at 1e4, 2.4e-6 at 3e4; figures in
+#: docs/drafts/figures-core12.md).  Results stay finite beyond it.
+EXTRAPOLATION_RANGE = 1e4

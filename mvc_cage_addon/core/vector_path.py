@@ -57,22 +57,24 @@ def _skew(e):
 
 
 def edge_terms(a: np.ndarray, b: np.ndarray, ra: np.ndarray, rb: np.ndarray, e: np.ndarray,
-               order: int) -> tuple:
+               order: int, far_field: bool = False) -> tuple:
     """g = F N / 2 and its Jacobian and Hessian for the directed edge from a to b.
 
     a, b : (3,...) float64 vectors from the point to the edge's ends; ra, rb : (...) float64
     their norms; e : (3,...) float64 b - a (broadcastable).  Returns N (3,...), g (3,...),
     Jg (3,3,...) with Jg[k, l] = d g_k / d eta_l and Hg (3,6,...) in SYM storage, all float64;
-    None for orders not asked for.
+    None for orders not asked for.  far_field : form N as a x e instead of a x b (the same
+    vector; far from the edge a x b cancels and loses eps r / |e|, tolerances.FAR_FIELD).
     """
     normal = np.empty(np.broadcast_shapes(a.shape, b.shape))
     n0, n1, n2 = normal
-    np.multiply(a[1], b[2], out=n0)
-    n0 -= a[2] * b[1]
-    np.multiply(a[2], b[0], out=n1)
-    n1 -= a[0] * b[2]
-    np.multiply(a[0], b[1], out=n2)
-    n2 -= a[1] * b[0]
+    right = e if far_field else b
+    np.multiply(a[1], right[2], out=n0)
+    n0 -= a[2] * right[1]
+    np.multiply(a[2], right[0], out=n1)
+    n1 -= a[0] * right[2]
+    np.multiply(a[0], right[1], out=n2)
+    n2 -= a[1] * right[0]
     c = dot3(a, b)
     s = np.sqrt(dot3(normal, normal))
     length = ra * rb
@@ -184,13 +186,29 @@ def triangle_terms(normals: list, det: np.ndarray, m: np.ndarray, jm: np.ndarray
     return w, grad, hess
 
 
-def corner_terms(topology: CageTopology, x: np.ndarray, order: int) -> tuple:
+def triangle_normals(topology: CageTopology) -> np.ndarray:
+    """(F,3) float64 (p1 - p0) x (p2 - p0) of every triangle (twice its area times its unit
+    normal)."""
+    corners = topology.vertices[topology.triangles]
+    return np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+
+
+def far_field_det(normals: np.ndarray, u0: np.ndarray) -> np.ndarray:
+    """det(A_T) = u_0 . (u_1 x u_2) as n_T . u_0, without the cancellation of the triple product
+    far away.  normals : (F,3) float64 triangle_normals; u0 : (3,F,...) float64 the vectors from
+    the points to each triangle's corner 0.  Returns (F,...) float64."""
+    return dot3(u0, normals.T.reshape((3, -1) + (1,) * (u0.ndim - 2)))
+
+
+def corner_terms(topology: CageTopology, x: np.ndarray, order: int,
+                 far_field: bool = False) -> tuple:
     """Corner contributions of every triangle at the points x : (P,3) float64, by the vector
     formulas.
 
     Returns w : (F,3,P), grad : (3,F,3,P) or None, hess : (6,F,3,P) or None (SYM order),
     det : (F,P) det(A_T), and r_t0_sq : (F,P) |u_{t[0]}|^2, all float64; the corner j on the
     second-to-last axis.  Some are scratch arrays of this thread (valid until its next call).
+    far_field : the form for points far from the cage (edge_terms, tolerances.FAR_FIELD).
     """
     vertices = topology.vertices
     edges = topology.edges
@@ -201,7 +219,7 @@ def corner_terms(topology: CageTopology, x: np.ndarray, order: int) -> tuple:
     r = np.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
     e = (vertices[edges[:, 1]] - vertices[edges[:, 0]]).T[:, :, None]
     normal, g, jg, hg = edge_terms(u[:, edges[:, 0]], u[:, edges[:, 1]], r[edges[:, 0]],
-                                   r[edges[:, 1]], e, order)
+                                   r[edges[:, 1]], e, order, far_field)
 
     n_edges, n_triangles = len(edges), len(tri)
 
@@ -224,7 +242,10 @@ def corner_terms(topology: CageTopology, x: np.ndarray, order: int) -> tuple:
     m = triangle_sum(g, "vector_m")
     jm = triangle_sum(jg, "vector_jm") if order >= 1 else None
     hm = triangle_sum(hg, "vector_hm") if order >= 2 else None
-    det = dot3(u[:, tri[:, 0]], normals[0])  # (F,P)
+    if far_field:
+        det = far_field_det(triangle_normals(topology), u[:, tri[:, 0]])
+    else:
+        det = dot3(u[:, tri[:, 0]], normals[0])  # (F,P)
     w, grad, hess = triangle_terms(normals, det, m, jm, hm, order)
     r_t0 = r[tri[:, 0]]
     return w, grad, hess, det, np.multiply(r_t0, r_t0, out=r_t0)
