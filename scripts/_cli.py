@@ -1,0 +1,174 @@
+"""What the command-line scripts share: their arguments, opening the .blend, the add-on, exit
+codes and outputs written whole or not at all.
+
+A script runs either way:
+    blender -b FILE.blend --python scripts/X.py -- ARGS     (Blender opened FILE already)
+    python scripts/X.py FILE.blend ARGS                      (with the bpy module)
+Exit codes: 0 done, 2 usage or input error (bad arguments, missing file or object), 1 failure.
+"""
+
+import argparse
+import contextlib
+import os
+import sys
+import traceback
+import uuid
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+USAGE_ERROR = 2
+FAILURE = 1
+
+
+class InputError(Exception):
+    """Bad input (a missing file or object, a wrong argument): exit code 2."""
+
+
+class Failure(Exception):
+    """The work could not be done: exit code 1."""
+
+
+def script_argv(argv: list[str] | None = None) -> list[str]:
+    """The script's own arguments: those after "--" when run by Blender, else all but argv[0]."""
+    argv = sys.argv if argv is None else argv
+    return argv[argv.index("--") + 1:] if "--" in argv else argv[1:]
+
+
+def blender_file_argument(argv: list[str] | None = None) -> str | None:
+    """The .blend Blender was started with (`blender -b FILE.blend --python ...`), if any."""
+    argv = sys.argv if argv is None else argv
+    if "--" not in argv:
+        return None
+    for argument in argv[1:argv.index("--")]:
+        if argument.endswith(".blend"):
+            return argument
+    return None
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with the script's file name as prog (Blender's argv[0] is "blender") and usage
+    errors printed as one line plus the usage, exit code 2."""
+
+    def __init__(self, script: str, **kwargs):
+        super().__init__(prog=Path(script).name, **kwargs)
+
+    def add_blend_argument(self) -> None:
+        self.add_argument("file", nargs="?", type=Path, metavar="FILE.blend",
+                          help="the .blend to open (optional under `blender -b FILE.blend`)")
+
+
+def addon_api():
+    """The add-on's api module, the add-on registered: the enabled extension's when Blender has
+    it enabled (so that its handlers and the api share one state), else the checkout's."""
+    import importlib
+
+    import bpy
+
+    if hasattr(bpy.types.Object, "mvc_cage"):
+        for addon in bpy.context.preferences.addons:
+            if addon.module.endswith("mvc_cage_addon") and addon.module != "mvc_cage_addon":
+                return importlib.import_module(addon.module + ".api")
+    if str(ROOT) not in sys.path:
+        sys.path.insert(0, str(ROOT))
+    import mvc_cage_addon
+
+    if not hasattr(bpy.types.Object, "mvc_cage"):
+        mvc_cage_addon.register()
+    return importlib.import_module("mvc_cage_addon.api")
+
+
+def open_blend(file: Path | None) -> Path:
+    """Open FILE (unless it is the file already open) and return the open file's path.
+
+    With no FILE: the file Blender was started with, or the one already open."""
+    import bpy
+
+    if file is None:
+        given = blender_file_argument()
+        file = Path(given) if given else None
+    current = Path(bpy.data.filepath).resolve() if bpy.data.filepath else None
+    if file is None:
+        if current is None:
+            raise InputError("no .blend file given")
+        return current
+    file = file.resolve()
+    if not file.is_file():
+        raise InputError(f"no such file: {file}")
+    if file != current:
+        print(f"opening {file}", flush=True)
+        try:
+            bpy.ops.wm.open_mainfile(filepath=str(file), load_ui=False)
+        except RuntimeError as error:
+            raise InputError(f"cannot open {file}: {_one_line(error)}") from None
+    return file
+
+
+def mesh_objects(names: list[str], role: str) -> list:
+    """The mesh objects of these names, or InputError naming the first missing or wrong one."""
+    import bpy
+
+    found = []
+    for name in names:
+        obj = bpy.data.objects.get(name)
+        if obj is None:
+            raise InputError(f"no object named '{name}' ({role}) in {bpy.data.filepath}")
+        if obj.type != "MESH":
+            raise InputError(f"the {role} '{name}' is a {obj.type.lower()}, not a mesh")
+        found.append(obj)
+    return found
+
+
+@contextlib.contextmanager
+def atomic_output(path: Path, suffix: str):
+    """Yield a temporary path in path's folder (ending in suffix); on success it replaces path,
+    on any error it is removed, so path is either the whole new output or what it was before."""
+    path = Path(path).resolve()
+    if not path.parent.is_dir():
+        raise InputError(f"no such folder: {path.parent}")
+    # A name no one else uses, not created yet: Blender keeps a ".blend1" of files it overwrites.
+    temporary = path.parent / f".{path.stem}.{os.getpid()}-{uuid.uuid4().hex[:8]}.partial{suffix}"
+    try:
+        yield temporary
+        if not temporary.is_file() or temporary.stat().st_size == 0:
+            raise Failure(f"nothing was written to {path.name}")
+        os.replace(temporary, path)
+    finally:
+        if temporary.exists():
+            temporary.unlink()
+
+
+def save_blend(path: Path) -> None:
+    """Save the open file's data to path, whole or not at all (the open file keeps its path)."""
+    import bpy
+
+    with atomic_output(path, ".blend") as temporary:
+        bpy.ops.wm.save_as_mainfile(filepath=str(temporary), copy=True, check_existing=False)
+    print(f"wrote {Path(path).resolve()}", flush=True)
+
+
+def _one_line(error: BaseException) -> str:
+    text = " ".join(str(error).split())
+    return text or type(error).__name__
+
+
+def run(main, script: str) -> None:
+    """Run main(argv) and exit: 0, 2 for input errors, 1 for failures, each failure with one
+    "X.py: error: reason" line on stderr (the traceback too when MVC_DEBUG is set)."""
+    name = Path(script).name
+    try:
+        main(script_argv())
+    except SystemExit as done:  # argparse: --help (0) and usage errors (2)
+        code = done.code if isinstance(done.code, int) else (0 if done.code is None else 2)
+    except InputError as error:
+        print(f"{name}: error: {_one_line(error)}", file=sys.stderr, flush=True)
+        code = USAGE_ERROR
+    except Exception as error:  # noqa: BLE001 - every failure becomes one line and exit code 1
+        if os.environ.get("MVC_DEBUG"):
+            traceback.print_exc()
+        print(f"{name}: error: {_one_line(error)}", file=sys.stderr, flush=True)
+        code = FAILURE
+    else:
+        code = 0
+    sys.stdout.flush()
+    sys.exit(code)

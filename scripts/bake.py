@@ -1,0 +1,256 @@
+"""Bake the cage-driven deformation of bound targets over a frame range.
+
+    python scripts/bake.py FILE.blend --targets NAME [NAME...] --frames START END
+        (--npz OUT.npz | --alembic OUT.abc | --shape-keys [--output OUT.blend])
+    blender -b FILE.blend --python scripts/bake.py -- --targets NAME [...] --frames START END ...
+
+--npz        one float32 array per target, named by the object's name, of shape
+             (frames, vertices, 3) in the target's object space, and an int array "frames".
+             The positions are the target's mesh as the "MVC Cage" modifier leaves it (modifiers
+             after it are left out for the bake, so the vertex count is the mesh's).
+--alembic    the targets, with all their modifiers, through Blender's Alembic exporter.
+--shape-keys one shape key per frame ("MVC bake FRAME"), keyed 1 on its frame and 0 elsewhere
+             (constant interpolation); the live deformation is turned off (the target's MVC Cage
+             "Viewport" and "Render" toggles) and its other shape keys muted, so that the file
+             plays the bake; saved to FILE.blend itself unless --output is given.
+
+Every frame is checked first: a frame whose binding reports a problem (a frozen or edited
+binding) stops the bake with exit code 1, naming the frame. Outputs are written whole or not at
+all. Exit codes: 0 baked, 2 usage or input error, 1 failure.
+"""
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import _cli  # noqa: E402
+
+BAKE_PREFIX = "MVC bake "
+# The modifier the add-on adds to a bound target (its name in the modifier stack).
+MODIFIER_NAME = "MVC Cage"
+
+
+def parser() -> _cli.Parser:
+    p = _cli.Parser(__file__, description="Bake the cage deformation of bound targets per frame "
+                                          "to an .npz point cache, an Alembic file or shape keys.")
+    p.add_blend_argument()
+    p.add_argument("--targets", required=True, nargs="+", metavar="NAME",
+                   help="bound mesh objects to bake")
+    p.add_argument("--frames", required=True, nargs=2, type=int, metavar=("START", "END"),
+                   help="first and last frame (both baked)")
+    out = p.add_mutually_exclusive_group(required=True)
+    out.add_argument("--npz", type=Path, metavar="OUT.npz", help="write an .npz point cache")
+    out.add_argument("--alembic", type=Path, metavar="OUT.abc", help="write an Alembic file")
+    out.add_argument("--shape-keys", action="store_true",
+                     help="add one shape key per frame to each target and save the .blend")
+    p.add_argument("--output", type=Path, metavar="OUT.blend",
+                   help="with --shape-keys: save here instead of over FILE.blend")
+    return p
+
+
+def check_arguments(args) -> None:
+    start, end = args.frames
+    if end < start:
+        raise _cli.InputError(f"--frames: END ({end}) is before START ({start})")
+    if args.output is not None and not args.shape_keys:
+        raise _cli.InputError("--output goes with --shape-keys")
+    for option, suffix in (("npz", ".npz"), ("alembic", ".abc"), ("output", ".blend")):
+        path = getattr(args, option)
+        if path is not None and path.suffix != suffix:
+            raise _cli.InputError(f"--{option} must end in {suffix}: {path}")
+
+
+def bound_targets(api, names: list[str]) -> list:
+    targets = _cli.mesh_objects(names, "target")
+    for target in targets:
+        if api.binding_info(target) is None:
+            raise _cli.InputError(f"'{target.name}' is not bound to a cage (bind it first, "
+                                  "e.g. with scripts/bind.py)")
+    if any(t.name == "frames" for t in targets):
+        raise _cli.InputError("a target named 'frames' clashes with the .npz's array of frame "
+                              "numbers: rename it")
+    return targets
+
+
+class BakeSetup:
+    """While baking: each target's live deformation on (its MVC Cage toggles), earlier bakes'
+    shape keys muted and, with later_off, the modifiers after MVC Cage off in the viewport (so
+    that the mesh keeps its vertex count); everything is restored on exit."""
+
+    def __init__(self, targets, later_off: bool):
+        self.targets, self.later_off = targets, later_off
+        self.saved = []  # (object, attribute, value)
+
+    def _set(self, owner, attribute, value):
+        if getattr(owner, attribute) != value:
+            self.saved.append((owner, attribute, getattr(owner, attribute)))
+            setattr(owner, attribute, value)
+
+    def __enter__(self):
+        for target in self.targets:
+            self._set(target.mvc_cage, "show_viewport", True)
+            self._set(target.mvc_cage, "show_render", True)
+            keys = target.data.shape_keys
+            for block in keys.key_blocks if keys is not None else ():
+                if block.name.startswith(BAKE_PREFIX):
+                    self._set(block, "mute", True)
+            if self.later_off:
+                names = [m.name for m in target.modifiers]
+                after = names.index(MODIFIER_NAME) + 1 if MODIFIER_NAME in names else len(names)
+                for modifier in list(target.modifiers)[after:]:
+                    self._set(modifier, "show_viewport", False)
+        return self
+
+    def __exit__(self, *_):
+        for owner, attribute, value in reversed(self.saved):
+            setattr(owner, attribute, value)
+
+
+def evaluated_vertices(target, depsgraph):
+    """(n,3) float32 object-space vertex positions of target's evaluated mesh."""
+    import numpy as np
+
+    evaluated = target.evaluated_get(depsgraph)
+    mesh = evaluated.to_mesh()
+    try:
+        buffer = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+        mesh.vertices.foreach_get("co", buffer)
+    finally:
+        evaluated.to_mesh_clear()
+    return buffer.reshape(-1, 3)
+
+
+def step_frames(api, targets, frames, read: bool):
+    """Set each frame in turn, check every target's binding, and (read=True) return
+    {name: (frames, vertices, 3) float32} of the evaluated positions."""
+    import bpy
+    import numpy as np
+
+    scene = bpy.context.scene
+    out = {t.name: np.empty((len(frames), len(t.data.vertices), 3), np.float32)
+           for t in targets} if read else None
+    every = max(1, len(frames) // 20)
+    for number, frame in enumerate(frames):
+        scene.frame_set(frame)
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+        for target in targets:
+            status = (api.binding_info(target) or {}).get("status")
+            if status:
+                raise _cli.Failure(f"frame {frame}: '{target.name}': {status}")
+            if read:
+                positions = evaluated_vertices(target, depsgraph)
+                if positions.shape != out[target.name].shape[1:]:
+                    raise _cli.Failure(
+                        f"frame {frame}: '{target.name}' evaluates to {len(positions)} "
+                        f"vertices, its mesh has {out[target.name].shape[1]}: a modifier "
+                        f"before {MODIFIER_NAME} changes the vertex count")
+                out[target.name][number] = positions
+        if number % every == 0 or number == len(frames) - 1:
+            print(f"frame {frame} ({number + 1}/{len(frames)})", flush=True)
+    return out
+
+
+def write_npz(path: Path, frames, positions: dict) -> None:
+    import numpy as np
+
+    with _cli.atomic_output(path, ".npz") as temporary:
+        with open(temporary, "wb") as handle:
+            np.savez(handle, frames=np.asarray(frames, dtype=np.int32), **positions)
+    print(f"wrote {Path(path).resolve()}", flush=True)
+
+
+def write_alembic(path: Path, targets, frames) -> None:
+    import bpy
+
+    for obj in bpy.context.view_layer.objects:
+        obj.select_set(obj in targets)
+    bpy.context.view_layer.objects.active = targets[0]
+    with _cli.atomic_output(path, ".abc") as temporary:
+        result = bpy.ops.wm.alembic_export(filepath=str(temporary), start=frames[0],
+                                           end=frames[-1], selected=True,
+                                           as_background_job=False)
+        if "FINISHED" not in result:
+            raise _cli.Failure(f"the Alembic exporter returned {sorted(result)}")
+    print(f"wrote {Path(path).resolve()}", flush=True)
+
+
+def _key_fcurves(key) -> dict:
+    """{data_path: fcurve} of a shape-key datablock's assigned action."""
+    from bpy_extras.anim_utils import animdata_get_channelbag_for_assigned_slot
+
+    bag = animdata_get_channelbag_for_assigned_slot(key.animation_data)
+    return {} if bag is None else {fcurve.data_path: fcurve for fcurve in bag.fcurves}
+
+
+def add_shape_keys(target, frames, positions) -> None:
+    """One shape key per frame, 1 on its frame and 0 on the frames either side (constant)."""
+    if target.data.shape_keys is None:
+        target.shape_key_add(name="Basis", from_mix=False)
+    key = target.data.shape_keys
+    for block in list(key.key_blocks):
+        if block.name.startswith(BAKE_PREFIX):
+            _remove_fcurve(key, block)
+            target.shape_key_remove(block)
+    for block in key.key_blocks[1:]:
+        block.mute = True  # already part of the baked positions
+    names = []
+    for frame, frame_positions in zip(frames, positions):
+        block = target.shape_key_add(name=f"{BAKE_PREFIX}{frame}", from_mix=False)
+        block.data.foreach_set("co", frame_positions.ravel())
+        for at, value in ((frame - 1, 0.0), (frame, 1.0), (frame + 1, 0.0)):
+            block.value = value
+            block.keyframe_insert("value", frame=at)
+        names.append(block.name)
+    fcurves = _key_fcurves(key)
+    for name in names:
+        for point in fcurves[f'key_blocks["{name}"].value'].keyframe_points:
+            point.interpolation = "CONSTANT"
+
+
+def _remove_fcurve(key, block) -> None:
+    from bpy_extras.anim_utils import animdata_get_channelbag_for_assigned_slot
+
+    if key.animation_data is None:
+        return
+    bag = animdata_get_channelbag_for_assigned_slot(key.animation_data)
+    if bag is not None:
+        fcurve = bag.fcurves.find(f'key_blocks["{block.name}"].value')
+        if fcurve is not None:
+            bag.fcurves.remove(fcurve)
+
+
+def main(argv: list[str]) -> None:
+    args = parser().parse_args(argv)
+    check_arguments(args)
+    file = _cli.open_blend(args.file)
+    api = _cli.addon_api()
+    targets = bound_targets(api, args.targets)
+    frames = list(range(args.frames[0], args.frames[1] + 1))
+
+    import bpy
+
+    scene = bpy.context.scene
+    current = scene.frame_current
+    print(f"baking {len(targets)} target(s) over frames {frames[0]}-{frames[-1]}", flush=True)
+    try:
+        with BakeSetup(targets, later_off=not args.alembic):
+            positions = step_frames(api, targets, frames, read=not args.alembic)
+            if args.alembic:
+                write_alembic(args.alembic, targets, frames)
+    finally:
+        scene.frame_set(current)
+    if args.npz:
+        write_npz(args.npz, frames, positions)
+    elif args.shape_keys:
+        for target in targets:
+            add_shape_keys(target, frames, positions[target.name])
+            settings = target.mvc_cage
+            settings.show_viewport = settings.show_render = False
+            print(f"'{target.name}': {len(frames)} shape keys; live deformation turned off",
+                  flush=True)
+        _cli.save_blend(args.output or file)
+
+
+if __name__ == "__main__":
+    _cli.run(main, __file__)

@@ -1,0 +1,72 @@
+"""Bind named mesh objects to a named cage in a .blend and save it.
+
+    python scripts/bind.py FILE.blend --cage NAME --targets NAME [NAME...] [--output OUT.blend]
+    blender -b FILE.blend --python scripts/bind.py -- --cage NAME --targets NAME [NAME...] [...]
+
+Saves to FILE.blend itself unless --output is given; the file is written whole or not at all.
+Exit codes: 0 bound and saved, 2 usage or input error, 1 a bind failed (nothing is saved then).
+"""
+
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import _cli  # noqa: E402
+
+
+def parser() -> _cli.Parser:
+    p = _cli.Parser(__file__, description="Bind mesh objects to a cage with mean value "
+                                          "coordinates and save the .blend.")
+    p.add_blend_argument()
+    p.add_argument("--cage", required=True, metavar="NAME", help="the cage object")
+    p.add_argument("--targets", required=True, nargs="+", metavar="NAME",
+                   help="the mesh objects to bind (rebinds those already bound)")
+    p.add_argument("--output", type=Path, metavar="OUT.blend",
+                   help="save here instead of over FILE.blend")
+    p.add_argument("--allow-open", action="store_true",
+                   help="bind to a cage with holes (the deformation may be uneven)")
+    return p
+
+
+def main(argv: list[str]) -> None:
+    args = parser().parse_args(argv)
+    if args.output is not None and args.output.suffix != ".blend":
+        raise _cli.InputError(f"--output must end in .blend: {args.output}")
+    file = _cli.open_blend(args.file)
+    output = args.output or file
+    api = _cli.addon_api()
+    (cage,) = _cli.mesh_objects([args.cage], "cage")
+    targets = _cli.mesh_objects(args.targets, "target")
+    if cage in targets:
+        raise _cli.InputError(f"'{cage.name}' is both the cage and a target")
+
+    for number, target in enumerate(targets, 1):
+        print(f"binding {number}/{len(targets)}: '{target.name}' "
+              f"({len(target.data.vertices)} vertices) to '{cage.name}'", flush=True)
+        start = time.perf_counter()
+        last = [-1]
+
+        def progress(done, total, last=last):
+            tenth = 10 * done // max(total, 1)
+            if tenth != last[0]:
+                last[0] = tenth
+                print(f"  {100 * done // max(total, 1)}% ({done}/{total} vertices)", flush=True)
+
+        try:
+            info = api.bind(target, cage, allow_open=args.allow_open, progress=progress)
+        except api.BindError as error:
+            raise _cli.Failure(f"cannot bind '{target.name}': {error}") from None
+        line = (f"  bound '{target.name}': {info['target_vertices']} vertices to "
+                f"{info['cage_vertices']} cage vertices in {time.perf_counter() - start:.2f} s")
+        if info.get("outside"):
+            line += f"; {info['outside']} vertices outside the cage (they extrapolate)"
+        print(line, flush=True)
+        if info.get("status"):
+            print(f"  warning: '{target.name}': {info['status']}", flush=True)
+    _cli.save_blend(output)
+
+
+if __name__ == "__main__":
+    _cli.run(main, __file__)
