@@ -10,6 +10,7 @@ Exit codes: 0 done, 2 usage or input error (bad arguments, missing file or objec
 import argparse
 import contextlib
 import os
+import signal
 import sys
 import traceback
 import uuid
@@ -130,6 +131,7 @@ def atomic_output(path: Path, suffix: str):
     temporary = path.parent / f".{path.stem}.{os.getpid()}-{uuid.uuid4().hex[:8]}.partial{suffix}"
     try:
         yield temporary
+        check_terminated()
         if not temporary.is_file() or temporary.stat().st_size == 0:
             raise Failure(f"nothing was written to {path.name}")
         os.replace(temporary, path)
@@ -152,10 +154,32 @@ def _one_line(error: BaseException) -> str:
     return text or type(error).__name__
 
 
+class Terminated(Exception):
+    """SIGTERM (a job queue stopping the task), raised by check_terminated()."""
+
+
+_terminated = False
+
+
+def _terminate(signum, frame):
+    # Only a flag: an exception raised here could land in one of Blender's handlers (the
+    # add-on's frame change handler), which prints it and carries on.
+    global _terminated
+    _terminated = True
+
+
+def check_terminated() -> None:
+    """Raise Terminated if SIGTERM arrived: call it between steps of long work."""
+    if _terminated:
+        raise Terminated("terminated (SIGTERM)")
+
+
 def run(main, script: str) -> None:
     """Run main(argv) and exit: 0, 2 for input errors, 1 for failures, each failure with one
-    "X.py: error: reason" line on stderr (the traceback too when MVC_DEBUG is set)."""
+    "X.py: error: reason" line on stderr (the traceback too when MVC_DEBUG is set).  SIGTERM
+    and Ctrl+C are failures too, after the partial outputs are removed."""
     name = Path(script).name
+    previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         main(script_argv())
     except SystemExit as done:  # argparse: --help (0) and usage errors (2)
@@ -163,6 +187,9 @@ def run(main, script: str) -> None:
     except InputError as error:
         print(f"{name}: error: {_one_line(error)}", file=sys.stderr, flush=True)
         code = USAGE_ERROR
+    except KeyboardInterrupt:
+        print(f"{name}: error: interrupted", file=sys.stderr, flush=True)
+        code = FAILURE
     except Exception as error:  # noqa: BLE001 - every failure becomes one line and exit code 1
         if os.environ.get("MVC_DEBUG"):
             traceback.print_exc()
@@ -170,5 +197,8 @@ def run(main, script: str) -> None:
         code = FAILURE
     else:
         code = 0
+    finally:
+        if previous is not None:  # None: a handler not set from Python, left as it is
+            signal.signal(signal.SIGTERM, previous)
     sys.stdout.flush()
     sys.exit(code)

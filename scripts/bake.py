@@ -59,6 +59,8 @@ def check_arguments(args) -> None:
         path = getattr(args, option)
         if path is not None and path.suffix != suffix:
             raise _cli.InputError(f"--{option} must end in {suffix}: {path}")
+        if path is not None and not path.resolve().parent.is_dir():
+            raise _cli.InputError(f"no such folder: {path.resolve().parent}")
 
 
 def bound_targets(api, names: list[str]) -> list:
@@ -121,17 +123,16 @@ def evaluated_vertices(target, depsgraph):
     return buffer.reshape(-1, 3)
 
 
-def step_frames(api, targets, frames, read: bool):
-    """Set each frame in turn, check every target's binding, and (read=True) return
-    {name: (frames, vertices, 3) float32} of the evaluated positions."""
+def step_frames(api, targets, frames, out: dict | None = None) -> None:
+    """Set each frame in turn, check every target's binding, and (with out) write the evaluated
+    positions into out[name] : (frames, vertices, 3) float32."""
     import bpy
-    import numpy as np
 
     scene = bpy.context.scene
-    out = {t.name: np.empty((len(frames), len(t.data.vertices), 3), np.float32)
-           for t in targets} if read else None
+    read = out is not None
     every = max(1, len(frames) // 20)
     for number, frame in enumerate(frames):
+        _cli.check_terminated()
         scene.frame_set(frame)
         depsgraph = bpy.context.evaluated_depsgraph_get()
         for target in targets:
@@ -148,16 +149,34 @@ def step_frames(api, targets, frames, read: bool):
                 out[target.name][number] = positions
         if number % every == 0 or number == len(frames) - 1:
             print(f"frame {frame} ({number + 1}/{len(frames)})", flush=True)
-    return out
 
 
-def write_npz(path: Path, frames, positions: dict) -> None:
+def bake_npz(api, targets, frames, path: Path) -> None:
+    """The point cache, through .npy files mapped on disk beside the output (a long shot of a
+    heavy mesh need not fit in memory), stored uncompressed into the .npz as np.savez does."""
+    import tempfile
+    import zipfile
+
     import numpy as np
 
-    with _cli.atomic_output(path, ".npz") as temporary:
-        with open(temporary, "wb") as handle:
-            np.savez(handle, frames=np.asarray(frames, dtype=np.int32), **positions)
-    print(f"wrote {Path(path).resolve()}", flush=True)
+    path = Path(path).resolve()
+    with _cli.atomic_output(path, ".npz") as temporary, tempfile.TemporaryDirectory(
+            prefix=f".{path.stem}.partial-", dir=path.parent) as scratch:
+        files = {t.name: Path(scratch) / f"{number}.npy" for number, t in enumerate(targets)}
+        arrays = {t.name: np.lib.format.open_memmap(
+            files[t.name], mode="w+", dtype=np.float32, shape=(len(frames), len(t.data.vertices),
+                                                               3)) for t in targets}
+        with BakeSetup(targets, later_off=True):
+            step_frames(api, targets, frames, arrays)
+        for array in arrays.values():
+            array.flush()
+        del arrays
+        np.save(Path(scratch) / "frames.npy", np.asarray(frames, dtype=np.int32))
+        with zipfile.ZipFile(temporary, "w", zipfile.ZIP_STORED, allowZip64=True) as archive:
+            archive.write(Path(scratch) / "frames.npy", "frames.npy")
+            for name, file in files.items():
+                archive.write(file, f"{name}.npy")
+    print(f"wrote {path}", flush=True)
 
 
 def write_alembic(path: Path, targets, frames) -> None:
@@ -234,15 +253,22 @@ def main(argv: list[str]) -> None:
     current = scene.frame_current
     print(f"baking {len(targets)} target(s) over frames {frames[0]}-{frames[-1]}", flush=True)
     try:
-        with BakeSetup(targets, later_off=not args.alembic):
-            positions = step_frames(api, targets, frames, read=not args.alembic)
-            if args.alembic:
+        if args.npz:
+            bake_npz(api, targets, frames, args.npz)
+        elif args.alembic:
+            with BakeSetup(targets, later_off=False):
+                step_frames(api, targets, frames)
                 write_alembic(args.alembic, targets, frames)
+        else:
+            import numpy as np
+
+            positions = {t.name: np.empty((len(frames), len(t.data.vertices), 3), np.float32)
+                         for t in targets}
+            with BakeSetup(targets, later_off=True):
+                step_frames(api, targets, frames, positions)
     finally:
         scene.frame_set(current)
-    if args.npz:
-        write_npz(args.npz, frames, positions)
-    elif args.shape_keys:
+    if args.shape_keys:
         for target in targets:
             add_shape_keys(target, frames, positions[target.name])
             settings = target.mvc_cage

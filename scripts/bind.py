@@ -34,6 +34,8 @@ def main(argv: list[str]) -> None:
     args = parser().parse_args(argv)
     if args.output is not None and args.output.suffix != ".blend":
         raise _cli.InputError(f"--output must end in .blend: {args.output}")
+    if args.output is not None and not args.output.resolve().parent.is_dir():
+        raise _cli.InputError(f"no such folder: {args.output.resolve().parent}")
     file = _cli.open_blend(args.file)
     output = args.output or file
     api = _cli.addon_api()
@@ -49,6 +51,7 @@ def main(argv: list[str]) -> None:
         last = [-1]
 
         def progress(done, total, last=last):
+            _cli.check_terminated()
             tenth = 10 * done // max(total, 1)
             if tenth != last[0]:
                 last[0] = tenth

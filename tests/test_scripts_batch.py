@@ -5,6 +5,7 @@
 import runpy
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -305,3 +306,26 @@ def test_an_interrupted_write_leaves_the_old_output_and_no_partial_file(tmp_path
     with _cli.atomic_output(output, ".npz") as temporary:
         temporary.write_bytes(b"new")
     assert output.read_bytes() == b"new" and leftovers(tmp_path) == []
+
+
+def test_a_bake_stopped_by_the_job_queue_leaves_no_output(bound_file, tmp_path):
+    """SIGTERM mid-bake (a farm manager cancelling the task): exit 1, no .npz, no partial file."""
+    import signal
+
+    npz = tmp_path / "cache.npz"
+    command = [sys.executable, str(SCRIPTS / "bake.py"), str(bound_file), "--targets", "Ball",
+               "--frames", "1", "100000", "--npz", str(npz)]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        for line in process.stdout:
+            if line.startswith("frame 1 (1/100000)"):
+                break
+        time.sleep(0.5)
+        assert any(p.name.startswith(".cache.partial") for p in tmp_path.iterdir())
+        process.send_signal(signal.SIGTERM)
+        _, err = process.communicate(timeout=120)
+    finally:
+        process.kill()
+    assert process.returncode == 1, err
+    assert "bake.py: error: terminated (SIGTERM)" in err
+    assert not npz.exists() and leftovers(tmp_path) == []
