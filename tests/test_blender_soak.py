@@ -193,6 +193,11 @@ def bound_pair():
     return target, cage
 
 
+def bind_module():
+    """The module whose BindJob api.bind runs (its STEP_BYTES sets the points per step)."""
+    return sys.modules[api._bind.__module__]
+
+
 def data_counts() -> dict:
     return {"objects": len(bpy.data.objects), "meshes": len(bpy.data.meshes),
             "node_groups": len(bpy.data.node_groups)}
@@ -212,8 +217,7 @@ def state_of(target) -> dict:
 
 
 def test_cancelled_bind_leaves_no_partial_binding(scene, monkeypatch):
-    from mvc_cage_addon.blender import binding
-
+    binding = bind_module()
     monkeypatch.setattr(binding, "STEP_BYTES", 8 * 8 * 64)  # 64 points per step: 11 steps
     target, cage = bound_pair()
     counts, before = data_counts(), state_of(target)
@@ -251,8 +255,7 @@ class _Event:
 
 def test_escape_cancels_the_interactive_bind(scene, monkeypatch):
     """The modal bind, driven as the window manager would (timer events, then Esc)."""
-    from mvc_cage_addon.blender import binding
-
+    binding = bind_module()
     monkeypatch.setattr(binding, "STEP_BYTES", 8 * 8 * 64)
     operator_class = bpy.types.MVC_CAGE_OT_bind
     target, cage = bound_pair()
@@ -292,8 +295,7 @@ def test_escape_cancels_the_interactive_bind(scene, monkeypatch):
 
 def test_file_saved_after_a_cancelled_rebind_reopens_with_the_first_binding(scene, tmp_path,
                                                                             monkeypatch):
-    from mvc_cage_addon.blender import binding
-
+    binding = bind_module()
     monkeypatch.setattr(binding, "STEP_BYTES", 8 * 8 * 64)
     target, cage = bound_pair()
     api.bind(target, cage)
