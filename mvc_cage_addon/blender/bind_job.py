@@ -1,0 +1,175 @@
+"""The bind: compute a target's weights in steps, store them, and remove a binding."""
+
+import time
+
+import bpy
+import numpy as np
+
+from ..core.cage import prepare_cage
+from ..core.errors import CageError
+from ..core.mvc import evaluate, memory_per_point
+from . import live_update, nodes, registry, storage
+from .carrier import ensure_carrier, remove_carrier
+from .mesh_data import cage_to_target, incoming_vertices, mesh_vertices, read_cage, transform
+from .storage import fingerprint
+from .threads import in_column_blocks
+
+# Points per bind step: their float64 weights take at most this many bytes before the float32 copy.
+STEP_BYTES = 32 * 2**20
+
+
+class BindError(Exception):
+    """A bind that cannot be done, with a message for the user."""
+
+
+class BindJob:
+    """A bind computed in steps (for progress and cancelling); nothing is stored until finish().
+
+    The target is bound as its mesh reaches the MVC Cage modifier (shape keys and the modifiers
+    before it included; the whole stack when there is no such modifier yet).  The cage is bound
+    as read by mesh_data.read_cage: its evaluated mesh, or its own mesh when its modifiers change
+    its topology (self.cage_source, self.notes).
+
+    Raises BindError on construction for anything that makes the bind impossible.
+    """
+
+    def __init__(self, target, cage, *, allow_open=False, memory_limit=None):
+        if target is None or target.type != "MESH":
+            raise BindError("the target must be a mesh object")
+        if cage is None:
+            raise BindError("choose a cage object first")
+        if cage == target:
+            raise BindError("the cage cannot be the target itself")
+        if cage.type != "MESH":
+            raise BindError(f"the cage '{cage.name}' is not a mesh object")
+        self.start = time.perf_counter()
+        self.target, self.cage = target, cage
+        # Read first: it evaluates the stack up to the modifier, then restores it.
+        self.points = incoming_vertices(target, nodes.find_modifier(target))
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+        read = read_cage(cage, depsgraph, triangulate=True)
+        self.cage_local, self.cage_source, self.cage_topology = (read.local, read.source,
+                                                                 read.topology)
+        self.cage_to_target = cage_to_target(cage, target, depsgraph)
+        self.cage_vertices = transform(self.cage_to_target, read.local)
+        self.triangles = read.triangles
+        self.notes = []
+        if read.source == "own":
+            self.notes.append(f"the cage '{cage.name}' has modifiers that change its topology: "
+                              "bound to its own mesh, its modifiers and shape keys are not "
+                              "followed")
+        if len(self.triangles) == 0:
+            raise BindError(f"the cage '{cage.name}' has no faces")
+        try:
+            self.topology = prepare_cage(self.cage_vertices, self.triangles, allow_open=allow_open)
+        except CageError as error:
+            raise BindError(f"cage '{cage.name}': {error}") from None
+        if len(self.points) == 0:
+            raise BindError(f"the target '{target.name}' has no vertices")
+        n, v = len(self.points), len(self.cage_vertices)
+        self.chunk = max(64, STEP_BYTES // (8 * v))
+        needed = n * v * 4 + self.chunk * v * 8 + memory_per_point(len(self.triangles), 0) * min(
+            n, self.chunk)
+        if memory_limit is not None and needed > memory_limit:
+            raise BindError(f"binding needs about {needed / 2**20:.0f} MiB, over the limit of "
+                            f"{memory_limit / 2**20:.0f} MiB set in the add-on's preferences")
+        # Cage-major from the start: storing it then makes one copy, not two.
+        self.weights = np.empty((v, n), dtype=np.float32)
+        self.on_surface = np.zeros(n, dtype=bool)
+        self.inside = np.zeros(n, dtype=bool)
+        self.residual = 0.0
+        self.done = 0
+
+    @property
+    def total(self) -> int:
+        return len(self.points)
+
+    def step(self, max_points: int | None = None) -> bool:
+        """Compute the next points (at most max_points); True when all are done."""
+        count = min(max_points or self.chunk, self.chunk, self.total - self.done)
+        piece = slice(self.done, self.done + count)
+        result = evaluate(self.topology, self.points[piece], order=0)
+        # The transposing float32 cast on the update threads: numpy releases the GIL while
+        # copying.
+
+        def store(a, b):
+            self.weights[:, piece.start + a:piece.start + b] = result.weights[a:b].T
+
+        in_column_blocks(count, store)
+        self.on_surface[piece] = result.on_surface
+        self.inside[piece] = result.inside
+        residual = np.abs(result.weights @ self.cage_vertices - self.points[piece]).max()
+        self.residual = max(self.residual, float(residual))
+        self.done += count
+        return self.done >= self.total
+
+    def finish(self) -> dict:
+        """Store the binding on the target, add the modifier and deform; returns binding_info."""
+        target, cage = self.target, self.cage
+        inside, on = self.inside, self.on_surface
+        own_points = mesh_vertices(target.data)
+        storage.write(target, {
+            "weights": self.weights.ravel(),
+            "shape": [self.total, len(self.cage_vertices)],
+            "triangles": self.triangles.astype(np.int32).ravel(),
+            "rest_cage": self.cage_local.astype(np.float64).ravel(),
+            "rest_cage_in_target": self.cage_vertices.astype(np.float64).ravel(),
+            "cage_to_target": self.cage_to_target.astype(np.float64).ravel(),
+            "cage_topology": self.cage_topology,
+            "cage_source": self.cage_source,
+            "cage_name": cage.name,
+            "base_vertices": len(own_points),
+            "target_fingerprint": fingerprint(own_points.astype(np.float32)),
+            "bind_seconds": time.perf_counter() - self.start,
+            "residual": self.residual,
+            "inside": int((inside & ~on).sum()),
+            "on_surface": int(on.sum()),
+            "outside": int((~inside & ~on).sum()),
+            "triangle_count": len(self.triangles),
+        })
+        self.weights = None  # the ID property holds the only copy from now on
+        target.mvc_cage.cage = cage
+        live_update.new_entry(target)  # the rest positions are those just bound
+        carrier = ensure_carrier(target)
+        # Rest offsets are zero: an empty carrier until the first update fills it.
+        modifier = nodes.ensure_modifier(target)
+        settings = target.mvc_cage
+        nodes.set_strength(modifier, settings.strength)
+        nodes.set_mask(modifier, settings.vertex_group, settings.invert_mask)
+        nodes.set_objects(modifier, cage, carrier)
+        nodes.set_bound_count(modifier, self.total)
+        # Getting the depsgraph evaluates it, and the add-on's depsgraph handler then deforms
+        # the new binding already; this call then finds the cage unchanged and returns.
+        live_update.update_target(target, bpy.context.evaluated_depsgraph_get())
+        return live_update.binding_info(target)
+
+
+def bind(target, cage, *, allow_open=False, memory_limit=None, progress=None) -> dict:
+    """Compute and store the binding of target to cage; returns binding_info(target).
+
+    progress(done, total) may return False to cancel.  Raises BindError with a user-facing
+    message (also when cancelled); the target is untouched then.
+    """
+    job = BindJob(target, cage, allow_open=allow_open, memory_limit=memory_limit)
+    while not job.step():
+        if progress is not None and progress(job.done, job.total) is False:
+            raise BindError("bind cancelled")
+    if progress is not None:
+        progress(job.done, job.total)
+    return job.finish()
+
+
+def unbind(target) -> bool:
+    """Remove the binding, the modifier and the carrier; True when there was one.
+
+    A carrier another object still uses (a duplicate not yet updated) is left to it.
+    """
+    had = storage.remove(target)
+    modifier = nodes.find_modifier(target)
+    if modifier is not None:
+        target.modifiers.remove(modifier)
+    remove_carrier(target)
+    live_update.drop_entry(target)
+    registry.discard(target)
+    target.update_tag()
+    return had
