@@ -7,11 +7,13 @@
 Pictures (NAME.png):
   horse, armadillo  the model at rest in its cage, then deformed through the add-on's binding by
                     the paper's deformed cages
-  distortion        the deformed armadillo coloured by the conformal distortion of the map (the
-                    ratio of the largest to the smallest singular value of its Jacobian, from the
-                    exact MVC gradients): 1 where the cage's motion is locally a rotation and scale
-  rigidify          a cage with two handles moved alone, then the same handles with the rest of
-                    the cage rigidified (rendered only when mvc_cage_addon.core.rigidify exists)
+  distortion        the deformed armadillo coloured by the add-on's distortion map "mvc_stretch"
+                    (api.distortion_maps: the ratio of the largest to the smallest singular value
+                    of the map's Jacobian, from the exact MVC gradients): 1 where the cage's
+                    motion is locally a rotation and a scale
+  rigidify          the armadillo with its cage's feet pinned (dark) and hands raised (red): the
+                    hands' vertices moved alone, then the rest of the cage rigidified (rendered
+                    when mvc_cage_addon.core.rigidify exists)
 
 The models come from tests/cages.py's DATA folder (or --data).
 """
@@ -29,7 +31,7 @@ import _cli  # noqa: E402
 sys.path.insert(0, str(_cli.ROOT))
 sys.path.insert(0, str(_cli.ROOT / "tests"))
 
-from cages import DATA, read_obj  # noqa: E402
+from cages import DATA, icosphere, read_obj  # noqa: E402
 
 # Per model: its files, the poses shown, and a rotation taking its up axis to Blender's +Z and
 # the side the camera looks at to -Y.
@@ -48,6 +50,8 @@ MODELS = {
 MESH_COLOUR = (0.85, 0.55, 0.32, 1.0)
 CAGE_COLOUR = (0.05, 0.25, 0.95, 1.0)
 LABEL_COLOUR = (0.08, 0.08, 0.08, 1.0)
+PIN_COLOUR = (0.15, 0.15, 0.15, 1.0)
+HANDLE_COLOUR = (0.9, 0.1, 0.1, 1.0)
 BACKGROUND = (1.0, 1.0, 1.0)
 GAP = 0.25  # between the models, as a fraction of a model's width
 
@@ -161,7 +165,7 @@ def frame_camera(bounds_min, bounds_max, size) -> None:
     centre = (bounds_min + bounds_max) / 2
     extent = bounds_max - bounds_min
     aspect = size[0] / size[1]
-    camera.data.ortho_scale = 1.04 * max(extent[0], extent[2] * aspect)
+    camera.data.ortho_scale = 1.06 * max(extent[0], extent[2] * aspect)
     camera.location = (centre[0], bounds_min[1] - 10 * extent.max(), centre[2])
     camera.rotation_euler = (np.pi / 2, 0.0, 0.0)
     camera.data.clip_end = 100 * extent.max()
@@ -210,20 +214,22 @@ def load(data: Path, model: str):
     return points @ rotation.T, faces, cage @ rotation.T, cage_faces, poses
 
 
-def row_of_models(api, data: Path, model: str, size, rest: bool = True, below: float = 0.0):
-    """Rest (unless rest=False), then each pose, side by side along X, labelled; `below` leaves
-    that much room (a fraction of the height) under the labels.  Returns [(target, cage
-    object, pose or None)] and the labels and wires drawn."""
+def row_of_models(api, data: Path, model: str, size, columns=None, below: float = 0.0):
+    """The model in each of columns, [(label, cage pose or None for the rest pose)] (default:
+    rest, then the model's poses), side by side along X, the posed ones bound and deformed by
+    the add-on; `below` leaves that much room (a fraction of the height) under the labels.
+    Returns [(target, cage object, pose or None, offset)] and the labels and wires drawn."""
     points, faces, cage, cage_faces, poses = load(data, model)
-    everything = np.vstack([cage] + poses)
+    if columns is None:
+        columns = [("rest", None)] + [(f"pose {k + 1}", pose) for k, pose in enumerate(poses)]
+    everything = np.vstack([cage] + [pose for _, pose in columns if pose is not None])
     width = np.ptp(everything[:, 0])
     diagonal = float(np.linalg.norm(np.ptp(everything, axis=0)))
     step = width * (1 + GAP)
     low, high = everything.min(axis=0), everything.max(axis=0)
-    columns = ([None] if rest else []) + poses
-    text = 0.02 * diagonal * len(columns)  # the same size in pixels for any number of columns
+    text = 0.055 * step  # the same size in pixels in any row that the width limits
     bounds, shown, drawn = [], [], []
-    for column, pose in enumerate(columns):
+    for column, (name, pose) in enumerate(columns):
         offset = np.array([column * step, 0.0, 0.0])
         target = mesh_object(f"{model} {column}", points, faces, MESH_COLOUR)
         smooth(target)
@@ -233,8 +239,7 @@ def row_of_models(api, data: Path, model: str, size, rest: bool = True, below: f
         if pose is not None:
             api.bind(target, cage_obj)
             set_vertices(cage_obj, pose)
-        shown.append((target, cage_obj, pose))
-        name = "rest" if pose is None else f"pose {column + (0 if rest else 1)}"
+        shown.append((target, cage_obj, pose, offset))
         drawn.append(label(name, offset + [(low[0] + high[0]) / 2, low[1],
                                            low[2] - 1.6 * text], text))
         room = below * (high[2] - low[2])
@@ -266,20 +271,6 @@ def ramp(t: np.ndarray) -> np.ndarray:
     return RAMP[low] * (1 - f) + RAMP[low + 1] * f
 
 
-def conformal_distortion(cage, cage_faces, pose, points) -> np.ndarray:
-    """(n,) sigma_max / sigma_min of J f at each point, J f = pose^T grad(lambda) (exact)."""
-    from mvc_cage_addon.core.mvc import mean_value_coordinates
-
-    result = np.empty(len(points))
-    for start in range(0, len(points), 4096):  # gradients (n, V, 3): keep the chunks small
-        piece = points[start:start + 4096]
-        gradients = mean_value_coordinates(cage, cage_faces, piece, order=1).gradients
-        jacobians = np.einsum("vc,nvd->ncd", pose, gradients)
-        sigma = np.linalg.svd(jacobians, compute_uv=False)
-        result[start:start + len(piece)] = sigma[:, 0] / sigma[:, -1]
-    return result
-
-
 def picture_distortion(api, data, output, size, model="armadillo", top=2.0) -> None:
     """The posed models coloured by conformal distortion, 1 (blue) to `top` or more (red),
     with a colour bar under them."""
@@ -287,10 +278,13 @@ def picture_distortion(api, data, output, size, model="armadillo", top=2.0) -> N
 
     reset()
     setup_render(size)
-    shown, drawn = row_of_models(api, data, model, size, rest=False, below=0.22)
-    points, _, cage, cage_faces, _ = load(data, model)
-    for target, _cage_obj, pose in shown:
-        ratio = conformal_distortion(cage, cage_faces, pose, points)
+    points, _, _, _, poses = load(data, model)
+    columns = [(f"pose {k + 1}", pose) for k, pose in enumerate(poses)]
+    shown, drawn = row_of_models(api, data, model, size, columns, below=0.22)
+    for target, _cage_obj, _pose, _offset in shown:
+        api.distortion_maps(target)  # the add-on's own maps, as its panel shows them
+        ratio = np.empty(len(points), np.float32)
+        target.data.attributes["mvc_stretch"].data.foreach_get("value", ratio)
         print(f"distortion {target.name}: median {np.median(ratio):.2f}, "
               f"95th percentile {np.percentile(ratio, 95):.2f}, max {ratio.max():.2f}",
               flush=True)
@@ -335,43 +329,41 @@ def colour_bar(shown, drawn, top) -> None:
 
 
 def picture_rigidify(api, data, output, size) -> None:
-    """Handles moved alone (left) and with the rest of the cage rigidified (right)."""
+    """The armadillo's cage with its feet pinned and its hands raised: the hands' cage vertices
+    moved alone, then the rest of the cage rigidified (core.rigidify's CageSolver)."""
     if importlib.util.find_spec("mvc_cage_addon.core.rigidify") is None:
         print("rigidify: skipped (mvc_cage_addon.core.rigidify is not in this checkout)",
               flush=True)
         return
+    import bpy
+
     from mvc_cage_addon.core.rigidify import CageSolver
 
     reset()
     setup_render(size)
-    points, faces, cage, cage_faces, _ = load(data, "armadillo")
-    # Pins: the feet stay, the hands are raised by a quarter of the height.
+    _, _, cage, cage_faces, _ = load(data, "armadillo")
     height = np.ptp(cage[:, 2])
     feet = np.flatnonzero(cage[:, 2] < cage[:, 2].min() + 0.1 * height)
-    hands = np.concatenate([np.argsort(cage[:, 0])[:3], np.argsort(cage[:, 0])[-3:]])
+    order = np.argsort(cage[:, 0])
+    hands = np.concatenate([order[:3], order[-3:]])  # the outermost vertices on either side
     moved = cage.copy()
-    moved[hands, 2] += 0.25 * height
+    moved[hands, 2] += 0.3 * height
+    moved[hands, 0] += 0.1 * height * np.sign(cage[hands, 0] - cage[:, 0].mean())
     pins = np.concatenate([feet, hands])
-    solved = CageSolver(cage, cage_faces).solve(pinned=(pins, moved[pins]), rigidity=1.0)
-    width = np.ptp(cage[:, 0]) * (1 + GAP)
-    diagonal = float(np.linalg.norm(np.ptp(cage, axis=0)))
-    bounds = []
-    for column, (name, pose) in enumerate((("handles only", moved),
-                                           ("rigidified", solved.vertices))):
-        offset = np.array([column * width, 0.0, 0.0])
-        target = mesh_object(f"armadillo {column}", points, faces, MESH_COLOUR)
-        smooth(target)
-        cage_obj = mesh_object(f"cage {column}", cage, cage_faces, CAGE_COLOUR)
-        target.location = cage_obj.location = offset
-        wires(cage_obj, 0.005 * diagonal)
-        api.bind(target, cage_obj)
-        set_vertices(cage_obj, pose)
-        low, high = np.minimum(cage.min(0), pose.min(0)), np.maximum(cage.max(0), pose.max(0))
-        text = 0.06 * diagonal
-        label(name, offset + [(low[0] + high[0]) / 2, low[1], low[2] - 1.6 * text], text)
-        bounds += [low + offset - [0, 0, 2.2 * text], high + offset]
-    bounds = np.array(bounds)
-    frame_camera(bounds.min(axis=0), bounds.max(axis=0), size)
+    result = CageSolver(cage, cage_faces).solve(pinned=(pins, moved[pins]), rigidity=1.0)
+    print(f"rigidify: {len(feet)} pinned feet vertices, {len(hands)} moved hand vertices; "
+          f"{result.message}", flush=True)
+    columns = [("rest", None), ("hands moved alone", moved), ("rigidified", result.vertices)]
+    shown, _ = row_of_models(api, data, "armadillo", size, columns)
+    radius = 0.012 * float(np.linalg.norm(np.ptp(cage, axis=0)))
+    ball, ball_faces = icosphere(2)
+    for _target, _cage_obj, pose, offset in shown:
+        where = cage if pose is None else pose
+        for index in pins:
+            colour = HANDLE_COLOUR if index in hands else PIN_COLOUR
+            marker = mesh_object("pin", where[index] + radius * ball, ball_faces, colour)
+            marker.location = offset
+    bpy.context.view_layer.update()
     render(output / "rigidify.png")
 
 

@@ -1,4 +1,4 @@
-"""scripts/render_readme_pictures.py: the distortion measure, and the pictures it renders."""
+"""scripts/render_readme_pictures.py: its colour ramp, and a picture it renders."""
 
 import subprocess
 import sys
@@ -14,22 +14,7 @@ sys.path.insert(0, str(ROOT / "scripts"))
 
 import render_readme_pictures as pictures  # noqa: E402
 
-from cages import DATA, character  # noqa: E402
-
-
-def test_distortion_of_an_affine_cage_motion_is_its_condition_number(rng):
-    cage, triangles = character()
-    linear = np.eye(3) + 0.4 * rng.normal(size=(3, 3))
-    posed = cage @ linear.T + rng.normal(size=3)
-    centre, spread = cage.mean(axis=0), 0.2 * np.ptp(cage, axis=0)
-    points = centre + rng.uniform(-1, 1, (50, 3)) * spread
-    ratio = pictures.conformal_distortion(cage, triangles, posed, points)
-    sigma = np.linalg.svd(linear, compute_uv=False)
-    np.testing.assert_allclose(ratio, sigma[0] / sigma[-1], rtol=1e-9)
-    # A rotation and a scale are not distortion.
-    rotation, _ = np.linalg.qr(rng.normal(size=(3, 3)))
-    ratio = pictures.conformal_distortion(cage, triangles, 2.5 * cage @ rotation.T, points)
-    np.testing.assert_allclose(ratio, 1.0, rtol=1e-9)
+from cages import DATA  # noqa: E402
 
 
 def test_ramp_runs_from_blue_to_red_and_clips():
