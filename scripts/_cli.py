@@ -120,6 +120,81 @@ def mesh_objects(names: list[str], role: str) -> list:
     return found
 
 
+def check_output(path: Path | None, suffix: str, option: str) -> None:
+    """InputError unless path (when given) ends in suffix and its folder exists."""
+    if path is None:
+        return
+    if path.suffix != suffix:
+        raise InputError(f"{option} must end in {suffix}: {path}")
+    if not path.resolve().parent.is_dir():
+        raise InputError(f"no such folder: {path.resolve().parent}")
+
+
+def frame_range(pair: list[int] | None) -> list[int] | None:
+    """[START, ..., END] from --frames START END (None when not given)."""
+    if pair is None:
+        return None
+    start, end = pair
+    if end < start:
+        raise InputError(f"--frames: END ({end}) is before START ({start})")
+    return list(range(start, end + 1))
+
+
+def progress_line(number: int, frames: list[int], text: str = "") -> None:
+    """"frame F (k/n)[: text]" for the first and last frames and about every 5% between."""
+    if number % max(1, len(frames) // 20) == 0 or number == len(frames) - 1:
+        print(f"frame {frames[number]} ({number + 1}/{len(frames)})"
+              + (f": {text}" if text else ""), flush=True)
+
+
+def keyed_shape_keys(obj, prefix: str, frames: list[int], positions) -> None:
+    """One shape key per frame, "PREFIX FRAME", holding positions[k] ((V,3), obj local) and
+    keyed 1 on its frame and 0 on the frames either side (constant interpolation, so 0 on every
+    other frame).  Keys of an earlier run with this prefix are replaced; the object's other keys
+    are muted (the positions already include them) and the Basis is left active."""
+    import numpy as np
+
+    if obj.data.shape_keys is None:
+        obj.shape_key_add(name="Basis", from_mix=False)
+    key = obj.data.shape_keys
+    for block in list(key.key_blocks):
+        if block.name.startswith(prefix):
+            _remove_fcurve(key, f'key_blocks["{block.name}"].value')
+            obj.shape_key_remove(block)
+    for block in key.key_blocks[1:]:
+        block.mute = True
+    names = []
+    for frame, frame_positions in zip(frames, positions):
+        block = obj.shape_key_add(name=f"{prefix}{frame}", from_mix=False)
+        block.data.foreach_set("co", np.asarray(frame_positions, np.float32).ravel())
+        for at, value in ((frame - 1, 0.0), (frame, 1.0), (frame + 1, 0.0)):
+            block.value = value
+            block.keyframe_insert("value", frame=at)
+        names.append(block.name)
+    fcurves = {fcurve.data_path: fcurve for fcurve in _channelbag(key).fcurves}
+    for name in names:
+        for point in fcurves[f'key_blocks["{name}"].value'].keyframe_points:
+            point.interpolation = "CONSTANT"
+    obj.active_shape_key_index = 0
+    obj.data.update()
+
+
+def _channelbag(key):
+    """The F-curves of a shape-key datablock's assigned action (None without animation)."""
+    from bpy_extras.anim_utils import animdata_get_channelbag_for_assigned_slot
+
+    if key.animation_data is None:
+        return None
+    return animdata_get_channelbag_for_assigned_slot(key.animation_data)
+
+
+def _remove_fcurve(key, data_path: str) -> None:
+    bag = _channelbag(key)
+    fcurve = bag.fcurves.find(data_path) if bag is not None else None
+    if fcurve is not None:
+        bag.fcurves.remove(fcurve)
+
+
 @contextlib.contextmanager
 def atomic_output(path: Path, suffix: str):
     """Yield a temporary path in path's folder (ending in suffix); on success it replaces path,

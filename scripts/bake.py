@@ -50,17 +50,10 @@ def parser() -> _cli.Parser:
 
 
 def check_arguments(args) -> None:
-    start, end = args.frames
-    if end < start:
-        raise _cli.InputError(f"--frames: END ({end}) is before START ({start})")
     if args.output is not None and not args.shape_keys:
         raise _cli.InputError("--output goes with --shape-keys")
     for option, suffix in (("npz", ".npz"), ("alembic", ".abc"), ("output", ".blend")):
-        path = getattr(args, option)
-        if path is not None and path.suffix != suffix:
-            raise _cli.InputError(f"--{option} must end in {suffix}: {path}")
-        if path is not None and not path.resolve().parent.is_dir():
-            raise _cli.InputError(f"no such folder: {path.resolve().parent}")
+        _cli.check_output(getattr(args, option), suffix, f"--{option}")
 
 
 def bound_targets(api, names: list[str]) -> list:
@@ -130,7 +123,6 @@ def step_frames(api, targets, frames, out: dict | None = None) -> None:
 
     scene = bpy.context.scene
     read = out is not None
-    every = max(1, len(frames) // 20)
     for number, frame in enumerate(frames):
         _cli.check_terminated()
         scene.frame_set(frame)
@@ -147,8 +139,7 @@ def step_frames(api, targets, frames, out: dict | None = None) -> None:
                         f"vertices, its mesh has {out[target.name].shape[1]}: a modifier "
                         f"before {MODIFIER_NAME} changes the vertex count")
                 out[target.name][number] = positions
-        if number % every == 0 or number == len(frames) - 1:
-            print(f"frame {frame} ({number + 1}/{len(frames)})", flush=True)
+        _cli.progress_line(number, frames)
 
 
 def bake_npz(api, targets, frames, path: Path) -> None:
@@ -194,58 +185,13 @@ def write_alembic(path: Path, targets, frames) -> None:
     print(f"wrote {Path(path).resolve()}", flush=True)
 
 
-def _key_fcurves(key) -> dict:
-    """{data_path: fcurve} of a shape-key datablock's assigned action."""
-    from bpy_extras.anim_utils import animdata_get_channelbag_for_assigned_slot
-
-    bag = animdata_get_channelbag_for_assigned_slot(key.animation_data)
-    return {} if bag is None else {fcurve.data_path: fcurve for fcurve in bag.fcurves}
-
-
-def add_shape_keys(target, frames, positions) -> None:
-    """One shape key per frame, 1 on its frame and 0 on the frames either side (constant)."""
-    if target.data.shape_keys is None:
-        target.shape_key_add(name="Basis", from_mix=False)
-    key = target.data.shape_keys
-    for block in list(key.key_blocks):
-        if block.name.startswith(BAKE_PREFIX):
-            _remove_fcurve(key, block)
-            target.shape_key_remove(block)
-    for block in key.key_blocks[1:]:
-        block.mute = True  # already part of the baked positions
-    names = []
-    for frame, frame_positions in zip(frames, positions):
-        block = target.shape_key_add(name=f"{BAKE_PREFIX}{frame}", from_mix=False)
-        block.data.foreach_set("co", frame_positions.ravel())
-        for at, value in ((frame - 1, 0.0), (frame, 1.0), (frame + 1, 0.0)):
-            block.value = value
-            block.keyframe_insert("value", frame=at)
-        names.append(block.name)
-    fcurves = _key_fcurves(key)
-    for name in names:
-        for point in fcurves[f'key_blocks["{name}"].value'].keyframe_points:
-            point.interpolation = "CONSTANT"
-
-
-def _remove_fcurve(key, block) -> None:
-    from bpy_extras.anim_utils import animdata_get_channelbag_for_assigned_slot
-
-    if key.animation_data is None:
-        return
-    bag = animdata_get_channelbag_for_assigned_slot(key.animation_data)
-    if bag is not None:
-        fcurve = bag.fcurves.find(f'key_blocks["{block.name}"].value')
-        if fcurve is not None:
-            bag.fcurves.remove(fcurve)
-
-
 def main(argv: list[str]) -> None:
     args = parser().parse_args(argv)
     check_arguments(args)
+    frames = _cli.frame_range(args.frames)
     file = _cli.open_blend(args.file)
     api = _cli.addon_api()
     targets = bound_targets(api, args.targets)
-    frames = list(range(args.frames[0], args.frames[1] + 1))
 
     import bpy
 
@@ -270,7 +216,7 @@ def main(argv: list[str]) -> None:
         scene.frame_set(current)
     if args.shape_keys:
         for target in targets:
-            add_shape_keys(target, frames, positions[target.name])
+            _cli.keyed_shape_keys(target, BAKE_PREFIX, frames, positions[target.name])
             settings = target.mvc_cage
             settings.show_viewport = settings.show_render = False
             print(f"'{target.name}': {len(frames)} shape keys; live deformation turned off",

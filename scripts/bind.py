@@ -32,10 +32,7 @@ def parser() -> _cli.Parser:
 
 def main(argv: list[str]) -> None:
     args = parser().parse_args(argv)
-    if args.output is not None and args.output.suffix != ".blend":
-        raise _cli.InputError(f"--output must end in .blend: {args.output}")
-    if args.output is not None and not args.output.resolve().parent.is_dir():
-        raise _cli.InputError(f"no such folder: {args.output.resolve().parent}")
+    _cli.check_output(args.output, ".blend", "--output")
     file = _cli.open_blend(args.file)
     output = args.output or file
     api = _cli.addon_api()
