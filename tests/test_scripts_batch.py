@@ -329,3 +329,30 @@ def test_a_bake_stopped_by_the_job_queue_leaves_no_output(bound_file, tmp_path):
     assert process.returncode == 1, err
     assert "bake.py: error: terminated (SIGTERM)" in err
     assert not npz.exists() and leftovers(tmp_path) == []
+
+
+def test_bake_shape_keys_over_a_corrective_key_play_back_the_live_result(bound_file, tmp_path,
+                                                                          capfd):
+    """The target's own shape keys are part of the live result: the bake holds them, so they
+    are muted for playback (else they would count twice)."""
+    bpy.ops.wm.open_mainfile(filepath=str(bound_file))
+    ball = bpy.data.objects["Ball"]
+    ball.shape_key_add(name="Basis")
+    bulge = ball.shape_key_add(name="Bulge")
+    rest = own_positions(ball)
+    bulge.data.foreach_set("co", (rest * [1.2, 1.0, 1.0]).ravel())
+    bulge.value = 1.0
+    bpy.ops.wm.save_mainfile()
+    live = {}
+    for frame in (2, 4):
+        bpy.context.scene.frame_set(frame)
+        live[frame] = evaluated_positions(ball)
+    code, out = run("blender", "bake.py", bound_file,
+                    ["--targets", "Ball", "--frames", "2", "4", "--shape-keys"], capfd)
+    assert code == 0, out
+    bpy.ops.wm.open_mainfile(filepath=str(bound_file))
+    ball = bpy.data.objects["Ball"]
+    assert ball.data.shape_keys.key_blocks["Bulge"].mute
+    for frame in (2, 4):
+        bpy.context.scene.frame_set(frame)
+        np.testing.assert_allclose(evaluated_positions(ball), live[frame], atol=1e-5)

@@ -1,0 +1,92 @@
+"""Rigidify a cage from its pins and handles, once or per frame, and save.
+
+    python scripts/rigidify.py FILE.blend --cage NAME [--rigidity R] [--smoothness S]
+        [--iterations N] [--use-selection] [--frames START END] [--output OUT.blend]
+    blender -b FILE.blend --python scripts/rigidify.py -- --cage NAME [...]
+
+The cage is one a mesh is bound to; its pins are its vertex group "mvc_pin" (or, with
+--use-selection, its selected vertices) at their current positions, its handles the Empties made
+by Add Handle.  Options not given are the cage's own (its Rigidify panel settings).
+
+Without --frames the solved pose is written into the cage (where Rigidify writes it).  With
+--frames, the pose is solved at each frame (animated handles) and stored as one cage shape key
+per frame, "MVC rigidify FRAME", keyed 1 on its frame and 0 elsewhere; the cage's live mode is
+turned off so that the file plays the stored poses.  Saved to FILE.blend itself unless --output
+is given; written whole or not at all.  Exit codes: 0 done, 2 usage or input error, 1 failure.
+"""
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import _cli  # noqa: E402
+
+PREFIX = "MVC rigidify "
+
+
+def parser() -> _cli.Parser:
+    p = _cli.Parser(__file__, description="Rigidify a cage from its pins and handles and save.")
+    p.add_blend_argument()
+    p.add_argument("--cage", required=True, metavar="NAME", help="the cage object")
+    p.add_argument("--rigidity", type=float, help="as-rigid-as-possible weight")
+    p.add_argument("--smoothness", type=float, help="smoothness weight")
+    p.add_argument("--iterations", type=int, help="rigidity iterations")
+    p.add_argument("--use-selection", action="store_true", default=None,
+                   help="pin the selected vertices instead of the group 'mvc_pin'")
+    p.add_argument("--frames", nargs=2, type=int, metavar=("START", "END"),
+                   help="solve at each of these frames and key one shape key per frame")
+    p.add_argument("--output", type=Path, metavar="OUT.blend",
+                   help="save here instead of over FILE.blend")
+    return p
+
+
+def main(argv: list[str]) -> None:
+    args = parser().parse_args(argv)
+    _cli.check_output(args.output, ".blend", "--output")
+    frames = _cli.frame_range(args.frames)
+    file = _cli.open_blend(args.file)
+    api = _cli.addon_api()
+    (cage,) = _cli.mesh_objects([args.cage], "cage")
+    options = {key: value for key, value in (
+        ("rigidity", args.rigidity), ("smoothness", args.smoothness),
+        ("iterations", args.iterations), ("use_selection", args.use_selection))
+        if value is not None}
+
+    def solve(write: bool) -> dict:
+        try:
+            return api.rigidify(cage, write=write, **options)
+        except api.RigidifyError as error:
+            raise _cli.Failure(f"cannot rigidify '{cage.name}': {error}") from None
+
+    if frames is None:
+        result = solve(write=True)
+        print(f"'{cage.name}': {result['message']}", flush=True)
+        for warning in result.get("warnings", ()):
+            print(f"  warning: {warning}", flush=True)
+    else:
+        import bpy
+
+        scene = bpy.context.scene
+        current = scene.frame_current
+        settings = cage.mvc_rigidify
+        live, settings.live = settings.live, False  # solved here, not by the frame handler
+        poses = []
+        try:
+            for number, frame in enumerate(frames):
+                _cli.check_terminated()
+                scene.frame_set(frame)
+                result = solve(write=False)
+                poses.append(result["vertices"])
+                _cli.progress_line(number, frames, result["message"])
+        finally:
+            scene.frame_set(current)
+            settings.live = live
+        _cli.keyed_shape_keys(cage, PREFIX, frames, poses)
+        settings.live = False
+        print(f"'{cage.name}': {len(frames)} shape keys; live mode off", flush=True)
+    _cli.save_blend(args.output or file)
+
+
+if __name__ == "__main__":
+    _cli.run(main, __file__)
