@@ -120,6 +120,20 @@ def mesh_objects(names: list[str], role: str) -> list:
     return found
 
 
+def evaluated_vertices(obj, depsgraph):
+    """(n,3) float32 vertex positions of obj's evaluated mesh, in its object space."""
+    import numpy as np
+
+    evaluated = obj.evaluated_get(depsgraph)
+    mesh = evaluated.to_mesh()
+    try:
+        buffer = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+        mesh.vertices.foreach_get("co", buffer)
+    finally:
+        evaluated.to_mesh_clear()
+    return buffer.reshape(-1, 3)
+
+
 def check_output(path: Path | None, suffix: str, option: str) -> None:
     """InputError unless path (when given) ends in suffix and its folder exists."""
     if path is None:

@@ -102,20 +102,6 @@ class BakeSetup:
             setattr(owner, attribute, value)
 
 
-def evaluated_vertices(target, depsgraph):
-    """(n,3) float32 object-space vertex positions of target's evaluated mesh."""
-    import numpy as np
-
-    evaluated = target.evaluated_get(depsgraph)
-    mesh = evaluated.to_mesh()
-    try:
-        buffer = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
-        mesh.vertices.foreach_get("co", buffer)
-    finally:
-        evaluated.to_mesh_clear()
-    return buffer.reshape(-1, 3)
-
-
 def step_frames(api, targets, frames, out: dict | None = None) -> None:
     """Set each frame in turn, check every target's binding, and (with out) write the evaluated
     positions into out[name] : (frames, vertices, 3) float32."""
@@ -132,7 +118,7 @@ def step_frames(api, targets, frames, out: dict | None = None) -> None:
             if status:
                 raise _cli.Failure(f"frame {frame}: '{target.name}': {status}")
             if read:
-                positions = evaluated_vertices(target, depsgraph)
+                positions = _cli.evaluated_vertices(target, depsgraph)
                 if positions.shape != out[target.name].shape[1:]:
                     raise _cli.Failure(
                         f"frame {frame}: '{target.name}' evaluates to {len(positions)} "

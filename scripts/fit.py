@@ -72,7 +72,6 @@ def main(argv: list[str]) -> None:
         print(f"'{result['cage']}': {result['message']}", flush=True)
     else:
         import bpy
-        from bake import evaluated_vertices
 
         scene = bpy.context.scene
         current = scene.frame_current
@@ -81,7 +80,7 @@ def main(argv: list[str]) -> None:
             for number, frame in enumerate(frames):
                 _cli.check_terminated()
                 scene.frame_set(frame)
-                positions = evaluated_vertices(source, bpy.context.evaluated_depsgraph_get())
+                positions = _cli.evaluated_vertices(source, bpy.context.evaluated_depsgraph_get())
                 result = fit(write=False, positions=positions.astype(float))
                 poses.append(result["vertices"])
                 _cli.progress_line(number, frames, f"misfit {result['misfit']:.2e} cage sizes")
