@@ -2,6 +2,7 @@
 `python scripts/X.py FILE ARGS` in a subprocess, and in this process as Blender would
 (`blender -b FILE --python scripts/X.py -- ARGS`: the file opened first, argv as Blender's)."""
 
+import os
 import runpy
 import subprocess
 import sys
@@ -356,3 +357,56 @@ def test_bake_shape_keys_over_a_corrective_key_play_back_the_live_result(bound_f
     for frame in (2, 4):
         bpy.context.scene.frame_set(frame)
         np.testing.assert_allclose(evaluated_positions(ball), live[frame], atol=1e-5)
+
+
+EXTENSION_SCRIPT = r"""
+import runpy, sys
+import bpy, numpy as np
+bpy.ops.extensions.package_install_files(filepath={zip!r}, repo="user_default",
+                                         enable_on_install=True)
+for obj in list(bpy.data.objects):
+    bpy.data.objects.remove(obj)
+bpy.ops.mesh.primitive_ico_sphere_add(radius=0.5)
+bpy.context.active_object.name = "Ball"
+bpy.ops.mesh.primitive_cube_add(size=2.0)
+cage = bpy.context.active_object
+cage.name = "Cage"
+for frame, x in ((1, 0.0), (3, 1.0)):
+    cage.location.x = x
+    cage.keyframe_insert("location", frame=frame)
+bpy.ops.wm.save_as_mainfile(filepath={blend!r})
+for script, args in (("bind.py", ["--cage", "Cage", "--targets", "Ball"]),
+                     ("bake.py", ["--targets", "Ball", "--frames", "1", "3", "--npz", {npz!r}])):
+    path = {scripts!r} + "/" + script
+    sys.argv = ["blender", "-b", {blend!r}, "--python", path, "--", *args]
+    try:
+        runpy.run_path(path, run_name="__main__")
+    except SystemExit as done:
+        assert done.code == 0, (script, done.code)
+assert "mvc_cage_addon" not in sys.modules, "the checkout's add-on was imported"
+assert "bl_ext.user_default.mvc_cage_addon.api" in sys.modules
+print("EXTENSION-SCRIPTS-OK")
+"""
+
+
+def test_scripts_use_the_installed_extension(tmp_path):
+    """A farm worker with the extension installed: the scripts use it, not a checkout."""
+    build = subprocess.run([sys.executable, str(SCRIPTS / "build_extension.py"),
+                            "--output-dir", str(tmp_path / "dist")],
+                           capture_output=True, text=True, timeout=300)
+    assert build.returncode == 0, build.stdout + build.stderr
+    zip_path = build.stdout.strip().splitlines()[-1]
+    environment = dict(os.environ)
+    for variable in ("BLENDER_USER_CONFIG", "BLENDER_USER_SCRIPTS", "BLENDER_USER_EXTENSIONS",
+                     "BLENDER_USER_DATAFILES"):
+        environment[variable] = str(tmp_path / variable.lower())
+    npz = tmp_path / "ball.npz"
+    script = EXTENSION_SCRIPT.format(zip=zip_path, blend=str(tmp_path / "shot.blend"),
+                                     npz=str(npz), scripts=str(SCRIPTS))
+    done = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, env=environment,
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "EXTENSION-SCRIPTS-OK" in done.stdout
+    with np.load(npz) as cache:
+        moved = cache["Ball"][2] - cache["Ball"][0]
+    np.testing.assert_allclose(moved, np.tile([1.0, 0.0, 0.0], (len(moved), 1)), atol=1e-5)
