@@ -106,11 +106,12 @@ def open_blend(file: Path | None) -> Path:
 
 
 def mesh_objects(names: list[str], role: str) -> list:
-    """The mesh objects of these names, or InputError naming the first missing or wrong one."""
+    """The mesh objects of these names (each once, in order), or InputError naming the first
+    missing or wrong one."""
     import bpy
 
     found = []
-    for name in names:
+    for name in dict.fromkeys(names):
         obj = bpy.data.objects.get(name)
         if obj is None:
             raise InputError(f"no object named '{name}' ({role}) in {bpy.data.filepath}")
