@@ -1,6 +1,7 @@
 """Hardening under the bpy module: a 1,000-frame soak of an animated cage, cancelled binds, and a
 file saved mid-session that reopens with its binding intact."""
 
+import os
 import subprocess
 import sys
 import time
@@ -31,8 +32,15 @@ TOLERANCE = 1e-5  # of the mesh size, as in test_blender_binding
 
 
 def rss() -> int:
-    with open("/proc/self/statm") as handle:
-        return int(handle.read().split()[1]) * 4096
+    """Resident bytes now (Linux), else the peak so far (which grows as well if memory does)."""
+    try:
+        with open("/proc/self/statm") as handle:
+            return int(handle.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+    except OSError:
+        import resource
+
+        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        return peak if sys.platform == "darwin" else peak * 1024
 
 
 def animated_character():
