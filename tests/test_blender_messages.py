@@ -166,7 +166,7 @@ def test_unbind_operator_failure_is_one_line(scene, monkeypatch, capfd):
 
 def test_far_vertices_fail_the_bind_instead_of_storing_nan(scene):
     target = mesh_object("Far", [[0, 0, 0], [0.5, 0.2, 0.1], [1e20, 0, 0], [0, -1e20, 3e19]])
-    with pytest.raises(api.BindError, match=r"weights of 2 vertices: 2, 3 are not finite"):
+    with pytest.raises(api.BindError, match=r"weights of vertex 2 are not finite"):
         api.bind(target, box())
     assert storage.stored(target) is None and "MVC Cage" not in target.modifiers
 
