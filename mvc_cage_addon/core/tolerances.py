@@ -64,7 +64,7 @@ SCALAR_GRADIENT_SIZE_RATIO = 300.0
 
 #: The scalar order-1 path's gradients lose about 10 eps L / d at a distance d from a face, a few
 #: times more than the vector formulas, and faster below 1e-10: they reached 4x the accuracy
-#: target 30 eps / d near 2e-12 (figures in docs/drafts/figures-core12.md).  Points closer than
+#: target 30 eps / d near 2e-12 (figures in docs/benchmarks.md).  Points closer than
 #: this (of the diagonal) to a triangle take the vector formulas for order 1.
 SCALAR_GRADIENT_NEAR_SURFACE = 1e-8
 
@@ -76,7 +76,7 @@ SCALAR_WEIGHT_SIZE_RATIO = 3000.0
 #: their far-field form: N = u_a x (p_b - p_a) and det(A_T) = n_T . u_0 instead of u_a x u_b and
 #: u_0 . (u_1 x u_2), the same quantities without products of size r^2 (r diagonals away)
 #: cancelling to size r l (edges of length l), which lost eps r / l in each and made linear
-#: precision fall like eps r^3 instead of eps r^2 (figures in docs/drafts/figures-core12.md).
+#: precision fall like eps r^3 instead of eps r^2 (figures in docs/benchmarks.md).
 #: Nearer points keep the standard form, unchanged to the bit (the test points reach 5).
 FAR_FIELD = 10.0
 
@@ -91,5 +91,5 @@ SIGN_NEAR_SURFACE = 1e-6
 #: centre, linear precision (|sum_i lambda_i p_i - x| / distance) is no longer within 1e-6: the
 #: outside weights cancel in the sums over the cage and lose about eps r^2 at r diagonals (worst
 #: over the fuzz test's cages: 3.9e-7 at 1e4, 2.4e-6 at 3e4; figures in
-#: docs/drafts/figures-core12.md).  Results stay finite beyond it.
+#: docs/benchmarks.md).  Results stay finite beyond it.
 EXTRAPOLATION_RANGE = 1e4
