@@ -36,7 +36,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT / "scripts"))
 
-from script_arguments import Parser, script_argv  # noqa: E402
+from script_arguments import Parser, script_argv, writable_file  # noqa: E402
 
 from mvc_cage_addon.core import cage as cage_module  # noqa: E402
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
@@ -441,7 +441,10 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv):
-    args = parser().parse_args(argv)
+    arguments = parser()
+    args = arguments.parse_args(argv)
+    if args.log:  # before the run, not after it: a bad path must not cost the results
+        args.log = writable_file(arguments, "--log", args.log)
     tee = _Tee(sys.stdout)
     with contextlib.redirect_stdout(tee if args.log else sys.stdout):
         if args.only in (None, "core"):

@@ -1,4 +1,4 @@
-"""Command-line helpers shared by the scripts: one-line errors, checked numbers and folders.
+"""Command-line helpers shared by the scripts: one-line errors, checked numbers, folders, files.
 
 Every usage error ends the script with one line on stderr ("<script>: error: ...") and exit
 code 2, before any long work starts.
@@ -50,9 +50,26 @@ def writable_folder(parser: argparse.ArgumentParser, option: str, path: Path) ->
     return path
 
 
+def writable_file(parser: argparse.ArgumentParser, option: str, path: Path) -> Path:
+    """path resolved and checked appendable (its folder must exist; a file created by the check
+    is removed again); a usage error naming option otherwise."""
+    path = Path(path).expanduser().resolve()
+    existed = path.exists()
+    try:
+        with open(path, "a"):
+            pass
+    except OSError as error:
+        reason = error.strerror or str(error)
+        parser.error(f"argument {option}: cannot write to {path}: {reason}")
+    if not existed:
+        path.unlink()
+    return path
+
+
 def script_argv() -> list[str]:
     """The script's own arguments: those after "--" under blender --python, else argv[1:]."""
     return sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:]
 
 
-__all__ = ["Parser", "at_least", "writable_folder", "script_argv", "USAGE_ERROR"]
+__all__ = ["Parser", "at_least", "writable_folder", "writable_file", "script_argv",
+           "USAGE_ERROR"]

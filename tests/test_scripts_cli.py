@@ -67,6 +67,31 @@ def test_unknown_option_is_one_line():
     assert_usage_error(run("benchmark.py", "--only", "everything"), "--only")
 
 
+def test_benchmark_checks_its_log_before_running(tmp_path):
+    blocker = tmp_path / "a file"
+    blocker.write_text("not a folder")
+    for log in (blocker / "bench.md", tmp_path / "missing" / "bench.md", tmp_path):
+        result = run("benchmark.py", "--quick", "--only", "core", "--log", str(log))
+        assert_usage_error(result, "--log", str(log))
+        assert result.stdout == ""  # refused up front: not one benchmark ran
+    assert blocker.read_text() == "not a folder"
+    assert not (tmp_path / "missing").exists()
+
+
+def test_log_check_leaves_the_file_as_it_was(tmp_path):
+    sys.path.insert(0, str(SCRIPTS))
+    try:
+        from script_arguments import Parser, writable_file
+    finally:
+        sys.path.remove(str(SCRIPTS))
+    new, old = tmp_path / "new.md", tmp_path / "old.md"
+    old.write_text("earlier runs\n")
+    assert writable_file(Parser(), "--log", new) == new.resolve()
+    assert not new.exists()  # a file the check created is removed
+    assert writable_file(Parser(), "--log", old) == old.resolve()
+    assert old.read_text() == "earlier runs\n"
+
+
 def _parsers():
     """(script name, parser) for every runnable script in scripts/ that takes options (shared
     helper modules, without a __main__ block, are not scripts)."""
