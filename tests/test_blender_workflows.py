@@ -737,3 +737,84 @@ def test_duplicating_target_and_cage_together_gives_a_second_character(scene):
                                atol=POSITION_TOLERANCE)
     np.testing.assert_allclose(evaluated_positions(copy), own_positions(copy) + [0, 0, 0.5],
                                atol=POSITION_TOLERANCE)
+
+
+# -- the cage's topology edited in edit mode ------------------------------------------------------
+
+def _edit_cage(cage):
+    """Enter edit mode on the cage; returns its edit mesh (bmesh) with a vertex lookup table."""
+    import bmesh
+
+    select_only(cage)
+    bpy.ops.object.mode_set(mode="EDIT")
+    edit = bmesh.from_edit_mesh(cage.data)
+    edit.verts.ensure_lookup_table()
+    return edit
+
+
+def _extrude_vertex(cage, edit, index):
+    bpy.ops.mesh.select_all(action="DESELECT")
+    edit.verts[index].select = True
+    edit.select_flush(True)
+    bpy.ops.mesh.extrude_vertices_move(TRANSFORM_OT_translate={"value": (0.0, 0.0, -0.2)})
+    update()
+
+
+@pytest.mark.parametrize("subdivided", [False, True], ids=["plain cage", "subdivided cage"])
+def test_cage_extruded_in_edit_mode_freezes_at_the_last_good_shape(scene, subdivided, capfd):
+    import bmesh
+
+    target, cage = sphere_target(), box_cage()
+    if subdivided:  # bound to its own mesh: the edit mesh is what it follows in edit mode
+        cage.modifiers.new("Subdivision", "SUBSURF")
+    info = api.bind(target, cage)
+    assert info["cage_source"] == ("own" if subdivided else "evaluated")
+    edit = _edit_cage(cage)
+    try:
+        moved = BOX.copy()
+        moved[0] = (-1.5, -1.3, -1.2)
+        edit.verts[0].co = moved[0]
+        bmesh.update_edit_mesh(cage.data)
+        update()
+        good = evaluated_positions(target)
+        expected = weights(BOX, box_triangles(), own_positions(target)) @ moved
+        np.testing.assert_allclose(good, expected, atol=POSITION_TOLERANCE)
+        assert status(target) == ("" if not subdivided else
+                                  "the cage 'Cage' has modifiers that change its topology: it "
+                                  "deforms from its own mesh, its modifiers and shape keys are "
+                                  "not followed")
+        capfd.readouterr()
+        _extrude_vertex(cage, edit, 0)
+        frozen = status(target)
+        assert "other vertices or faces" in frozen and "rebind" in frozen, frozen
+        assert "modifiers" not in frozen
+        assert "other vertices or faces" in capfd.readouterr().out
+        np.testing.assert_allclose(evaluated_positions(target), good, atol=1e-6)
+    finally:
+        bpy.ops.object.mode_set(mode="OBJECT")
+    update()
+    assert "other vertices or faces" in status(target)
+    np.testing.assert_allclose(evaluated_positions(target), good, atol=1e-6)
+
+
+# -- the deleted cage is named by its last name ---------------------------------------------------
+
+@pytest.mark.parametrize("how", ["delete operator", "bpy.data.objects.remove"])
+def test_a_renamed_then_deleted_cage_is_named_by_its_new_name(scene, how, tmp_path):
+    target, cage = sphere_target(), box_cage()
+    api.bind(target, cage)
+    update()
+    cage.name = "Cage_Body"
+    if how == "delete operator":
+        select_only(cage)
+        bpy.ops.object.delete()
+    else:
+        cage.location.x = 0.1  # any update between the rename and the removal
+        update()
+        bpy.data.objects.remove(cage)
+    update()
+    assert "the cage 'Cage_Body' was deleted" in status(target), status(target)
+    path = str(tmp_path / "renamed_deleted.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    assert "the cage 'Cage_Body' was deleted" in status(bpy.data.objects["Target"])

@@ -166,9 +166,21 @@ def release_deleted_cage(target) -> None:
     cage = nodes.get_input(modifier, "Cage")
     if cage is None or cage.users_collection:
         return
+    _remember_cage_name(target, cage)  # the name at deletion, for the status
     nodes.set_objects(modifier, None, nodes.get_input(modifier, "Positions"))
     if target.mvc_cage.cage == cage:
         target.mvc_cage.cage = None
+
+
+def _remember_cage_name(target, cage) -> None:
+    """Keep the stored cage name current (the cage may have been renamed since binding): the
+    status names it once the cage is deleted.  Not on library data: its binding is the
+    library's."""
+    if target.library is not None or target.override_library is not None:
+        return
+    data = storage.current(target)
+    if data is not None and data.get("cage_name") != cage.name:
+        data["cage_name"] = cage.name
 
 
 def _own_carrier(target, modifier, entry) -> None:
@@ -245,6 +257,9 @@ def update_target(target, depsgraph) -> None:
     _check_mask(target, modifier, entry)
     weights_t = view(data)
     v, n = weights_t.shape
+    bound_cage = nodes.get_input(modifier, "Cage")
+    if bound_cage is not None:
+        _remember_cage_name(target, bound_cage)
     frozen = _static_status(target, data, modifier)
     if frozen:
         _freeze(target, entry, frozen)

@@ -1,5 +1,6 @@
 """Reading mesh positions, the cage (evaluated or its own mesh) and the mesh reaching a modifier."""
 
+import bmesh
 import bpy
 import numpy as np
 
@@ -32,6 +33,22 @@ def topology(mesh: bpy.types.Mesh) -> str:
     starts = np.empty(len(mesh.polygons), dtype=np.int32)
     mesh.polygons.foreach_get("loop_start", starts)
     return fingerprint(np.array([len(mesh.vertices)]), starts, corners)
+
+
+def edit_mesh(mesh: bpy.types.Mesh) -> tuple[np.ndarray, str]:
+    """(n,3) float64 vertex positions and topology() of a mesh in edit mode, from its edit mesh
+    (what the mesh will hold when edit mode is left)."""
+    edited = bmesh.from_edit_mesh(mesh)
+    # Read-only: the edit mesh's own indices may be dirty after an edit, and are not reset here.
+    index = {vertex: i for i, vertex in enumerate(edited.verts)}
+    sizes = np.array([len(face.verts) for face in edited.faces], dtype=np.int32)
+    starts = np.zeros(len(sizes), dtype=np.int32)
+    np.cumsum(sizes[:-1], out=starts[1:])
+    corners = np.array([index[loop.vert] for face in edited.faces for loop in face.loops],
+                       dtype=np.int32)
+    positions = np.array([vertex.co for vertex in edited.verts], dtype=np.float32)
+    key = fingerprint(np.array([len(edited.verts)]), starts, corners)
+    return positions.reshape(-1, 3).astype(np.float64), key
 
 
 def transform(matrix, points: np.ndarray) -> np.ndarray:
@@ -76,6 +93,11 @@ def read_cage(cage: bpy.types.Object, depsgraph, expected_topology: str | None =
     finally:
         cage_eval.to_mesh_clear()
     own = cage.data
+    if own.is_editmode and not triangulate:
+        # In edit mode the edits live in the edit mesh until flushed: own.vertices and faces are
+        # as they were on entering edit mode.  (The bind flushes them before triangulating.)
+        local, key = edit_mesh(own)
+        return CageMesh(local, "own", key)
     triangles = mesh_triangles(own) if triangulate else None
     return CageMesh(mesh_vertices(own), "own", topology(own), triangles)
 
