@@ -24,8 +24,10 @@ def bind(target, cage, *, allow_open: bool = False, memory_limit: int | None = N
     """Bind mesh object target to mesh object cage; returns binding_info(target).
 
     memory_limit : bytes; by default the add-on preference "Bind Memory Limit" (4096 MiB when
-    the add-on has no preferences entry).  progress(done, total) may return False to cancel.
-    Raises BindError with a one-line message; the target and its settings are unchanged then.
+    the add-on has no preferences entry).  progress(done, total) is called after every step
+    (at least once, when all are done) and may return False to cancel.
+    Raises BindError with a one-line message (also when cancelled); the target and its
+    settings are unchanged then.
     """
     info = _bind(target, cage, allow_open=allow_open, memory_limit=memory_limit,
                  progress=progress)

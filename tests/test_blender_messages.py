@@ -462,3 +462,75 @@ def test_api_bind_uses_the_preference_limit(tmp_path):
     assert refused, done.stdout
     assert "over the limit of 16 MiB set in the add-on's preferences" in refused[0]
     assert "BOUND: 60000" in done.stdout
+
+
+# -- cancelling through progress, also after the last step ----------------------------------------
+
+def _untouched(target):
+    return (api.binding_info(target) is None and len(target.modifiers) == 0
+            and target.mvc_cage.cage is None and target.mvc_cage.carrier is None)
+
+
+def test_progress_false_cancels_a_bind_done_in_one_step(scene):
+    target, cage = sphere(), box()
+    n = len(target.data.vertices)
+    calls = []
+
+    def cancel(done, total):
+        calls.append((done, total))
+        return False
+
+    with pytest.raises(api.BindError, match="bind cancelled"):
+        api.bind(target, cage, progress=cancel)
+    assert calls == [(n, n)]  # one step: the only call comes when all are done
+    assert _untouched(target)
+    calls.clear()
+    info = api.bind(target, cage, progress=lambda done, total: calls.append((done, total)))
+    assert calls == [(n, n)] and info["target_vertices"] == n
+
+
+def test_progress_false_at_the_last_of_several_steps_cancels(scene, monkeypatch):
+    target, cage = sphere(), box()
+    monkeypatch.setattr(bind_job, "STEP_BYTES", 8 * 8 * 100)  # 100 points per step
+    calls = []
+
+    def cancel_at_the_end(done, total):
+        calls.append(done)
+        return done < total
+
+    with pytest.raises(api.BindError, match="bind cancelled"):
+        api.bind(target, cage, progress=cancel_at_the_end)
+    n = len(target.data.vertices)
+    assert len(calls) == -(-n // 100) and calls[-1] == n
+    assert _untouched(target)
+
+
+# -- a target with no vertex inside the cage keeps its warning ------------------------------------
+
+def test_a_target_entirely_outside_the_cage_keeps_its_warning(scene, monkeypatch, capfd):
+    vertices, faces = icosphere(2)
+    target = mesh_object("Target", 0.6 * vertices + [3.0, 0.0, 0.0], faces)
+    cage = box()
+    n = len(target.data.vertices)
+    info = api.bind(target, cage)
+    assert info["outside"] == n and info["inside"] == 0
+    warning = next(w for w in info["warnings"] if "inside the cage" in w)
+    assert warning.startswith(f"no vertex lies inside the cage ({n} of {n} outside)")
+    cage.location.x = 0.2
+    bpy.context.view_layer.update()
+    assert api.binding_info(target)["warnings"] == info["warnings"]  # kept, not a one-off
+    assert warning in draw_panel(target)
+    api.unbind(target)
+    target.mvc_cage.cage = cage
+    result, error, reports = OperatorRun(monkeypatch, capfd)(target)
+    assert result == {"FINISHED"} and error is None
+    outside_lines = [line for line in reports if "outside" in line]
+    assert outside_lines == [f"Warning: {warning}"], reports
+    # Partly outside: the operator reports how many, and no warning stays on the binding.
+    partly = sphere("Partly", radius=1.2)
+    partly.mvc_cage.cage = cage
+    cage.location.x = 0.0
+    result, error, reports = OperatorRun(monkeypatch, capfd)(partly)
+    info = api.binding_info(partly)
+    assert 0 < info["outside"] < len(partly.data.vertices) and info["warnings"] == []
+    assert f"Warning: {info['outside']} vertices lie outside the cage" in reports

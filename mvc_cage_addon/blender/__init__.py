@@ -150,7 +150,7 @@ class MVC_CAGE_OT_bind(bpy.types.Operator):
             self.report({"WARNING"}, info["status"])
         for warning in info["warnings"]:
             self.report({"WARNING"}, warning)
-        if info["outside"]:
+        if info["outside"] and info["inside"]:  # none inside: info["warnings"] said it
             self.report({"WARNING"}, f"{info['outside']} vertices lie outside the cage")
         self.report({"INFO"}, f"bound {info['target_vertices']} vertices to "
                               f"{info['cage_vertices']} cage vertices in "

@@ -204,15 +204,17 @@ def _cage_message(cage, depsgraph, source, vertices, triangles, error: CageError
 def bind(target, cage, *, allow_open=False, memory_limit=None, progress=None) -> dict:
     """Compute and store the binding of target to cage; returns binding_info(target).
 
-    progress(done, total) may return False to cancel.  Raises BindError with a user-facing
-    message (also when cancelled); the target is untouched then.
+    progress(done, total) is called after every step, the last one included, and may return
+    False to cancel.  Raises BindError with a user-facing message (also when cancelled); the
+    target is untouched then.
     """
     job = BindJob(target, cage, allow_open=allow_open, memory_limit=memory_limit)
-    while not job.step():
+    finished = False
+    while not finished:
+        finished = job.step()
+        # Also after the last step: a bind done in one step has no other call to cancel in.
         if progress is not None and progress(job.done, job.total) is False:
             raise BindError("bind cancelled")
-    if progress is not None:
-        progress(job.done, job.total)
     return job.finish()
 
 

@@ -23,4 +23,11 @@ def bind_warnings(data) -> list[str]:
                         "extrapolation range "
                         f"({EXTRAPOLATION_RANGE:g} cage diagonals from its centre): they follow "
                         "the cage with less precision")
+    outside, inside = data.get("outside", 0), data.get("inside", 0)
+    if outside and not inside:
+        # Vertices outside a cage follow it by extrapolation, which is fine for a few; a mesh
+        # with none inside is more likely bound to the wrong cage, or one moved away from it.
+        total = data["shape"][0] if "shape" in data else outside
+        warnings.append(f"no vertex lies inside the cage ({outside} of {total} outside): is it "
+                        "the cage meant for this mesh? They follow it by extrapolation")
     return warnings
