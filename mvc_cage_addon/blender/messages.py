@@ -23,8 +23,8 @@ def bind_warnings(data) -> list[str]:
                         "extrapolation range "
                         f"({EXTRAPOLATION_RANGE:g} cage diagonals from its centre): they follow "
                         "the cage with less precision")
-    outside, inside = data.get("outside", 0), data.get("inside", 0)
-    if outside and not inside:
+    outside, inside = data.get("outside", 0), data.get("inside")
+    if outside and inside == 0:  # (no "inside" count: an older binding, nothing to say)
         # Vertices outside a cage follow it by extrapolation, which is fine for a few; a mesh
         # with none inside is more likely bound to the wrong cage, or one moved away from it.
         total = data["shape"][0] if "shape" in data else outside
