@@ -7,8 +7,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import needs_ju_data
-
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "scripts"))
 
@@ -26,7 +24,6 @@ def test_ramp_runs_from_blue_to_red_and_clips():
     np.testing.assert_allclose(colours[2], (pictures.RAMP[1] + pictures.RAMP[2]) / 2)
 
 
-@needs_ju_data
 def test_the_horse_picture_shows_three_horses_and_their_cages(tmp_path):
     pytest.importorskip("bpy")
     done = subprocess.run([sys.executable, str(ROOT / "scripts" / "render_readme_pictures.py"),
