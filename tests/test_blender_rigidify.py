@@ -467,3 +467,83 @@ def test_panels_draw(scene, rng):
     lines.clear()
     rigidify_ops.MVC_CAGE_PT_fit.draw(panel, context)
     assert "[mvc_cage.fit_to_shape]" in lines and "[mvc_cage.distortion_maps]" in lines
+
+
+def attribute_values(mesh, name):
+    values = np.empty(len(mesh.vertices), dtype=np.float32)
+    mesh.attributes[name].data.foreach_get("value", values)
+    return values.astype(np.float64)
+
+
+def evaluated_attribute(obj, name):
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    evaluated = obj.evaluated_get(depsgraph)
+    mesh = evaluated.to_mesh()
+    try:
+        return attribute_values(mesh, name)
+    finally:
+        evaluated.to_mesh_clear()
+
+
+def key_cage_pose(cage, vertices, frame):
+    set_vertices(cage, vertices)
+    for vertex in cage.data.vertices:
+        vertex.keyframe_insert("co", frame=frame)
+
+
+def test_distortion_maps_follow_cage_edits_and_frames(scene, rng, monkeypatch):
+    from mvc_cage_addon.blender import distortion
+
+    cage, target = bound_character(rng, count=150)
+    _, other = bound_character(rng, name="Other", count=40)
+    other_cage = bound_cage_of(other)
+    rest = own_positions(cage).astype(float)
+    target.mvc_rigidify.distortion_maps = True
+    bpy.context.view_layer.update()
+    # Switched on: written at once, for the rest pose (the identity).
+    assert np.allclose(attribute_values(target.data, "mvc_volume"), 1.0, rtol=1e-5)
+    # An edit of the cage: the maps follow at the next update, in the evaluated mesh too.
+    linear = np.diag([1.4, 0.9, 1.0]) @ random_turn(rng)
+    set_vertices(cage, rest @ linear.T)
+    bpy.context.view_layer.update()
+    assert np.allclose(evaluated_attribute(target, "mvc_stretch"), 1.4 / 0.9, rtol=1e-5)
+    assert np.allclose(attribute_values(target.data, "mvc_volume"), np.linalg.det(linear),
+                       rtol=1e-5)
+    # Animated cage: after frame_set(f) the maps are those of frame f's cage.
+    cage_scales = {1: 1.2, 11: 0.7}
+    for frame, scale in cage_scales.items():
+        key_cage_pose(cage, rest * np.array([scale, 1.0, 1.0]), frame)
+    for frame in (11, 1, 6):
+        bpy.context.scene.frame_set(frame)
+        scale = 1.2 + (0.7 - 1.2) * (frame - 1) / 10 if frame == 6 else cage_scales[frame]
+        volume = evaluated_attribute(target, "mvc_volume")
+        if frame != 6:  # between keys the interpolation is Bezier, not linear
+            assert np.allclose(volume, scale, rtol=1e-5), frame
+        current = own_positions(cage).astype(float)
+        assert np.allclose(volume, current[:, 0].ptp() / rest[:, 0].ptp(), rtol=1e-4)
+    # A bend (not affine): the followed maps are the evaluated ones (all three).
+    cage.data.animation_data_clear()
+    bent = rest.copy()
+    bent[:, 0] += 0.05 * (bent[:, 2] - rest[:, 2].mean()) ** 2
+    set_vertices(cage, bent)
+    bpy.context.view_layer.update()
+    followed = {name: attribute_values(target.data, name) for name in distortion.NAMES}
+    assert followed["mvc_hessian"].max() > 1e-2
+    api.distortion_maps(target)
+    for name in distortion.NAMES:
+        assert np.allclose(followed[name], attribute_values(target.data, name), rtol=1e-5,
+                           atol=1e-6), name
+    # Off (the default): moving a cage writes no maps and computes nothing.
+    calls = []
+    monkeypatch.setattr(distortion, "update_maps", lambda *a, **k: calls.append(a))
+    set_vertices(other_cage, own_positions(other_cage) * 1.1)
+    bpy.context.view_layer.update()
+    assert calls == [] and "mvc_volume" not in other.data.attributes
+    target.mvc_rigidify.distortion_maps = False
+    set_vertices(cage, rest)
+    bpy.context.view_layer.update()
+    assert calls == []
+
+
+def bound_cage_of(target):
+    return glue.bound_cage(target)

@@ -276,12 +276,14 @@ def update_target(target, depsgraph) -> None:
     if last is not None and carrier_ok and not entry["status"]:
         changed = np.flatnonzero((moved != last).any(axis=1))
         if len(changed) == 0:
+            _distortion(target, entry, rest, moved)  # switched on since the last change
             return
         if len(changed) <= INCREMENTAL_FRACTION * v and entry["increments"] < INCREMENTAL_LIMIT:
             offsets += weights_t[changed].T @ (moved[changed] - last[changed])
             entry["increments"] += 1
             entry["cage"] = moved
             write_positions(target, offsets)
+            _distortion(target, entry, rest, moved)
             return
     if entry["status"]:
         entry["status"] = ""
@@ -290,6 +292,22 @@ def update_target(target, depsgraph) -> None:
     entry["deformed"] = deform(weights_t, moved)
     entry["increments"] = 0
     write_positions(target, entry["deformed"])
+    _distortion(target, entry, rest, moved)
+
+
+def _distortion(target, entry, rest, moved) -> None:
+    """Distortion maps follow the cage when the target has them on (one flag read otherwise)."""
+    settings = getattr(target, "mvc_rigidify", None)
+    if settings is None or not settings.distortion_maps:
+        return
+    from . import distortion
+
+    try:
+        distortion.follow(target, rest + moved)
+    except (ValueError, RuntimeError) as error:  # RigidifyError is a ValueError
+        _note(target, entry, "distortion", f"distortion maps not updated: {error}")
+    else:
+        _note(target, entry, "distortion", None)
 
 
 def _structural(updates) -> bool:

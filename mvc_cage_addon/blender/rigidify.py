@@ -34,8 +34,11 @@ _solvers: OrderedDict = OrderedDict()
 
 def clear_cache() -> None:
     """Forget the session's solvers (they are rebuilt on first use) and live-mode states."""
+    from . import distortion
+
     _solvers.clear()
     _live_state.clear()
+    distortion.clear_cache()
 
 
 def solver_memory() -> int:
@@ -407,13 +410,14 @@ def fit_to_shape(target, *, shape_key: str | None = None, positions=None, source
 
 def refresh_distortion_maps(cage) -> list:
     """Rewrite the distortion maps of the cage's bound targets that have them switched on
-    (target.mvc_rigidify.distortion_maps); returns their names."""
-    from .distortion import write_distortion_maps
+    (target.mvc_rigidify.distortion_maps) now, rather than at the next depsgraph update (from
+    cached Jacobians when the binding has them); returns their names."""
+    from . import distortion
 
     done = []
     for target in bound_targets(cage):
         if target.mvc_rigidify.distortion_maps:
-            write_distortion_maps(target)
+            distortion.update_maps(target, distortion.current_cage(target))
             done.append(target.name)
     return done
 

@@ -8,6 +8,14 @@ from . import rigidify
 from .rigidify import RigidifyError
 
 
+def _distortion_switched(settings, context):
+    # Switched on (or another colour map): the next update writes the maps at once.
+    from . import distortion
+
+    distortion.forget(settings.id_data)
+    settings.id_data.update_tag()
+
+
 class MVCRigidifySettings(bpy.types.PropertyGroup):
     """Object.mvc_rigidify, on a cage: solver options and the last solve's outcome."""
 
@@ -38,9 +46,25 @@ class MVCRigidifySettings(bpy.types.PropertyGroup):
         description="Re-solve whenever a handle or a pinned vertex moves, and on every frame "
                     "change (animated handles)")
     distortion_maps: bpy.props.BoolProperty(
-        name="Distortion Maps", default=False,
+        name="Distortion Maps", default=False, update=_distortion_switched,
         description="On a bound mesh: rewrite its attributes mvc_stretch, mvc_volume and "
-                    "mvc_hessian whenever Rigidify or Fit changes its cage")
+                    "mvc_hessian whenever its cage changes (edits, frames, Rigidify, Fit)")
+    distortion_color: bpy.props.EnumProperty(
+        name="Colour Map", default="NONE", update=_distortion_switched,
+        items=(("NONE", "None", "No colour attribute"),
+               ("STRETCH", "Stretch", "mvc_stretch: white at 1 (a similarity), red at 3"),
+               ("VOLUME", "Volume", "mvc_volume: blue at half the volume, white at 1, red at "
+                                    "double, black where inverted"),
+               ("HESSIAN", "Hessian", "mvc_hessian times the cage size: white at 0 (affine), "
+                                      "red at 4")),
+        description="On a bound mesh: write the colour attribute mvc_distortion_color from "
+                    "this map with the distortion maps, for the viewport (Solid shading, "
+                    "Attribute colour)")
+    cache_jacobians: bpy.props.BoolProperty(
+        name="Cache Jacobians", default=False,
+        description="On a mesh to bind: store the coordinates' gradients at its vertices with "
+                    "the binding (N x V x 3 float32), so that distortion maps follow the cage "
+                    "without re-evaluating them")
     energy_before: bpy.props.FloatProperty(name="Energy Before")
     energy_after: bpy.props.FloatProperty(name="Energy After")
     message: bpy.props.StringProperty(name="Message")

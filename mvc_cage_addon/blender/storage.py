@@ -14,6 +14,8 @@ The binding lives in the target object's ID property "mvc_cage_binding" (format 
   are followed) or "own" (its modifiers change its topology: its own mesh is followed).
 - "target_fingerprint": the target mesh's own positions at bind, for the "edited since binding"
   warning; "cage_name": for messages once the cage is gone; statistics for the panel.
+- "jacobians" (optional, the "Cache Jacobians" bind setting): float32 (N*V*3), grad lambda_i at
+  each bound vertex, point-major ((N, V, 3) flattened), zero rows on the cage surface.
 
 A saved file deforms on reopening with no recompute; the weights are read through a zero-copy
 view, so the binding holds them once.  Format 1 (no rest pose, absolute positions) is recognised
@@ -64,6 +66,16 @@ def view(data) -> np.ndarray:
     """(V,N) float32 view of the weights of a stored binding of the current format version."""
     n, v = data["shape"]
     return np.frombuffer(memoryview(data["weights"]), dtype=np.float32).reshape(v, n)
+
+
+def jacobians_view(target) -> np.ndarray | None:
+    """(N,V,3) float32 view of the gradients cached at bind ("Cache Jacobians"; zero rows for
+    vertices on the cage surface), or None when the binding has none.  A new view for each use."""
+    data = current(target)
+    if data is None or "jacobians" not in data:
+        return None
+    n, v = data["shape"]
+    return np.frombuffer(memoryview(data["jacobians"]), dtype=np.float32).reshape(n, v, 3)
 
 
 def _rows(data, key: str, dtype) -> np.ndarray:
