@@ -20,15 +20,17 @@ __all__ = ["bind", "unbind", "binding_info", "BindError", "rigidify", "fit_cage"
 
 
 def bind(target, cage, *, allow_open: bool = False, memory_limit: int | None = None,
-         progress=None) -> dict:
+         progress=None, cache_jacobians: bool | None = None) -> dict:
     """Bind mesh object target to mesh object cage; returns binding_info(target).
 
     memory_limit : bytes; by default the add-on preference "Bind Memory Limit" (4096 MiB when
     the add-on has no preferences entry).  progress(done, total) may return False to cancel.
+    cache_jacobians : also store grad lambda at the target's vertices (N x V x 3 float32, for
+    distortion maps without re-evaluation); default: target.mvc_rigidify.cache_jacobians.
     Raises BindError with a one-line message; the target and its settings are unchanged then.
     """
     info = _bind(target, cage, allow_open=allow_open, memory_limit=memory_limit,
-                 progress=progress)
+                 progress=progress, cache_jacobians=cache_jacobians)
     # Only once bound: a refused bind must not change what the panel shows.
     target.mvc_cage.allow_open = allow_open
     return info

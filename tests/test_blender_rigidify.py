@@ -547,3 +547,61 @@ def test_distortion_maps_follow_cage_edits_and_frames(scene, rng, monkeypatch):
 
 def bound_cage_of(target):
     return glue.bound_cage(target)
+
+
+def test_cached_jacobians_are_stored_and_drive_the_maps(scene, rng, tmp_path, monkeypatch):
+    from mvc_cage_addon.blender import distortion, memory, rigidify_ops, storage
+
+    vertices, triangles = character()
+    cage = mesh_object("Cage", vertices, triangles)
+    points = interior_points(vertices, triangles, 200, rng)
+    target = mesh_object("Target", points, [])
+    target.mvc_cage.cage = cage
+    # Before binding, the panel shows what the cache would take.
+    target.mvc_rigidify.cache_jacobians = True
+    size = memory.jacobian_bytes(200, 60)
+    assert size == 200 * 60 * 3 * 4
+    lines = rigidify_ops.jacobian_lines(target)
+    assert f"Cache: 200 x 60 x 3 float32 will take {size / 2**20:.1f} MiB" in lines
+    assert any(line.startswith("(Hessians not cached") for line in lines)
+    assert memory.bind_memory(200, 60, 116, 1000, True) > memory.bind_memory(200, 60, 116, 1000)
+    api.bind(target, cage)
+    assert api.binding_info(target)["jacobian_bytes"] == size
+    assert "Jacobians cached: " in rigidify_ops.jacobian_lines(target)[0]
+    cached = storage.jacobians_view(target).copy()  # the view dies with the file
+    # From the positions as Blender stores them (float32).
+    exact = mean_value_coordinates(own_positions(cage).astype(float), triangles,
+                                   own_positions(target).astype(float), order=1).gradients
+    assert cached.shape == (200, 60, 3) and cached.dtype == np.float32
+    assert np.abs(cached - exact).max() <= 1e-6 * np.abs(exact).max()
+    # Kept across save and reopen.
+    path = str(tmp_path / "cached.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    target, cage = bpy.data.objects["Target"], bpy.data.objects["Cage"]
+    assert np.array_equal(storage.jacobians_view(target), cached)
+    # With the cache the maps follow the cage with no evaluation of the coordinates.
+    monkeypatch.setattr(distortion, "mean_value_coordinates",
+                        lambda *a, **k: pytest.fail("derivatives re-evaluated"))
+    target.mvc_rigidify.distortion_maps = True
+    linear = np.diag([1.6, 1.0, 0.8]) @ random_turn(rng)
+    set_vertices(cage, vertices @ linear.T)
+    bpy.context.view_layer.update()
+    assert np.allclose(attribute_values(target.data, "mvc_stretch"), 2.0, rtol=1e-5)
+    assert np.allclose(attribute_values(target.data, "mvc_volume"), np.linalg.det(linear),
+                       rtol=1e-5)
+    # mvc_hessian is not cached: flagged (in the panel too) until computed on request.
+    assert "mvc_hessian" in distortion.hessian_status(target)
+    lines = []
+    panel = type("Panel", (), {"layout": _Layout(lines)})()
+    rigidify_ops.MVC_CAGE_PT_fit.draw(panel, type("Context", (), {"active_object": target})())
+    assert distortion.hessian_status(target) in lines
+    monkeypatch.undo()
+    info = api.distortion_maps(target)
+    assert info["hessian_current"] and distortion.hessian_status(target) == ""
+    assert np.abs(attribute_values(target.data, "mvc_hessian")).max() <= 1e-4
+    # A bind without the setting stores none.
+    target.mvc_rigidify.cache_jacobians = False
+    api.bind(target, cage)
+    assert storage.jacobians_view(target) is None
+    assert api.binding_info(target)["jacobian_bytes"] == 0

@@ -248,6 +248,7 @@ class MVC_CAGE_PT_panel(bpy.types.Panel):
         info = live_update.binding_info(target)
         layout.prop(settings, "cage")
         layout.prop(settings, "allow_open")
+        rigidify_ops.draw_jacobian_setting(layout, target)
         row = layout.row(align=True)
         row.operator(MVC_CAGE_OT_bind.bl_idname, text="Rebind" if info else "Bind")
         row.operator(MVC_CAGE_OT_unbind.bl_idname)

@@ -43,7 +43,8 @@ class BindJob:
     Raises BindError on construction for anything that makes the bind impossible.
     """
 
-    def __init__(self, target, cage, *, allow_open=False, memory_limit=None):
+    def __init__(self, target, cage, *, allow_open=False, memory_limit=None,
+                 cache_jacobians=None):
         if target is None or target.type != "MESH":
             raise BindError("the target must be a mesh object")
         if cage is None:
@@ -89,11 +90,17 @@ class BindJob:
             raise BindError(f"the target '{target.name}' has NaN or infinite coordinates at "
                             f"{_vertices(bad)}")
         n, v = len(self.points), len(self.cage_vertices)
-        self.chunk = max(64, STEP_BYTES // (8 * v))
-        needed = memory.bind_memory(n, v, len(self.triangles), self.chunk)
+        if cache_jacobians is None:  # the target's bind setting (rigidify_ops)
+            cache_jacobians = getattr(getattr(target, "mvc_rigidify", None), "cache_jacobians",
+                                      False)
+        self.order = 1 if cache_jacobians else 0
+        self.chunk = max(64, STEP_BYTES // (8 * v * (4 if cache_jacobians else 1)))
+        needed = memory.bind_memory(n, v, len(self.triangles), self.chunk, cache_jacobians)
         refused = memory.check_memory(needed, n * v * 4, memory_limit)
         if refused:
             raise BindError(refused)
+        # (N,V,3) float32 gradients of the coordinates at the target's vertices, or None.
+        self.jacobians = np.zeros((n, v, 3), dtype=np.float32) if cache_jacobians else None
         # Cage-major from the start: storing it then makes one copy, not two.
         self.weights = np.empty((v, n), dtype=np.float32)
         self.on_surface = np.zeros(n, dtype=bool)
@@ -112,8 +119,13 @@ class BindJob:
         """Compute the next points (at most max_points); True when all are done."""
         count = min(max_points or self.chunk, self.chunk, self.total - self.done)
         piece = slice(self.done, self.done + count)
-        result = evaluate(self.topology, self.points[piece], order=0,
-                          max_memory=memory.step_max_memory(len(self.triangles)))
+        result = evaluate(self.topology, self.points[piece], order=self.order,
+                          max_memory=memory.step_max_memory(len(self.triangles), self.order))
+        if self.jacobians is not None:
+            # Zero rows on the surface, where the derivatives are NaN (distortion reads 0 there).
+            gradients = self.jacobians[piece]
+            gradients[...] = result.gradients
+            gradients[result.on_surface] = 0.0
         # The transposing float32 cast on the update threads: numpy releases the GIL while
         # copying.
 
@@ -164,8 +176,9 @@ class BindJob:
             "boundary_edges": len(self.topology.diagnostics.boundary_edges),
             "beyond_range": self.beyond_range,
             "target_size": float(np.linalg.norm(np.ptp(self.points, axis=0))),
+            **({} if self.jacobians is None else {"jacobians": self.jacobians.ravel()}),
         })
-        self.weights = None  # the ID property holds the only copy from now on
+        self.weights = self.jacobians = None  # the ID property holds the only copies now
         target.mvc_cage.cage = cage
         live_update.new_entry(target)  # the rest positions are those just bound
         carrier = ensure_carrier(target)
@@ -201,13 +214,17 @@ def _cage_message(cage, depsgraph, source, vertices, triangles, error: CageError
             f"(face indices: {index_list(faces)})")
 
 
-def bind(target, cage, *, allow_open=False, memory_limit=None, progress=None) -> dict:
+def bind(target, cage, *, allow_open=False, memory_limit=None, progress=None,
+         cache_jacobians=None) -> dict:
     """Compute and store the binding of target to cage; returns binding_info(target).
 
-    progress(done, total) may return False to cancel.  Raises BindError with a user-facing
-    message (also when cancelled); the target is untouched then.
+    progress(done, total) may return False to cancel.  cache_jacobians: also store the
+    coordinates' gradients (default: the target's setting mvc_rigidify.cache_jacobians).
+    Raises BindError with a user-facing message (also when cancelled); the target is untouched
+    then.
     """
-    job = BindJob(target, cage, allow_open=allow_open, memory_limit=memory_limit)
+    job = BindJob(target, cage, allow_open=allow_open, memory_limit=memory_limit,
+                  cache_jacobians=cache_jacobians)
     while not job.step():
         if progress is not None and progress(job.done, job.total) is False:
             raise BindError("bind cancelled")

@@ -304,7 +304,7 @@ def _distortion(target, entry, rest, moved) -> None:
 
     try:
         distortion.follow(target, rest + moved)
-    except (ValueError, RuntimeError) as error:  # RigidifyError is a ValueError
+    except Exception as error:  # in a handler: one line, and the other targets go on
         _note(target, entry, "distortion", f"distortion maps not updated: {error}")
     else:
         _note(target, entry, "distortion", None)
@@ -370,6 +370,7 @@ def binding_info(target) -> dict | None:
         "outside": data.get("outside"),
         "bind_seconds": data.get("bind_seconds"),
         "memory_bytes": shape[0] * shape[1] * 4,
+        "jacobian_bytes": len(data["jacobians"]) * 4 if "jacobians" in data else 0,
         "residual": data.get("residual"),
         "beyond_range": data.get("beyond_range", 0),
         "status": (entry["status"] if entry else "") or _static_status(

@@ -43,16 +43,25 @@ def _points_per_chunk(triangles: int) -> int:
     return max(1, PAIRS_PER_THREAD // max(triangles, 1))
 
 
-def step_max_memory(triangles: int) -> int:
+def step_max_memory(triangles: int, order: int = 0) -> int:
     """The max_memory the bind passes to core.mvc.evaluate: the core then evaluates chunks of
-    PAIRS_PER_THREAD pairs (its by-memory bound, per thread, is _points_per_chunk points)."""
-    return evaluation_threads() * _points_per_chunk(triangles) * memory_per_point(triangles, 0)
+    PAIRS_PER_THREAD pairs (its by-memory bound, per thread, is _points_per_chunk points).
+    order 1: a bind caching Jacobians."""
+    return (evaluation_threads() * _points_per_chunk(triangles)
+            * memory_per_point(triangles, order))
 
 
-def step_temporaries(triangles: int, step_points: int) -> int:
-    """Estimated peak bytes of the evaluation's temporaries for one step of step_points."""
+def step_temporaries(triangles: int, step_points: int, order: int = 0) -> int:
+    """Estimated peak bytes of the evaluation's temporaries for one step of step_points (order
+    1: BYTES_PER_PAIR scaled by the core's order-1 to order-0 ratio, not measured)."""
     in_flight = min(step_points, evaluation_threads() * _points_per_chunk(triangles))
-    return in_flight * triangles * BYTES_PER_PAIR
+    scale = memory_per_point(triangles, order) / memory_per_point(triangles, 0)
+    return int(in_flight * triangles * BYTES_PER_PAIR * scale)
+
+
+def jacobian_bytes(points: int, cage_vertices: int) -> int:
+    """Bytes of the cached Jacobians ("Cache Jacobians"): N x V x 3 float32."""
+    return points * cage_vertices * 12
 
 
 def _addon_module() -> str:
@@ -60,12 +69,18 @@ def _addon_module() -> str:
     return __package__.rsplit(".", 1)[0]
 
 
-def bind_memory(points: int, cage_vertices: int, triangles: int, step_points: int) -> int:
-    """Estimated peak bytes of a bind (see the module docstring); step_points : points per step."""
+def bind_memory(points: int, cage_vertices: int, triangles: int, step_points: int,
+                jacobians: bool = False) -> int:
+    """Estimated peak bytes of a bind (see the module docstring); step_points : points per step;
+    jacobians: the bind also caches the gradients (4 float64 values a pair per step, and the
+    float32 cache held and copied like the weights)."""
     step_points = min(points, step_points)
-    weights = points * cage_vertices * 4
-    step = step_points * cage_vertices * 8 + step_temporaries(triangles, step_points)
-    return weights + max(weights, step) + points * VERTEX_BYTES
+    held = points * cage_vertices * 4 + (jacobian_bytes(points, cage_vertices) if jacobians
+                                         else 0)
+    order = 1 if jacobians else 0
+    step = (step_points * cage_vertices * 8 * (4 if jacobians else 1)
+            + step_temporaries(triangles, step_points, order))
+    return held + max(held, step) + points * VERTEX_BYTES
 
 
 def memory_limit(limit: int | None = None) -> tuple[int, str]:

@@ -4,7 +4,7 @@ import bpy
 from bpy.app.handlers import persistent
 from mathutils import Vector
 
-from . import rigidify
+from . import live_update, rigidify
 from .rigidify import RigidifyError
 
 
@@ -88,6 +88,38 @@ class MVCHandleSettings(bpy.types.PropertyGroup):
                                                  subtype="XYZ")
     rest_jacobian: bpy.props.FloatVectorProperty(size=9)
     rest_matrix: bpy.props.FloatVectorProperty(size=16)
+
+
+def _mib(size: int) -> str:
+    return f"{size / 2**20:.1f} MiB"
+
+
+def jacobian_lines(target) -> list[str]:
+    """The bind panel's lines about "Cache Jacobians": what the cache takes, or would take at
+    the next bind (target's vertices x the chosen cage's), and that Hessians are not cached."""
+    from . import memory
+
+    info = live_update.binding_info(target)
+    cage = target.mvc_cage.cage
+    lines = []
+    if info is not None and info["jacobian_bytes"]:
+        lines.append(f"Jacobians cached: {_mib(info['jacobian_bytes'])}")
+    if cage is not None and cage.type == "MESH":
+        n = info["target_vertices"] if info else len(target.data.vertices)
+        v = len(cage.data.vertices)
+        size = memory.jacobian_bytes(n, v)
+        if target.mvc_rigidify.cache_jacobians or not (info and info["jacobian_bytes"]):
+            verb = "will take" if target.mvc_rigidify.cache_jacobians else "would take"
+            lines.append(f"Cache: {n} x {v} x 3 float32 {verb} {_mib(size)}")
+        lines.append(f"(Hessians not cached: {_mib(3 * size)}; mvc_hessian on request)")
+    return lines
+
+
+def draw_jacobian_setting(layout, target) -> None:
+    """The "Cache Jacobians" bind setting and its memory, for the binding panel."""
+    layout.prop(target.mvc_rigidify, "cache_jacobians")
+    for line in jacobian_lines(target):
+        layout.label(text=line)
 
 
 def _active_cage(context):
@@ -303,6 +335,12 @@ class MVC_CAGE_PT_fit(bpy.types.Panel):
         row = self.layout.row(align=True)
         row.operator(MVC_CAGE_OT_distortion_maps.bl_idname)
         row.prop(target.mvc_rigidify, "distortion_maps", text="Keep Updated")
+        self.layout.prop(target.mvc_rigidify, "distortion_color")
+        from .distortion import hessian_status
+
+        stale = hessian_status(target)
+        if stale:
+            self.layout.label(text=stale, icon="ERROR")
         keys = target.data.shape_keys
         if keys is None:
             self.layout.label(text="No shape keys: fit from a script (api.fit_cage)")
