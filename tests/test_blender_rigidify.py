@@ -605,3 +605,50 @@ def test_cached_jacobians_are_stored_and_drive_the_maps(scene, rng, tmp_path, mo
     api.bind(target, cage)
     assert storage.jacobians_view(target) is None
     assert api.binding_info(target)["jacobian_bytes"] == 0
+
+
+def test_distortion_colour_map_in_the_viewport(scene, rng):
+    from mvc_cage_addon.blender import distortion
+
+    # The colour ramp at its stops.
+    white, red, blue = (1.0, 1.0, 1.0), (0.85, 0.05, 0.05), (0.05, 0.15, 0.85)
+    rgba = distortion.color_map("STRETCH", np.array([1.0, 3.0, 2.0]))
+    assert np.allclose(rgba[:, :3], [white, red, np.mean([white, red], axis=0)], atol=1e-6)
+    rgba = distortion.color_map("VOLUME", np.array([0.5, 1.0, 2.0, -0.3]))
+    assert np.allclose(rgba[:, :3], [blue, white, red, (0, 0, 0)], atol=1e-6)
+    assert np.allclose(distortion.color_map("HESSIAN", np.array([0.0, 1.0]), 4.0)[:, :3],
+                       [white, red], atol=1e-6)
+    cage, target = bound_character(rng, count=100)
+    rest = own_positions(cage).astype(float)
+    set_vertices(cage, rest * np.array([1.0, 1.0, 2.0 ** 0.5]))
+    bpy.context.view_layer.update()
+    mesh = target.data
+    # The user's own colours were active: the map's become so (for the viewport and renders).
+    mesh.color_attributes.active_color = mesh.color_attributes.new("Paint", "BYTE_COLOR",
+                                                                   "POINT")
+    assert run(bpy.ops.mvc_cage.distortion_maps, target, color_map="VOLUME") == {"FINISHED"}
+    assert mesh.color_attributes.render_color_index == mesh.color_attributes.active_color_index
+    attribute = mesh.color_attributes[distortion.COLOR_ATTRIBUTE]
+    assert (attribute.domain, attribute.data_type) == ("POINT", "FLOAT_COLOR")
+    assert mesh.color_attributes.active_color_name == distortion.COLOR_ATTRIBUTE
+    colors = np.empty(4 * 100, dtype=np.float32)
+    attribute.data.foreach_get("color", colors)
+    # Volume sqrt(2): t = 0.75, halfway from white to red.
+    assert np.allclose(colors.reshape(-1, 4)[:, :3], np.mean([white, red], axis=0), atol=1e-4)
+    views = [space for screen in bpy.data.screens for area in screen.areas
+             for space in area.spaces if space.type == "VIEW_3D"]
+    assert views and all(view.shading.color_type == "VERTEX" for view in views)
+    # The evaluated mesh carries the colours (what the viewport draws).
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    assert distortion.COLOR_ATTRIBUTE in target.evaluated_get(depsgraph).data.color_attributes
+    # Kept as the mesh's setting: with Keep Updated the colours follow the cage.
+    assert target.mvc_rigidify.distortion_color == "VOLUME"
+    target.mvc_rigidify.distortion_maps = True
+    set_vertices(cage, rest * np.array([1.0, 1.0, 0.5]))
+    bpy.context.view_layer.update()
+    attribute = target.data.color_attributes[distortion.COLOR_ATTRIBUTE]
+    attribute.data.foreach_get("color", colors)
+    assert np.allclose(colors.reshape(-1, 4)[:, :3], blue, atol=1e-4)
+    # Switched off: the colour attribute goes (no colours of an older pose left).
+    target.mvc_rigidify.distortion_color = "NONE"
+    assert distortion.COLOR_ATTRIBUTE not in target.data.color_attributes

@@ -16,8 +16,8 @@ take stretch and volume from it (chunks of CACHED_CHUNK points, no evaluation) a
 They are written as FLOAT point attributes of the target's mesh, which the MVC Cage modifier
 passes on to shaders (Attribute node), and, with a colour map chosen (target.mvc_rigidify
 .distortion_color), as the colour attribute COLOR_ATTRIBUTE (active, for the viewport's solid
-shading in Attribute colour mode).  Vertices on the cage surface have no derivatives: 0 is
-written there and counted in the result.
+shading with colour "Attribute", color_type 'VERTEX').  Vertices on the cage surface have no
+derivatives: 0 is written there and counted in the result.
 """
 
 import time
@@ -281,6 +281,12 @@ def write_colors(mesh, rgba: np.ndarray) -> None:
     mesh.color_attributes.render_color_index = mesh.color_attributes.active_color_index
 
 
+def remove_colors(mesh) -> None:
+    attribute = mesh.color_attributes.get(COLOR_ATTRIBUTE)
+    if attribute is not None:
+        mesh.color_attributes.remove(attribute)
+
+
 def show_colors_in_viewports() -> int:
     """Switch every 3D view's solid shading to the active colour attribute; returns how many
     views were set (0 headless without screens)."""
@@ -289,6 +295,6 @@ def show_colors_in_viewports() -> int:
         for area in screen.areas:
             for space in area.spaces:
                 if space.type == "VIEW_3D":
-                    space.shading.color_type = "ATTRIBUTE"
+                    space.shading.color_type = "VERTEX"  # "Attribute" in the UI
                     count += 1
     return count

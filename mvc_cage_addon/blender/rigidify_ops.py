@@ -12,8 +12,11 @@ def _distortion_switched(settings, context):
     # Switched on (or another colour map): the next update writes the maps at once.
     from . import distortion
 
-    distortion.forget(settings.id_data)
-    settings.id_data.update_tag()
+    obj = settings.id_data
+    distortion.forget(obj)
+    if settings.distortion_color == "NONE" and obj.type == "MESH":
+        distortion.remove_colors(obj.data)  # no colours left over from an earlier pose
+    obj.update_tag()
 
 
 class MVCRigidifySettings(bpy.types.PropertyGroup):
@@ -238,13 +241,31 @@ class MVC_CAGE_OT_fit_to_shape(bpy.types.Operator):
         return {"FINISHED"}
 
 
+_COLOR_ITEMS = (("CURRENT", "As Set", "The mesh's Colour Map setting"),
+                ("NONE", "None", "No colour attribute"),
+                ("STRETCH", "Stretch", "mvc_stretch: white at 1, red at 3"),
+                ("VOLUME", "Volume", "mvc_volume: blue at 1/2, white at 1, red at 2, black "
+                                     "where inverted"),
+                ("HESSIAN", "Hessian", "mvc_hessian times the cage size: white at 0, red at 4"))
+
+
 class MVC_CAGE_OT_distortion_maps(bpy.types.Operator):
     """Write the point attributes mvc_stretch, mvc_volume and mvc_hessian of the active bound
-    mesh for its cage's current pose (for shaders: Attribute node)"""
+    mesh for its cage's current pose (for shaders: Attribute node), and optionally a colour
+    attribute of one of them shown in the viewport"""
 
     bl_idname = "mvc_cage.distortion_maps"
     bl_label = "Distortion Maps"
     bl_options = {"REGISTER", "UNDO"}
+
+    color_map: bpy.props.EnumProperty(
+        name="Colour Map", items=_COLOR_ITEMS, default="CURRENT",
+        description="Write the colour attribute mvc_distortion_color from this map (kept as "
+                    "the mesh's Colour Map setting, so that it follows the cage with Keep "
+                    "Updated)")
+    show_in_viewport: bpy.props.BoolProperty(
+        name="Show in Viewport", default=True,
+        description="Set the 3D views' solid shading to show the colour attribute")
 
     @classmethod
     def poll(cls, context):
@@ -252,17 +273,23 @@ class MVC_CAGE_OT_distortion_maps(bpy.types.Operator):
         return obj is not None and obj.type == "MESH" and rigidify.bound_cage(obj) is not None
 
     def execute(self, context):
-        from .distortion import write_distortion_maps
+        from .distortion import COLOR_ATTRIBUTE, write_distortion_maps
 
+        target = context.active_object
+        if self.color_map != "CURRENT":
+            target.mvc_rigidify.distortion_color = self.color_map
         window_manager = context.window_manager
         window_manager.progress_begin(0, 100)
         try:
             info = write_distortion_maps(
-                context.active_object,
+                target,
                 progress=lambda done, total: window_manager.progress_update(
                     int(100 * done / max(total, 1))))
         except RigidifyError as error:
             _say(self, "ERROR", str(error))
+            return {"CANCELLED"}
+        except Exception as error:  # a bug: still one line
+            _say(self, "ERROR", f"distortion maps failed: {type(error).__name__}: {error}")
             return {"CANCELLED"}
         finally:
             window_manager.progress_end()
@@ -271,6 +298,14 @@ class MVC_CAGE_OT_distortion_maps(bpy.types.Operator):
                 f"{info['volume_min']:.3g}, Hessian up to {info['hessian_max']:.3g}")
         if info["on_surface"]:
             line += f"; {info['on_surface']} vertices on the cage surface got 0"
+        kind = target.mvc_rigidify.distortion_color
+        if kind != "NONE":
+            line += f"; colours of {kind.lower()} in '{COLOR_ATTRIBUTE}'"
+            if self.show_in_viewport:
+                from .distortion import show_colors_in_viewports
+
+                views = show_colors_in_viewports()
+                line += f", shown in {views} 3D view{'s' if views != 1 else ''}"
         _say(self, "WARNING" if info["on_surface"] else "INFO", line)
         return {"FINISHED"}
 
