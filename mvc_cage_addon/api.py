@@ -75,11 +75,13 @@ def fit_cage(target, *, shape_key: str | None = None, positions=None, source=Non
 
 
 def fit_cage_frames(target, source, frame_start: int, frame_end: int,
-                    smoothness: float = 0.0) -> dict:
+                    smoothness: float = 0.0, progress=None) -> dict:
     """fit_cage on every frame of a range, from source's evaluated mesh (a mesh sequence or an
-    animated mesh with the target's vertex count), keying the cage on each frame.  Returns
-    {"frames", "misfits", "message"}; the scene returns to its current frame."""
-    return _rigidify.fit_frames(target, source, frame_start, frame_end, smoothness)
+    animated mesh with the target's vertex count), keying the cage on each frame once every
+    frame is fitted.  progress(done, total) may return False to cancel.  Returns {"frames",
+    "misfits", "message"}; the scene returns to its current frame.  Raises RigidifyError; the
+    cage and its animation are unchanged then."""
+    return _rigidify.fit_frames(target, source, frame_start, frame_end, smoothness, progress)
 
 
 def add_handle(cage, location) -> object:

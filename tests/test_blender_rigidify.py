@@ -62,7 +62,8 @@ def test_operators_are_undoable(addon):
     from mvc_cage_addon.blender import rigidify_ops
 
     for operator in (rigidify_ops.MVC_CAGE_OT_rigidify, rigidify_ops.MVC_CAGE_OT_add_handle,
-                     rigidify_ops.MVC_CAGE_OT_fit_to_shape):
+                     rigidify_ops.MVC_CAGE_OT_fit_to_shape, rigidify_ops.MVC_CAGE_OT_fit_frames,
+                     rigidify_ops.MVC_CAGE_OT_distortion_maps):
         assert {"REGISTER", "UNDO"} <= operator.bl_options
 
 
@@ -452,7 +453,7 @@ def test_panels_draw(scene, rng):
     pin(cage, [0, 1, 2])
     api.add_handle(cage, (1.5, 0.5, 2.5))
     api.rigidify(cage)
-    context = type("Context", (), {"active_object": cage})()
+    context = type("Context", (), {"active_object": cage, "scene": bpy.context.scene})()
     assert rigidify_ops.MVC_CAGE_PT_rigidify.poll(context)
     lines = []
     panel = type("Panel", (), {"layout": _Layout(lines)})()
@@ -467,6 +468,7 @@ def test_panels_draw(scene, rng):
     lines.clear()
     rigidify_ops.MVC_CAGE_PT_fit.draw(panel, context)
     assert "[mvc_cage.fit_to_shape]" in lines and "[mvc_cage.distortion_maps]" in lines
+    assert "[mvc_cage.fit_frames]" in lines
 
 
 def attribute_values(mesh, name):
@@ -594,7 +596,8 @@ def test_cached_jacobians_are_stored_and_drive_the_maps(scene, rng, tmp_path, mo
     assert "mvc_hessian" in distortion.hessian_status(target)
     lines = []
     panel = type("Panel", (), {"layout": _Layout(lines)})()
-    rigidify_ops.MVC_CAGE_PT_fit.draw(panel, type("Context", (), {"active_object": target})())
+    context = type("Context", (), {"active_object": target, "scene": bpy.context.scene})()
+    rigidify_ops.MVC_CAGE_PT_fit.draw(panel, context)
     assert distortion.hessian_status(target) in lines
     monkeypatch.undo()
     info = api.distortion_maps(target)
@@ -652,3 +655,91 @@ def test_distortion_colour_map_in_the_viewport(scene, rng):
     # Switched off: the colour attribute goes (no colours of an older pose left).
     target.mvc_rigidify.distortion_color = "NONE"
     assert distortion.COLOR_ATTRIBUTE not in target.data.color_attributes
+
+
+def animated_sequence(rng, target, weights, rest, name="Sequence"):
+    """A mesh with the target's vertices whose "Pose" key goes 0 -> 1 over frames 1-5, and the
+    cage pose it is the deformation of."""
+    points = own_positions(target).astype(float)
+    posed = rest + 0.2 * rng.normal(size=rest.shape)
+    source = mesh_object(name, points, [])
+    source.shape_key_add(name="Basis")
+    key = source.shape_key_add(name="Pose")
+    key.data.foreach_set("co", (weights @ posed).astype(np.float32).ravel())
+    for frame, value in ((1, 0.0), (5, 1.0)):
+        key.value = value
+        key.keyframe_insert("value", frame=frame)
+    return source, posed
+
+
+def played_back(cage, frames):
+    poses = {}
+    for frame in frames:
+        bpy.context.scene.frame_set(frame)
+        poses[frame] = own_positions(cage).copy()
+    return poses
+
+
+def test_fit_frames_operator_keys_every_frame_or_nothing(scene, rng, monkeypatch, capsys):
+    cage, target = bound_character(rng, count=150)
+    rest = own_positions(cage).astype(float)
+    weights = mean_value_coordinates(rest, cage_triangles(cage),
+                                     own_positions(target).astype(float), order=0).weights
+    source, posed = animated_sequence(rng, target, weights, rest)
+    scene_ = bpy.context.scene
+    scene_.frame_set(3)
+    # Refused before any frame: nothing chosen, a source of another vertex count, Live on.
+    assert "choose the Sequence" in run(bpy.ops.mvc_cage.fit_frames, target)
+    short = mesh_object("Short", own_positions(target)[:20], [])
+    line = run(bpy.ops.mvc_cage.fit_frames, target, source="Short", use_scene_range=False,
+               frame_start=1, frame_end=5)
+    assert "frame 1: the shape has 20 vertices, the binding 150; nothing was keyed" in line
+    assert cage.data.animation_data is None and scene_.frame_current == 3
+    bpy.data.objects.remove(short)
+    cage.mvc_rigidify.live = True
+    assert "switch Live off" in run(bpy.ops.mvc_cage.fit_frames, target, source="Sequence")
+    cage.mvc_rigidify.live = False
+    # Cancelled through the API's progress: nothing keyed.
+    with pytest.raises(api.RigidifyError, match="cancelled after 2 of 5 frames"):
+        api.fit_cage_frames(target, source, 1, 5, progress=lambda done, total: done < 2)
+    assert cage.data.animation_data is None and scene_.frame_current == 3
+    # An existing animation, and a failure while keying: it is restored, nothing half-keyed.
+    for frame, pose in ((2, rest * 1.05), (9, rest * 0.95)):
+        key_cage_pose(cage, pose, frame)
+    actions = len(bpy.data.actions)
+    before = played_back(cage, (1, 2, 4, 9))
+    scene_.frame_set(3)
+    calls = []
+    real_key = glue.key_cage
+
+    def failing_key(cage_, frame=None):
+        calls.append(frame)
+        if len(calls) == 3:
+            raise RuntimeError("disk full")
+        real_key(cage_, frame)
+
+    monkeypatch.setattr(glue, "key_cage", failing_key)
+    line = run(bpy.ops.mvc_cage.fit_frames, target, source="Sequence", use_scene_range=False,
+               frame_start=1, frame_end=5)
+    assert line.startswith("ERROR") and "disk full" in line and calls == [1, 2, 3]
+    assert len(bpy.data.actions) == actions and scene_.frame_current == 3
+    after = played_back(cage, (1, 2, 4, 9))
+    for frame in before:
+        assert np.array_equal(after[frame], before[frame]), frame
+    monkeypatch.undo()
+    # Done: every frame keyed, progress printed headless, the scene back at its frame.
+    cage.data.animation_data_clear()
+    scene_.frame_set(3)
+    capsys.readouterr()
+    assert run(bpy.ops.mvc_cage.fit_frames, target, source="Sequence", use_scene_range=False,
+               frame_start=1, frame_end=5) == {"FINISHED"}
+    printed = capsys.readouterr().out
+    assert "MVC fit frames: 1/5 frames" in printed and "MVC fit frames: 5/5 frames" in printed
+    assert scene_.frame_current == 3
+    assert "fitted and keyed 5 frames (1-5)" in cage.mvc_rigidify.message
+    for frame in (1, 2, 5):
+        scene_.frame_set(frame)
+        value = source.data.shape_keys.key_blocks["Pose"].value
+        expected = rest + value * (posed - rest)
+        # float32 sequence positions, least squares of 150 points for 60 cage vertices.
+        assert np.abs(own_positions(cage) - expected).max() <= 1e-4 * size_of(rest)

@@ -422,38 +422,129 @@ def refresh_distortion_maps(cage) -> list:
     return done
 
 
-def fit_frames(target, source, frame_start: int, frame_end: int,
-               smoothness: float = 0.0) -> dict:
-    """Fit the cage to source's evaluated mesh (a mesh sequence, an animated mesh with the
-    target's vertex count, its local positions) on every frame of the range, keying the cage
-    on each.  The normal matrix is factored once for the whole range.  Returns {"frames",
-    "misfits" (largest per frame, in cage sizes), "message"}.  Raises RigidifyError."""
-    if source.type != "MESH":
-        raise RigidifyError(f"'{source.name}' is not a mesh")
-    scene = bpy.context.scene
-    start_frame = scene.frame_current
-    frames = list(range(int(frame_start), int(frame_end) + 1))
-    if not frames:
-        raise RigidifyError("the frame range is empty")
-    misfits = []
-    try:
-        for frame in frames:
-            scene.frame_set(frame)
-            depsgraph = bpy.context.evaluated_depsgraph_get()
-            evaluated = source.evaluated_get(depsgraph)
+class FitFramesJob:
+    """Fit to shape over a frame range of a mesh sequence, in steps (for progress and Esc).
+
+    Each step sets one frame and fits the cage to source's evaluated mesh there (a mesh
+    sequence, an animated mesh with the target's vertex count, its local positions), writing
+    nothing; finish() then writes and keys every frame's cage.  A failure or a cancel before or
+    during finish() leaves the cage and its animation as they were (its action is restored from
+    a copy) and the scene at its frame.  Raises RigidifyError.
+    """
+
+    def __init__(self, target, source, frame_start: int, frame_end: int,
+                 smoothness: float = 0.0):
+        if source is None or source.type != "MESH":
+            raise RigidifyError(f"'{getattr(source, 'name', source)}' is not a mesh")
+        if storage.current(target) is None:
+            raise RigidifyError(f"'{target.name}' is not bound (in the current format): bind it")
+        cage = bound_cage(target)
+        if cage is None:
+            raise RigidifyError(f"the cage of '{target.name}' was deleted")
+        if cage.mode == "EDIT":
+            raise RigidifyError("leave edit mode to keyframe the cage")
+        if cage.mvc_rigidify.live:
+            raise RigidifyError(f"'{cage.name}' is in Live mode, which would re-solve it on "
+                                "every frame: switch Live off to fit a frame range")
+        self.frames = list(range(int(frame_start), int(frame_end) + 1))
+        if not self.frames:
+            raise RigidifyError("the frame range is empty")
+        self.target, self.source, self.cage, self.smoothness = target, source, cage, smoothness
+        self.scene = bpy.context.scene
+        self.start_frame = self.scene.frame_current
+        self.poses: list[np.ndarray] = []
+        self.misfits: list[float] = []
+
+    @property
+    def done(self) -> int:
+        return len(self.poses)
+
+    @property
+    def total(self) -> int:
+        return len(self.frames)
+
+    def step(self) -> bool:
+        """Fit the next frame; True when every frame is fitted."""
+        frame = self.frames[self.done]
+        try:
+            self.scene.frame_set(frame)
+            evaluated = self.source.evaluated_get(bpy.context.evaluated_depsgraph_get())
             mesh = evaluated.to_mesh()
             try:
                 positions = mesh_vertices(mesh)
             finally:
                 evaluated.to_mesh_clear()
-            result = fit_to_shape(target, positions=positions, smoothness=smoothness,
-                                  keyframe=True)
-            misfits.append(result["misfit"])
-    finally:
-        scene.frame_set(start_frame)
-    message = (f"fitted and keyed {len(frames)} frames ({frames[0]}-{frames[-1]}): largest "
-               f"misfit {max(misfits):.2e} of the cage size")
-    return {"frames": frames, "misfits": misfits, "message": message}
+            result = fit_to_shape(self.target, positions=positions, smoothness=self.smoothness,
+                                  write=False)
+        except RigidifyError as error:
+            self.cancel()
+            raise RigidifyError(f"frame {frame}: {error}; nothing was keyed") from None
+        self.poses.append(result["vertices"])
+        self.misfits.append(result["misfit"])
+        return self.done >= self.total
+
+    def cancel(self) -> None:
+        """Stop before finish(): nothing was written; the scene goes back to its frame."""
+        self.scene.frame_set(self.start_frame)
+
+    def finish(self) -> dict:
+        """Write and key the cage on every frame; returns {"frames", "misfits", "message"}."""
+        cage = self.cage
+        key = _shape_key(cage)
+        owner = key.id_data if key is not None else cage.data
+        before = owner.animation_data.action if owner.animation_data is not None else None
+        backup = before.copy() if before is not None else None
+        positions = cage_positions(cage)
+        try:
+            for frame, pose in zip(self.frames, self.poses):
+                write_cage(cage, pose)
+                key_cage(cage, frame)
+        except Exception:
+            _restore_action(owner, before, backup)
+            write_cage(cage, positions)
+            self.scene.frame_set(self.start_frame)
+            raise
+        if backup is not None:
+            bpy.data.actions.remove(backup)
+        self.scene.frame_set(self.start_frame)
+        cage.mvc_rigidify.message = (
+            f"fitted and keyed {self.total} frames ({self.frames[0]}-{self.frames[-1]}): "
+            f"largest misfit {max(self.misfits):.2e} of the cage size")
+        return {"frames": list(self.frames), "misfits": list(self.misfits),
+                "message": cage.mvc_rigidify.message}
+
+
+def _restore_action(owner, before, backup) -> None:
+    """Put back the action an ID had (before, now half-keyed) from its copy, or none."""
+    data = owner.animation_data
+    current = data.action if data is not None else None
+    if before is None:
+        if data is not None:
+            owner.animation_data_clear()
+        if current is not None and current.users == 0:
+            bpy.data.actions.remove(current)
+        return
+    name = before.name
+    data.action = backup
+    if before.users == 0:
+        bpy.data.actions.remove(before)
+    backup.name = name
+
+
+def fit_frames(target, source, frame_start: int, frame_end: int,
+               smoothness: float = 0.0, progress=None) -> dict:
+    """Fit the cage to source's evaluated mesh on every frame of the range and key it there
+    (FitFramesJob).  progress(done, total) may return False to cancel (RigidifyError, nothing
+    keyed).  Returns {"frames", "misfits" (largest per frame, in cage sizes), "message"}."""
+    job = FitFramesJob(target, source, frame_start, frame_end, smoothness)
+    while not job.step():
+        if progress is not None and progress(job.done, job.total) is False:
+            job.cancel()
+            raise RigidifyError(f"fit cancelled after {job.done} of {job.total} frames: "
+                                "nothing was keyed")
+    if progress is not None:
+        progress(job.done, job.total)
+    return job.finish()
 
 
 # ---------------------------------------------------------------------------------------------

@@ -63,6 +63,10 @@ class MVCRigidifySettings(bpy.types.PropertyGroup):
         description="On a bound mesh: write the colour attribute mvc_distortion_color from "
                     "this map with the distortion maps, for the viewport (Solid shading, "
                     "Attribute colour)")
+    fit_source: bpy.props.PointerProperty(
+        name="Sequence", type=bpy.types.Object, poll=lambda _s, obj: obj.type == "MESH",
+        description="On a bound mesh: the mesh sequence (or animated mesh with the same vertex "
+                    "count) that Fit Frames fits the cage to, frame by frame")
     cache_jacobians: bpy.props.BoolProperty(
         name="Cache Jacobians", default=False,
         description="On a mesh to bind: store the coordinates' gradients at its vertices with "
@@ -249,6 +253,121 @@ _COLOR_ITEMS = (("CURRENT", "As Set", "The mesh's Colour Map setting"),
                 ("HESSIAN", "Hessian", "mvc_hessian times the cage size: white at 0, red at 4"))
 
 
+class MVC_CAGE_OT_fit_frames(bpy.types.Operator):
+    """Fit the cage of the active bound mesh to a mesh sequence on every frame of a range and
+    keyframe it there (Esc cancels; nothing is keyed unless every frame fits)"""
+
+    bl_idname = "mvc_cage.fit_frames"
+    bl_label = "Fit Frames"
+    bl_options = {"REGISTER", "UNDO"}
+
+    source: bpy.props.StringProperty(
+        name="Sequence", description="The mesh object to fit (default: the mesh's Sequence "
+                                     "setting)")
+    use_scene_range: bpy.props.BoolProperty(name="Scene Range", default=True,
+                                            description="The scene's frame range")
+    frame_start: bpy.props.IntProperty(name="Start", default=1)
+    frame_end: bpy.props.IntProperty(name="End", default=250)
+    smoothness: bpy.props.FloatProperty(name="Smoothness", default=0.0, min=0.0,
+                                        description="Weight of the Hessian energy (0: the "
+                                                    "closest fit)")
+
+    _job = None
+    _timer = None
+
+    @classmethod
+    def poll(cls, context):
+        obj = context.active_object
+        return obj is not None and obj.type == "MESH" and rigidify.bound_cage(obj) is not None
+
+    def _start(self, context):
+        target = context.active_object
+        source = (bpy.data.objects.get(self.source) if self.source else
+                  target.mvc_rigidify.fit_source)
+        if source is None:
+            raise RigidifyError(f"no object '{self.source}'" if self.source else
+                                "choose the Sequence to fit")
+        scene = context.scene
+        start, end = ((scene.frame_start, scene.frame_end) if self.use_scene_range else
+                      (self.frame_start, self.frame_end))
+        self._job = rigidify.FitFramesJob(target, source, start, end, self.smoothness)
+        context.window_manager.progress_begin(0, self._job.total)
+
+    def _end(self, context):
+        if self._timer is not None:
+            context.window_manager.event_timer_remove(self._timer)
+            self._timer = None
+        context.window_manager.progress_end()
+
+    def _step(self, context) -> bool:
+        finished = self._job.step()
+        context.window_manager.progress_update(self._job.done)
+        if bpy.app.background:
+            print(f"MVC fit frames: {self._job.done}/{self._job.total} frames", flush=True)
+        return finished
+
+    def _finish(self, context):
+        try:
+            result = self._job.finish()
+        finally:
+            self._end(context)
+        self._job = None
+        _say(self, "INFO", result["message"])
+        return {"FINISHED"}
+
+    def _fail(self, context, error):
+        self._end(context)
+        if self._job is not None:
+            self._job.cancel()
+        self._job = None
+        message = str(error) if isinstance(error, RigidifyError) else (
+            f"fit frames failed: {type(error).__name__}: {error}; nothing was keyed")
+        _say(self, "ERROR", message)
+        return {"CANCELLED"}
+
+    def execute(self, context):
+        try:
+            self._start(context)
+        except RigidifyError as error:
+            _say(self, "ERROR", str(error))
+            return {"CANCELLED"}
+        try:
+            while not self._step(context):
+                pass
+            return self._finish(context)
+        except Exception as error:
+            return self._fail(context, error)
+
+    def invoke(self, context, event):
+        if bpy.app.background or context.window is None:
+            return self.execute(context)
+        try:
+            self._start(context)
+        except RigidifyError as error:
+            _say(self, "ERROR", str(error))
+            return {"CANCELLED"}
+        window_manager = context.window_manager
+        self._timer = window_manager.event_timer_add(0.01, window=context.window)
+        window_manager.modal_handler_add(self)
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context, event):
+        if event.type == "ESC":
+            self._end(context)
+            self._job.cancel()
+            self._job = None
+            _say(self, "WARNING", "fit frames cancelled: nothing was keyed")
+            return {"CANCELLED"}
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        try:
+            if self._step(context):
+                return self._finish(context)
+        except Exception as error:
+            return self._fail(context, error)
+        return {"RUNNING_MODAL"}
+
+
 class MVC_CAGE_OT_distortion_maps(bpy.types.Operator):
     """Write the point attributes mvc_stretch, mvc_volume and mvc_hessian of the active bound
     mesh for its cage's current pose (for shaders: Attribute node), and optionally a colour
@@ -376,6 +495,11 @@ class MVC_CAGE_PT_fit(bpy.types.Panel):
         stale = hessian_status(target)
         if stale:
             self.layout.label(text=stale, icon="ERROR")
+        box = self.layout.box()
+        box.prop(target.mvc_rigidify, "fit_source")
+        scene = context.scene
+        box.operator(MVC_CAGE_OT_fit_frames.bl_idname,
+                     text=f"Fit Frames {scene.frame_start}-{scene.frame_end}")
         keys = target.data.shape_keys
         if keys is None:
             self.layout.label(text="No shape keys: fit from a script (api.fit_cage)")
@@ -435,6 +559,7 @@ classes = (
     MVC_CAGE_OT_rigidify,
     MVC_CAGE_OT_add_handle,
     MVC_CAGE_OT_fit_to_shape,
+    MVC_CAGE_OT_fit_frames,
     MVC_CAGE_OT_distortion_maps,
     MVC_CAGE_PT_rigidify,
     MVC_CAGE_PT_fit,
