@@ -743,3 +743,17 @@ def test_fit_frames_operator_keys_every_frame_or_nothing(scene, rng, monkeypatch
         expected = rest + value * (posed - rest)
         # float32 sequence positions, least squares of 150 points for 60 cage vertices.
         assert np.abs(own_positions(cage) - expected).max() <= 1e-4 * size_of(rest)
+
+
+def test_building_the_solver_shows_progress(scene, rng, capsys):
+    cage, _ = bound_character(rng)
+    pin(cage, spread(own_positions(cage).astype(float), 5))
+    glue.clear_cache()  # as after reopening the file
+    capsys.readouterr()
+    assert run(bpy.ops.mvc_cage.rigidify, cage) == {"FINISHED"}
+    printed = capsys.readouterr().out
+    assert "MVC rigidify: building the solver of 'Cage' (" in printed
+    assert "samples): 100%" in printed
+    # Kept for the session: the next solve builds nothing.
+    assert run(bpy.ops.mvc_cage.rigidify, cage) == {"FINISHED"}
+    assert "building the solver" not in capsys.readouterr().out

@@ -488,3 +488,17 @@ def test_fit_gives_the_ju_deformed_cages_back(model, rest_file, poses):
         assert np.array_equal(cage_triangles, triangles)
         fitted = fit_cage(weights, weights @ cage)
         assert np.abs(fitted - cage).max() <= 1e-6 * size, pose
+
+
+def test_solver_precompute_reports_progress_and_can_be_cancelled(character_solver):
+    vertices, triangles = character()
+    calls = []
+    solver = CageSolver(vertices, triangles, samples=character_solver.samples,
+                        progress=lambda done, total: calls.append((done, total)))
+    count = len(character_solver.samples)
+    assert calls and calls[-1] == (count, count)
+    assert all(a[0] <= b[0] for a, b in zip(calls, calls[1:]))
+    assert np.allclose(solver.Q, character_solver.Q, rtol=1e-12, atol=1e-14)
+    with pytest.raises(RigidifyError, match="precompute was cancelled"):
+        CageSolver(vertices, triangles, samples=character_solver.samples,
+                   progress=lambda done, total: False)

@@ -107,8 +107,10 @@ def rest_pose(cage):
 
 
 def get_solver(rest: np.ndarray, triangles: np.ndarray, sample_count: int, margin: float,
-               seed: int) -> CageSolver:
-    """The session's CageSolver for this rest pose; margin in cage sizes."""
+               seed: int, name: str = "the cage") -> CageSolver:
+    """The session's CageSolver for this rest pose; margin in cage sizes.  Building one (the
+    first use in a session) shows progress: the window manager's bar and, headless, console
+    lines naming the cage (name)."""
     key = (storage.fingerprint(rest, triangles), int(sample_count), float(margin), int(seed))
     solver = _solvers.get(key)
     if solver is None:
@@ -116,8 +118,26 @@ def get_solver(rest: np.ndarray, triangles: np.ndarray, sample_count: int, margi
             size = cage_size(cached_cage(rest, triangles))
         except CageError as error:
             raise RigidifyError(f"the rest cage: {error}") from None
-        solver = CageSolver(rest, triangles, sample_count=int(sample_count),
-                            margin=float(margin) * size, seed=int(seed))
+        window_manager = bpy.context.window_manager
+        printed = [-1]
+
+        def progress(done, total):
+            percent = int(100 * done / max(total, 1))
+            if window_manager is not None:
+                window_manager.progress_update(percent)
+            if bpy.app.background and percent // 25 != printed[0]:
+                printed[0] = percent // 25
+                print(f"MVC rigidify: building the solver of {name} ({total} samples): "
+                      f"{percent}%", flush=True)
+
+        if window_manager is not None:
+            window_manager.progress_begin(0, 100)
+        try:
+            solver = CageSolver(rest, triangles, sample_count=int(sample_count),
+                                margin=float(margin) * size, seed=int(seed), progress=progress)
+        finally:
+            if window_manager is not None:
+                window_manager.progress_end()
         _solvers[key] = solver
         while len(_solvers) > _SOLVERS_KEPT:
             _solvers.popitem(last=False)
@@ -304,7 +324,7 @@ def rigidify(cage, *, smoothness: float | None = None, rigidity: float | None = 
     current = cage_positions(cage)
     pins = pinned_vertices(cage, use_selection)
     points, frames = handle_constraints(cage, handles(cage), depsgraph)
-    solver = get_solver(rest, triangles, sample_count, margin, seed)
+    solver = get_solver(rest, triangles, sample_count, margin, seed, f"'{cage.name}'")
     pinned = (pins, current[pins]) if len(pins) else None
     result = solver.solve(pinned=pinned, point_handles=points, frame_handles=frames,
                           rigidity=rigidity, iterations=iterations, current=current,
@@ -381,7 +401,7 @@ def fit_to_shape(target, *, shape_key: str | None = None, positions=None, source
     if smoothness > 0:
         settings = cage.mvc_rigidify
         solver = get_solver(rest_in_target, triangles, settings.sample_count, settings.margin,
-                            settings.seed)
+                            settings.seed, f"'{cage.name}'")
         result = solver.fit(weights, wanted, smoothness=smoothness)
     else:
         result = fit_cage_result(weights, wanted, current=rest_in_target)

@@ -153,15 +153,13 @@ class MVC_CAGE_OT_rigidify(bpy.types.Operator):
 
     def execute(self, context):
         cage = _active_cage(context)
-        context.window_manager.progress_begin(0, 1)
         try:
+            # A first solve in the session builds the solver, with progress (get_solver).
             result = rigidify.rigidify(cage)
         except RigidifyError as error:
             cage.mvc_rigidify.message = str(error)
             _say(self, "ERROR", str(error))
             return {"CANCELLED"}
-        finally:
-            context.window_manager.progress_end()
         level = "WARNING" if result["warnings"] else "INFO"
         _say(self, level, result["message"])
         return {"FINISHED"}

@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .cage import as_points, cached_cage
-from .errors import CageError
+from .errors import CageError, ComputationCancelled
 from .geometry import closest_point_on_triangle
 from .inside import points_inside
 from .mvc import mean_value_coordinates
@@ -384,11 +384,13 @@ class CageSolver:
     gradients, column 3 s + a;
     warnings (tuple of str, e.g. fewer samples than asked).  Memory: Q and M 8 V^2 bytes each,
     gradients 24 V S bytes, each kept factorisation about 24 V^2 bytes (at most four).
+    progress(done, total) is called as the samples' derivatives are evaluated (the bulk of the
+    precompute); returning False cancels (RigidifyError).
     Raises CageError for a bad cage, RigidifyError when no sample can be placed.
     """
 
     def __init__(self, rest_vertices, triangles, samples=None, sample_count: int = 2000,
-                 margin: float | None = None, seed: int = 0):
+                 margin: float | None = None, seed: int = 0, progress=None):
         topology = cached_cage(rest_vertices, triangles)
         self.rest_vertices = np.array(topology.vertices)
         self.triangles = np.array(topology.triangles)
@@ -404,7 +406,11 @@ class CageSolver:
             samples = as_points(samples, "samples")
             if len(samples) == 0:
                 raise RigidifyError("samples is empty")
-        coordinates = mean_value_coordinates(self.rest_vertices, self.triangles, samples, order=2)
+        try:
+            coordinates = mean_value_coordinates(self.rest_vertices, self.triangles, samples,
+                                                 order=2, progress=progress)
+        except ComputationCancelled:
+            raise RigidifyError("the solver's precompute was cancelled") from None
         bad = ~np.isfinite(coordinates.hessians).all(axis=(1, 2, 3))
         if bad.any():  # samples on the surface have NaN derivatives
             samples = samples[~bad]
