@@ -33,6 +33,8 @@ def bind(target, cage, *, allow_open: bool = False, memory_limit: int | None = N
                  progress=progress, cache_jacobians=cache_jacobians)
     # Only once bound: a refused bind must not change what the panel shows.
     target.mvc_cage.allow_open = allow_open
+    if cache_jacobians is not None:  # a rebind from the panel keeps it
+        target.mvc_rigidify.cache_jacobians = cache_jacobians
     return info
 
 

@@ -603,11 +603,17 @@ def test_cached_jacobians_are_stored_and_drive_the_maps(scene, rng, tmp_path, mo
     info = api.distortion_maps(target)
     assert info["hessian_current"] and distortion.hessian_status(target) == ""
     assert np.abs(attribute_values(target.data, "mvc_hessian")).max() <= 1e-4
-    # A bind without the setting stores none.
+    # Switched off: the panel says the next bind drops the cache, and it does.
     target.mvc_rigidify.cache_jacobians = False
+    assert "(dropped at the next bind)" in rigidify_ops.jacobian_lines(target)[0]
     api.bind(target, cage)
     assert storage.jacobians_view(target) is None
     assert api.binding_info(target)["jacobian_bytes"] == 0
+    assert (f"Cache: 200 x 60 x 3 float32 would take {size / 2**20:.1f} MiB at the next bind"
+            in rigidify_ops.jacobian_lines(target))
+    # Passed to api.bind, the setting is kept for rebinds from the panel.
+    api.bind(target, cage, cache_jacobians=True)
+    assert target.mvc_rigidify.cache_jacobians and storage.jacobians_view(target) is not None
 
 
 def test_distortion_colour_map_in_the_viewport(scene, rng):
@@ -757,3 +763,23 @@ def test_building_the_solver_shows_progress(scene, rng, capsys):
     # Kept for the session: the next solve builds nothing.
     assert run(bpy.ops.mvc_cage.rigidify, cage) == {"FINISHED"}
     assert "building the solver" not in capsys.readouterr().out
+
+
+def test_followed_maps_wait_for_edit_mode_to_end_and_say_so(scene, rng):
+    cage, target = bound_character(rng, count=60)
+    rest = own_positions(cage).astype(float)
+    target.mvc_rigidify.distortion_maps = True
+    bpy.context.view_layer.update()
+    bpy.context.view_layer.objects.active = target
+    target.select_set(True)
+    bpy.ops.object.mode_set(mode="EDIT")
+    try:
+        set_vertices(cage, rest * np.array([1.0, 1.0, 1.5]))
+        bpy.context.view_layer.update()
+        assert "distortion maps not updated" in api.binding_info(target)["status"]
+        assert "edit mode" in api.binding_info(target)["status"]
+    finally:
+        bpy.ops.object.mode_set(mode="OBJECT")
+    bpy.context.view_layer.update()
+    assert api.binding_info(target)["status"] == ""
+    assert np.allclose(attribute_values(target.data, "mvc_volume"), 1.5, rtol=1e-5)

@@ -144,6 +144,8 @@ def update_maps(target, cage_now: np.ndarray, *, evaluate: bool = False,
     data = storage.current(target)
     if data is None:
         raise RigidifyError(f"'{target.name}' is not bound (in the current format): bind it")
+    if target.mode == "EDIT":  # the edit mesh would overwrite the attributes on leaving
+        raise RigidifyError(f"'{target.name}' is in edit mode: leave it to write its maps")
     rest_cage = storage.rest_cage_in_target(target)
     if len(cage_now) != len(rest_cage):
         raise RigidifyError(f"the cage has {len(cage_now)} vertices, {len(rest_cage)} when "

@@ -109,15 +109,19 @@ def jacobian_lines(target) -> list[str]:
     info = live_update.binding_info(target)
     cage = target.mvc_cage.cage
     lines = []
-    if info is not None and info["jacobian_bytes"]:
-        lines.append(f"Jacobians cached: {_mib(info['jacobian_bytes'])}")
+    cached = info is not None and info["jacobian_bytes"] > 0
+    wanted = target.mvc_rigidify.cache_jacobians
+    if cached:
+        lines.append(f"Jacobians cached: {_mib(info['jacobian_bytes'])}"
+                     + ("" if wanted else " (dropped at the next bind)"))
     if cage is not None and cage.type == "MESH":
         n = info["target_vertices"] if info else len(target.data.vertices)
         v = len(cage.data.vertices)
         size = memory.jacobian_bytes(n, v)
-        if target.mvc_rigidify.cache_jacobians or not (info and info["jacobian_bytes"]):
-            verb = "will take" if target.mvc_rigidify.cache_jacobians else "would take"
-            lines.append(f"Cache: {n} x {v} x 3 float32 {verb} {_mib(size)}")
+        if not (cached and wanted):
+            verb = "will take" if wanted else "would take"
+            lines.append(f"Cache: {n} x {v} x 3 float32 {verb} {_mib(size)}"
+                         + (" at the next bind" if info else ""))
         lines.append(f"(Hessians not cached: {_mib(3 * size)}; mvc_hessian on request)")
     return lines
 
