@@ -1,4 +1,14 @@
-"""Vectorised point-triangle closest points (Ericson, Real-Time Collision Detection, 5.1.5)."""
+"""Vectorised point-triangle closest points (Ericson, Real-Time Collision Detection, 5.1.5).
+
+Example (a point above the unit right triangle in z = 0, and one beyond its hypotenuse):
+
+    >>> import numpy as np
+    >>> from mvc_cage_addon.core.geometry import closest_point_on_triangle
+    >>> a, b, c = np.zeros((2, 3)), np.array([[1., 0, 0]] * 2), np.array([[0., 1, 0]] * 2)
+    >>> dist, bary = closest_point_on_triangle(np.array([[0.2, 0.2, 1.0], [1., 1, 0]]), a, b, c)
+    >>> np.round(dist, 12).tolist(), np.round(bary, 12).tolist()
+    ([1.0, 0.707106781187], [[0.6, 0.2, 0.2], [0.0, 0.5, 0.5]])
+"""
 
 import numpy as np
 
@@ -9,7 +19,8 @@ def closest_point_on_triangle(
     """Distances and barycentric coordinates of the closest points on triangles.
 
     points, a, b, c : (K,3) float, one triangle (a, b, c) per point.
-    Returns dist : (K,) float and bary : (K,3) float (closest = bary @ [a, b, c], rows sum to 1).
+    Returns dist : (K,) float64 and bary : (K,3) float64 (closest = bary @ [a, b, c], rows sum
+    to 1).
     """
     ab = b - a
     ac = c - a
@@ -35,6 +46,7 @@ def closest_point_on_triangle(
         t_ab = d1 / (d1 - d3)
         t_ac = d2 / (d2 - d6)
         t_bc = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        u_face = 1.0 - v_face - w_face  # inf - inf where a region below applies instead
     regions = [
         (d1 <= 0) & (d2 <= 0),  # vertex a
         (d3 >= 0) & (d4 <= d3),  # vertex b
@@ -50,7 +62,7 @@ def closest_point_on_triangle(
     choices_w = [zero, zero, one, zero, t_ac, t_bc]
     bary[:, 1] = np.select(regions, choices_v, default=v_face)
     bary[:, 2] = np.select(regions, choices_w, default=w_face)
-    bary[:, 0] = np.select(regions, choices_u, default=1.0 - v_face - w_face)
+    bary[:, 0] = np.select(regions, choices_u, default=u_face)
     closest = bary[:, :1] * a + bary[:, 1:2] * b + bary[:, 2:] * c
     dist = np.linalg.norm(points - closest, axis=1)
     return dist, bary

@@ -27,13 +27,11 @@ BAND_NODES = 6
 
 #: Order 2 at points outside the cage's bounding sphere (centred on the vertex mean) uses a wider
 #: band with more nodes.  There the per-triangle Hessians cancel by factors up to ~1e4 in the sum
-#: over the cage, which magnifies both errors above.  Measured on the character cage (18 points at
-#: 2-5x its size, worst Hessian error against the 60-digit reference): 6 nodes gave 1e-5 / 9e-6 /
-#: 4e-6 / 5e-5 at kappa 1e-3 .. 5e-2 (1e-2 / 2e-2 / 3e-2 / 5e-2: 9e-6 / 4e-6 / 5e-5 / 1e-3), 10
-#: nodes 1e-5 / 5.3e-7 / 4.6e-7 / 8e-6 at 1e-2 / 2e-2 / 3e-2 / 5e-2.  2.5e-2 sits between the
-#: round-off side (eps/kappa^3 = 1.4e-11) and the truncation side ((5 kappa)^10 = 9e-10) of that
-#: minimum.  Inside the sphere the narrow band is as accurate and costs 2.7x fewer band pairs of
-#: 10/6 the work each (Ju horse, order 2: 2002 against 5405 pairs).
+#: over the cage, which magnifies both errors above.  Chosen by a sweep of kappa and node count
+#: (worst Hessian error at 2-5x the character cage's size against the 60-digit reference; figures
+#: in docs/benchmarks.md): 2.5e-2 with 10 nodes sits between the round-off side
+#: (eps/kappa^3 = 1.4e-11) and the truncation side ((5 kappa)^10 = 9e-10) of that minimum.
+#: Inside the sphere the narrow band is as accurate and has fewer band pairs.
 FAR_BAND_KAPPA = 2.5e-2
 FAR_BAND_NODES = 10
 
@@ -59,17 +57,39 @@ SCALAR_EQ1_SWITCH = 1e-3
 #: The scalar order-1 path is used only for cages whose smallest triangle (its longest edge) is
 #: at least 1/SCALAR_GRADIENT_SIZE_RATIO of the diagonal.  Its u_k basis is conditioned like
 #: D / l for a triangle of size l at distance D, and the gradients lose about 4e-3 eps (D/l)^3
-#: (measured, square frustum with a tiny top face, against the vector formulas: 3e-9 at
-#: diagonal / l = 1500, 3e-6 at 15000, 1.3e-10 at 500).  At 300: about 3e-11.  Other cages take
-#: the vector formulas for order 1.  The Ju and test cages are at 2-30.
+#: (fitted on a square frustum with a tiny top face, against the vector formulas; figures in
+#: docs/benchmarks.md).  At 300: about 3e-11.  Other cages take the vector formulas for order 1.
+#: The Ju and test cages are at 2-30.
 SCALAR_GRADIENT_SIZE_RATIO = 300.0
 
-#: Likewise for the scalar order-0 path, which loses about eps (D/l)^2: against the vector
-#: formulas on the same frustum, 8.3e-12 at diagonal / l = 1500 and 5.2e-10 at 15000.  At 3000:
-#: about 3e-11, well below the weights' 1e-9.
+#: The scalar order-1 path's gradients lose about 10 eps L / d at a distance d from a face, a few
+#: times more than the vector formulas, and faster below 1e-10: they reached 4x the accuracy
+#: target 30 eps / d near 2e-12 (figures in docs/drafts/figures-core12.md).  Points closer than
+#: this (of the diagonal) to a triangle take the vector formulas for order 1.
+SCALAR_GRADIENT_NEAR_SURFACE = 1e-8
+
+#: Likewise for the scalar order-0 path, which loses about eps (D/l)^2 (same frustum; figures in
+#: docs/benchmarks.md).  At 3000: about 3e-11, well below the weights' 1e-9.
 SCALAR_WEIGHT_SIZE_RATIO = 3000.0
+
+#: Points farther than FAR_FIELD diagonals from the cage's centre take the vector formulas in
+#: their far-field form: N = u_a x (p_b - p_a) and det(A_T) = n_T . u_0 instead of u_a x u_b and
+#: u_0 . (u_1 x u_2), the same quantities without products of size r^2 (r diagonals away)
+#: cancelling to size r l (edges of length l), which lost eps r / l in each and made linear
+#: precision fall like eps r^3 instead of eps r^2 (figures in docs/drafts/figures-core12.md).
+#: Nearer points keep the standard form, unchanged to the bit (the test points reach 5).
+FAR_FIELD = 10.0
+
+#: The inside flag is the sign of the raw total weight (the alternating hits of every direction
+#: make it positive inside, negative outside).  Within this distance (of the diagonal) of a
+#: triangle that sign can be round-off: det(A_T) of a sliver of area A at a height h over it is
+#: 2 A h against a round-off of eps |u|^3 (a point 1.5e-11 from a sliver of area 4e-7 flipped).
+#: Such points take inside.points_inside; points outside the bounding box are outside.
+SIGN_NEAR_SURFACE = 1e-6
 
 #: Extrapolation range: at points farther than EXTRAPOLATION_RANGE cage diagonals from the cage's
 #: centre, linear precision (|sum_i lambda_i p_i - x| / distance) is no longer within 1e-6: the
-#: outside weights cancel and lose about eps r^2 at r diagonals.  Results stay finite beyond it.
-EXTRAPOLATION_RANGE = 1e3
+#: outside weights cancel in the sums over the cage and lose about eps r^2 at r diagonals (worst
+#: over the fuzz test's cages: 3.9e-7 at 1e4, 2.4e-6 at 3e4; figures in
+#: docs/drafts/figures-core12.md).  Results stay finite beyond it.
+EXTRAPOLATION_RANGE = 1e4
