@@ -783,3 +783,46 @@ def test_followed_maps_wait_for_edit_mode_to_end_and_say_so(scene, rng):
     bpy.context.view_layer.update()
     assert api.binding_info(target)["status"] == ""
     assert np.allclose(attribute_values(target.data, "mvc_volume"), 1.5, rtol=1e-5)
+
+
+def test_followed_colour_map_in_an_animation_render(scene, tmp_path):
+    """Rendering frame 11 of an animated cage shows that frame's volume colours."""
+    vertices, triangles = character()
+    cage = mesh_object("Cage", vertices, triangles)
+    cage.hide_render = True
+    ball, ball_faces = icosphere(2)
+    target = mesh_object("Ball", 0.6 * ball + np.array([1.5, 0.5, 2.5]), ball_faces)
+    api.bind(target, cage)
+    target.mvc_rigidify.distortion_maps = True
+    target.mvc_rigidify.distortion_color = "VOLUME"
+    for frame, stretch in ((1, 1.0), (11, 2.0)):  # volume 1 (white) to 2 (red)
+        key_cage_pose(cage, vertices * np.array([1.0, 1.0, stretch]), frame)
+    camera = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    bpy.context.scene.collection.objects.link(camera)
+    camera.location = (1.5, -14.0, 3.5)
+    camera.rotation_euler = (np.pi / 2, 0.0, 0.0)
+    scene = bpy.context.scene
+    scene.camera = camera
+    scene.render.engine = "BLENDER_WORKBENCH"
+    scene.display.shading.light = "FLAT"
+    scene.display.shading.color_type = "VERTEX"
+    scene.render.resolution_x, scene.render.resolution_y = 80, 60
+    scene.render.resolution_percentage = 100
+
+    def ball_colour(path):
+        image = bpy.data.images.load(str(path))
+        pixels = np.array(image.pixels[:]).reshape(60, 80, 4)[..., :3]
+        bpy.data.images.remove(image)
+        inside = np.abs(pixels - pixels[0, 0]).sum(axis=2) > 0.1
+        assert inside.sum() > 50
+        return pixels[inside].mean(axis=0)
+
+    scene.frame_set(1)
+    scene.render.filepath = str(tmp_path / "first.png")
+    bpy.ops.render.render(write_still=True)
+    scene.frame_start = scene.frame_end = 11
+    scene.render.filepath = str(tmp_path / "frame_")
+    bpy.ops.render.render(animation=True)
+    first, eleventh = ball_colour(tmp_path / "first.png"), ball_colour(tmp_path / "frame_0011.png")
+    assert abs(first[0] - first[1]) < 0.1  # white-grey: volume 1
+    assert eleventh[0] - eleventh[1] > 0.3  # red: volume 2
