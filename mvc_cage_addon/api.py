@@ -20,19 +20,23 @@ __all__ = ["bind", "unbind", "binding_info", "BindError", "rigidify", "fit_cage"
 
 
 def bind(target, cage, *, allow_open: bool = False, memory_limit: int | None = None,
-         progress=None) -> dict:
+         progress=None, cache_jacobians: bool | None = None) -> dict:
     """Bind mesh object target to mesh object cage; returns binding_info(target).
 
     memory_limit : bytes; by default the add-on preference "Bind Memory Limit" (4096 MiB when
     the add-on has no preferences entry).  progress(done, total) is called after every step
     (at least once, when all are done) and may return False to cancel.
+    cache_jacobians : also store grad lambda at the target's vertices (N x V x 3 float32, for
+    distortion maps without re-evaluation); default: target.mvc_rigidify.cache_jacobians.
     Raises BindError with a one-line message (also when cancelled); the target and its
     settings are unchanged then.
     """
     info = _bind(target, cage, allow_open=allow_open, memory_limit=memory_limit,
-                 progress=progress)
+                 progress=progress, cache_jacobians=cache_jacobians)
     # Only once bound: a refused bind must not change what the panel shows.
     target.mvc_cage.allow_open = allow_open
+    if cache_jacobians is not None:  # a rebind from the panel keeps it
+        target.mvc_rigidify.cache_jacobians = cache_jacobians
     return info
 
 
@@ -75,11 +79,13 @@ def fit_cage(target, *, shape_key: str | None = None, positions=None, source=Non
 
 
 def fit_cage_frames(target, source, frame_start: int, frame_end: int,
-                    smoothness: float = 0.0) -> dict:
+                    smoothness: float = 0.0, progress=None) -> dict:
     """fit_cage on every frame of a range, from source's evaluated mesh (a mesh sequence or an
-    animated mesh with the target's vertex count), keying the cage on each frame.  Returns
-    {"frames", "misfits", "message"}; the scene returns to its current frame."""
-    return _rigidify.fit_frames(target, source, frame_start, frame_end, smoothness)
+    animated mesh with the target's vertex count), keying the cage on each frame once every
+    frame is fitted.  progress(done, total) may return False to cancel.  Returns {"frames",
+    "misfits", "message"}; the scene returns to its current frame.  Raises RigidifyError; the
+    cage and its animation are unchanged then."""
+    return _rigidify.fit_frames(target, source, frame_start, frame_end, smoothness, progress)
 
 
 def add_handle(cage, location) -> object:

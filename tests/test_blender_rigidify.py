@@ -62,7 +62,8 @@ def test_operators_are_undoable(addon):
     from mvc_cage_addon.blender import rigidify_ops
 
     for operator in (rigidify_ops.MVC_CAGE_OT_rigidify, rigidify_ops.MVC_CAGE_OT_add_handle,
-                     rigidify_ops.MVC_CAGE_OT_fit_to_shape):
+                     rigidify_ops.MVC_CAGE_OT_fit_to_shape, rigidify_ops.MVC_CAGE_OT_fit_frames,
+                     rigidify_ops.MVC_CAGE_OT_distortion_maps):
         assert {"REGISTER", "UNDO"} <= operator.bl_options
 
 
@@ -452,7 +453,7 @@ def test_panels_draw(scene, rng):
     pin(cage, [0, 1, 2])
     api.add_handle(cage, (1.5, 0.5, 2.5))
     api.rigidify(cage)
-    context = type("Context", (), {"active_object": cage})()
+    context = type("Context", (), {"active_object": cage, "scene": bpy.context.scene})()
     assert rigidify_ops.MVC_CAGE_PT_rigidify.poll(context)
     lines = []
     panel = type("Panel", (), {"layout": _Layout(lines)})()
@@ -467,3 +468,361 @@ def test_panels_draw(scene, rng):
     lines.clear()
     rigidify_ops.MVC_CAGE_PT_fit.draw(panel, context)
     assert "[mvc_cage.fit_to_shape]" in lines and "[mvc_cage.distortion_maps]" in lines
+    assert "[mvc_cage.fit_frames]" in lines
+
+
+def attribute_values(mesh, name):
+    values = np.empty(len(mesh.vertices), dtype=np.float32)
+    mesh.attributes[name].data.foreach_get("value", values)
+    return values.astype(np.float64)
+
+
+def evaluated_attribute(obj, name):
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    evaluated = obj.evaluated_get(depsgraph)
+    mesh = evaluated.to_mesh()
+    try:
+        return attribute_values(mesh, name)
+    finally:
+        evaluated.to_mesh_clear()
+
+
+def key_cage_pose(cage, vertices, frame):
+    set_vertices(cage, vertices)
+    for vertex in cage.data.vertices:
+        vertex.keyframe_insert("co", frame=frame)
+
+
+def test_distortion_maps_follow_cage_edits_and_frames(scene, rng, monkeypatch):
+    from mvc_cage_addon.blender import distortion
+
+    cage, target = bound_character(rng, count=150)
+    _, other = bound_character(rng, name="Other", count=40)
+    other_cage = bound_cage_of(other)
+    rest = own_positions(cage).astype(float)
+    target.mvc_rigidify.distortion_maps = True
+    bpy.context.view_layer.update()
+    # Switched on: written at once, for the rest pose (the identity).
+    assert np.allclose(attribute_values(target.data, "mvc_volume"), 1.0, rtol=1e-5)
+    # An edit of the cage: the maps follow at the next update, in the evaluated mesh too.
+    linear = np.diag([1.4, 0.9, 1.0]) @ random_turn(rng)
+    set_vertices(cage, rest @ linear.T)
+    bpy.context.view_layer.update()
+    assert np.allclose(evaluated_attribute(target, "mvc_stretch"), 1.4 / 0.9, rtol=1e-5)
+    assert np.allclose(attribute_values(target.data, "mvc_volume"), np.linalg.det(linear),
+                       rtol=1e-5)
+    # Animated cage: after frame_set(f) the maps are those of frame f's cage.
+    cage_scales = {1: 1.2, 11: 0.7}
+    for frame, scale in cage_scales.items():
+        key_cage_pose(cage, rest * np.array([scale, 1.0, 1.0]), frame)
+    for frame in (11, 1, 6):
+        bpy.context.scene.frame_set(frame)
+        scale = 1.2 + (0.7 - 1.2) * (frame - 1) / 10 if frame == 6 else cage_scales[frame]
+        volume = evaluated_attribute(target, "mvc_volume")
+        if frame != 6:  # between keys the interpolation is Bezier, not linear
+            assert np.allclose(volume, scale, rtol=1e-5), frame
+        current = own_positions(cage).astype(float)
+        assert np.allclose(volume, current[:, 0].ptp() / rest[:, 0].ptp(), rtol=1e-4)
+    # A bend (not affine): the followed maps are the evaluated ones (all three).
+    cage.data.animation_data_clear()
+    bent = rest.copy()
+    bent[:, 0] += 0.05 * (bent[:, 2] - rest[:, 2].mean()) ** 2
+    set_vertices(cage, bent)
+    bpy.context.view_layer.update()
+    followed = {name: attribute_values(target.data, name) for name in distortion.NAMES}
+    assert followed["mvc_hessian"].max() > 1e-2
+    api.distortion_maps(target)
+    for name in distortion.NAMES:
+        assert np.allclose(followed[name], attribute_values(target.data, name), rtol=1e-5,
+                           atol=1e-6), name
+    # Off (the default): moving a cage writes no maps and computes nothing.
+    calls = []
+    monkeypatch.setattr(distortion, "update_maps", lambda *a, **k: calls.append(a))
+    set_vertices(other_cage, own_positions(other_cage) * 1.1)
+    bpy.context.view_layer.update()
+    assert calls == [] and "mvc_volume" not in other.data.attributes
+    target.mvc_rigidify.distortion_maps = False
+    set_vertices(cage, rest)
+    bpy.context.view_layer.update()
+    assert calls == []
+
+
+def bound_cage_of(target):
+    return glue.bound_cage(target)
+
+
+def test_cached_jacobians_are_stored_and_drive_the_maps(scene, rng, tmp_path, monkeypatch):
+    from mvc_cage_addon.blender import distortion, memory, rigidify_ops, storage
+
+    vertices, triangles = character()
+    cage = mesh_object("Cage", vertices, triangles)
+    points = interior_points(vertices, triangles, 200, rng)
+    target = mesh_object("Target", points, [])
+    target.mvc_cage.cage = cage
+    # Before binding, the panel shows what the cache would take.
+    target.mvc_rigidify.cache_jacobians = True
+    size = memory.jacobian_bytes(200, 60)
+    assert size == 200 * 60 * 3 * 4
+    lines = rigidify_ops.jacobian_lines(target)
+    assert f"Cache: 200 x 60 x 3 float32 will take {size / 2**20:.1f} MiB" in lines
+    assert any(line.startswith("(Hessians not cached") for line in lines)
+    assert memory.bind_memory(200, 60, 116, 1000, True) > memory.bind_memory(200, 60, 116, 1000)
+    api.bind(target, cage)
+    assert api.binding_info(target)["jacobian_bytes"] == size
+    assert "Jacobians cached: " in rigidify_ops.jacobian_lines(target)[0]
+    cached = storage.jacobians_view(target).copy()  # the view dies with the file
+    # From the positions as Blender stores them (float32).
+    exact = mean_value_coordinates(own_positions(cage).astype(float), triangles,
+                                   own_positions(target).astype(float), order=1).gradients
+    assert cached.shape == (200, 60, 3) and cached.dtype == np.float32
+    assert np.abs(cached - exact).max() <= 1e-6 * np.abs(exact).max()
+    # Kept across save and reopen.
+    path = str(tmp_path / "cached.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    target, cage = bpy.data.objects["Target"], bpy.data.objects["Cage"]
+    assert np.array_equal(storage.jacobians_view(target), cached)
+    # With the cache the maps follow the cage with no evaluation of the coordinates.
+    monkeypatch.setattr(distortion, "mean_value_coordinates",
+                        lambda *a, **k: pytest.fail("derivatives re-evaluated"))
+    target.mvc_rigidify.distortion_maps = True
+    linear = np.diag([1.6, 1.0, 0.8]) @ random_turn(rng)
+    set_vertices(cage, vertices @ linear.T)
+    bpy.context.view_layer.update()
+    assert np.allclose(attribute_values(target.data, "mvc_stretch"), 2.0, rtol=1e-5)
+    assert np.allclose(attribute_values(target.data, "mvc_volume"), np.linalg.det(linear),
+                       rtol=1e-5)
+    # mvc_hessian is not cached: flagged (in the panel too) until computed on request.
+    assert "mvc_hessian" in distortion.hessian_status(target)
+    lines = []
+    panel = type("Panel", (), {"layout": _Layout(lines)})()
+    context = type("Context", (), {"active_object": target, "scene": bpy.context.scene})()
+    rigidify_ops.MVC_CAGE_PT_fit.draw(panel, context)
+    assert distortion.hessian_status(target) in lines
+    monkeypatch.undo()
+    info = api.distortion_maps(target)
+    assert info["hessian_current"] and distortion.hessian_status(target) == ""
+    assert np.abs(attribute_values(target.data, "mvc_hessian")).max() <= 1e-4
+    # Switched off: the panel says the next bind drops the cache, and it does.
+    target.mvc_rigidify.cache_jacobians = False
+    assert "(dropped at the next bind)" in rigidify_ops.jacobian_lines(target)[0]
+    api.bind(target, cage)
+    assert storage.jacobians_view(target) is None
+    assert api.binding_info(target)["jacobian_bytes"] == 0
+    assert (f"Cache: 200 x 60 x 3 float32 would take {size / 2**20:.1f} MiB at the next bind"
+            in rigidify_ops.jacobian_lines(target))
+    # Passed to api.bind, the setting is kept for rebinds from the panel.
+    api.bind(target, cage, cache_jacobians=True)
+    assert target.mvc_rigidify.cache_jacobians and storage.jacobians_view(target) is not None
+
+
+def test_distortion_colour_map_in_the_viewport(scene, rng):
+    from mvc_cage_addon.blender import distortion
+
+    # The colour ramp at its stops.
+    white, red, blue = (1.0, 1.0, 1.0), (0.85, 0.05, 0.05), (0.05, 0.15, 0.85)
+    rgba = distortion.color_map("STRETCH", np.array([1.0, 3.0, 2.0]))
+    assert np.allclose(rgba[:, :3], [white, red, np.mean([white, red], axis=0)], atol=1e-6)
+    rgba = distortion.color_map("VOLUME", np.array([0.5, 1.0, 2.0, -0.3]))
+    assert np.allclose(rgba[:, :3], [blue, white, red, (0, 0, 0)], atol=1e-6)
+    assert np.allclose(distortion.color_map("HESSIAN", np.array([0.0, 1.0]), 4.0)[:, :3],
+                       [white, red], atol=1e-6)
+    cage, target = bound_character(rng, count=100)
+    rest = own_positions(cage).astype(float)
+    set_vertices(cage, rest * np.array([1.0, 1.0, 2.0 ** 0.5]))
+    bpy.context.view_layer.update()
+    mesh = target.data
+    # The user's own colours were active: the map's become so (for the viewport and renders).
+    mesh.color_attributes.active_color = mesh.color_attributes.new("Paint", "BYTE_COLOR",
+                                                                   "POINT")
+    assert run(bpy.ops.mvc_cage.distortion_maps, target, color_map="VOLUME") == {"FINISHED"}
+    assert mesh.color_attributes.render_color_index == mesh.color_attributes.active_color_index
+    attribute = mesh.color_attributes[distortion.COLOR_ATTRIBUTE]
+    assert (attribute.domain, attribute.data_type) == ("POINT", "FLOAT_COLOR")
+    assert mesh.color_attributes.active_color_name == distortion.COLOR_ATTRIBUTE
+    colors = np.empty(4 * 100, dtype=np.float32)
+    attribute.data.foreach_get("color", colors)
+    # Volume sqrt(2): t = 0.75, halfway from white to red.
+    assert np.allclose(colors.reshape(-1, 4)[:, :3], np.mean([white, red], axis=0), atol=1e-4)
+    views = [space for screen in bpy.data.screens for area in screen.areas
+             for space in area.spaces if space.type == "VIEW_3D"]
+    assert views and all(view.shading.color_type == "VERTEX" for view in views)
+    # The evaluated mesh carries the colours (what the viewport draws).
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    assert distortion.COLOR_ATTRIBUTE in target.evaluated_get(depsgraph).data.color_attributes
+    # Kept as the mesh's setting: with Keep Updated the colours follow the cage.
+    assert target.mvc_rigidify.distortion_color == "VOLUME"
+    target.mvc_rigidify.distortion_maps = True
+    set_vertices(cage, rest * np.array([1.0, 1.0, 0.5]))
+    bpy.context.view_layer.update()
+    attribute = target.data.color_attributes[distortion.COLOR_ATTRIBUTE]
+    attribute.data.foreach_get("color", colors)
+    assert np.allclose(colors.reshape(-1, 4)[:, :3], blue, atol=1e-4)
+    # Switched off: the colour attribute goes (no colours of an older pose left).
+    target.mvc_rigidify.distortion_color = "NONE"
+    assert distortion.COLOR_ATTRIBUTE not in target.data.color_attributes
+
+
+def animated_sequence(rng, target, weights, rest, name="Sequence"):
+    """A mesh with the target's vertices whose "Pose" key goes 0 -> 1 over frames 1-5, and the
+    cage pose it is the deformation of."""
+    points = own_positions(target).astype(float)
+    posed = rest + 0.2 * rng.normal(size=rest.shape)
+    source = mesh_object(name, points, [])
+    source.shape_key_add(name="Basis")
+    key = source.shape_key_add(name="Pose")
+    key.data.foreach_set("co", (weights @ posed).astype(np.float32).ravel())
+    for frame, value in ((1, 0.0), (5, 1.0)):
+        key.value = value
+        key.keyframe_insert("value", frame=frame)
+    return source, posed
+
+
+def played_back(cage, frames):
+    poses = {}
+    for frame in frames:
+        bpy.context.scene.frame_set(frame)
+        poses[frame] = own_positions(cage).copy()
+    return poses
+
+
+def test_fit_frames_operator_keys_every_frame_or_nothing(scene, rng, monkeypatch, capsys):
+    cage, target = bound_character(rng, count=150)
+    rest = own_positions(cage).astype(float)
+    weights = mean_value_coordinates(rest, cage_triangles(cage),
+                                     own_positions(target).astype(float), order=0).weights
+    source, posed = animated_sequence(rng, target, weights, rest)
+    scene_ = bpy.context.scene
+    scene_.frame_set(3)
+    # Refused before any frame: nothing chosen, a source of another vertex count, Live on.
+    assert "choose the Sequence" in run(bpy.ops.mvc_cage.fit_frames, target)
+    short = mesh_object("Short", own_positions(target)[:20], [])
+    line = run(bpy.ops.mvc_cage.fit_frames, target, source="Short", use_scene_range=False,
+               frame_start=1, frame_end=5)
+    assert "frame 1: the shape has 20 vertices, the binding 150; nothing was keyed" in line
+    assert cage.data.animation_data is None and scene_.frame_current == 3
+    bpy.data.objects.remove(short)
+    cage.mvc_rigidify.live = True
+    assert "switch Live off" in run(bpy.ops.mvc_cage.fit_frames, target, source="Sequence")
+    cage.mvc_rigidify.live = False
+    # Cancelled through the API's progress: nothing keyed.
+    with pytest.raises(api.RigidifyError, match="cancelled after 2 of 5 frames"):
+        api.fit_cage_frames(target, source, 1, 5, progress=lambda done, total: done < 2)
+    assert cage.data.animation_data is None and scene_.frame_current == 3
+    # An existing animation, and a failure while keying: it is restored, nothing half-keyed.
+    for frame, pose in ((2, rest * 1.05), (9, rest * 0.95)):
+        key_cage_pose(cage, pose, frame)
+    actions = len(bpy.data.actions)
+    before = played_back(cage, (1, 2, 4, 9))
+    scene_.frame_set(3)
+    calls = []
+    real_key = glue.key_cage
+
+    def failing_key(cage_, frame=None):
+        calls.append(frame)
+        if len(calls) == 3:
+            raise RuntimeError("disk full")
+        real_key(cage_, frame)
+
+    monkeypatch.setattr(glue, "key_cage", failing_key)
+    line = run(bpy.ops.mvc_cage.fit_frames, target, source="Sequence", use_scene_range=False,
+               frame_start=1, frame_end=5)
+    assert line.startswith("ERROR") and "disk full" in line and calls == [1, 2, 3]
+    assert len(bpy.data.actions) == actions and scene_.frame_current == 3
+    after = played_back(cage, (1, 2, 4, 9))
+    for frame in before:
+        assert np.array_equal(after[frame], before[frame]), frame
+    monkeypatch.undo()
+    # Done: every frame keyed, progress printed headless, the scene back at its frame.
+    cage.data.animation_data_clear()
+    scene_.frame_set(3)
+    capsys.readouterr()
+    assert run(bpy.ops.mvc_cage.fit_frames, target, source="Sequence", use_scene_range=False,
+               frame_start=1, frame_end=5) == {"FINISHED"}
+    printed = capsys.readouterr().out
+    assert "MVC fit frames: 1/5 frames" in printed and "MVC fit frames: 5/5 frames" in printed
+    assert scene_.frame_current == 3
+    assert "fitted and keyed 5 frames (1-5)" in cage.mvc_rigidify.message
+    for frame in (1, 2, 5):
+        scene_.frame_set(frame)
+        value = source.data.shape_keys.key_blocks["Pose"].value
+        expected = rest + value * (posed - rest)
+        # float32 sequence positions, least squares of 150 points for 60 cage vertices.
+        assert np.abs(own_positions(cage) - expected).max() <= 1e-4 * size_of(rest)
+
+
+def test_building_the_solver_shows_progress(scene, rng, capsys):
+    cage, _ = bound_character(rng)
+    pin(cage, spread(own_positions(cage).astype(float), 5))
+    glue.clear_cache()  # as after reopening the file
+    capsys.readouterr()
+    assert run(bpy.ops.mvc_cage.rigidify, cage) == {"FINISHED"}
+    printed = capsys.readouterr().out
+    assert "MVC rigidify: building the solver of 'Cage' (" in printed
+    assert "samples): 100%" in printed
+    # Kept for the session: the next solve builds nothing.
+    assert run(bpy.ops.mvc_cage.rigidify, cage) == {"FINISHED"}
+    assert "building the solver" not in capsys.readouterr().out
+
+
+def test_followed_maps_wait_for_edit_mode_to_end_and_say_so(scene, rng):
+    cage, target = bound_character(rng, count=60)
+    rest = own_positions(cage).astype(float)
+    target.mvc_rigidify.distortion_maps = True
+    bpy.context.view_layer.update()
+    bpy.context.view_layer.objects.active = target
+    target.select_set(True)
+    bpy.ops.object.mode_set(mode="EDIT")
+    try:
+        set_vertices(cage, rest * np.array([1.0, 1.0, 1.5]))
+        bpy.context.view_layer.update()
+        assert "distortion maps not updated" in api.binding_info(target)["status"]
+        assert "edit mode" in api.binding_info(target)["status"]
+    finally:
+        bpy.ops.object.mode_set(mode="OBJECT")
+    bpy.context.view_layer.update()
+    assert api.binding_info(target)["status"] == ""
+    assert np.allclose(attribute_values(target.data, "mvc_volume"), 1.5, rtol=1e-5)
+
+
+def test_followed_colour_map_in_an_animation_render(scene, tmp_path):
+    """Rendering frame 11 of an animated cage shows that frame's volume colours."""
+    vertices, triangles = character()
+    cage = mesh_object("Cage", vertices, triangles)
+    cage.hide_render = True
+    ball, ball_faces = icosphere(2)
+    target = mesh_object("Ball", 0.6 * ball + np.array([1.5, 0.5, 2.5]), ball_faces)
+    api.bind(target, cage)
+    target.mvc_rigidify.distortion_maps = True
+    target.mvc_rigidify.distortion_color = "VOLUME"
+    for frame, stretch in ((1, 1.0), (11, 2.0)):  # volume 1 (white) to 2 (red)
+        key_cage_pose(cage, vertices * np.array([1.0, 1.0, stretch]), frame)
+    camera = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    bpy.context.scene.collection.objects.link(camera)
+    camera.location = (1.5, -14.0, 3.5)
+    camera.rotation_euler = (np.pi / 2, 0.0, 0.0)
+    scene = bpy.context.scene
+    scene.camera = camera
+    scene.render.engine = "BLENDER_WORKBENCH"
+    scene.display.shading.light = "FLAT"
+    scene.display.shading.color_type = "VERTEX"
+    scene.render.resolution_x, scene.render.resolution_y = 80, 60
+    scene.render.resolution_percentage = 100
+
+    def ball_colour(path):
+        image = bpy.data.images.load(str(path))
+        pixels = np.array(image.pixels[:]).reshape(60, 80, 4)[..., :3]
+        bpy.data.images.remove(image)
+        inside = np.abs(pixels - pixels[0, 0]).sum(axis=2) > 0.1
+        assert inside.sum() > 50
+        return pixels[inside].mean(axis=0)
+
+    scene.frame_set(1)
+    scene.render.filepath = str(tmp_path / "first.png")
+    bpy.ops.render.render(write_still=True)
+    scene.frame_start = scene.frame_end = 11
+    scene.render.filepath = str(tmp_path / "frame_")
+    bpy.ops.render.render(animation=True)
+    first, eleventh = ball_colour(tmp_path / "first.png"), ball_colour(tmp_path / "frame_0011.png")
+    assert abs(first[0] - first[1]) < 0.1  # white-grey: volume 1
+    assert eleventh[0] - eleventh[1] > 0.3  # red: volume 2
