@@ -166,9 +166,21 @@ def release_deleted_cage(target) -> None:
     cage = nodes.get_input(modifier, "Cage")
     if cage is None or cage.users_collection:
         return
+    _remember_cage_name(target, cage)  # the name at deletion, for the status
     nodes.set_objects(modifier, None, nodes.get_input(modifier, "Positions"))
     if target.mvc_cage.cage == cage:
         target.mvc_cage.cage = None
+
+
+def _remember_cage_name(target, cage) -> None:
+    """Keep the stored cage name current (the cage may have been renamed since binding): the
+    status names it once the cage is deleted.  Not on library data: its binding is the
+    library's."""
+    if target.library is not None or target.override_library is not None:
+        return
+    data = storage.current(target)
+    if data is not None and data.get("cage_name") != cage.name:
+        data["cage_name"] = cage.name
 
 
 def _own_carrier(target, modifier, entry) -> None:
@@ -245,6 +257,9 @@ def update_target(target, depsgraph) -> None:
     _check_mask(target, modifier, entry)
     weights_t = view(data)
     v, n = weights_t.shape
+    bound_cage = nodes.get_input(modifier, "Cage")
+    if bound_cage is not None:
+        _remember_cage_name(target, bound_cage)
     frozen = _static_status(target, data, modifier)
     if frozen:
         _freeze(target, entry, frozen)
@@ -276,12 +291,14 @@ def update_target(target, depsgraph) -> None:
     if last is not None and carrier_ok and not entry["status"]:
         changed = np.flatnonzero((moved != last).any(axis=1))
         if len(changed) == 0:
+            _distortion(target, entry, rest, moved)  # switched on since the last change
             return
         if len(changed) <= INCREMENTAL_FRACTION * v and entry["increments"] < INCREMENTAL_LIMIT:
             offsets += weights_t[changed].T @ (moved[changed] - last[changed])
             entry["increments"] += 1
             entry["cage"] = moved
             write_positions(target, offsets)
+            _distortion(target, entry, rest, moved)
             return
     if entry["status"]:
         entry["status"] = ""
@@ -290,6 +307,22 @@ def update_target(target, depsgraph) -> None:
     entry["deformed"] = deform(weights_t, moved)
     entry["increments"] = 0
     write_positions(target, entry["deformed"])
+    _distortion(target, entry, rest, moved)
+
+
+def _distortion(target, entry, rest, moved) -> None:
+    """Distortion maps follow the cage when the target has them on (one flag read otherwise)."""
+    settings = getattr(target, "mvc_rigidify", None)
+    if settings is None or not settings.distortion_maps:
+        return
+    from . import distortion
+
+    try:
+        distortion.follow(target, rest + moved)
+    except Exception as error:  # in a handler: one line, and the other targets go on
+        _note(target, entry, "distortion", f"distortion maps not updated: {error}")
+    else:
+        _note(target, entry, "distortion", None)
 
 
 def _structural(updates) -> bool:
@@ -352,6 +385,7 @@ def binding_info(target) -> dict | None:
         "outside": data.get("outside"),
         "bind_seconds": data.get("bind_seconds"),
         "memory_bytes": shape[0] * shape[1] * 4,
+        "jacobian_bytes": len(data["jacobians"]) * 4 if "jacobians" in data else 0,
         "residual": data.get("residual"),
         "beyond_range": data.get("beyond_range", 0),
         "status": (entry["status"] if entry else "") or _static_status(

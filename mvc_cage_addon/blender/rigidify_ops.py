@@ -4,8 +4,19 @@ import bpy
 from bpy.app.handlers import persistent
 from mathutils import Vector
 
-from . import rigidify
+from . import live_update, rigidify
 from .rigidify import RigidifyError
+
+
+def _distortion_switched(settings, context):
+    # Switched on (or another colour map): the next update writes the maps at once.
+    from . import distortion
+
+    obj = settings.id_data
+    distortion.forget(obj)
+    if settings.distortion_color == "NONE" and obj.type == "MESH":
+        distortion.remove_colors(obj.data)  # no colours left over from an earlier pose
+    obj.update_tag()
 
 
 class MVCRigidifySettings(bpy.types.PropertyGroup):
@@ -38,9 +49,29 @@ class MVCRigidifySettings(bpy.types.PropertyGroup):
         description="Re-solve whenever a handle or a pinned vertex moves, and on every frame "
                     "change (animated handles)")
     distortion_maps: bpy.props.BoolProperty(
-        name="Distortion Maps", default=False,
+        name="Distortion Maps", default=False, update=_distortion_switched,
         description="On a bound mesh: rewrite its attributes mvc_stretch, mvc_volume and "
-                    "mvc_hessian whenever Rigidify or Fit changes its cage")
+                    "mvc_hessian whenever its cage changes (edits, frames, Rigidify, Fit)")
+    distortion_color: bpy.props.EnumProperty(
+        name="Colour Map", default="NONE", update=_distortion_switched,
+        items=(("NONE", "None", "No colour attribute"),
+               ("STRETCH", "Stretch", "mvc_stretch: white at 1 (a similarity), red at 3"),
+               ("VOLUME", "Volume", "mvc_volume: blue at half the volume, white at 1, red at "
+                                    "double, black where inverted"),
+               ("HESSIAN", "Hessian", "mvc_hessian times the cage size: white at 0 (affine), "
+                                      "red at 4")),
+        description="On a bound mesh: write the colour attribute mvc_distortion_color from "
+                    "this map with the distortion maps, for the viewport (Solid shading, "
+                    "Attribute colour)")
+    fit_source: bpy.props.PointerProperty(
+        name="Sequence", type=bpy.types.Object, poll=lambda _s, obj: obj.type == "MESH",
+        description="On a bound mesh: the mesh sequence (or animated mesh with the same vertex "
+                    "count) that Fit Frames fits the cage to, frame by frame")
+    cache_jacobians: bpy.props.BoolProperty(
+        name="Cache Jacobians", default=False,
+        description="On a mesh to bind: store the coordinates' gradients at its vertices with "
+                    "the binding (N x V x 3 float32), so that distortion maps follow the cage "
+                    "without re-evaluating them")
     energy_before: bpy.props.FloatProperty(name="Energy Before")
     energy_after: bpy.props.FloatProperty(name="Energy After")
     message: bpy.props.StringProperty(name="Message")
@@ -64,6 +95,42 @@ class MVCHandleSettings(bpy.types.PropertyGroup):
                                                  subtype="XYZ")
     rest_jacobian: bpy.props.FloatVectorProperty(size=9)
     rest_matrix: bpy.props.FloatVectorProperty(size=16)
+
+
+def _mib(size: int) -> str:
+    return f"{size / 2**20:.1f} MiB"
+
+
+def jacobian_lines(target) -> list[str]:
+    """The bind panel's lines about "Cache Jacobians": what the cache takes, or would take at
+    the next bind (target's vertices x the chosen cage's), and that Hessians are not cached."""
+    from . import memory
+
+    info = live_update.binding_info(target)
+    cage = target.mvc_cage.cage
+    lines = []
+    cached = info is not None and info["jacobian_bytes"] > 0
+    wanted = target.mvc_rigidify.cache_jacobians
+    if cached:
+        lines.append(f"Jacobians cached: {_mib(info['jacobian_bytes'])}"
+                     + ("" if wanted else " (dropped at the next bind)"))
+    if cage is not None and cage.type == "MESH":
+        n = info["target_vertices"] if info else len(target.data.vertices)
+        v = len(cage.data.vertices)
+        size = memory.jacobian_bytes(n, v)
+        if not (cached and wanted):
+            verb = "will take" if wanted else "would take"
+            lines.append(f"Cache: {n} x {v} x 3 float32 {verb} {_mib(size)}"
+                         + (" at the next bind" if info else ""))
+        lines.append(f"(Hessians not cached: {_mib(3 * size)}; mvc_hessian on request)")
+    return lines
+
+
+def draw_jacobian_setting(layout, target) -> None:
+    """The "Cache Jacobians" bind setting and its memory, for the binding panel."""
+    layout.prop(target.mvc_rigidify, "cache_jacobians")
+    for line in jacobian_lines(target):
+        layout.label(text=line)
 
 
 def _active_cage(context):
@@ -90,15 +157,13 @@ class MVC_CAGE_OT_rigidify(bpy.types.Operator):
 
     def execute(self, context):
         cage = _active_cage(context)
-        context.window_manager.progress_begin(0, 1)
         try:
+            # A first solve in the session builds the solver, with progress (get_solver).
             result = rigidify.rigidify(cage)
         except RigidifyError as error:
             cage.mvc_rigidify.message = str(error)
             _say(self, "ERROR", str(error))
             return {"CANCELLED"}
-        finally:
-            context.window_manager.progress_end()
         level = "WARNING" if result["warnings"] else "INFO"
         _say(self, level, result["message"])
         return {"FINISHED"}
@@ -182,13 +247,146 @@ class MVC_CAGE_OT_fit_to_shape(bpy.types.Operator):
         return {"FINISHED"}
 
 
+_COLOR_ITEMS = (("CURRENT", "As Set", "The mesh's Colour Map setting"),
+                ("NONE", "None", "No colour attribute"),
+                ("STRETCH", "Stretch", "mvc_stretch: white at 1, red at 3"),
+                ("VOLUME", "Volume", "mvc_volume: blue at 1/2, white at 1, red at 2, black "
+                                     "where inverted"),
+                ("HESSIAN", "Hessian", "mvc_hessian times the cage size: white at 0, red at 4"))
+
+
+class MVC_CAGE_OT_fit_frames(bpy.types.Operator):
+    """Fit the cage of the active bound mesh to a mesh sequence on every frame of a range and
+    keyframe it there (Esc cancels; nothing is keyed unless every frame fits)"""
+
+    bl_idname = "mvc_cage.fit_frames"
+    bl_label = "Fit Frames"
+    bl_options = {"REGISTER", "UNDO"}
+
+    source: bpy.props.StringProperty(
+        name="Sequence", description="The mesh object to fit (default: the mesh's Sequence "
+                                     "setting)")
+    use_scene_range: bpy.props.BoolProperty(name="Scene Range", default=True,
+                                            description="The scene's frame range")
+    frame_start: bpy.props.IntProperty(name="Start", default=1)
+    frame_end: bpy.props.IntProperty(name="End", default=250)
+    smoothness: bpy.props.FloatProperty(name="Smoothness", default=0.0, min=0.0,
+                                        description="Weight of the Hessian energy (0: the "
+                                                    "closest fit)")
+
+    _job = None
+    _timer = None
+
+    @classmethod
+    def poll(cls, context):
+        obj = context.active_object
+        return obj is not None and obj.type == "MESH" and rigidify.bound_cage(obj) is not None
+
+    def _start(self, context):
+        target = context.active_object
+        source = (bpy.data.objects.get(self.source) if self.source else
+                  target.mvc_rigidify.fit_source)
+        if source is None:
+            raise RigidifyError(f"no object '{self.source}'" if self.source else
+                                "choose the Sequence to fit")
+        scene = context.scene
+        start, end = ((scene.frame_start, scene.frame_end) if self.use_scene_range else
+                      (self.frame_start, self.frame_end))
+        self._job = rigidify.FitFramesJob(target, source, start, end, self.smoothness)
+        context.window_manager.progress_begin(0, self._job.total)
+
+    def _end(self, context):
+        if self._timer is not None:
+            context.window_manager.event_timer_remove(self._timer)
+            self._timer = None
+        context.window_manager.progress_end()
+
+    def _step(self, context) -> bool:
+        finished = self._job.step()
+        context.window_manager.progress_update(self._job.done)
+        if bpy.app.background:
+            print(f"MVC fit frames: {self._job.done}/{self._job.total} frames", flush=True)
+        return finished
+
+    def _finish(self, context):
+        try:
+            result = self._job.finish()
+        finally:
+            self._end(context)
+        self._job = None
+        _say(self, "INFO", result["message"])
+        return {"FINISHED"}
+
+    def _fail(self, context, error):
+        self._end(context)
+        if self._job is not None:
+            self._job.cancel()
+        self._job = None
+        message = str(error) if isinstance(error, RigidifyError) else (
+            f"fit frames failed: {type(error).__name__}: {error}; nothing was keyed")
+        _say(self, "ERROR", message)
+        return {"CANCELLED"}
+
+    def execute(self, context):
+        try:
+            self._start(context)
+        except RigidifyError as error:
+            _say(self, "ERROR", str(error))
+            return {"CANCELLED"}
+        try:
+            while not self._step(context):
+                pass
+            return self._finish(context)
+        except Exception as error:
+            return self._fail(context, error)
+
+    def invoke(self, context, event):
+        if bpy.app.background or context.window is None:
+            return self.execute(context)
+        try:
+            self._start(context)
+        except RigidifyError as error:
+            _say(self, "ERROR", str(error))
+            return {"CANCELLED"}
+        window_manager = context.window_manager
+        self._timer = window_manager.event_timer_add(0.01, window=context.window)
+        window_manager.modal_handler_add(self)
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context, event):
+        if event.type == "ESC":
+            self._end(context)
+            self._job.cancel()
+            self._job = None
+            _say(self, "WARNING", "fit frames cancelled: nothing was keyed")
+            return {"CANCELLED"}
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        try:
+            if self._step(context):
+                return self._finish(context)
+        except Exception as error:
+            return self._fail(context, error)
+        return {"RUNNING_MODAL"}
+
+
 class MVC_CAGE_OT_distortion_maps(bpy.types.Operator):
     """Write the point attributes mvc_stretch, mvc_volume and mvc_hessian of the active bound
-    mesh for its cage's current pose (for shaders: Attribute node)"""
+    mesh for its cage's current pose (for shaders: Attribute node), and optionally a colour
+    attribute of one of them shown in the viewport"""
 
     bl_idname = "mvc_cage.distortion_maps"
     bl_label = "Distortion Maps"
     bl_options = {"REGISTER", "UNDO"}
+
+    color_map: bpy.props.EnumProperty(
+        name="Colour Map", items=_COLOR_ITEMS, default="CURRENT",
+        description="Write the colour attribute mvc_distortion_color from this map (kept as "
+                    "the mesh's Colour Map setting, so that it follows the cage with Keep "
+                    "Updated)")
+    show_in_viewport: bpy.props.BoolProperty(
+        name="Show in Viewport", default=True,
+        description="Set the 3D views' solid shading to show the colour attribute")
 
     @classmethod
     def poll(cls, context):
@@ -196,17 +394,23 @@ class MVC_CAGE_OT_distortion_maps(bpy.types.Operator):
         return obj is not None and obj.type == "MESH" and rigidify.bound_cage(obj) is not None
 
     def execute(self, context):
-        from .distortion import write_distortion_maps
+        from .distortion import COLOR_ATTRIBUTE, write_distortion_maps
 
+        target = context.active_object
+        if self.color_map != "CURRENT":
+            target.mvc_rigidify.distortion_color = self.color_map
         window_manager = context.window_manager
         window_manager.progress_begin(0, 100)
         try:
             info = write_distortion_maps(
-                context.active_object,
+                target,
                 progress=lambda done, total: window_manager.progress_update(
                     int(100 * done / max(total, 1))))
         except RigidifyError as error:
             _say(self, "ERROR", str(error))
+            return {"CANCELLED"}
+        except Exception as error:  # a bug: still one line
+            _say(self, "ERROR", f"distortion maps failed: {type(error).__name__}: {error}")
             return {"CANCELLED"}
         finally:
             window_manager.progress_end()
@@ -215,6 +419,14 @@ class MVC_CAGE_OT_distortion_maps(bpy.types.Operator):
                 f"{info['volume_min']:.3g}, Hessian up to {info['hessian_max']:.3g}")
         if info["on_surface"]:
             line += f"; {info['on_surface']} vertices on the cage surface got 0"
+        kind = target.mvc_rigidify.distortion_color
+        if kind != "NONE":
+            line += f"; colours of {kind.lower()} in '{COLOR_ATTRIBUTE}'"
+            if self.show_in_viewport:
+                from .distortion import show_colors_in_viewports
+
+                views = show_colors_in_viewports()
+                line += f", shown in {views} 3D view{'s' if views != 1 else ''}"
         _say(self, "WARNING" if info["on_surface"] else "INFO", line)
         return {"FINISHED"}
 
@@ -279,6 +491,17 @@ class MVC_CAGE_PT_fit(bpy.types.Panel):
         row = self.layout.row(align=True)
         row.operator(MVC_CAGE_OT_distortion_maps.bl_idname)
         row.prop(target.mvc_rigidify, "distortion_maps", text="Keep Updated")
+        self.layout.prop(target.mvc_rigidify, "distortion_color")
+        from .distortion import hessian_status
+
+        stale = hessian_status(target)
+        if stale:
+            self.layout.label(text=stale, icon="ERROR")
+        box = self.layout.box()
+        box.prop(target.mvc_rigidify, "fit_source")
+        scene = context.scene
+        box.operator(MVC_CAGE_OT_fit_frames.bl_idname,
+                     text=f"Fit Frames {scene.frame_start}-{scene.frame_end}")
         keys = target.data.shape_keys
         if keys is None:
             self.layout.label(text="No shape keys: fit from a script (api.fit_cage)")
@@ -338,6 +561,7 @@ classes = (
     MVC_CAGE_OT_rigidify,
     MVC_CAGE_OT_add_handle,
     MVC_CAGE_OT_fit_to_shape,
+    MVC_CAGE_OT_fit_frames,
     MVC_CAGE_OT_distortion_maps,
     MVC_CAGE_PT_rigidify,
     MVC_CAGE_PT_fit,
