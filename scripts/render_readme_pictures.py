@@ -58,12 +58,14 @@ GAP = 0.25  # between the models, as a fraction of a model's width
 
 def parser() -> _cli.Parser:
     p = _cli.Parser(__file__, description="Render the README's pictures headless.")
-    p.add_argument("--output-dir", type=Path, default=_cli.ROOT / "docs" / "images")
+    p.add_argument("--output-dir", type=Path, default=_cli.ROOT / "docs" / "images",
+                   help="folder for the pictures (default docs/images)")
     p.add_argument("--data", type=Path, default=DATA, help=f"the Ju 2005 models (default {DATA})")
     p.add_argument("--size", type=int, nargs=2, default=(800, 450), metavar=("W", "H"),
                    help="width, and the largest height (each picture is as high as it needs)")
     p.add_argument("--only", nargs="+", metavar="NAME",
-                   choices=["horse", "armadillo", "distortion", "rigidify"])
+                   choices=["horse", "armadillo", "distortion", "rigidify"],
+                   help="render only these pictures (default: all four)")
     return p
 
 
