@@ -18,7 +18,6 @@ Pictures (NAME.png):
 The models come from tests/cages.py's DATA folder (or --data).
 """
 
-import importlib.util
 import sys
 from pathlib import Path
 
@@ -58,12 +57,14 @@ GAP = 0.25  # between the models, as a fraction of a model's width
 
 def parser() -> _cli.Parser:
     p = _cli.Parser(__file__, description="Render the README's pictures headless.")
-    p.add_argument("--output-dir", type=Path, default=_cli.ROOT / "docs" / "images")
+    p.add_argument("--output-dir", type=Path, default=_cli.ROOT / "docs" / "images",
+                   help="folder the PNGs are written to (default: docs/images)")
     p.add_argument("--data", type=Path, default=DATA, help=f"the Ju 2005 models (default {DATA})")
     p.add_argument("--size", type=int, nargs=2, default=(800, 450), metavar=("W", "H"),
                    help="width, and the largest height (each picture is as high as it needs)")
     p.add_argument("--only", nargs="+", metavar="NAME",
-                   choices=["horse", "armadillo", "distortion", "rigidify"])
+                   choices=["horse", "armadillo", "distortion", "rigidify"],
+                   help="render only these pictures (default: all four)")
     return p
 
 
@@ -331,10 +332,6 @@ def colour_bar(shown, drawn, top) -> None:
 def picture_rigidify(api, data, output, size) -> None:
     """The armadillo's cage with its feet pinned and its hands raised: the hands' cage vertices
     moved alone, then the rest of the cage rigidified (core.rigidify's CageSolver)."""
-    if importlib.util.find_spec("mvc_cage_addon.core.rigidify") is None:
-        print("rigidify: skipped (mvc_cage_addon.core.rigidify is not in this checkout)",
-              flush=True)
-        return
     import bpy
 
     from mvc_cage_addon.core.rigidify import CageSolver

@@ -278,7 +278,10 @@ def test_escape_cancels_the_interactive_bind(scene, monkeypatch):
         def report(self, kind, message):
             self.reports.append((set(kind), message))
 
-    for name in ("_start", "_progress", "_finish", "_stop_modal", "modal"):
+        _progress_open = False
+        _timer = None
+
+    for name in ("_start", "_progress", "_end", "_fail", "_finish", "modal"):
         setattr(Driver, name, getattr(operator_class, name))
     driver = Driver()
     driver._start(bpy.context)
