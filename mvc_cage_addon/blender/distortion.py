@@ -179,7 +179,8 @@ def update_maps(target, cage_now: np.ndarray, *, evaluate: bool = False,
     mesh.update()
     return {"vertices": len(stretch), "on_surface": int(surface.sum()),
             "stretch_max": float(stretch.max(initial=0.0)),
-            "volume_min": float(volume.min(initial=0.0)),
+            # Vertices on the cage surface hold 0, not a determinant: left out.
+            "volume_min": float(volume[~surface].min()) if (~surface).any() else None,
             "hessian_max": float(hessian.max(initial=0.0)) if hessian is not None else None,
             "hessian_current": hessian_status(target) == "",
             "cached": gradients is not None,
@@ -219,14 +220,15 @@ def hessian_status(target) -> str:
 
 
 def current_cage(target) -> np.ndarray:
-    """(V,3) float64 the target's cage now, in the target's object space."""
+    """(V,3) float64 the target's cage now as the target follows it (rigidify.cage_positions),
+    in the target's object space."""
     from .rigidify import bound_cage, cage_positions
 
     cage = bound_cage(target)
     if cage is None:
         raise RigidifyError(f"the cage of '{target.name}' was deleted")
     depsgraph = bpy.context.evaluated_depsgraph_get()
-    return transform(cage_to_target(cage, target, depsgraph), cage_positions(cage))
+    return transform(cage_to_target(cage, target, depsgraph), cage_positions(cage, depsgraph))
 
 
 def write_distortion_maps(target, progress=None) -> dict:

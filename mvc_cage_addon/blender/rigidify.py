@@ -23,7 +23,7 @@ from ..core.errors import CageError
 from ..core.mvc import mean_value_coordinates
 from ..core.rigidify import CageSolver, RigidifyError, cage_size, fit_cage, fit_cage_result
 from . import nodes, registry, storage
-from .mesh_data import cage_to_target, mesh_vertices, transform
+from .mesh_data import cage_to_target, mesh_vertices, read_cage, transform
 
 PIN_GROUP = "mvc_pin"
 
@@ -111,6 +111,13 @@ def get_solver(rest: np.ndarray, triangles: np.ndarray, sample_count: int, margi
     """The session's CageSolver for this rest pose; margin in cage sizes.  Building one (the
     first use in a session) shows progress: the window manager's bar and, headless, console
     lines naming the cage (name)."""
+    if isinstance(sample_count, bool) or not isinstance(sample_count, (int, np.integer)) \
+            or sample_count < 1:
+        raise RigidifyError(f"sample_count must be a whole number of at least 1, got "
+                            f"{sample_count!r}")
+    if not (isinstance(margin, (int, float, np.floating)) and np.isfinite(margin)
+            and margin > 0):
+        raise RigidifyError(f"margin must be a positive number (in cage sizes), got {margin!r}")
     key = (storage.fingerprint(rest, triangles), int(sample_count), float(margin), int(seed))
     solver = _solvers.get(key)
     if solver is None:
@@ -149,28 +156,83 @@ def get_solver(rest: np.ndarray, triangles: np.ndarray, sample_count: int, margi
 # Reading and writing the cage
 
 
-def _shape_key(cage):
-    keys = cage.data.shape_keys
-    return cage.active_shape_key if keys is not None and cage.active_shape_key else None
+# The positions the targets follow are the cage's evaluated mesh (shape keys and deforming
+# modifiers applied; its own mesh when modifiers change its topology: mesh_data.read_cage).
+# Pins, handles and distortion maps use them; a solved pose is written so that they become it.
+
+# Modifier types that leave the vertex positions alone (the rest may move them).
+_KEEPS_POSITIONS = {"UV_PROJECT", "UV_WARP", "VERTEX_WEIGHT_EDIT", "VERTEX_WEIGHT_MIX",
+                    "VERTEX_WEIGHT_PROXIMITY", "NORMAL_EDIT", "WEIGHTED_NORMAL", "COLLISION"}
 
 
-def cage_positions(cage) -> np.ndarray:
-    """(V,3) float64 current cage positions in its local space: the edit mesh in edit mode, else
-    the active shape key when it has shape keys, else the mesh."""
+def _followed(cage, depsgraph=None):
+    """mesh_data.CageMesh of the cage as its targets follow it (the first bound target's
+    topology decides between the evaluated and the own mesh, as in the live update)."""
+    if depsgraph is None:
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+    targets = bound_targets(cage)
+    data = storage.current(targets[0]) if targets else None
+    expected = data.get("cage_topology") if data is not None else None
+    return read_cage(cage, depsgraph, expected_topology=expected)
+
+
+def cage_positions(cage, depsgraph=None) -> np.ndarray:
+    """(V,3) float64 cage positions in its local space as its targets follow them: the edit mesh
+    in edit mode, else the evaluated mesh (shape keys and deforming modifiers applied), or the
+    own mesh when the cage's modifiers change its topology."""
     if cage.mode == "EDIT":
         mesh = bmesh.from_edit_mesh(cage.data)
         mesh.verts.ensure_lookup_table()
         return np.array([v.co[:] for v in mesh.verts], dtype=np.float64)
-    key = _shape_key(cage)
-    if key is not None:
-        buffer = np.empty(len(key.data) * 3, dtype=np.float32)
-        key.data.foreach_get("co", buffer)
-        return buffer.reshape(-1, 3).astype(np.float64)
-    return mesh_vertices(cage.data)
+    return _followed(cage, depsgraph).local
 
 
-def write_cage(cage, vertices: np.ndarray) -> None:
-    """Write (V,3) positions (cage local) where cage_positions reads them."""
+def check_finite(cage, positions: np.ndarray) -> None:
+    """RigidifyError naming the cage vertices with NaN or infinite coordinates."""
+    bad = np.flatnonzero(~np.isfinite(positions).all(axis=1))
+    if len(bad):
+        from .bind_job import _vertices
+
+        raise RigidifyError(f"the cage '{cage.name}' has NaN or infinite coordinates at "
+                            f"{_vertices(bad)}")
+
+
+def check_writable(cage, depsgraph=None) -> None:
+    """RigidifyError when a pose cannot be written so that the followed cage becomes it: mesh
+    data from a library file (the write would not be saved), or modifiers that move the cage's
+    vertices (no exact write exists under them)."""
+    mesh = cage.data
+    for owner, what in ((mesh, "mesh"), (mesh.shape_keys, "shape keys")):
+        if owner is None:
+            continue
+        if owner.library is not None:
+            how, library = "linked from", owner.library
+        elif owner.override_library is not None:
+            how, library = "a library override from", owner.override_library.reference.library
+        else:
+            continue
+        where = f"'{library.filepath}'" if library is not None else "a library file"
+        raise RigidifyError(
+            f"'{cage.name}': its {what} '{owner.name}' is {how} {where}, so a pose written here "
+            "would not be saved: pose the cage in the library file, or make its mesh local")
+    if cage.mode == "EDIT":
+        return
+    if _followed(cage, depsgraph).source != "evaluated":
+        return  # the targets follow the own mesh, which is written
+    moving = [m for m in cage.modifiers
+              if m.show_viewport and m.type not in _KEEPS_POSITIONS]
+    if moving:
+        names = ", ".join(f"'{m.name}' ({m.type.title().replace('_', ' ')})" for m in moving)
+        raise RigidifyError(
+            f"'{cage.name}' is deformed by its modifier {names}: a pose cannot be written "
+            "exactly under it; apply or disable the modifier (or pose what drives it)")
+
+
+def write_cage(cage, vertices: np.ndarray, depsgraph=None) -> None:
+    """Make the followed cage (cage_positions) (V,3) vertices, cage local: in edit mode into the
+    edit mesh; else the displacement vertices - followed is added to the own mesh and, with
+    shape keys, to every key block (Basis included), which moves the evaluated mix by exactly
+    that much.  check_writable first."""
     if cage.mode == "EDIT":
         mesh = bmesh.from_edit_mesh(cage.data)
         mesh.verts.ensure_lookup_table()
@@ -178,25 +240,31 @@ def write_cage(cage, vertices: np.ndarray) -> None:
             vertex.co = co
         bmesh.update_edit_mesh(cage.data)
         return
-    buffer = np.ascontiguousarray(vertices, dtype=np.float32).ravel()
-    key = _shape_key(cage)
-    if key is not None:
-        key.data.foreach_set("co", buffer)
-    else:
-        cage.data.vertices.foreach_set("co", buffer)
+    displacement = np.asarray(vertices, dtype=np.float64) - cage_positions(cage, depsgraph)
+    own = mesh_vertices(cage.data) + displacement
+    cage.data.vertices.foreach_set("co", own.astype(np.float32).ravel())
+    keys = cage.data.shape_keys
+    if keys is not None:
+        for block in keys.key_blocks:
+            buffer = np.empty(len(block.data) * 3, dtype=np.float32)
+            block.data.foreach_get("co", buffer)
+            moved = buffer.reshape(-1, 3).astype(np.float64) + displacement
+            block.data.foreach_set("co", moved.astype(np.float32).ravel())
     cage.data.update()
 
 
 def key_cage(cage, frame: int | None = None) -> None:
-    """Keyframe every cage vertex position (or the active shape key's) at frame (default: the
-    current one), so that the solved poses play back as animation."""
+    """Keyframe every cage vertex position (with shape keys: every key block's) at frame
+    (default: the current one), so that the solved poses play back as animation."""
     if cage.mode == "EDIT":
         raise RigidifyError("leave edit mode to keyframe the cage")
     frame = bpy.context.scene.frame_current if frame is None else int(frame)
-    key = _shape_key(cage)
-    points = key.data if key is not None else cage.data.vertices
-    for point in points:
-        point.keyframe_insert("co", frame=frame)
+    keys = cage.data.shape_keys
+    blocks = [block.data for block in keys.key_blocks] if keys is not None else \
+        [cage.data.vertices]
+    for points in blocks:
+        for point in points:
+            point.keyframe_insert("co", frame=frame)
 
 
 def pinned_vertices(cage, use_selection: bool = False) -> np.ndarray:
@@ -247,14 +315,25 @@ def add_handle(cage, location_world, name: str = "MVC Handle"):
     if coordinates.on_surface[0]:
         raise RigidifyError("a handle cannot sit on the cage surface: move the 3D cursor")
     current = cage_positions(cage)
+    check_finite(cage, current)
     image = coordinates.weights[0] @ current
     jacobian = current.T @ coordinates.gradients[0]
+    # The cage's first collection that this file may change (not linked, not overridden),
+    # else the scene's own.
+    local = [c for c in cage.users_collection
+             if c.library is None and c.override_library is None]
+    collection = local[0] if local else bpy.context.scene.collection
+    if collection.library is not None or collection.override_library is not None:
+        raise RigidifyError(f"no collection of this file can hold a handle for '{cage.name}'")
     empty = bpy.data.objects.new(name, None)
+    try:
+        collection.objects.link(empty)
+    except RuntimeError as error:
+        bpy.data.objects.remove(empty)
+        raise RigidifyError(f"the handle cannot be added to '{collection.name}': "
+                            f"{str(error).splitlines()[-1]}") from None
     empty.empty_display_type = "ARROWS"
     empty.empty_display_size = 0.08 * float(np.linalg.norm(np.ptp(rest, axis=0)))
-    collection = cage.users_collection[0] if cage.users_collection else \
-        bpy.context.scene.collection
-    collection.objects.link(empty)
     empty.matrix_world = Matrix.Translation(cage.matrix_world @ Matrix.Translation(image)
                                             .to_translation())
     settings = empty.mvc_handle
@@ -321,8 +400,11 @@ def rigidify(cage, *, smoothness: float | None = None, rigidity: float | None = 
     seed = settings.seed if seed is None else seed
     keyframe = settings.keyframe if keyframe is None else keyframe
     rest, triangles, _ = rest_pose(cage)
-    current = cage_positions(cage)
+    if write:
+        check_writable(cage, depsgraph)
+    current = cage_positions(cage, depsgraph)
     pins = pinned_vertices(cage, use_selection)
+    check_finite(cage, current[pins] if len(pins) else current)
     points, frames = handle_constraints(cage, handles(cage), depsgraph)
     solver = get_solver(rest, triangles, sample_count, margin, seed, f"'{cage.name}'")
     pinned = (pins, current[pins]) if len(pins) else None
@@ -331,7 +413,7 @@ def rigidify(cage, *, smoothness: float | None = None, rigidity: float | None = 
                           smoothness=smoothness)
     before = solver.energy(current)
     if write:
-        write_cage(cage, result.vertices)
+        write_cage(cage, result.vertices, depsgraph)
         if keyframe:
             key_cage(cage)
         refresh_distortion_maps(cage)
@@ -380,6 +462,8 @@ def fit_to_shape(target, *, shape_key: str | None = None, positions=None, source
     cage = bound_cage(target)
     if cage is None:
         raise RigidifyError(f"the cage of '{target.name}' was deleted")
+    if write:
+        check_writable(cage)
     given = [x is not None for x in (shape_key, positions, source)]
     if sum(given) != 1:
         raise RigidifyError("give one of shape_key, positions or source")
@@ -463,6 +547,7 @@ class FitFramesJob:
             raise RigidifyError(f"the cage of '{target.name}' was deleted")
         if cage.mode == "EDIT":
             raise RigidifyError("leave edit mode to keyframe the cage")
+        check_writable(cage)
         if cage.mvc_rigidify.live:
             raise RigidifyError(f"'{cage.name}' is in Live mode, which would re-solve it on "
                                 "every frame: switch Live off to fit a frame range")
@@ -510,8 +595,7 @@ class FitFramesJob:
     def finish(self) -> dict:
         """Write and key the cage on every frame; returns {"frames", "misfits", "message"}."""
         cage = self.cage
-        key = _shape_key(cage)
-        owner = key.id_data if key is not None else cage.data
+        owner = cage.data.shape_keys or cage.data
         before = owner.animation_data.action if owner.animation_data is not None else None
         backup = before.copy() if before is not None else None
         positions = cage_positions(cage)
@@ -594,7 +678,7 @@ def _state(cage, depsgraph) -> bytes:
         parts.append(repr((handle.name, h.use_point, h.use_frame, h.weight)).encode())
     pins = pinned_vertices(cage, settings.use_selection)
     parts.append(pins.tobytes())
-    parts.append(cage_positions(cage)[pins].tobytes())
+    parts.append(cage_positions(cage, depsgraph)[pins].tobytes())
     return b"".join(parts)
 
 

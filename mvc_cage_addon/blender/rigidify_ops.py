@@ -138,9 +138,8 @@ def _active_cage(context):
 
 
 def _say(operator, level: str, line: str) -> None:
+    # Headless, Blender prints reports itself ("Info: ...", "Error: ..."): once is enough.
     operator.report({level}, line)
-    if bpy.app.background:
-        print(f"MVC rigidify: {line}", flush=True)
 
 
 class MVC_CAGE_OT_rigidify(bpy.types.Operator):
@@ -416,7 +415,8 @@ class MVC_CAGE_OT_distortion_maps(bpy.types.Operator):
             window_manager.progress_end()
         line = (f"distortion maps of {info['vertices']} vertices in {info['seconds']:.2f} s: "
                 f"stretch up to {info['stretch_max']:.3g}, volume down to "
-                f"{info['volume_min']:.3g}, Hessian up to {info['hessian_max']:.3g}")
+                + (f"{info['volume_min']:.3g}" if info["volume_min"] is not None else "-")
+                + f", Hessian up to {info['hessian_max']:.3g}")
         if info["on_surface"]:
             line += f"; {info['on_surface']} vertices on the cage surface got 0"
         kind = target.mvc_rigidify.distortion_color
