@@ -187,9 +187,11 @@ def cage_positions(cage, depsgraph=None) -> np.ndarray:
     return _followed(cage, depsgraph).local
 
 
-def check_finite(cage, positions: np.ndarray) -> None:
-    """RigidifyError naming the cage vertices with NaN or infinite coordinates."""
-    bad = np.flatnonzero(~np.isfinite(positions).all(axis=1))
+def check_finite(cage, positions: np.ndarray, indices: np.ndarray | None = None) -> None:
+    """RigidifyError naming the cage vertices (of indices, default all) whose positions (V,3)
+    are NaN or infinite."""
+    indices = np.arange(len(positions)) if indices is None else np.asarray(indices)
+    bad = indices[~np.isfinite(positions[indices]).all(axis=1)]
     if len(bad):
         from .bind_job import _vertices
 
@@ -215,12 +217,11 @@ def check_writable(cage, depsgraph=None) -> None:
         raise RigidifyError(
             f"'{cage.name}': its {what} '{owner.name}' is {how} {where}, so a pose written here "
             "would not be saved: pose the cage in the library file, or make its mesh local")
-    if cage.mode == "EDIT":
-        return
+    editing = cage.mode == "EDIT"
     if _followed(cage, depsgraph).source != "evaluated":
         return  # the targets follow the own mesh, which is written
-    moving = [m for m in cage.modifiers
-              if m.show_viewport and m.type not in _KEEPS_POSITIONS]
+    moving = [m for m in cage.modifiers if m.show_viewport and m.type not in _KEEPS_POSITIONS
+              and (m.show_in_editmode or not editing)]
     if moving:
         names = ", ".join(f"'{m.name}' ({m.type.title().replace('_', ' ')})" for m in moving)
         raise RigidifyError(
@@ -404,7 +405,7 @@ def rigidify(cage, *, smoothness: float | None = None, rigidity: float | None = 
         check_writable(cage, depsgraph)
     current = cage_positions(cage, depsgraph)
     pins = pinned_vertices(cage, use_selection)
-    check_finite(cage, current[pins] if len(pins) else current)
+    check_finite(cage, current, pins if len(pins) else None)
     points, frames = handle_constraints(cage, handles(cage), depsgraph)
     solver = get_solver(rest, triangles, sample_count, margin, seed, f"'{cage.name}'")
     pinned = (pins, current[pins]) if len(pins) else None
