@@ -16,7 +16,7 @@ from .blender.live_update import binding_info
 from .core.rigidify import RigidifyError
 
 __all__ = ["bind", "unbind", "binding_info", "BindError", "rigidify", "fit_cage", "add_handle",
-           "distortion_maps", "fit_cage_frames", "RigidifyError"]
+           "distortion_maps", "fit_cage_frames", "check_writable", "RigidifyError"]
 
 
 def bind(target, cage, *, allow_open: bool = False, memory_limit: int | None = None,
@@ -49,15 +49,18 @@ def rigidify(cage, **options) -> dict:
     """Solve the free vertices of a bound cage from its pins and handles and write them.
 
     cage : the mesh object a target is bound to.  Pins: the cage's vertex group "mvc_pin" (or,
-    with use_selection=True, its selected vertices) at their current positions.  Handles: the
-    Empties made by add_handle (or bpy.ops.mvc_cage.add_handle) for this cage.
+    with use_selection=True, its selected vertices) where the targets follow them (the
+    evaluated cage: shape keys applied).  Handles: the Empties made by add_handle (or
+    bpy.ops.mvc_cage.add_handle) for this cage.  The solved pose is written so that the cage
+    the targets follow becomes it: its displacement is added to the mesh and to every shape
+    key (check_writable says when that is impossible: RigidifyError, nothing written).
     options (default: the cage's panel settings, cage.mvc_rigidify): smoothness, rigidity,
     iterations, use_selection, sample_count, margin (in cage sizes), seed, keyframe (key the
     written pose at the current frame), write (False: solve only).  Returns a dict: vertices
-    ((V,3) float64, cage local), energy_before, energy, rigidity_energy (None without
-    rigidity), energies and rigidity_energies (per iteration), iterations,
-    constraint_residual and soft_residual (in cage sizes), message, warnings, regularised,
-    conflicting, pins, point_handles, frame_handles, samples, margin (absolute).
+    ((V,3) float64, cage local, the followed cage's positions), energy_before, energy,
+    rigidity_energy (None without rigidity), energies and rigidity_energies (per iteration),
+    iterations, constraint_residual and soft_residual (in cage sizes), message, warnings,
+    regularised, conflicting, pins, point_handles, frame_handles, samples, margin (absolute).
     Raises RigidifyError (a ValueError) with a message; the cage is unchanged then.
     """
     return _rigidify.rigidify(cage, **options)
@@ -71,7 +74,8 @@ def fit_cage(target, *, shape_key: str | None = None, positions=None, source=Non
     space, N its bound vertex count) or source (a mesh object with N vertices, its local
     positions).  smoothness : weight of the Hessian energy (0: the least-squares fit).  Returns
     a dict: vertices ((V,3) cage local), misfit (largest, in cage sizes), energy (None when
-    smoothness is 0), message, warnings, regularised, cage (its name).  Raises RigidifyError.
+    smoothness is 0), message, warnings, regularised, cage (its name).  Written like
+    rigidify's pose (the followed cage becomes it).  Raises RigidifyError.
     """
     return _rigidify.fit_to_shape(target, shape_key=shape_key, positions=positions,
                                   source=source, smoothness=smoothness, write=write,
@@ -88,10 +92,21 @@ def fit_cage_frames(target, source, frame_start: int, frame_end: int,
     return _rigidify.fit_frames(target, source, frame_start, frame_end, smoothness, progress)
 
 
+def check_writable(cage) -> None:
+    """Raise RigidifyError (one line) when a pose cannot be written into the cage so that its
+    targets follow it exactly: its mesh or shape keys are linked from a library file, or a
+    modifier moves its vertices (Armature, Lattice...).  rigidify, fit_cage and
+    fit_cage_frames check this before writing; call it before writing their write=False
+    poses yourself."""
+    _rigidify.check_writable(cage)
+
+
 def add_handle(cage, location) -> object:
-    """A handle Empty for a bound cage at a world location (3,); returns the Empty.  Its
-    settings (empty.mvc_handle: use_point, use_frame, weight with 0 = hard) choose the
-    constraint; its world matrix is the target."""
+    """A handle Empty for a bound cage at a world location (3,), placed where the followed
+    (evaluated) cage takes that point; returns the Empty, linked into the cage's first
+    collection this file may change (else the scene's).  Its settings (empty.mvc_handle:
+    use_point, use_frame, weight with 0 = hard) choose the constraint; its world matrix is the
+    target.  Raises RigidifyError."""
     return _rigidify.add_handle(cage, location)
 
 

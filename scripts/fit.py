@@ -87,6 +87,10 @@ def main(argv: list[str]) -> None:
         finally:
             scene.frame_set(current)
         cage = bpy.data.objects[result["cage"]]
+        try:
+            api.check_writable(cage)
+        except api.RigidifyError as error:
+            raise _cli.Failure(f"cannot fit the cage of '{target.name}': {error}") from None
         _cli.keyed_shape_keys(cage, PREFIX, frames, poses)
         print(f"'{cage.name}': {len(frames)} shape keys", flush=True)
     _cli.save_blend(args.output or file)

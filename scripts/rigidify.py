@@ -67,6 +67,10 @@ def main(argv: list[str]) -> None:
     else:
         import bpy
 
+        try:  # the poses are written below, into shape keys of the cage
+            api.check_writable(cage)
+        except api.RigidifyError as error:
+            raise _cli.Failure(f"cannot rigidify '{cage.name}': {error}") from None
         scene = bpy.context.scene
         current = scene.frame_current
         settings = cage.mvc_rigidify

@@ -2,8 +2,10 @@
 
 A cage's rest pose is the one stored with the bindings of its targets (storage.rest_cage_vertices,
 cage local space).  Pins are the cage vertices in the vertex group "mvc_pin" (or the edit-mode
-selection) at their current positions; handles are Empties whose settings (Object.mvc_handle)
-name the cage, with the rest location and frame captured when the handle was added.  Solvers
+selection) where the targets follow them (cage_positions: the evaluated cage); handles are
+Empties whose settings (Object.mvc_handle) name the cage, with the rest location and frame
+captured when the handle was added.  Solved poses are written so that the followed cage becomes
+them (write_cage), or refused (check_writable).  Solvers
 (samples, Hessian energy matrix, factorisations: core.rigidify.CageSolver) are kept for the
 session by the content of the rest pose and the sampling settings, and rebuilt on first use
 after reopening a file.
@@ -405,7 +407,7 @@ def rigidify(cage, *, smoothness: float | None = None, rigidity: float | None = 
         check_writable(cage, depsgraph)
     current = cage_positions(cage, depsgraph)
     pins = pinned_vertices(cage, use_selection)
-    check_finite(cage, current, pins if len(pins) else None)
+    check_finite(cage, current)
     points, frames = handle_constraints(cage, handles(cage), depsgraph)
     solver = get_solver(rest, triangles, sample_count, margin, seed, f"'{cage.name}'")
     pinned = (pins, current[pins]) if len(pins) else None
