@@ -184,3 +184,22 @@ def test_rigidify_and_fit_failures(scene, tmp_path, capfd, mode):
         assert code == expected_code, (args, out)
         assert message in out, (args, out)
     assert shot.read_bytes() == before and leftovers(tmp_path) == []
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_per_frame_poses_refused_under_a_deforming_cage_modifier(scene, tmp_path, capfd, mode):
+    # The keyed shape keys would be deformed again by the cage's Lattice: nothing is written.
+    shot = tmp_path / "shot.blend"
+    make_scene(shot, handle=True)
+    bpy.ops.wm.open_mainfile(filepath=str(shot))
+    lattice = bpy.data.objects.new("Lattice", bpy.data.lattices.new("Lattice"))
+    bpy.context.scene.collection.objects.link(lattice)
+    lattice.scale = (4.0, 4.0, 4.0)
+    modifier = bpy.data.objects["Cage"].modifiers.new("Lattice", "LATTICE")
+    modifier.object = lattice
+    bpy.ops.wm.save_as_mainfile(filepath=str(shot))
+    before = shot.read_bytes()
+    code, out = run(mode, "rigidify.py", shot, ["--cage", "Cage", "--frames", "1", "3"], capfd)
+    assert code == 1, out
+    assert "cannot rigidify 'Cage': 'Cage' is deformed by its modifier 'Lattice'" in out
+    assert shot.read_bytes() == before
