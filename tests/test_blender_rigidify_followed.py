@@ -298,3 +298,31 @@ def test_cage_with_generative_modifier_is_written_where_followed(scene, rng):
     assert glue.cage_positions(cage).shape == own_positions(cage).shape
     assert np.abs(image(target, point, own_positions(cage).astype(float))
                   - np.array(handle.location)).max() <= TOLERANCE * size
+
+
+def test_fit_frames_on_a_cage_with_an_animated_shape_key(scene, rng):
+    from test_blender_rigidify import animated_sequence
+
+    cage, target = bound_character(rng, count=150)
+    rest = own_positions(cage).astype(float)
+    size = size_of(rest)
+    weights = storage.weights_view(target).T.astype(np.float64)
+    source, posed = animated_sequence(rng, target, weights, rest)
+    # The cage's own key, keyed 1 -> 0 over the range: each frame is written at its value.
+    cage.shape_key_add(name="Basis")
+    lift = cage.shape_key_add(name="Lift")
+    for point in lift.data:
+        point.co.z += 0.2 * size
+    for frame, value in ((1, 1.0), (5, 0.0)):
+        lift.value = value
+        lift.keyframe_insert("value", frame=frame)
+    scene_ = bpy.context.scene
+    scene_.frame_set(3)
+    result = api.fit_cage_frames(target, source, 1, 5)
+    assert result["frames"] == [1, 2, 3, 4, 5] and scene_.frame_current == 3
+    for frame in (1, 2, 4, 5):
+        scene_.frame_set(frame)
+        value = source.data.shape_keys.key_blocks["Pose"].value
+        expected = weights @ (rest + value * (posed - rest))
+        # float32 positions, least squares of 150 points for 60 cage vertices.
+        assert np.abs(evaluated_positions(target) - expected).max() <= 1e-4 * size, frame

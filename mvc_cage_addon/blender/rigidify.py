@@ -601,15 +601,17 @@ class FitFramesJob:
         owner = cage.data.shape_keys or cage.data
         before = owner.animation_data.action if owner.animation_data is not None else None
         backup = before.copy() if before is not None else None
-        positions = cage_positions(cage)
+        saved = _own_data(cage)
         try:
             for frame, pose in zip(self.frames, self.poses):
+                # On its frame: animated shape key values or positions are those of that frame.
+                self.scene.frame_set(frame)
                 write_cage(cage, pose)
                 key_cage(cage, frame)
         except Exception:
             _restore_action(owner, before, backup)
-            write_cage(cage, positions)
             self.scene.frame_set(self.start_frame)
+            _set_own_data(cage, saved)
             raise
         if backup is not None:
             bpy.data.actions.remove(backup)
@@ -619,6 +621,26 @@ class FitFramesJob:
             f"largest misfit {max(self.misfits):.2e} of the cage size")
         return {"frames": list(self.frames), "misfits": list(self.misfits),
                 "message": cage.mvc_rigidify.message}
+
+
+def _own_data(cage) -> list:
+    """Copies of the cage's own positions: the mesh's, then each shape key's (float32)."""
+    keys = cage.data.shape_keys
+    blocks = [cage.data.vertices] + ([b.data for b in keys.key_blocks] if keys else [])
+    saved = []
+    for points in blocks:
+        buffer = np.empty(len(points) * 3, dtype=np.float32)
+        points.foreach_get("co", buffer)
+        saved.append(buffer)
+    return saved
+
+
+def _set_own_data(cage, saved: list) -> None:
+    keys = cage.data.shape_keys
+    blocks = [cage.data.vertices] + ([b.data for b in keys.key_blocks] if keys else [])
+    for points, buffer in zip(blocks, saved):
+        points.foreach_set("co", buffer)
+    cage.data.update()
 
 
 def _restore_action(owner, before, backup) -> None:
