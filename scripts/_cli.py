@@ -5,6 +5,8 @@ A script runs either way:
     blender -b FILE.blend --python scripts/X.py -- ARGS     (Blender opened FILE already)
     python scripts/X.py FILE.blend ARGS                      (with the bpy module)
 Exit codes: 0 done, 2 usage or input error (bad arguments, missing file or object), 1 failure.
+Every usage error is one line on stderr ("X.py: error: ...") and comes before any long work.
+Importing this module imports neither bpy nor numpy: the core-only scripts use it too.
 """
 
 import argparse
@@ -12,6 +14,7 @@ import contextlib
 import os
 import signal
 import sys
+import tempfile
 import traceback
 import uuid
 from pathlib import Path
@@ -49,14 +52,72 @@ def blender_file_argument(argv: list[str] | None = None) -> str | None:
 
 class Parser(argparse.ArgumentParser):
     """argparse with the script's file name as prog (Blender's argv[0] is "blender") and usage
-    errors printed as one line plus the usage, exit code 2."""
+    errors as one line, "X.py: error: message (see --help)", exit code 2."""
 
-    def __init__(self, script: str, **kwargs):
-        super().__init__(prog=Path(script).name, **kwargs)
+    def __init__(self, script: str | None = None, **kwargs):
+        if script is not None:
+            kwargs.setdefault("prog", Path(script).name)
+        super().__init__(**kwargs)
+
+    def error(self, message: str):
+        self.exit(USAGE_ERROR, f"{self.prog}: error: {message} (see --help)\n")
 
     def add_blend_argument(self) -> None:
         self.add_argument("file", nargs="?", type=Path, metavar="FILE.blend",
                           help="the .blend to open (optional under `blender -b FILE.blend`)")
+
+    def add_frames_argument(self, help: str, required: bool = False) -> None:
+        self.add_argument("--frames", nargs=2, type=int, metavar=("START", "END"), help=help,
+                          required=required)
+
+    def add_output_argument(self) -> None:
+        self.add_argument("--output", type=Path, metavar="OUT.blend",
+                          help="save here instead of over FILE.blend")
+
+
+def at_least(minimum: int):
+    """An argparse type: an integer of at least minimum."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be at least {minimum}, got {value}")
+        return value
+
+    parse.__name__ = f"integer >= {minimum}"
+    return parse
+
+
+def writable_folder(parser: argparse.ArgumentParser, option: str, path: Path) -> Path:
+    """path resolved, created when missing and checked writable (a test file is written and
+    removed); a usage error naming option otherwise."""
+    path = Path(path).expanduser().resolve()
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        # os.access says yes to root on read-only mounts: write for real.
+        with tempfile.NamedTemporaryFile(dir=path, prefix=".write-test-"):
+            pass
+    except OSError as error:
+        parser.error(f"argument {option}: cannot write to {path}: {error.strerror or error}")
+    return path
+
+
+def writable_file(parser: argparse.ArgumentParser, option: str, path: Path) -> Path:
+    """path resolved and checked appendable (its folder must exist; a file created by the check
+    is removed again); a usage error naming option otherwise."""
+    path = Path(path).expanduser().resolve()
+    existed = path.exists()
+    try:
+        with open(path, "a"):
+            pass
+    except OSError as error:
+        parser.error(f"argument {option}: cannot write to {path}: {error.strerror or error}")
+    if not existed:
+        path.unlink()
+    return path
 
 
 def addon_api():
@@ -103,6 +164,14 @@ def open_blend(file: Path | None) -> Path:
         except RuntimeError as error:
             raise InputError(f"cannot open {file}: {_one_line(error)}") from None
     return file
+
+
+def open_for_saving(args) -> tuple[Path, object]:
+    """Check --output, open FILE.blend and register the add-on: (the .blend to save to, the
+    add-on's api module).  For scripts with add_blend_argument() and add_output_argument()."""
+    check_output(args.output, ".blend", "--output")
+    file = open_blend(args.file)
+    return args.output or file, addon_api()
 
 
 def mesh_objects(names: list[str], role: str) -> list:

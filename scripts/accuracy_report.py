@@ -20,7 +20,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT / "scripts"))
 
-from script_arguments import Parser, at_least, script_argv  # noqa: E402
+from _cli import Parser, at_least, script_argv  # noqa: E402
 
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
 
@@ -54,7 +54,7 @@ def errors(vertices, triangles, points):
 
 
 def parser() -> argparse.ArgumentParser:
-    parser = Parser(description=__doc__.splitlines()[0])
+    parser = Parser(__file__, description=__doc__.splitlines()[0])
     parser.add_argument("--points", type=at_least(1), default=2,
                         help="points per kind and cage (at least 1; default 2)")
     return parser

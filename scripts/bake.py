@@ -37,8 +37,7 @@ def parser() -> _cli.Parser:
     p.add_blend_argument()
     p.add_argument("--targets", required=True, nargs="+", metavar="NAME",
                    help="bound mesh objects to bake")
-    p.add_argument("--frames", required=True, nargs=2, type=int, metavar=("START", "END"),
-                   help="first and last frame (both baked)")
+    p.add_frames_argument("first and last frame (both baked)", required=True)
     out = p.add_mutually_exclusive_group(required=True)
     out.add_argument("--npz", type=Path, metavar="OUT.npz", help="write an .npz point cache")
     out.add_argument("--alembic", type=Path, metavar="OUT.abc", help="write an Alembic file")

@@ -36,7 +36,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT / "scripts"))
 
-from script_arguments import Parser, script_argv, writable_file  # noqa: E402
+from _cli import Parser, script_argv, writable_file  # noqa: E402
 
 from mvc_cage_addon.core import cage as cage_module  # noqa: E402
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
@@ -431,7 +431,7 @@ def append_log(path: Path, argv: list[str], output: str) -> None:
 
 
 def parser() -> argparse.ArgumentParser:
-    parser = Parser(description=__doc__.splitlines()[0])
+    parser = Parser(__file__, description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="smaller problems (a smoke run)")
     parser.add_argument("--only", choices=["core", "blender", "rigidify"],
                         help="run one part only (default: all)")

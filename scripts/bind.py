@@ -23,8 +23,7 @@ def parser() -> _cli.Parser:
     p.add_argument("--cage", required=True, metavar="NAME", help="the cage object")
     p.add_argument("--targets", required=True, nargs="+", metavar="NAME",
                    help="the mesh objects to bind (rebinds those already bound)")
-    p.add_argument("--output", type=Path, metavar="OUT.blend",
-                   help="save here instead of over FILE.blend")
+    p.add_output_argument()
     p.add_argument("--allow-open", action="store_true",
                    help="bind to a cage with holes (the deformation may be uneven)")
     return p
@@ -32,10 +31,7 @@ def parser() -> _cli.Parser:
 
 def main(argv: list[str]) -> None:
     args = parser().parse_args(argv)
-    _cli.check_output(args.output, ".blend", "--output")
-    file = _cli.open_blend(args.file)
-    output = args.output or file
-    api = _cli.addon_api()
+    output, api = _cli.open_for_saving(args)
     (cage,) = _cli.mesh_objects([args.cage], "cage")
     targets = _cli.mesh_objects(args.targets, "target")
     if cage in targets:

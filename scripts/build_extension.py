@@ -21,7 +21,7 @@ PACKAGE = ROOT / "mvc_cage_addon"
 MANIFEST = ROOT / "blender_manifest.toml"
 sys.path.insert(0, str(ROOT / "scripts"))
 
-from script_arguments import Parser, script_argv, writable_folder  # noqa: E402
+from _cli import Parser, script_argv, writable_folder  # noqa: E402
 
 
 def extension_tool() -> list[str]:
@@ -64,7 +64,7 @@ def build(output_dir: Path, blender: str | None = None) -> Path:
 
 
 def parser() -> argparse.ArgumentParser:
-    parser = Parser(description="Build and validate the extension zip.")
+    parser = Parser(__file__, description="Build and validate the extension zip.")
     parser.add_argument("--output-dir", type=Path, default=ROOT / "build",
                         help="folder for the zip, created when missing (default: build)")
     parser.add_argument("--blender", metavar="PATH",

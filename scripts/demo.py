@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "scripts"))
 
-from script_arguments import Parser, at_least, script_argv, writable_folder  # noqa: E402
+from _cli import Parser, at_least, script_argv, writable_folder  # noqa: E402
 
 import mvc_cage_addon  # noqa: E402
 from mvc_cage_addon import api  # noqa: E402
@@ -127,7 +127,7 @@ def save_png(pixels: np.ndarray, path: Path) -> None:
 
 
 def parser() -> argparse.ArgumentParser:
-    parser = Parser(description="MVC Cage Deform demo")
+    parser = Parser(__file__, description="MVC Cage Deform demo")
     parser.add_argument("--output-dir", type=Path, default=ROOT / "build" / "demo",
                         help="folder for demo.blend and the pictures, created when missing "
                              "(default: build/demo)")

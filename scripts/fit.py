@@ -35,22 +35,18 @@ def parser() -> _cli.Parser:
     shape.add_argument("--source", metavar="NAME", help="a mesh object with as many vertices")
     p.add_argument("--smoothness", type=float, default=0.0,
                    help="weight of the cage's smoothness energy (default 0: least squares)")
-    p.add_argument("--frames", nargs=2, type=int, metavar=("START", "END"),
-                   help="with --source: fit at each of these frames, one shape key per frame")
-    p.add_argument("--output", type=Path, metavar="OUT.blend",
-                   help="save here instead of over FILE.blend")
+    p.add_frames_argument("with --source: fit at each of these frames, one shape key per frame")
+    p.add_output_argument()
     return p
 
 
 def main(argv: list[str]) -> None:
     args = parser().parse_args(argv)
-    _cli.check_output(args.output, ".blend", "--output")
     frames = _cli.frame_range(args.frames)
     if frames is not None and args.source is None:
         raise _cli.InputError("--frames goes with --source (a shape key does not change "
                               "with the frame)")
-    file = _cli.open_blend(args.file)
-    api = _cli.addon_api()
+    output, api = _cli.open_for_saving(args)
     (target,) = _cli.mesh_objects([args.target], "target")
     if api.binding_info(target) is None:
         raise _cli.InputError(f"'{target.name}' is not bound to a cage (bind it first, e.g. "
@@ -89,7 +85,7 @@ def main(argv: list[str]) -> None:
         cage = bpy.data.objects[result["cage"]]
         _cli.keyed_shape_keys(cage, PREFIX, frames, poses)
         print(f"'{cage.name}': {len(frames)} shape keys", flush=True)
-    _cli.save_blend(args.output or file)
+    _cli.save_blend(output)
 
 
 if __name__ == "__main__":

@@ -34,19 +34,15 @@ def parser() -> _cli.Parser:
     p.add_argument("--iterations", type=int, help="rigidity iterations")
     p.add_argument("--use-selection", action="store_true", default=None,
                    help="pin the selected vertices instead of the group 'mvc_pin'")
-    p.add_argument("--frames", nargs=2, type=int, metavar=("START", "END"),
-                   help="solve at each of these frames and key one shape key per frame")
-    p.add_argument("--output", type=Path, metavar="OUT.blend",
-                   help="save here instead of over FILE.blend")
+    p.add_frames_argument("solve at each of these frames and key one shape key per frame")
+    p.add_output_argument()
     return p
 
 
 def main(argv: list[str]) -> None:
     args = parser().parse_args(argv)
-    _cli.check_output(args.output, ".blend", "--output")
     frames = _cli.frame_range(args.frames)
-    file = _cli.open_blend(args.file)
-    api = _cli.addon_api()
+    output, api = _cli.open_for_saving(args)
     (cage,) = _cli.mesh_objects([args.cage], "cage")
     options = {key: value for key, value in (
         ("rigidity", args.rigidity), ("smoothness", args.smoothness),
@@ -85,7 +81,7 @@ def main(argv: list[str]) -> None:
         _cli.keyed_shape_keys(cage, PREFIX, frames, poses)
         settings.live = False
         print(f"'{cage.name}': {len(frames)} shape keys; live mode off", flush=True)
-    _cli.save_blend(args.output or file)
+    _cli.save_blend(output)
 
 
 if __name__ == "__main__":
