@@ -231,6 +231,27 @@ def progress_line(number: int, frames: list[int], text: str = "") -> None:
               + (f": {text}" if text else ""), flush=True)
 
 
+def solve_per_frame(frames: list[int], solve) -> list:
+    """[result of each frame]: the scene set to each frame in turn (SIGTERM checked first),
+    solve(frame) -> (result, text) called there and a progress line printed with its text; the
+    scene's frame is restored afterwards, also on errors."""
+    import bpy
+
+    scene = bpy.context.scene
+    current = scene.frame_current
+    results = []
+    try:
+        for number, frame in enumerate(frames):
+            check_terminated()
+            scene.frame_set(frame)
+            result, text = solve(frame)
+            results.append(result)
+            progress_line(number, frames, text)
+    finally:
+        scene.frame_set(current)
+    return results
+
+
 def keyed_shape_keys(obj, prefix: str, frames: list[int], positions) -> None:
     """One shape key per frame, "PREFIX FRAME", holding positions[k] ((V,3), obj local) and
     keyed 1 on its frame and 0 on the frames either side (constant interpolation, so 0 on every

@@ -69,21 +69,14 @@ def main(argv: list[str]) -> None:
     else:
         import bpy
 
-        scene = bpy.context.scene
-        current = scene.frame_current
-        poses = []
-        try:
-            for number, frame in enumerate(frames):
-                _cli.check_terminated()
-                scene.frame_set(frame)
-                positions = _cli.evaluated_vertices(source, bpy.context.evaluated_depsgraph_get())
-                result = fit(write=False, positions=positions.astype(float))
-                poses.append(result["vertices"])
-                _cli.progress_line(number, frames, f"misfit {result['misfit']:.2e} cage sizes")
-        finally:
-            scene.frame_set(current)
-        cage = bpy.data.objects[result["cage"]]
-        _cli.keyed_shape_keys(cage, PREFIX, frames, poses)
+        def fit_frame(frame: int) -> tuple[dict, str]:
+            positions = _cli.evaluated_vertices(source, bpy.context.evaluated_depsgraph_get())
+            result = fit(write=False, positions=positions.astype(float))
+            return result, f"misfit {result['misfit']:.2e} cage sizes"
+
+        results = _cli.solve_per_frame(frames, fit_frame)
+        cage = bpy.data.objects[results[-1]["cage"]]
+        _cli.keyed_shape_keys(cage, PREFIX, frames, [result["vertices"] for result in results])
         print(f"'{cage.name}': {len(frames)} shape keys", flush=True)
     _cli.save_blend(output)
 

@@ -61,24 +61,17 @@ def main(argv: list[str]) -> None:
         for warning in result.get("warnings", ()):
             print(f"  warning: {warning}", flush=True)
     else:
-        import bpy
+        def solve_frame(frame: int) -> tuple[dict, str]:
+            result = solve(write=False)
+            return result, result["message"]
 
-        scene = bpy.context.scene
-        current = scene.frame_current
         settings = cage.mvc_rigidify
         live, settings.live = settings.live, False  # solved here, not by the frame handler
-        poses = []
         try:
-            for number, frame in enumerate(frames):
-                _cli.check_terminated()
-                scene.frame_set(frame)
-                result = solve(write=False)
-                poses.append(result["vertices"])
-                _cli.progress_line(number, frames, result["message"])
+            results = _cli.solve_per_frame(frames, solve_frame)
         finally:
-            scene.frame_set(current)
             settings.live = live
-        _cli.keyed_shape_keys(cage, PREFIX, frames, poses)
+        _cli.keyed_shape_keys(cage, PREFIX, frames, [result["vertices"] for result in results])
         settings.live = False
         print(f"'{cage.name}': {len(frames)} shape keys; live mode off", flush=True)
     _cli.save_blend(output)
