@@ -3,6 +3,8 @@
 import bpy
 import numpy as np
 
+from mvc_cage_addon.blender.mesh_data import mesh_vertices
+
 
 def reset_scene():
     bpy.ops.wm.read_homefile(app_template="")
@@ -38,15 +40,12 @@ def box_cage(name="Cage", size=2.0, quads=BOX_QUADS, vertices=None):
 
 
 def evaluated_positions(obj):
-    depsgraph = bpy.context.evaluated_depsgraph_get()
-    evaluated = obj.evaluated_get(depsgraph)
-    mesh = evaluated.to_mesh()
+    """(n,3) float64 vertex positions of obj's evaluated mesh, in its object space."""
+    evaluated = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
     try:
-        buffer = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
-        mesh.vertices.foreach_get("co", buffer)
+        return mesh_vertices(evaluated.to_mesh())
     finally:
         evaluated.to_mesh_clear()
-    return buffer.reshape(-1, 3).astype(np.float64)
 
 
 def own_positions(obj):
@@ -58,3 +57,43 @@ def own_positions(obj):
 def set_vertices(obj, vertices):
     obj.data.vertices.foreach_set("co", np.asarray(vertices, np.float32).ravel())
     obj.data.update()
+
+
+def add_shape_key(obj, name, positions, keys=()):
+    """A shape key of obj holding positions ((n,3), obj local), after a Basis (added when obj has
+    no shape keys yet); keys : (frame, value) pairs keyframing its value."""
+    if obj.data.shape_keys is None:
+        obj.shape_key_add(name="Basis")
+    key = obj.shape_key_add(name=name)
+    key.data.foreach_set("co", np.asarray(positions, np.float32).ravel())
+    for frame, value in keys:
+        key.value = value
+        key.keyframe_insert("value", frame=frame)
+    return key
+
+
+# The start of a script for a fresh Python process (`python -c`): the add-on registered from the
+# checkout at {root}, the core made to fail if it is asked to compute coordinates (a reopened
+# file must use the stored ones), the .blend at {path} opened, and evaluated(obj) -> (n,3)
+# float32 positions of obj's evaluated mesh.  Format with root= and path= (and the rest's keys).
+FRESH_PROCESS_REOPEN = r"""
+import sys
+sys.path.insert(0, {root!r})
+import bpy, numpy as np
+import mvc_cage_addon
+mvc_cage_addon.register()
+from mvc_cage_addon import api
+import mvc_cage_addon.core.mvc as core
+def refuse(*a, **k):
+    raise AssertionError("recomputed the coordinates on reopening")
+core.evaluate = refuse
+core.mean_value_coordinates = refuse
+bpy.ops.wm.open_mainfile(filepath={path!r})
+def evaluated(obj):
+    obj_eval = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    mesh = obj_eval.to_mesh()
+    out = np.empty(len(mesh.vertices) * 3, np.float32)
+    mesh.vertices.foreach_get("co", out)
+    obj_eval.to_mesh_clear()
+    return out.reshape(-1, 3)
+"""

@@ -10,6 +10,7 @@ bpy = pytest.importorskip("bpy")
 
 from blender_helpers import (  # noqa: E402
     BOX_QUADS,
+    FRESH_PROCESS_REOPEN,
     box_cage,
     box_vertices,
     evaluated_positions,
@@ -169,26 +170,9 @@ def test_unknown_format_version_is_reported(scene):
     assert "unknown format version 999" in api.binding_info(target)["status"]
 
 
-REOPEN_SCRIPT = r"""
-import sys
-sys.path.insert(0, {root!r})
-import bpy, numpy as np
-import mvc_cage_addon
-mvc_cage_addon.register()
-import mvc_cage_addon.core.mvc as core
-def refuse(*a, **k):
-    raise AssertionError("recomputed the coordinates on reopening")
-core.evaluate = refuse
-core.mean_value_coordinates = refuse
-bpy.ops.wm.open_mainfile(filepath={path!r})
-scene = bpy.context.scene
-scene.frame_set(5)
-target = bpy.data.objects["Target"]
-evaluated = target.evaluated_get(bpy.context.evaluated_depsgraph_get())
-mesh = evaluated.to_mesh()
-out = np.empty(len(mesh.vertices) * 3, np.float32)
-mesh.vertices.foreach_get("co", out)
-np.save({out_path!r}, out.reshape(-1, 3))
+REOPEN_SCRIPT = FRESH_PROCESS_REOPEN + r"""
+bpy.context.scene.frame_set(5)
+np.save({out_path!r}, evaluated(bpy.data.objects["Target"]))
 """
 
 

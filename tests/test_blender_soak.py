@@ -13,7 +13,12 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from blender_helpers import evaluated_positions, mesh_object, own_positions  # noqa: E402
+from blender_helpers import (  # noqa: E402
+    FRESH_PROCESS_REOPEN,
+    evaluated_positions,
+    mesh_object,
+    own_positions,
+)
 
 from mvc_cage_addon import api  # noqa: E402
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
@@ -159,32 +164,13 @@ def test_soak_1000_frames_memory_flat_no_errors_and_exact_at_the_end(scene, tmp_
         assert reopened["weights"].tobytes() == weights[0]
 
 
-REOPEN = r"""
-import sys
-sys.path.insert(0, {root!r})
-import bpy, numpy as np
-import mvc_cage_addon
-mvc_cage_addon.register()
-from mvc_cage_addon import api
-import mvc_cage_addon.core.mvc as core
-def refuse(*a, **k):
-    raise AssertionError("recomputed the coordinates on reopening")
-core.evaluate = refuse
-core.mean_value_coordinates = refuse
-bpy.ops.wm.open_mainfile(filepath={path!r})
+REOPEN = FRESH_PROCESS_REOPEN + r"""
 target = bpy.data.objects["Target"]
-def positions():
-    evaluated = target.evaluated_get(bpy.context.evaluated_depsgraph_get())
-    mesh = evaluated.to_mesh()
-    out = np.empty(len(mesh.vertices) * 3, np.float32)
-    mesh.vertices.foreach_get("co", out)
-    evaluated.to_mesh_clear()
-    return out.reshape(-1, 3)
-at_save = positions()                 # as saved, before any update
+at_save = evaluated(target)           # as saved, before any update
 bpy.context.scene.frame_set({saved_at})
-first_update = positions()            # recomputed from the stored weights
+first_update = evaluated(target)      # recomputed from the stored weights
 bpy.context.scene.frame_set({last})
-last = positions()
+last = evaluated(target)
 info = api.binding_info(target)
 weights = np.array(target["mvc_cage_binding"]["weights"], dtype=np.float32)
 np.savez({out!r}, at_save=at_save, first_update=first_update, last=last, weights=weights,

@@ -502,14 +502,19 @@ def character(collection):
     return objects["Target"], objects["Cage"]
 
 
-def test_linked_and_overridden_character_deforms(scene, tmp_path):
-    library = tmp_path / "character.blend"
+def overridden_character(library):
+    """(target, cage) of the character in library (written first), linked and overridden in an
+    empty file."""
     write_character_library(library)
     bpy.ops.wm.read_homefile(app_template="")
     for obj in list(bpy.data.objects):
         bpy.data.objects.remove(obj)
-    override = link_and_override(library)
-    target, cage = character(override)
+    return character(link_and_override(library))
+
+
+def test_linked_and_overridden_character_deforms(scene, tmp_path):
+    library = tmp_path / "character.blend"
+    target, cage = overridden_character(library)
     assert target.override_library is not None and target.library is None
     cage.override_library.is_system_override = False  # "Make Editable", as an animator does
     rest = own_positions(target).astype(float)
@@ -657,11 +662,7 @@ def test_the_panel_shows_frozen_states(scene):
 
 def test_an_overridden_target_is_bound_in_its_library(scene, tmp_path):
     library = tmp_path / "character.blend"
-    write_character_library(library)
-    bpy.ops.wm.read_homefile(app_template="")
-    for obj in list(bpy.data.objects):
-        bpy.data.objects.remove(obj)
-    target, cage = character(link_and_override(library))
+    target, cage = overridden_character(library)
     with pytest.raises(api.BindError, match="library override.*bind or unbind it there"):
         api.bind(target, cage)
     with pytest.raises(api.BindError, match="library override"):
@@ -671,11 +672,7 @@ def test_an_overridden_target_is_bound_in_its_library(scene, tmp_path):
 
 def test_a_shot_follows_a_rebound_library_on_opening(scene, tmp_path):
     library = tmp_path / "character.blend"
-    write_character_library(library)
-    bpy.ops.wm.read_homefile(app_template="")
-    for obj in list(bpy.data.objects):
-        bpy.data.objects.remove(obj)
-    target, cage = character(link_and_override(library))
+    target, cage = overridden_character(library)
     cage.override_library.is_system_override = False
     rest = own_positions(target).astype(float)
     cage.location = (0.4, 0.0, 0.0)

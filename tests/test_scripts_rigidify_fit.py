@@ -6,7 +6,12 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from blender_helpers import evaluated_positions, mesh_object, own_positions  # noqa: E402
+from blender_helpers import (  # noqa: E402
+    add_shape_key,
+    evaluated_positions,
+    mesh_object,
+    own_positions,
+)
 from test_scripts_batch import MODES, leftovers, run  # noqa: E402
 
 from mvc_cage_addon import api  # noqa: E402
@@ -106,19 +111,24 @@ def test_rigidify_per_frame_keys_the_solved_poses(scene, tmp_path, capfd, mode):
                                    atol=1e-4)
 
 
-@pytest.mark.parametrize("mode", MODES)
-def test_fit_to_a_shape_key_gives_the_cage_that_made_it(scene, tmp_path, capfd, mode):
+def unpinned_shot(tmp_path):
+    """The shot without pins, saved and open: (its path, ball, cage, the cage's rest (V,3) and
+    the ball's (n,V) mean value coordinates in it)."""
     shot = tmp_path / "shot.blend"
     make_scene(shot, pins=False)
     bpy.ops.wm.open_mainfile(filepath=str(shot))
     ball, cage = bpy.data.objects["Ball"], bpy.data.objects["Cage"]
     rest_cage = own_positions(cage).astype(float)
-    posed = rest_cage * [1.0, 0.8, 1.3] + 0.2 * np.sin(3 * rest_cage)  # not an affine map
     weights = mean_value_coordinates(rest_cage, cage_triangles(cage),
                                      own_positions(ball).astype(float), order=0).weights
-    ball.shape_key_add(name="Basis")
-    smile = ball.shape_key_add(name="Smile")
-    smile.data.foreach_set("co", (weights @ posed).astype(np.float32).ravel())
+    return shot, ball, cage, rest_cage, weights
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_fit_to_a_shape_key_gives_the_cage_that_made_it(scene, tmp_path, capfd, mode):
+    shot, ball, cage, rest_cage, weights = unpinned_shot(tmp_path)
+    posed = rest_cage * [1.0, 0.8, 1.3] + 0.2 * np.sin(3 * rest_cage)  # not an affine map
+    add_shape_key(ball, "Smile", weights @ posed)
     bpy.ops.wm.save_mainfile()
     code, out = run(mode, "fit.py", shot, ["--target", "Ball", "--shape-key", "Smile"], capfd)
     assert code == 0, out
@@ -128,23 +138,12 @@ def test_fit_to_a_shape_key_gives_the_cage_that_made_it(scene, tmp_path, capfd, 
 
 @pytest.mark.parametrize("mode", MODES)
 def test_fit_per_frame_follows_a_mesh_sequence(scene, tmp_path, capfd, mode):
-    shot = tmp_path / "shot.blend"
-    make_scene(shot, pins=False)
-    bpy.ops.wm.open_mainfile(filepath=str(shot))
-    ball, cage = bpy.data.objects["Ball"], bpy.data.objects["Cage"]
-    rest_cage = own_positions(cage).astype(float)
+    shot, ball, cage, rest_cage, weights = unpinned_shot(tmp_path)
     posed = rest_cage + 0.3 * np.cos(2 * rest_cage)
-    weights = mean_value_coordinates(rest_cage, cage_triangles(cage),
-                                     own_positions(ball).astype(float), order=0).weights
     # The "scan": a copy of the ball whose shape key animates it to weights @ posed.
     scan = mesh_object("Scan", own_positions(ball), [list(p.vertices) for p in ball.data.polygons])
     scan.location = (5.0, 0.0, 0.0)  # its own object space is what counts
-    scan.shape_key_add(name="Basis")
-    key = scan.shape_key_add(name="Move")
-    key.data.foreach_set("co", (weights @ posed).astype(np.float32).ravel())
-    for frame, value in ((1, 0.0), (5, 1.0)):
-        key.value = value
-        key.keyframe_insert("value", frame=frame)
+    add_shape_key(scan, "Move", weights @ posed, keys=((1, 0.0), (5, 1.0)))
     bpy.ops.wm.save_mainfile()
     code, out = run(mode, "fit.py", shot,
                     ["--target", "Ball", "--source", "Scan", "--frames", "1", "5"], capfd)
