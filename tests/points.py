@@ -40,34 +40,34 @@ def near_face(vertices, triangles, distance, rng, count=1):
     return base - distance * size * normals[faces]
 
 
-def near_edge(vertices, triangles, distance, rng, count=1):
-    size = np.linalg.norm(vertices.max(0) - vertices.min(0))
+def _on_edges(vertices, triangles, rng, count):
+    """For the first edge of each of count random faces: (a point 0.3 to 0.7 along the edge,
+    the unit mean outward normal of the edge's two faces), drawn one edge at a time (the caller
+    may draw from rng between them)."""
     normals = _normals(vertices, triangles)
-    result = []
-    for f in rng.choice(len(triangles), count, replace=False):
-        i, j = triangles[f, 0], triangles[f, 1]
-        other = [g for g in range(len(triangles)) if g != f and {i, j} <= set(triangles[g])][0]
-        inward = -(normals[f] + normals[other])
-        inward /= np.linalg.norm(inward)
-        t = rng.uniform(0.3, 0.7)
-        result.append((1 - t) * vertices[i] + t * vertices[j] + distance * size * inward)
-    return np.array(result)
-
-
-def beside_edge(vertices, triangles, distance, rng, count=1):
-    """Points beside random edges: a point of the edge (0.3 to 0.7 along it) moved by `distance`
-    (relative to the cage diagonal) along the mean normal of its two faces, either way."""
-    size = np.linalg.norm(vertices.max(0) - vertices.min(0))
-    normals = _normals(vertices, triangles)
-    result = []
     for f in rng.choice(len(triangles), count, replace=False):
         i, j = triangles[f, 0], triangles[f, 1]
         other = [g for g in range(len(triangles)) if g != f and {i, j} <= set(triangles[g])][0]
         normal = normals[f] + normals[other]
         normal /= np.linalg.norm(normal)
         t = rng.uniform(0.3, 0.7)
+        yield (1 - t) * vertices[i] + t * vertices[j], normal
+
+
+def near_edge(vertices, triangles, distance, rng, count=1):
+    size = np.linalg.norm(vertices.max(0) - vertices.min(0))
+    return np.array([point - distance * size * normal
+                     for point, normal in _on_edges(vertices, triangles, rng, count)])
+
+
+def beside_edge(vertices, triangles, distance, rng, count=1):
+    """Points beside random edges: a point of the edge (0.3 to 0.7 along it) moved by `distance`
+    (relative to the cage diagonal) along the mean normal of its two faces, either way."""
+    size = np.linalg.norm(vertices.max(0) - vertices.min(0))
+    result = []
+    for point, normal in _on_edges(vertices, triangles, rng, count):
         side = rng.choice([-1.0, 1.0])
-        result.append((1 - t) * vertices[i] + t * vertices[j] + side * distance * size * normal)
+        result.append(point + side * distance * size * normal)
     return np.array(result)
 
 

@@ -126,19 +126,27 @@ def test_energy_is_scale_free(rng):
 # Affine reproduction
 
 
-def affine(rng, size):
-    return np.eye(3) + 0.4 * rng.normal(size=(3, 3)), rng.normal(size=3) * size
+def affine(rng, solver):
+    """A random affine map x -> x @ a.T + t near the identity, (a, t), and the solver's rest cage
+    under it, (V,3)."""
+    a, t = np.eye(3) + 0.4 * rng.normal(size=(3, 3)), rng.normal(size=3) * solver.size
+    return a, t, solver.rest_vertices @ a.T + t
+
+
+def solve_affine_pins(solver, rng, count):
+    """count spread pins moved by a random affine map: (the affine cage, pins, the result), the
+    result already checked to be that cage."""
+    _, _, expected = affine(rng, solver)
+    pins = spread_pins(solver.rest_vertices, count)
+    result = solver.solve(pinned=(pins, expected[pins]))
+    assert np.abs(result.vertices - expected).max() <= 1e-8 * solver.size
+    return expected, pins, result
 
 
 @pytest.mark.parametrize("name", ["character", "sphere"])
 def test_affine_pins_give_the_affine_cage(name, character_solver, sphere_solver, rng):
     solver = {"character": character_solver, "sphere": sphere_solver}[name]
-    rest = solver.rest_vertices
-    a, t = affine(rng, solver.size)
-    expected = rest @ a.T + t
-    pins = spread_pins(rest, 4)
-    result = solver.solve(pinned=(pins, expected[pins]))
-    assert np.abs(result.vertices - expected).max() <= 1e-8 * solver.size
+    expected, pins, result = solve_affine_pins(solver, rng, 4)
     assert result.energy <= 1e-10
     assert not result.regularised and not result.conflicting
     assert np.array_equal(result.vertices[pins], expected[pins])
@@ -146,10 +154,8 @@ def test_affine_pins_give_the_affine_cage(name, character_solver, sphere_solver,
 
 def test_affine_handles_give_the_affine_cage(character_solver, rng):
     solver = character_solver
-    rest = solver.rest_vertices
-    a, t = affine(rng, solver.size)
-    expected = rest @ a.T + t
-    q = interior_points(rest, solver.triangles, 5, rng)
+    a, t, expected = affine(rng, solver)
+    q = interior_points(solver.rest_vertices, solver.triangles, 5, rng)
     # Point handles only, then one point handle with a frame handle: both fix the affine map.
     for points, frames in ([(x, x @ a.T + t) for x in q], []), \
                           ([(q[0], q[0] @ a.T + t)], [(q[1], a)]):
@@ -161,13 +167,7 @@ def test_affine_handles_give_the_affine_cage(character_solver, rng):
 
 
 def test_affine_reproduction_on_the_armadillo_cage(armadillo_solver, rng):
-    solver = armadillo_solver
-    rest = solver.rest_vertices
-    a, t = affine(rng, solver.size)
-    expected = rest @ a.T + t
-    pins = spread_pins(rest, 5)
-    result = solver.solve(pinned=(pins, expected[pins]))
-    assert np.abs(result.vertices - expected).max() <= 1e-8 * solver.size
+    _, _, result = solve_affine_pins(armadillo_solver, rng, 5)
     assert result.energy <= 1e-8
 
 
