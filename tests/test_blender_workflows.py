@@ -322,12 +322,18 @@ def test_render_frames_that_cannot_be_deformed_are_reported(scene, tmp_path, cap
 
 # -- item 5: cage vertex order and switching the cage --------------------------------------------
 
-def test_reordered_cage_vertices_freeze_with_a_message(scene, capfd):
+def bound_and_moved(x):
+    """A sphere bound to the box cage, then the cage moved by x along X: (target, cage, the
+    target's evaluated positions there)."""
     target, cage = sphere_target(), box_cage()
     api.bind(target, cage)
-    cage.location = (0.2, 0.0, 0.0)
+    cage.location = (x, 0.0, 0.0)
     update()
-    good = evaluated_positions(target)
+    return target, cage, evaluated_positions(target)
+
+
+def test_reordered_cage_vertices_freeze_with_a_message(scene, capfd):
+    target, cage, good = bound_and_moved(0.2)
     select_only(cage)
     bpy.ops.object.mode_set(mode="EDIT")
     bpy.ops.mesh.select_all(action="SELECT")
@@ -363,11 +369,7 @@ def test_switching_the_cage_field_does_not_follow_the_new_cage(scene):
 # -- item 6: a deleted cage ----------------------------------------------------------------------
 
 def test_deleted_cage_freezes_and_is_not_kept_alive(scene, tmp_path, capfd):
-    target, cage = sphere_target(), box_cage()
-    api.bind(target, cage)
-    cage.location = (0.3, 0.0, 0.0)
-    update()
-    frozen = evaluated_positions(target)
+    target, cage, frozen = bound_and_moved(0.3)
     select_only(cage)
     bpy.ops.object.delete()
     update()
