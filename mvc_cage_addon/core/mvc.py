@@ -74,6 +74,7 @@ from collections.abc import Callable
 
 from .cage import CageTopology, as_points, cached_cage
 from .chunks import memory_per_point, run_chunks, scalar_path_tables
+from .far_points import FarRows
 from .normalise import fix_and_normalise
 from .outputs import MeanValueCoordinates
 
@@ -147,10 +148,20 @@ def evaluate(
     n_vertices = len(topology.vertices)
     threads = max(1, threads if threads is not None else (os.cpu_count() or 1))
 
+    far = FarRows.find(topology, points)
+    if far is not None:  # each far row is evaluated at its node s = 1 in its own row
+        points = points.copy()
+        points[far.rows] = far.nodes[1]
     outputs = MeanValueCoordinates.allocate(n_points, n_vertices, order, unnormalised)
     tables, gradient_tables = scalar_path_tables(topology, order)
     found = run_chunks(topology, points, order, outputs, tables, gradient_tables, threads,
                        max_memory, progress)
     fix_and_normalise(topology, points, order, outputs, found, threads)
+    if far is not None:
+        half = MeanValueCoordinates.allocate(len(far.rows), n_vertices, order, unnormalised)
+        found = run_chunks(topology, far.nodes[0], order, half, tables, gradient_tables,
+                           threads, max_memory, None)
+        fix_and_normalise(topology, far.nodes[0], order, half, found, threads)
+        far.extrapolate(outputs, half)
     return outputs
 

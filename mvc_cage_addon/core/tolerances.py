@@ -93,3 +93,19 @@ SIGN_NEAR_SURFACE = 1e-6
 #: over the fuzz test's cages: 3.9e-7 at 1e4, 2.4e-6 at 3e4; figures in
 #: docs/drafts/figures-core12.md).  Results stay finite beyond it.
 EXTRAPOLATION_RANGE = 1e4
+
+#: Points farther than EXTRAPOLATE_BEYOND diagonals from the cage's centre are not evaluated
+#: directly: their outputs are extrapolated along their ray from the centre from two
+#: evaluations, at EXTRAPOLATE_BEYOND / 2 and EXTRAPOLATE_BEYOND diagonals (far_points.py).
+#: The direct formulas lose about eps r^2 (their weights, relative to the row's largest, are
+#: off by 1e-7 at 1e3, 3e-5 at 1e4, 3e-3 at 1e5 and O(1) from 1e7; Hessians by 0.1 at 1e3) and
+#: return NaN from about 1e14 to 1e18 diagonals, by cage; the two-term fit errs by about
+#: 1 / EXTRAPOLATE_BEYOND^2 relative.  Against the 150-digit reference (perturbed icosphere,
+#: 3 directions, at 1e3 to 1e20 diagonals), with the nodes at R/2 and R, the fit's worst
+#: relative error at every distance beyond R (weights / gradients / Hessians):
+#: R = 1e2: 4.5e-5 / 8.7e-5 / 1.4e-3; R = 3e2: 5.1e-6 / 9.7e-6 / 8.2e-3;
+#: R = 1e3: 5.2e-7 / 2.1e-5 / 3.5e-1; R = 1e4: 6.4e-5 / 1.7e-3 / 6.6e2 (figures in
+#: docs/drafts/figures-core12b.md).  1e3 is the best R for the weights (what the bind uses);
+#: linear precision beyond it is that at the nodes, about 1e-8 of the distance, at every
+#: distance up to where the coordinates (of size r) overflow.
+EXTRAPOLATE_BEYOND = 1e3
