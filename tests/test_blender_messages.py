@@ -132,10 +132,18 @@ def test_operator_failures_end_the_progress_bar_and_report_one_line(scene, monke
         error = run.assert_failed_in_one_line(target, "RuntimeError", "evaluation broke")
     assert "second line" in error  # folded into the one line
     assert "begin" in run.calls
-    # A failure when storing: non-finite weights (a vertex 1e20 from the unit cage).
-    far = mesh_object("Far", [[0, 0, 0], [0.1, 0.2, 0], [1e20, 0, 0]])
-    far.mvc_cage.cage = cage
-    run.assert_failed_in_one_line(far, "vertex 2", "not finite")
+    # A failure when storing: non-finite weights (the core's result for vertex 2 made NaN; a
+    # vertex 1e20 from the cage gets finite weights since the core extrapolates far points).
+    real = bind_job.evaluate
+
+    def nan_row(*args, **kwargs):
+        result = real(*args, **kwargs)
+        result.weights[2] = np.nan
+        return result
+
+    with monkeypatch.context() as patch:
+        patch.setattr(bind_job, "evaluate", nan_row)
+        run.assert_failed_in_one_line(target, "vertex 2", "not finite")
     assert run.calls.count("begin") >= 2
     # And a bind that works still finishes, with the progress bar ended.
     result, error, _ = run(target)
@@ -164,9 +172,31 @@ def test_unbind_operator_failure_is_one_line(scene, monkeypatch, capfd):
 
 # -- item 13 and issue 12: non-finite results, residual, far vertices ---------------------------
 
-def test_far_vertices_fail_the_bind_instead_of_storing_nan(scene):
+def test_far_vertices_bind_and_are_reported_beyond_the_range(scene):
+    # 1e20 and 3e19: the core extrapolates beyond tolerances.EXTRAPOLATE_BEYOND (its direct
+    # formulas returned NaN there): finite weights, reported as beyond the extrapolation range.
     target = mesh_object("Far", [[0, 0, 0], [0.5, 0.2, 0.1], [1e20, 0, 0], [0, -1e20, 3e19]])
-    with pytest.raises(api.BindError, match=r"weights of vertex 2 are not finite"):
+    info = api.bind(target, box())
+    assert info["beyond_range"] == 2 and api.binding_info(target)["beyond_range"] == 2
+    assert any(w.startswith("2 vertices lie beyond") for w in info["warnings"])
+    weights = storage.weights_view(target).astype(float)  # (V, N) cage-major
+    assert np.isfinite(weights).all()
+    rows = np.abs(weights).max(axis=0)
+    assert (np.abs(weights.sum(axis=0) - 1.0) <= 1e-5 * np.maximum(rows, 1.0)).all()
+
+
+def test_non_finite_weights_fail_the_bind_naming_the_vertices(scene, monkeypatch):
+    target = sphere()
+    real = bind_job.evaluate
+
+    def nan_and_inf_rows(*args, **kwargs):
+        result = real(*args, **kwargs)
+        result.weights[7, 0] = np.nan
+        result.weights[30, 2] = np.inf
+        return result
+
+    monkeypatch.setattr(bind_job, "evaluate", nan_and_inf_rows)
+    with pytest.raises(api.BindError, match=r"weights of 2 vertices: 7, 30 are not finite"):
         api.bind(target, box())
     assert storage.stored(target) is None and "MVC Cage" not in target.modifiers
 

@@ -21,10 +21,16 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
+from mvc_cage_addon.core import far_points
 from mvc_cage_addon.core.cage import diagnose_cage
 from mvc_cage_addon.core.geometry import closest_point_on_triangle
 from mvc_cage_addon.core.mvc import mean_value_coordinates
-from mvc_cage_addon.core.tolerances import EXTRAPOLATION_RANGE, FAR_FIELD, SURFACE_DISTANCE
+from mvc_cage_addon.core.tolerances import (
+    EXTRAPOLATE_BEYOND,
+    EXTRAPOLATION_RANGE,
+    FAR_FIELD,
+    SURFACE_DISTANCE,
+)
 
 from cages import icosphere, voxel_cage
 
@@ -215,7 +221,7 @@ def sample_points(vertices, triangles, rng, n):
                    + offsets[:, None] * normals[faces]))
     ranges = 10 ** rng.uniform(np.log10(2.0), np.log10(EXTRAPOLATION_RANGE), n)
     groups.append(("far", centre + (ranges * diagonal)[:, None] * unit_vectors(rng, n)))
-    beyond = 10 ** rng.uniform(np.log10(EXTRAPOLATION_RANGE) + 0.3, 8, n // 2)
+    beyond = 10 ** rng.uniform(np.log10(EXTRAPOLATION_RANGE) + 0.3, 300, n // 2)
     groups.append(("beyond", centre + (beyond * diagonal)[:, None] * unit_vectors(rng, n // 2)))
     points = np.concatenate([g for _, g in groups])
     kinds = np.concatenate([[k] * len(g) for k, g in groups])
@@ -235,6 +241,13 @@ def random_case(seed):
             kinds, rng)
 
 
+def scaled_norm(vectors):
+    """Norms (N,) of vectors (N,3) without overflow (the squares of 1e300 overflow)."""
+    scale = np.abs(vectors).max(axis=1)
+    unit = vectors / np.where(scale > 0, scale, 1.0)[:, None]
+    return scale * np.sqrt((unit**2).sum(axis=1))
+
+
 def surface_distances(vertices, triangles, points):
     """Distance (N,) of each point to the cage."""
     corners = vertices[triangles]
@@ -251,18 +264,21 @@ def test_fuzz(seed):
     vertices, triangles, points, kinds, rng = random_case(seed)
     diagonal = np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0))
     centre = vertices.mean(axis=0)
-    distance = np.linalg.norm(points - centre, axis=1)
+    distance = scaled_norm(points - centre)
     # Far: the linear precision target is relative to the distance (tolerances.FAR_FIELD).
     far = distance > FAR_FIELD * diagonal
     in_range = distance <= EXTRAPOLATION_RANGE * diagonal
     assert (~in_range).sum() >= len(points) // 40 and (far & in_range).sum() >= len(points) // 20
     # Which points must be on the surface and which off it, from their measured distances (the
     # constructions round: a point put on a sliver can lie 1e-11 of the diagonal off its plane).
-    gap = surface_distances(vertices, triangles, points) / diagonal
+    # The helpers here overflow at 1e300: beyond the range, points are far outside the box.
+    gap = np.full(len(points), np.inf)
+    gap[in_range] = surface_distances(vertices, triangles, points[in_range]) / diagonal
     must_touch, must_not = gap <= 0.5 * SURFACE_DISTANCE, gap >= 2 * SURFACE_DISTANCE
     assert must_touch.sum() >= POINTS_PER_KIND // 2
     assert (must_not & (gap < 1e-9)).sum() >= POINTS_PER_KIND // 2  # the tight bands are there
-    expected_inside = ray_parity(vertices, triangles, points, rng)
+    expected_inside = np.zeros(len(points), dtype=bool)
+    expected_inside[in_range] = ray_parity(vertices, triangles, points[in_range], rng)
     surface = None
     for order in (0, 1, 2):
         result = mean_value_coordinates(vertices, triangles, points, order=order)
@@ -279,35 +295,90 @@ def test_fuzz(seed):
         lam = result.weights
         sums = np.abs(lam.sum(axis=1) - 1.0)
         assert sums[off & in_range].max() < 1e-9, order
+        size = np.abs(lam).max(axis=1)
+        assert (sums[~in_range] <= 1e-12 * size[~in_range]).all(), order  # 2e-14 measured
         assert sums[surface].max(initial=0.0) < 1e-12
-        reproduced = np.linalg.norm(lam @ vertices - points, axis=1)
+        reproduced = scaled_norm(lam @ vertices - points)
         near = ~far
         worst = np.argmax(np.where(near, reproduced, 0.0))
         assert reproduced[worst] < 1e-9 * diagonal, (order, kinds[worst], gap[worst])
-        ratio = reproduced[far & in_range] / distance[far & in_range]
+        ratio = reproduced[far] / distance[far]  # beyond the range too (extrapolated rows)
         assert ratio.max() < 1e-6, (order, ratio.max())
         np.testing.assert_array_equal(result.inside[off], expected_inside[off])
         assert not result.inside[surface].any()
 
 
-@pytest.mark.parametrize("order", [0, 1, 2])
-def test_far_points(order):
-    """The issue's recipe: a perturbed icosphere, 50 random directions at 10 to 1e9 diagonals.
-    Never inside (the raw total's sign was wrong for about half of them from 1e5 on), finite,
-    and linear precision within 1e-6 of the distance up to EXTRAPOLATION_RANGE (it was 5e-3 at
-    1e4 before the far-field form)."""
+FAR_RANGES = (10.0, 1e2, 1e3, EXTRAPOLATION_RANGE, 1e5, 1e6, 1e9, 1e12, 1e16, 1e18, 1e20, 1e25,
+              1e50, 1e100, 1e150, 1e200, 1e300)
+
+
+def far_recipe():
+    """The issue's recipe: a perturbed icosphere and 50 random directions."""
     rng = np.random.default_rng(3)
     vertices, triangles = icosphere(2)
     vertices = vertices * rng.uniform(0.7, 1.3, (len(vertices), 1))
     diagonal = np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0))
-    centre = vertices.mean(axis=0)
-    directions = unit_vectors(rng, 50)
-    for r in (10.0, 1e2, 1e3, EXTRAPOLATION_RANGE, 1e5, 1e6, 1e9):
+    return vertices, triangles, diagonal, vertices.mean(axis=0), unit_vectors(rng, 50)
+
+
+@pytest.mark.parametrize("order", [0, 1, 2])
+def test_far_points(order):
+    """The issue's recipe at 10 to 1e300 diagonals.  Never inside (the raw total's sign was
+    wrong for about half of them from 1e5 on), finite (NaN from about 1e14 on before the rows
+    beyond tolerances.EXTRAPOLATE_BEYOND were extrapolated), rows summing to 1 relative to their
+    largest coordinate (which grows like the distance), linear precision within 1e-6 of the
+    distance (it was 5e-3 at 1e4 before the far-field form, O(1) from 1e7 before the
+    extrapolation), and sum_i grad lambda_i p_i^t = I, sum_i H lambda_i = 0."""
+    vertices, triangles, diagonal, centre, directions = far_recipe()
+    for r in FAR_RANGES:
         points = centre + r * diagonal * directions
         result = mean_value_coordinates(vertices, triangles, points, order=order)
         assert not result.inside.any() and not result.on_surface.any()
         for array in (result.weights, result.gradients, result.hessians)[:order + 1]:
-            assert np.isfinite(array).all()
-        if r <= EXTRAPOLATION_RANGE:
-            error = np.linalg.norm(result.weights @ vertices - points, axis=1) / (r * diagonal)
-            assert error.max() < 1e-6, (r, error.max())
+            assert np.isfinite(array).all(), r
+        lam = result.weights
+        size = np.abs(lam).max(axis=1)
+        assert (np.abs(lam.sum(axis=1) - 1.0) <= 1e-13 * size).all(), r
+        error = np.linalg.norm((lam @ vertices - points) / (r * diagonal), axis=1)
+        assert error.max() < 1e-6, (r, error.max())
+        if order >= 1:
+            identity = np.einsum("nvi,vj->nij", result.gradients, vertices)
+            assert np.abs(identity - np.eye(3)).max() < 1e-6, r
+        if order == 2:
+            hessian_sum = np.abs(result.hessians.sum(axis=1)).max(axis=(1, 2))
+            scale = np.abs(result.hessians).max(axis=(1, 2, 3))
+            assert (hessian_sum <= 1e-9 * scale).all(), r  # 1e-10 measured
+
+
+def test_rows_within_the_cut_off_are_unchanged(monkeypatch):
+    """Rows at and just inside tolerances.EXTRAPOLATE_BEYOND, evaluated beside far rows, are
+    bit-identical to the direct evaluation (the extrapolation switched off); rows just beyond it
+    are extrapolated, continuous with the direct rows at the cut-off."""
+    vertices, triangles, diagonal, centre, directions = far_recipe()
+    cut = EXTRAPOLATE_BEYOND * diagonal
+    inner = centre + cut * (1 - 1e-9) * directions[:10]
+    outer = centre + cut * (1 + 1e-9) * directions[10:20]
+    points = np.concatenate([inner, outer, centre + 1e30 * diagonal * directions[20:],
+                             vertices.mean(axis=0) + 0.1 * directions[:5]])
+    results = {}
+    for extrapolate in (True, False):
+        if not extrapolate:
+            monkeypatch.setattr(far_points, "EXTRAPOLATE_BEYOND", np.inf)
+        results[extrapolate] = [mean_value_coordinates(vertices, triangles, points, order=order,
+                                                       unnormalised=True) for order in (0, 1, 2)]
+    near = np.r_[0:10, 50:55]
+    for order, (new, old) in enumerate(zip(results[True], results[False])):
+        names = ["weights", "gradients", "hessians"][:order + 1]
+        for name in names + ["raw_" + n for n in names]:
+            a, b = getattr(new, name), getattr(old, name)
+            assert np.array_equal(a[near], b[near]), (order, name)
+            assert not np.array_equal(a[10:20], b[10:20]), (order, name)
+            scale = np.abs(b[10:20]).reshape(10, -1).max(axis=1)
+            gap = np.abs(a[10:20] - b[10:20]).reshape(10, -1).max(axis=1)
+            # The direct rows' own round-off there (measured: 5e-7, 1e-5 and 7e-4 at most).
+            tolerance = {"weights": 1e-5, "gradients": 1e-4, "hessians": 1e-2}[name[4:]
+                                                                               if "raw" in name
+                                                                               else name]
+            assert (gap <= tolerance * scale).all(), (order, name, (gap / scale).max())
+        assert np.array_equal(new.inside, old.inside) and np.array_equal(new.on_surface,
+                                                                         old.on_surface)

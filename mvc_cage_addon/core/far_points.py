@@ -28,7 +28,11 @@ import numpy as np
 
 from .cage import CageTopology
 from .outputs import MeanValueCoordinates
-from .tolerances import EXTRAPOLATE_BEYOND
+from .tolerances import EXTRAPOLATE_BEYOND, EXTRAPOLATION_NODES
+
+#: The nodes of the fit, in units of EXTRAPOLATE_BEYOND diagonals along each far point's ray;
+#: the last one (1.0) is evaluated in the point's own row.
+NODES = EXTRAPOLATION_NODES
 
 #: Leading power k (output ~ s^-k) of each array of MeanValueCoordinates, by attribute.
 LEADING_POWER = {"weights": -1, "gradients": 0, "hessians": 2,
@@ -65,25 +69,43 @@ class FarRows:
             return None
         rows, unit, length, s = rows[keep], unit[keep], length[keep], s[keep]
         direction = unit / length[:, None]
-        nodes = topology.centre + np.array([0.5, 1.0])[:, None, None] * radius * direction
+        nodes = topology.centre + np.array(NODES)[:, None, None] * radius * direction
         return cls(rows, s, nodes)
 
-    def extrapolate(self, outputs: MeanValueCoordinates, half: MeanValueCoordinates) -> None:
-        """Replace the far rows of outputs, evaluated at the nodes s = 1 (in place of the
-        points), by the fit through them and half (the evaluation at the nodes s = 1/2)."""
-        s = self.s
-        v = 1.0 / s
+    def extrapolate(self, outputs: MeanValueCoordinates,
+                    nearer: list[MeanValueCoordinates]) -> None:
+        """Replace the far rows of outputs, evaluated at the last node (in place of the
+        points), by the fit through them and nearer (the evaluations at the other nodes, in
+        NODES' order)."""
+        evaluations = [*nearer, None]
         for name, k in LEADING_POWER.items():
             target = getattr(outputs, name)
             if target is None:
                 continue
-            if k == -1:  # in s, not 1/v: (v/2)^-1 (v - 1) overflows sooner
-                at_half, at_one = 2.0 - 2.0 * s, 2.0 * s - 1.0
-            else:
-                at_half, at_one = (0.5 * v) ** k * (v - 1.0), v**k * (2.0 - v)
             shape = (-1,) + (1,) * (target.ndim - 1)
             with np.errstate(under="ignore"):
-                target[self.rows] = (at_half.reshape(shape) * getattr(half, name)
-                                     + at_one.reshape(shape) * target[self.rows])
+                fit = sum(coefficient.reshape(shape)
+                          * (target[self.rows] if e is None else getattr(e, name))
+                          for coefficient, e in zip(fit_coefficients(self.s, k), evaluations))
+            target[self.rows] = fit
         outputs.inside[self.rows] = False
         outputs.on_surface[self.rows] = False
+
+
+def fit_coefficients(s: np.ndarray, k: int) -> list[np.ndarray]:
+    """Coefficients (one (M,) array per node) of the fit f(s) = s^-k P(1/s), P of degree
+    len(NODES) - 1, through the values at NODES, at s : (M,) float64 (units of
+    EXTRAPOLATE_BEYOND diagonals)."""
+    u = 1.0 / s
+    nodes_u = [1.0 / node for node in NODES]
+    result = []
+    for j, (node, node_u) in enumerate(zip(NODES, nodes_u)):
+        lagrange = np.ones_like(s)
+        for m, other_u in enumerate(nodes_u):
+            if m != j:
+                lagrange = lagrange * ((u - other_u) / (node_u - other_u))
+        with np.errstate(under="ignore"):
+            # (node / s)^k; for k = -1 as s / node, not 1 / (node u): u underflows sooner.
+            scale = s / node if k == -1 else (node * u) ** k
+        result.append(scale * lagrange)
+    return result

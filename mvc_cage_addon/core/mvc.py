@@ -151,17 +151,20 @@ def evaluate(
     far = FarRows.find(topology, points)
     if far is not None:  # each far row is evaluated at its node s = 1 in its own row
         points = points.copy()
-        points[far.rows] = far.nodes[1]
+        points[far.rows] = far.nodes[-1]
     outputs = MeanValueCoordinates.allocate(n_points, n_vertices, order, unnormalised)
     tables, gradient_tables = scalar_path_tables(topology, order)
     found = run_chunks(topology, points, order, outputs, tables, gradient_tables, threads,
                        max_memory, progress)
     fix_and_normalise(topology, points, order, outputs, found, threads)
     if far is not None:
-        half = MeanValueCoordinates.allocate(len(far.rows), n_vertices, order, unnormalised)
-        found = run_chunks(topology, far.nodes[0], order, half, tables, gradient_tables,
-                           threads, max_memory, None)
-        fix_and_normalise(topology, far.nodes[0], order, half, found, threads)
-        far.extrapolate(outputs, half)
+        nearer = []
+        for nodes in far.nodes[:-1]:
+            node = MeanValueCoordinates.allocate(len(far.rows), n_vertices, order, unnormalised)
+            found = run_chunks(topology, nodes, order, node, tables, gradient_tables, threads,
+                               max_memory, None)
+            fix_and_normalise(topology, nodes, order, node, found, threads)
+            nearer.append(node)
+        far.extrapolate(outputs, nearer)
     return outputs
 

@@ -108,4 +108,5 @@ EXTRAPOLATION_RANGE = 1e4
 #: docs/drafts/figures-core12b.md).  1e3 is the best R for the weights (what the bind uses);
 #: linear precision beyond it is that at the nodes, about 1e-8 of the distance, at every
 #: distance up to where the coordinates (of size r) overflow.
-EXTRAPOLATE_BEYOND = 1e3
+EXTRAPOLATE_BEYOND = 50.0
+EXTRAPOLATION_NODES = (0.125, 0.25, 0.5, 1.0)
