@@ -229,3 +229,50 @@ def test_beside_the_lines_through_cage_edges(rng, monkeypatch):
     assert sum(series_angles) > 0, "no pair took the series branch"
     chosen = rng.choice(len(points), min(6, len(points)), replace=False)
     check(vertices, triangles, points[chosen], TARGET)
+
+
+def test_extrapolated_far_points_against_the_reference():
+    """Beyond tolerances.EXTRAPOLATE_BEYOND the outputs are fitted along each point's ray
+    (far_points.py).  Against a 150-digit reference (central differences with a step of 1e-30
+    of the distance) at 1e4 and 1e12 diagonals, relative to max |reference| at the point:
+    measured 1.9e-7 (weights), 8.6e-7 (gradients) and 6.6e-5 (Hessians) on this cage."""
+    import mpmath
+
+    import reference as ref
+
+    vertices, triangles = jittered_sphere()
+    diagonal = np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0))
+    centre = vertices.mean(axis=0)
+    rng = np.random.default_rng(5)
+    directions = rng.normal(size=(2, 3))
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    points = np.concatenate([centre + s * diagonal * directions for s in (1e4, 1e12)])
+    results = [mean_value_coordinates(vertices, triangles, points, order=order)
+               for order in (0, 1, 2)]
+    with mpmath.workdps(150):
+        cage = [[mpmath.mpf(float(x)) for x in v] for v in vertices]
+        tris = [tuple(int(i) for i in t) for t in triangles]
+        for k, point in enumerate(points):
+            x = [mpmath.mpf(float(c)) for c in point]
+            step = mpmath.mpf(10) ** -30 * mpmath.mpf(float(np.linalg.norm(point - centre)))
+
+            def f(offset, x=x, step=step):
+                eta = [x[a] + step * offset[a] for a in range(3)]
+                return np.array(ref.coordinates(cage, tris, eta), dtype=object)
+
+            unit = np.eye(3, dtype=int)
+            f0 = f((0, 0, 0))
+            plus, minus = [f(unit[a]) for a in range(3)], [f(-unit[a]) for a in range(3)]
+            grad = np.stack([(plus[a] - minus[a]) / (2 * step) for a in range(3)], axis=1)
+            hess_diagonal = np.stack([(plus[a] - 2 * f0 + minus[a]) / step**2
+                                      for a in range(3)], axis=1).astype(float)
+            expected = (f0.astype(float), grad.astype(float))
+            for order, result in enumerate(results):
+                for array, want, target in zip((result.weights, result.gradients),
+                                               expected, (3e-6, 1e-5)):
+                    if array is not None:
+                        error = np.abs(array[k] - want).max() / np.abs(want).max()
+                        assert error < target, (k, order, error)
+            got = np.einsum("vaa->va", results[2].hessians[k])
+            error = np.abs(got - hess_diagonal).max() / np.abs(hess_diagonal).max()
+            assert error < 1e-3, (k, error)
