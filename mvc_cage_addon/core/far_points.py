@@ -1,23 +1,38 @@
-"""Points beyond tolerances.EXTRAPOLATE_BEYOND cage diagonals: pulled back and extrapolated.
+"""Points beyond tolerances.EXTRAPOLATE_BEYOND cage diagonals: fitted along their rays.
 
-There the direct formulas lose about eps r^2 (r diagonals away) and overflow or return NaN once
+There the direct formulas lose about eps r^2 or more (r diagonals away), and return NaN once
 p_k - x rounds to -x (about 1e14 to 1e18 diagonals, by cage).  Along a ray x = c + s R d from
-the cage's centre c (d a unit direction, s in units of R = EXTRAPOLATE_BEYOND diagonals) every
-output is a Laurent series in 1/s whose leading power is fixed (measured: the ratio of each
-output between s and 2 s, and the 150-digit reference):
+the cage's centre c (d a unit direction, R = EXTRAPOLATE_BEYOND diagonals) every output is a
+series in 1/s with a fixed leading power (measured: the ratio of each output between s and 2 s):
 
-    lambda ~ s (a + b / s + ...),   grad lambda ~ a + b / s,   H lambda ~ (a + b / s) / s^2,
-    raw w ~ (a + b / s) / s^3,      raw grad ~ ... / s^4,      raw H ~ ... / s^5.
+    lambda ~ s (a_0 + a_1 / s + ...),    grad lambda ~ a_0 + a_1 / s + ...,
+    H lambda ~ (a_0 + a_1 / s + ...) / s^2,
+    raw w ~ (...) / s^3,   raw grad w ~ (...) / s^4,   raw H w ~ (...) / s^5.
 
-A far point takes two evaluations, at s = 1/2 and s = 1 on its own ray (one of them in its own
-row), and each output f ~ s^-k (a + b / s) is the two-term fit through them:
+A far point is evaluated at the nodes s_j of tolerances.EXTRAPOLATION_NODES on its own ray (the
+last, s = 1, in its own row) and each output f ~ s^-k P(1/s) is fitted through them, P of
+degree (nodes - 1):
 
-    f(s) = f_half (v/2)^k (v - 1) + f_one v^k (2 - v),   v = 1 / s,
+    f(s) = sum_j f(s_j) (s_j / s)^k L_j(1/s),   L_j the Lagrange basis on the nodes 1 / s_j,
 
-exact at both nodes.  Its coefficients are affine (sum 1) for the coordinates and gradients and
-the identities sum_i lambda_i = 1, sum_i lambda_i p_i = x, sum_i grad lambda_i p_i^t = I, and
-sum_i H lambda_i = 0, sum_i H lambda_i p_i = 0 are linear, so they carry over from the nodes
-with their round-off, scaled by the coefficients.
+exact at the nodes (continuous at the cut-off).  For the coordinates (k = -1) the coefficients
+sum to 1 and reproduce x from the nodes' positions, for the gradients (k = 0) they sum to 1, and
+the Hessians' identities are homogeneous: sum_i lambda_i = 1, sum_i lambda_i p_i = x,
+sum_i grad lambda_i p_i^t = I, sum_i H lambda_i = 0 carry over from the nodes, with their
+round-off scaled by the coefficients (about s for the coordinates, whose size is s too).
+
+Example (the coordinates of a point 1e100 diagonals away reproduce it):
+
+    >>> import numpy as np
+    >>> from mvc_cage_addon.core.mvc import mean_value_coordinates
+    >>> vertices = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    >>> triangles = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    >>> x = np.array([[1e100, 2e100, -1e100]])
+    >>> c = mean_value_coordinates(vertices, triangles, x, order=2)
+    >>> bool(np.isfinite(c.hessians).all()), bool(abs(c.weights.sum() - 1) < 1e-12 * 1e100)
+    (True, True)
+    >>> bool(np.abs(c.weights @ vertices - x).max() < 1e-8 * 1e100), bool(c.inside[0])
+    (True, False)
 """
 
 from __future__ import annotations
@@ -44,8 +59,8 @@ class FarRows:
     """The rows of an evaluation beyond EXTRAPOLATE_BEYOND diagonals.
 
     rows : (M,) int64; s : (M,) float64 their distance from the centre in units of
-    EXTRAPOLATE_BEYOND diagonals (> 1); nodes : (2, M, 3) float64 the points at s = 1/2 and 1 on
-    their rays.
+    EXTRAPOLATE_BEYOND diagonals (> 1); nodes : (len(NODES), M, 3) float64 the points at the
+    NODES on their rays.
     """
 
     rows: np.ndarray

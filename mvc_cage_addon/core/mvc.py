@@ -24,6 +24,9 @@ identities lose digits at take the vector formulas (vector_path.py).
 
 Points farther than tolerances.FAR_FIELD diagonals take the vector formulas in a far-field form
 (N = u_a x (p_b - p_a), det(A_T) = n_T . u_0) that avoids products of size r^2 cancelling.
+Points farther than tolerances.EXTRAPOLATE_BEYOND diagonals are not evaluated directly: their
+outputs are fitted along their ray from the cage's centre through four evaluations nearer in
+(far_points.py).
 
 Pairs whose point lies near the triangle's support plane (a 0/0 in the formula above) get their
 contribution interpolated from evaluations off the plane (support_plane.py, and
@@ -36,6 +39,8 @@ Where is what (modules of this package):
     mvc.py               the public API: mean_value_coordinates, evaluate (MeanValueCoordinates
                          from outputs.py)
     chunks.py            chunk sizes, worker threads, and the path each chunk of points takes
+    far_points.py        points beyond tolerances.EXTRAPOLATE_BEYOND: evaluated at nodes on
+                         their rays and fitted (the far-field asymptotics)
     vector_path.py       the vector formulas: edge and triangle terms, their closed-form
                          Jacobians and Hessians (every point at order 2)
     scalar_weights.py    the scalar order-0 path (dot products, Lagrange, Binet-Cauchy)
@@ -115,12 +120,20 @@ def mean_value_coordinates(
 
     Accuracy: every point not on the surface (within tolerances.SURFACE_DISTANCE = 1e-12 of
     the diagonal) gets finite weights, gradients and Hessians, down to that distance beside
-    edges, vertices and faces.  Outside the cage the coordinates extrapolate: linear precision
-    (|sum_i lambda_i p_i - x| / distance) holds to 1e-6 up to tolerances.EXTRAPOLATION_RANGE
-    (1e4) diagonals from the cage's centre and degrades like eps r^2 beyond (about 1e-3 at
-    1e6 diagonals); results stay finite.  Triangles much thinner than their length (aspect
-    ratio longest edge^2 / twice the area above about 1e4) lose linear precision near their
-    support planes.  inside is the sign of the raw total weight, False outside the cage's
+    edges, vertices and faces, and out to any distance where the coordinates (of size r at r
+    diagonals) are representable: 1e300 diagonals is fine.  Outside the cage the coordinates
+    extrapolate.  Up to tolerances.EXTRAPOLATE_BEYOND (50) diagonals from the cage's centre
+    (the mean of its vertices) they are evaluated directly; farther points are fitted along
+    their ray through evaluations at 6.25, 12.5, 25 and 50 diagonals (far_points.py: each far
+    row costs four evaluations).  There, at every distance, rows sum to 1 (to 1e-13 of the
+    row's largest coordinate) and linear precision (|sum_i lambda_i p_i - x| / distance)
+    holds to 1e-10; against a 150-digit reference the weights are within about 1e-6, the
+    gradients 2e-5 and the Hessians 1e-3 of the row's largest value (the direct formulas
+    reach 4e-5 in the weights and 2 in the Hessians at 1e3 diagonals).  inside and on_surface
+    are False there.  tolerances.EXTRAPOLATION_RANGE (1e4) is where the bind reports
+    vertices, whose float32 weights of size r lose about 6e-8 of the distance.  Triangles
+    much thinner than their length (aspect ratio longest edge^2 / twice the area above about
+    1e4) lose linear precision near their support planes.  inside is the sign of the raw total weight, False outside the cage's
     bounding box, and inside.points_inside (exact ray parity) within 1e-6 of the diagonal
     from the surface (tolerances.SIGN_NEAR_SURFACE).
     """

@@ -87,26 +87,30 @@ FAR_FIELD = 10.0
 #: Such points take inside.points_inside; points outside the bounding box are outside.
 SIGN_NEAR_SURFACE = 1e-6
 
-#: Extrapolation range: at points farther than EXTRAPOLATION_RANGE cage diagonals from the cage's
-#: centre, linear precision (|sum_i lambda_i p_i - x| / distance) is no longer within 1e-6: the
-#: outside weights cancel in the sums over the cage and lose about eps r^2 at r diagonals (worst
-#: over the fuzz test's cages: 3.9e-7 at 1e4, 2.4e-6 at 3e4; figures in
-#: docs/drafts/figures-core12.md).  Results stay finite beyond it.
+#: Extrapolation range, for the bind's report (blender/bind_job.py counts the vertices beyond it).
+#: Evaluated directly, linear precision (|sum_i lambda_i p_i - x| / distance) stays within 1e-6
+#: up to here and loses about eps r^2 at r diagonals beyond (worst over the fuzz test's cages:
+#: 3.9e-7 at 1e4, 2.4e-6 at 3e4; figures in docs/drafts/figures-core12.md).  Points beyond
+#: EXTRAPOLATE_BEYOND are fitted instead, and their linear precision holds at every distance
+#: (worst 7e-11 over the long fuzz mode's 60 cages, 4053 points from 50 to 1e300 diagonals).
+#: The range still matters for a bind: the coordinates grow like r and the bind stores them in
+#: float32, which puts deformed positions off by about 6e-8 of the distance (6e-4 cage diagonals
+#: at 1e4).
 EXTRAPOLATION_RANGE = 1e4
 
 #: Points farther than EXTRAPOLATE_BEYOND diagonals from the cage's centre are not evaluated
-#: directly: their outputs are extrapolated along their ray from the centre from two
-#: evaluations, at EXTRAPOLATE_BEYOND / 2 and EXTRAPOLATE_BEYOND diagonals (far_points.py).
-#: The direct formulas lose about eps r^2 (their weights, relative to the row's largest, are
-#: off by 1e-7 at 1e3, 3e-5 at 1e4, 3e-3 at 1e5 and O(1) from 1e7; Hessians by 0.1 at 1e3) and
-#: return NaN from about 1e14 to 1e18 diagonals, by cage; the two-term fit errs by about
-#: 1 / EXTRAPOLATE_BEYOND^2 relative.  Against the 150-digit reference (perturbed icosphere,
-#: 3 directions, at 1e3 to 1e20 diagonals), with the nodes at R/2 and R, the fit's worst
-#: relative error at every distance beyond R (weights / gradients / Hessians):
-#: R = 1e2: 4.5e-5 / 8.7e-5 / 1.4e-3; R = 3e2: 5.1e-6 / 9.7e-6 / 8.2e-3;
-#: R = 1e3: 5.2e-7 / 2.1e-5 / 3.5e-1; R = 1e4: 6.4e-5 / 1.7e-3 / 6.6e2 (figures in
-#: docs/drafts/figures-core12b.md).  1e3 is the best R for the weights (what the bind uses);
-#: linear precision beyond it is that at the nodes, about 1e-8 of the distance, at every
-#: distance up to where the coordinates (of size r) overflow.
+#: directly: each output is fitted along the point's ray from the centre through evaluations at
+#: EXTRAPOLATION_NODES (in units of EXTRAPOLATE_BEYOND diagonals; the last in the point's own
+#: row), as s^-k P(1/s), P of degree 3 (far_points.py).  The direct formulas' round-off grows
+#: fast with the distance (relative to the row's largest value, at 30 / 100 / 1e3 diagonals on the
+#: 320-triangle fuzz recipe: weights 3e-8 / 3e-7 / 4e-5, Hessians 7e-5 / 4e-3 / 2), they return
+#: NaN from about 1e14 to 1e18 diagonals (by cage), and the fit's truncation falls like
+#: EXTRAPOLATE_BEYOND^-4: the cut-off balances the two.  Against the 150-digit reference (six
+#: cages, the Ju ones included, 3 directions at 1e4 and 1e12 diagonals; the fit's error is the
+#: same at every distance beyond the cut-off), worst relative error of weights (order 0) /
+#: gradients (order 1) / Hessians, for cut-offs 30, 50, 100: 5.9e-6 / 1.4e-5 / 1.8e-4,
+#: 8.0e-7 / 1.9e-5 / 1.0e-3, 7.3e-7 / 5.5e-5 / 9.4e-3; with two nodes (1/2, 1) at 50:
+#: 2.8e-4 / 5.3e-4 / 9.3e-4 (figures in docs/drafts/figures-core12b.md).  Rows nearer than the
+#: cut-off are unchanged to the bit; the far rows cost four evaluations instead of one.
 EXTRAPOLATE_BEYOND = 50.0
 EXTRAPOLATION_NODES = (0.125, 0.25, 0.5, 1.0)
