@@ -32,7 +32,7 @@ from mvc_cage_addon.core.tolerances import (
     SURFACE_DISTANCE,
 )
 
-from cages import icosphere, voxel_cage
+from cages import cube, icosphere, voxel_cage
 
 LONG = os.environ.get("MVC_FUZZ_LONG") == "1"
 SEEDS = range(60) if LONG else range(6)
@@ -382,3 +382,32 @@ def test_rows_within_the_cut_off_are_unchanged(monkeypatch):
             assert (gap <= tolerance * scale).all(), (order, name, (gap / scale).max())
         assert np.array_equal(new.inside, old.inside) and np.array_equal(new.on_surface,
                                                                          old.on_surface)
+
+
+def test_far_points_of_an_open_cage(monkeypatch):
+    """Open cages (allow_open): the raw sums are fitted and then normalised (lambda ~ s does
+    not hold without a closed cage's cancelling total).  Finite and rows summing to 1 at 1e2 to
+    1e300 diagonals, raw and normalised, every order, and close to the direct evaluation at 80
+    and 200 diagonals (measured: 6e-7, 2e-6 and 5e-6 for weights, gradients, Hessians)."""
+    vertices, triangles = cube()
+    triangles = triangles[2:]  # one face missing
+    diagonal = np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0))
+    centre = vertices.mean(axis=0)
+    directions = unit_vectors(np.random.default_rng(4), 10)
+    for r in (1e2, 1e5, 1e20, 1e100, 1e300):
+        points = centre + r * diagonal * directions
+        for order in (0, 1, 2):
+            result = mean_value_coordinates(vertices, triangles, points, order=order,
+                                            unnormalised=True, allow_open=True)
+            for array in result.sums[:order + 1] + result.raw_sums[:order + 1]:
+                assert np.isfinite(array).all(), (r, order)
+            assert np.abs(result.weights.sum(axis=1) - 1.0).max() < 1e-12, (r, order)
+            assert not result.inside.any()
+    points = centre + np.array([80.0, 200.0]).repeat(5)[:, None] * diagonal * directions
+    fitted = mean_value_coordinates(vertices, triangles, points, order=2, allow_open=True)
+    monkeypatch.setattr(far_points, "EXTRAPOLATE_BEYOND", np.inf)
+    direct = mean_value_coordinates(vertices, triangles, points, order=2, allow_open=True)
+    for name, tolerance in (("weights", 1e-5), ("gradients", 3e-5), ("hessians", 1e-4)):
+        a, b = getattr(fitted, name), getattr(direct, name)
+        error = np.abs(a - b).reshape(10, -1).max(axis=1) / np.abs(b).reshape(10, -1).max(axis=1)
+        assert error.max() < tolerance, (name, error.max())

@@ -21,6 +21,12 @@ the Hessians' identities are homogeneous: sum_i lambda_i = 1, sum_i lambda_i p_i
 sum_i grad lambda_i p_i^t = I, sum_i H lambda_i = 0 carry over from the nodes, with their
 round-off scaled by the coefficients (about s for the coordinates, whose size is s too).
 
+Open cages (allow_open) have no cancelling total: lambda tends to a limit instead of growing
+like s, and a fit with an s term carries the nodes' round-off up like s (7e-3 of the row at 80
+diagonals on a box with a face missing).  There the raw sums (times s^3, which would underflow
+from about 1e100 diagonals) are fitted and then normalised (normalise.normalise_rows): within
+6e-7, 2e-6, 5e-6 of the direct weights, gradients, Hessians at 200 diagonals.
+
 Example (the coordinates of a point 1e100 diagonals away reproduce it):
 
     >>> import numpy as np
@@ -42,6 +48,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .cage import CageTopology
+from .normalise import normalise_rows
 from .outputs import MeanValueCoordinates
 from .tolerances import EXTRAPOLATE_BEYOND, EXTRAPOLATION_NODES
 
@@ -88,23 +95,52 @@ class FarRows:
         return cls(rows, s, nodes)
 
     def extrapolate(self, outputs: MeanValueCoordinates,
-                    nearer: list[MeanValueCoordinates]) -> None:
-        """Replace the far rows of outputs, evaluated at the last node (in place of the
-        points), by the fit through them and nearer (the evaluations at the other nodes, in
-        NODES' order)."""
-        evaluations = [*nearer, None]
-        for name, k in LEADING_POWER.items():
-            target = getattr(outputs, name)
-            if target is None:
-                continue
-            shape = (-1,) + (1,) * (target.ndim - 1)
+                    evaluations: list[MeanValueCoordinates], closed: bool) -> None:
+        """Replace the far rows of outputs by the fit through the evaluations at the nodes.
+
+        closed cages: outputs' far rows hold the evaluation at the last node and evaluations
+        those at the others (NODES' order); every output is fitted.  Open cages: evaluations
+        hold all nodes, with their raw sums (unnormalised); the raw sums are fitted and then
+        normalised (without the cancellation of a closed cage's total their fit is the
+        accurate one, while lambda ~ s does not hold there).
+        """
+        if closed:
+            own = {name: getattr(outputs, name)[self.rows] for name in LEADING_POWER
+                   if getattr(outputs, name) is not None}
+            for name, values in own.items():
+                getattr(outputs, name)[self.rows] = self.fit(
+                    name, [getattr(e, name) for e in evaluations] + [values])
+        else:
+            # Fitted times s^3 (w ~ s^-3, which underflows from about 1e100 on): a factor
+            # common to a row's w, grad w and H w leaves the coordinates unchanged.
+            names = ("raw_weights", "raw_gradients", "raw_hessians")
+            raw = [None if getattr(evaluations[0], name) is None
+                   else self.fit(name, [getattr(e, name) for e in evaluations], shift=3)
+                   for name in names]
             with np.errstate(under="ignore"):
-                fit = sum(coefficient.reshape(shape)
-                          * (target[self.rows] if e is None else getattr(e, name))
-                          for coefficient, e in zip(fit_coefficients(self.s, k), evaluations))
-            target[self.rows] = fit
+                unscale = self.s ** -3.0
+            for name, values in zip(names, raw):
+                if getattr(outputs, name) is not None:
+                    shape = (-1,) + (1,) * (values.ndim - 1)
+                    with np.errstate(under="ignore"):
+                        getattr(outputs, name)[self.rows] = values * unscale.reshape(shape)
+            order = sum(a is not None for a in raw) - 1
+            normalise_rows(*raw, order)
+            for name, values in zip(("weights", "gradients", "hessians"), raw):
+                if values is not None:
+                    getattr(outputs, name)[self.rows] = values
         outputs.inside[self.rows] = False
         outputs.on_surface[self.rows] = False
+
+    def fit(self, name: str, values: list[np.ndarray], shift: int = 0) -> np.ndarray:
+        """The fit of output `name` (an attribute of MeanValueCoordinates) through its values
+        (M, ...) at NODES, times s^shift."""
+        k = LEADING_POWER[name] - shift
+        shape = (-1,) + (1,) * (values[0].ndim - 1)
+        with np.errstate(under="ignore"):
+            return sum((node**shift * coefficient).reshape(shape) * value
+                       for node, coefficient, value
+                       in zip(NODES, fit_coefficients(self.s, k), values))
 
 
 def fit_coefficients(s: np.ndarray, k: int) -> list[np.ndarray]:

@@ -171,13 +171,15 @@ def evaluate(
                        max_memory, progress)
     fix_and_normalise(topology, points, order, outputs, found, threads)
     if far is not None:
-        nearer = []
-        for nodes in far.nodes[:-1]:
-            node = MeanValueCoordinates.allocate(len(far.rows), n_vertices, order, unnormalised)
+        closed = topology.diagnostics.closed
+        evaluations = []
+        for nodes in far.nodes[:-1] if closed else far.nodes:
+            node = MeanValueCoordinates.allocate(len(far.rows), n_vertices, order,
+                                                 unnormalised or not closed)
             found = run_chunks(topology, nodes, order, node, tables, gradient_tables, threads,
                                max_memory, None)
             fix_and_normalise(topology, nodes, order, node, found, threads)
-            nearer.append(node)
-        far.extrapolate(outputs, nearer)
+            evaluations.append(node)
+        far.extrapolate(outputs, evaluations, closed)
     return outputs
 

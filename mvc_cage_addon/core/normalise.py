@@ -35,6 +35,46 @@ def fix_inside(topology: CageTopology, points: np.ndarray, inside: np.ndarray,
         inside[check] = points_inside(topology.vertices, topology.triangles, points[check])
 
 
+def normalise_rows(weights: np.ndarray, gradients: np.ndarray | None,
+                   hessians: np.ndarray | None, order: int) -> np.ndarray:
+    """Turn raw rows w : (P,V), grad w : (P,V,3), H w : (P,V,3,3) (None above order) into
+    lambda = w / W and its derivatives, in place; returns the totals W : (P,)."""
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        total = weights.sum(axis=1)
+        inv_total = (1.0 / total)[:, None]
+        lam = weights
+        lam *= inv_total
+        if order >= 1:
+            grad = gradients
+            # Per component: operations on (P,V,3) with a broadcast last axis run inner
+            # loops of length 3 (slower).
+            grad_total = np.empty((len(grad), 1, 3))  # (P,1,3) grad W
+            for k in range(3):
+                np.sum(grad[:, :, k], axis=1, out=grad_total[:, 0, k])
+        if order >= 2:
+            # H lambda = (H w - lam H W - (d G^t + G d^t) / W + 2 lam G G^t / W) / W with
+            # d = grad w, G = grad W, per component (a, b) on (P,V) views.
+            hess = hessians
+            scaled_total = grad_total[:, 0] * inv_total  # (P,3) G / W
+            term = np.empty(lam.shape)
+            for a, b in SYM:
+                component = hess[:, :, a, b]
+                per_point = component.sum(axis=1)
+                per_point -= 2.0 * grad_total[:, 0, a] * scaled_total[:, b]
+                component -= np.multiply(lam, per_point[:, None], out=term)
+                component -= np.multiply(grad[:, :, a], scaled_total[:, b, None], out=term)
+                component -= np.multiply(grad[:, :, b], scaled_total[:, a, None], out=term)
+                component *= inv_total
+                if a != b:
+                    hess[:, :, b, a] = component
+        if order >= 1:
+            for k in range(3):
+                component = grad[:, :, k]
+                component -= lam * grad_total[:, :, k]
+            grad.reshape(len(grad), -1)[:] *= inv_total
+    return total
+
+
 def fix_and_normalise(topology: CageTopology, points: np.ndarray, order: int,
                       outputs: MeanValueCoordinates, found: list, threads: int) -> None:
     """Fix support-plane pairs and surface points in the raw rows of outputs, then normalise
@@ -58,41 +98,11 @@ def fix_and_normalise(topology: CageTopology, points: np.ndarray, order: int,
     unsure = np.zeros(len(weights), dtype=bool)  # totals that are not a nonzero number
 
     def normalise(piece: slice) -> None:
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            total = weights[piece].sum(axis=1)
+        total = normalise_rows(weights[piece], None if gradients is None else gradients[piece],
+                               None if hessians is None else hessians[piece], order)
+        with np.errstate(invalid="ignore"):
             inside[piece] = total * orientation > 0
             unsure[piece] = ~(np.isfinite(total) & (total != 0.0))
-            inv_total = (1.0 / total)[:, None]
-            lam = weights[piece]
-            lam *= inv_total
-            if order >= 1:
-                grad = gradients[piece]
-                # Per component: operations on (P,V,3) with a broadcast last axis run inner
-                # loops of length 3 (slower).
-                grad_total = np.empty((len(grad), 1, 3))  # (P,1,3) grad W
-                for k in range(3):
-                    np.sum(grad[:, :, k], axis=1, out=grad_total[:, 0, k])
-            if order >= 2:
-                # H lambda = (H w - lam H W - (d G^t + G d^t) / W + 2 lam G G^t / W) / W with
-                # d = grad w, G = grad W, per component (a, b) on (P,V) views.
-                hess = hessians[piece]
-                scaled_total = grad_total[:, 0] * inv_total  # (P,3) G / W
-                term = np.empty(lam.shape)
-                for a, b in SYM:
-                    component = hess[:, :, a, b]
-                    per_point = component.sum(axis=1)
-                    per_point -= 2.0 * grad_total[:, 0, a] * scaled_total[:, b]
-                    component -= np.multiply(lam, per_point[:, None], out=term)
-                    component -= np.multiply(grad[:, :, a], scaled_total[:, b, None], out=term)
-                    component -= np.multiply(grad[:, :, b], scaled_total[:, a, None], out=term)
-                    component *= inv_total
-                    if a != b:
-                        hess[:, :, b, a] = component
-            if order >= 1:
-                for k in range(3):
-                    component = grad[:, :, k]
-                    component -= lam * grad_total[:, :, k]
-                grad.reshape(len(grad), -1)[:] *= inv_total
 
     blocks = [slice(a, min(a + block, len(weights))) for a in range(0, len(weights), block)]
     if threads > 1 and len(blocks) > 1:
