@@ -130,12 +130,13 @@ def mean_value_coordinates(
     holds to 1e-10; against a 150-digit reference the weights are within about 1e-6, the
     gradients 2e-5 and the Hessians 1e-3 of the row's largest value (the direct formulas
     reach 4e-5 in the weights and 2 in the Hessians at 1e3 diagonals).  inside and on_surface
-    are False there.  tolerances.EXTRAPOLATION_RANGE (1e4) is where the bind reports
-    vertices, whose float32 weights of size r lose about 6e-8 of the distance.  Triangles
-    much thinner than their length (aspect ratio longest edge^2 / twice the area above about
-    1e4) lose linear precision near their support planes.  inside is the sign of the raw
-    total weight, False outside the cage's bounding box, and inside.points_inside (exact ray
-    parity) within 1e-6 of the diagonal from the surface (tolerances.SIGN_NEAR_SURFACE).
+    are False there.  For open cages (allow_open) the raw sums are fitted and normalised.
+    tolerances.EXTRAPOLATION_RANGE (1e4) is where the bind reports vertices, whose float32
+    weights of size r lose about 6e-8 of the distance.  Triangles much thinner than their
+    length (aspect ratio longest edge^2 / twice the area above about 1e4) lose linear
+    precision near their support planes.  inside is the sign of the raw total weight, False
+    outside the cage's bounding box, and inside.points_inside (exact ray parity) within 1e-6
+    of the diagonal from the surface (tolerances.SIGN_NEAR_SURFACE).
     """
     topology = cached_cage(cage_vertices, cage_triangles, allow_open=allow_open)
     return evaluate(topology, points, order, progress=progress, max_memory=max_memory,
