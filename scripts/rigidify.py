@@ -34,19 +34,15 @@ def parser() -> _cli.Parser:
     p.add_argument("--iterations", type=int, help="rigidity iterations")
     p.add_argument("--use-selection", action="store_true", default=None,
                    help="pin the selected vertices instead of the group 'mvc_pin'")
-    p.add_argument("--frames", nargs=2, type=int, metavar=("START", "END"),
-                   help="solve at each of these frames and key one shape key per frame")
-    p.add_argument("--output", type=Path, metavar="OUT.blend",
-                   help="save here instead of over FILE.blend")
+    p.add_frames_argument("solve at each of these frames and key one shape key per frame")
+    p.add_output_argument()
     return p
 
 
 def main(argv: list[str]) -> None:
     args = parser().parse_args(argv)
-    _cli.check_output(args.output, ".blend", "--output")
     frames = _cli.frame_range(args.frames)
-    file = _cli.open_blend(args.file)
-    api = _cli.addon_api()
+    output, api = _cli.open_for_saving(args)
     (cage,) = _cli.mesh_objects([args.cage], "cage")
     options = {key: value for key, value in (
         ("rigidity", args.rigidity), ("smoothness", args.smoothness),
@@ -65,31 +61,24 @@ def main(argv: list[str]) -> None:
         for warning in result.get("warnings", ()):
             print(f"  warning: {warning}", flush=True)
     else:
-        import bpy
+        def solve_frame(frame: int) -> tuple[dict, str]:
+            result = solve(write=False)
+            return result, result["message"]
 
         try:  # the poses are written below, into shape keys of the cage
             api.check_writable(cage)
         except api.RigidifyError as error:
             raise _cli.Failure(f"cannot rigidify '{cage.name}': {error}") from None
-        scene = bpy.context.scene
-        current = scene.frame_current
         settings = cage.mvc_rigidify
         live, settings.live = settings.live, False  # solved here, not by the frame handler
-        poses = []
         try:
-            for number, frame in enumerate(frames):
-                _cli.check_terminated()
-                scene.frame_set(frame)
-                result = solve(write=False)
-                poses.append(result["vertices"])
-                _cli.progress_line(number, frames, result["message"])
+            results = _cli.solve_per_frame(frames, solve_frame)
         finally:
-            scene.frame_set(current)
             settings.live = live
-        _cli.keyed_shape_keys(cage, PREFIX, frames, poses)
+        _cli.keyed_shape_keys(cage, PREFIX, frames, [result["vertices"] for result in results])
         settings.live = False
         print(f"'{cage.name}': {len(frames)} shape keys; live mode off", flush=True)
-    _cli.save_blend(args.output or file)
+    _cli.save_blend(output)
 
 
 if __name__ == "__main__":

@@ -322,12 +322,18 @@ def test_render_frames_that_cannot_be_deformed_are_reported(scene, tmp_path, cap
 
 # -- item 5: cage vertex order and switching the cage --------------------------------------------
 
-def test_reordered_cage_vertices_freeze_with_a_message(scene, capfd):
+def bound_and_moved(x):
+    """A sphere bound to the box cage, then the cage moved by x along X: (target, cage, the
+    target's evaluated positions there)."""
     target, cage = sphere_target(), box_cage()
     api.bind(target, cage)
-    cage.location = (0.2, 0.0, 0.0)
+    cage.location = (x, 0.0, 0.0)
     update()
-    good = evaluated_positions(target)
+    return target, cage, evaluated_positions(target)
+
+
+def test_reordered_cage_vertices_freeze_with_a_message(scene, capfd):
+    target, cage, good = bound_and_moved(0.2)
     select_only(cage)
     bpy.ops.object.mode_set(mode="EDIT")
     bpy.ops.mesh.select_all(action="SELECT")
@@ -363,11 +369,7 @@ def test_switching_the_cage_field_does_not_follow_the_new_cage(scene):
 # -- item 6: a deleted cage ----------------------------------------------------------------------
 
 def test_deleted_cage_freezes_and_is_not_kept_alive(scene, tmp_path, capfd):
-    target, cage = sphere_target(), box_cage()
-    api.bind(target, cage)
-    cage.location = (0.3, 0.0, 0.0)
-    update()
-    frozen = evaluated_positions(target)
+    target, cage, frozen = bound_and_moved(0.3)
     select_only(cage)
     bpy.ops.object.delete()
     update()
@@ -502,14 +504,19 @@ def character(collection):
     return objects["Target"], objects["Cage"]
 
 
-def test_linked_and_overridden_character_deforms(scene, tmp_path):
-    library = tmp_path / "character.blend"
+def overridden_character(library):
+    """(target, cage) of the character in library (written first), linked and overridden in an
+    empty file."""
     write_character_library(library)
     bpy.ops.wm.read_homefile(app_template="")
     for obj in list(bpy.data.objects):
         bpy.data.objects.remove(obj)
-    override = link_and_override(library)
-    target, cage = character(override)
+    return character(link_and_override(library))
+
+
+def test_linked_and_overridden_character_deforms(scene, tmp_path):
+    library = tmp_path / "character.blend"
+    target, cage = overridden_character(library)
     assert target.override_library is not None and target.library is None
     cage.override_library.is_system_override = False  # "Make Editable", as an animator does
     rest = own_positions(target).astype(float)
@@ -657,11 +664,7 @@ def test_the_panel_shows_frozen_states(scene):
 
 def test_an_overridden_target_is_bound_in_its_library(scene, tmp_path):
     library = tmp_path / "character.blend"
-    write_character_library(library)
-    bpy.ops.wm.read_homefile(app_template="")
-    for obj in list(bpy.data.objects):
-        bpy.data.objects.remove(obj)
-    target, cage = character(link_and_override(library))
+    target, cage = overridden_character(library)
     with pytest.raises(api.BindError, match="library override.*bind or unbind it there"):
         api.bind(target, cage)
     with pytest.raises(api.BindError, match="library override"):
@@ -671,11 +674,7 @@ def test_an_overridden_target_is_bound_in_its_library(scene, tmp_path):
 
 def test_a_shot_follows_a_rebound_library_on_opening(scene, tmp_path):
     library = tmp_path / "character.blend"
-    write_character_library(library)
-    bpy.ops.wm.read_homefile(app_template="")
-    for obj in list(bpy.data.objects):
-        bpy.data.objects.remove(obj)
-    target, cage = character(link_and_override(library))
+    target, cage = overridden_character(library)
     cage.override_library.is_system_override = False
     rest = own_positions(target).astype(float)
     cage.location = (0.4, 0.0, 0.0)
