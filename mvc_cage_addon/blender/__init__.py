@@ -6,7 +6,7 @@ import traceback
 import bpy
 from bpy.app.handlers import persistent
 
-from . import bind_job, diagnostics, live_update, memory, nodes, rigidify_ops, storage
+from . import bind_job, diagnostics, live_update, memory, nodes, rigidify_ops, storage, ui
 
 
 def _active_mesh(context) -> bool:
@@ -119,9 +119,7 @@ class MVC_CAGE_OT_bind(bpy.types.Operator):
 
     def _end(self, context):
         """Remove the modal timer and end the progress bar, whichever of them are running."""
-        if self._timer is not None:
-            context.window_manager.event_timer_remove(self._timer)
-            self._timer = None
+        ui.remove_timer(self, context)
         if self._progress_open:
             self._progress_open = False
             _progress_end(context.window_manager)
@@ -178,12 +176,9 @@ class MVC_CAGE_OT_bind(bpy.types.Operator):
             return self.execute(context)
         try:
             self._start(context)
-            window_manager = context.window_manager
-            self._timer = window_manager.event_timer_add(0.01, window=context.window)
-            window_manager.modal_handler_add(self)
+            return ui.run_modal(self, context)
         except Exception as error:
             return self._fail(context, error)
-        return {"RUNNING_MODAL"}
 
     def modal(self, context, event):
         if event.type == "ESC":
@@ -231,11 +226,8 @@ class MVC_CAGE_OT_unbind(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class MVC_CAGE_PT_panel(bpy.types.Panel):
+class MVC_CAGE_PT_panel(ui.SidebarPanel, bpy.types.Panel):
     bl_label = "MVC Cage"
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = "MVC Cage"
 
     @classmethod
     def poll(cls, context):

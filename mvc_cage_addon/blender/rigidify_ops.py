@@ -4,7 +4,7 @@ import bpy
 from bpy.app.handlers import persistent
 from mathutils import Vector
 
-from . import live_update, rigidify
+from . import live_update, rigidify, ui
 from .rigidify import RigidifyError
 
 
@@ -137,9 +137,20 @@ def _active_cage(context):
     return rigidify.cage_of(context.active_object)
 
 
+def _active_bound_mesh(context) -> bool:
+    obj = context.active_object
+    return obj is not None and obj.type == "MESH" and rigidify.bound_cage(obj) is not None
+
+
 def _say(operator, level: str, line: str) -> None:
     # Headless, Blender prints reports itself ("Info: ...", "Error: ..."): once is enough.
     operator.report({level}, line)
+
+
+def _refuse(operator, line: str) -> set:
+    """Report line as the operator's error; the result set of a refused operator."""
+    _say(operator, "ERROR", line)
+    return {"CANCELLED"}
 
 
 class MVC_CAGE_OT_rigidify(bpy.types.Operator):
@@ -161,8 +172,7 @@ class MVC_CAGE_OT_rigidify(bpy.types.Operator):
             result = rigidify.rigidify(cage)
         except RigidifyError as error:
             cage.mvc_rigidify.message = str(error)
-            _say(self, "ERROR", str(error))
-            return {"CANCELLED"}
+            return _refuse(self, str(error))
         level = "WARNING" if result["warnings"] else "INFO"
         _say(self, level, result["message"])
         return {"FINISHED"}
@@ -189,15 +199,13 @@ class MVC_CAGE_OT_add_handle(bpy.types.Operator):
         if self.at_selection:
             chosen = rigidify.pinned_vertices(cage, use_selection=True)
             if len(chosen) == 0:
-                _say(self, "ERROR", "no cage vertex is selected")
-                return {"CANCELLED"}
+                return _refuse(self, "no cage vertex is selected")
             centre = rigidify.cage_positions(cage)[chosen].mean(axis=0)
             location = cage.matrix_world @ Vector(centre.tolist())
         try:
             empty = rigidify.add_handle(cage, location)
         except RigidifyError as error:
-            _say(self, "ERROR", str(error))
-            return {"CANCELLED"}
+            return _refuse(self, str(error))
         _say(self, "INFO", f"added handle '{empty.name}' for '{cage.name}'")
         return {"FINISHED"}
 
@@ -222,8 +230,7 @@ class MVC_CAGE_OT_fit_to_shape(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        obj = context.active_object
-        return obj is not None and obj.type == "MESH" and rigidify.bound_cage(obj) is not None
+        return _active_bound_mesh(context)
 
     def execute(self, context):
         target = context.active_object
@@ -240,8 +247,7 @@ class MVC_CAGE_OT_fit_to_shape(bpy.types.Operator):
             else:
                 raise RigidifyError("choose a shape key or a mesh object to fit")
         except RigidifyError as error:
-            _say(self, "ERROR", str(error))
-            return {"CANCELLED"}
+            return _refuse(self, str(error))
         _say(self, "WARNING" if result["warnings"] else "INFO", result["message"])
         return {"FINISHED"}
 
@@ -278,8 +284,7 @@ class MVC_CAGE_OT_fit_frames(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        obj = context.active_object
-        return obj is not None and obj.type == "MESH" and rigidify.bound_cage(obj) is not None
+        return _active_bound_mesh(context)
 
     def _start(self, context):
         target = context.active_object
@@ -295,9 +300,7 @@ class MVC_CAGE_OT_fit_frames(bpy.types.Operator):
         context.window_manager.progress_begin(0, self._job.total)
 
     def _end(self, context):
-        if self._timer is not None:
-            context.window_manager.event_timer_remove(self._timer)
-            self._timer = None
+        ui.remove_timer(self, context)
         context.window_manager.progress_end()
 
     def _step(self, context) -> bool:
@@ -323,15 +326,13 @@ class MVC_CAGE_OT_fit_frames(bpy.types.Operator):
         self._job = None
         message = str(error) if isinstance(error, RigidifyError) else (
             f"fit frames failed: {type(error).__name__}: {error}; nothing was keyed")
-        _say(self, "ERROR", message)
-        return {"CANCELLED"}
+        return _refuse(self, message)
 
     def execute(self, context):
         try:
             self._start(context)
         except RigidifyError as error:
-            _say(self, "ERROR", str(error))
-            return {"CANCELLED"}
+            return _refuse(self, str(error))
         try:
             while not self._step(context):
                 pass
@@ -345,12 +346,8 @@ class MVC_CAGE_OT_fit_frames(bpy.types.Operator):
         try:
             self._start(context)
         except RigidifyError as error:
-            _say(self, "ERROR", str(error))
-            return {"CANCELLED"}
-        window_manager = context.window_manager
-        self._timer = window_manager.event_timer_add(0.01, window=context.window)
-        window_manager.modal_handler_add(self)
-        return {"RUNNING_MODAL"}
+            return _refuse(self, str(error))
+        return ui.run_modal(self, context)
 
     def modal(self, context, event):
         if event.type == "ESC":
@@ -389,8 +386,7 @@ class MVC_CAGE_OT_distortion_maps(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        obj = context.active_object
-        return obj is not None and obj.type == "MESH" and rigidify.bound_cage(obj) is not None
+        return _active_bound_mesh(context)
 
     def execute(self, context):
         from .distortion import COLOR_ATTRIBUTE, write_distortion_maps
@@ -406,11 +402,9 @@ class MVC_CAGE_OT_distortion_maps(bpy.types.Operator):
                 progress=lambda done, total: window_manager.progress_update(
                     int(100 * done / max(total, 1))))
         except RigidifyError as error:
-            _say(self, "ERROR", str(error))
-            return {"CANCELLED"}
+            return _refuse(self, str(error))
         except Exception as error:  # a bug: still one line
-            _say(self, "ERROR", f"distortion maps failed: {type(error).__name__}: {error}")
-            return {"CANCELLED"}
+            return _refuse(self, f"distortion maps failed: {type(error).__name__}: {error}")
         finally:
             window_manager.progress_end()
         line = (f"distortion maps of {info['vertices']} vertices in {info['seconds']:.2f} s: "
@@ -431,11 +425,8 @@ class MVC_CAGE_OT_distortion_maps(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class MVC_CAGE_PT_rigidify(bpy.types.Panel):
+class MVC_CAGE_PT_rigidify(ui.SidebarPanel, bpy.types.Panel):
     bl_label = "MVC Rigidify"
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = "MVC Cage"
 
     @classmethod
     def poll(cls, context):
@@ -475,16 +466,12 @@ class MVC_CAGE_PT_rigidify(bpy.types.Panel):
                 box.label(text=part)
 
 
-class MVC_CAGE_PT_fit(bpy.types.Panel):
+class MVC_CAGE_PT_fit(ui.SidebarPanel, bpy.types.Panel):
     bl_label = "MVC Fit and Distortion"
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = "MVC Cage"
 
     @classmethod
     def poll(cls, context):
-        obj = context.active_object
-        return obj is not None and obj.type == "MESH" and rigidify.bound_cage(obj) is not None
+        return _active_bound_mesh(context)
 
     def draw(self, context):
         target = context.active_object
