@@ -121,3 +121,14 @@ def support_plane_points(vertices, triangles, offsets, rng, inside=True, count=1
             if len(result) >= count * len(offsets):
                 return np.array(result)
     raise RuntimeError("no support-plane points found")
+
+
+def spread_pins(vertices, count):
+    """(count,) indices of vertices (V,3) far apart (greedy farthest point, from vertex 0), so
+    that pins placed there are not coplanar."""
+    chosen = [0]
+    distance = np.linalg.norm(vertices - vertices[0], axis=1)
+    for _ in range(count - 1):
+        chosen.append(int(distance.argmax()))
+        distance = np.minimum(distance, np.linalg.norm(vertices - vertices[chosen[-1]], axis=1))
+    return np.array(chosen)

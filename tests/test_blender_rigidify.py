@@ -12,7 +12,7 @@ from mvc_cage_addon.blender import rigidify as glue  # noqa: E402
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
 
 from cages import character, icosphere  # noqa: E402
-from points import interior_points  # noqa: E402
+from points import interior_points, spread_pins  # noqa: E402
 
 # Cage positions are float32 in Blender: 1e-6 of the cage size covers their rounding.
 FLOAT32_TOLERANCE = 1e-6
@@ -36,15 +36,6 @@ def bound_character(rng, name="Target", count=300, location=(0.0, 0.0, 0.0)):
 def pin(cage, indices):
     group = cage.vertex_groups.get(glue.PIN_GROUP) or cage.vertex_groups.new(name=glue.PIN_GROUP)
     group.add([int(i) for i in indices], 1.0, "REPLACE")
-
-
-def spread(vertices, count):
-    chosen = [0]
-    distance = np.linalg.norm(vertices - vertices[0], axis=1)
-    for _ in range(count - 1):
-        chosen.append(int(distance.argmax()))
-        distance = np.minimum(distance, np.linalg.norm(vertices - vertices[chosen[-1]], axis=1))
-    return np.array(chosen)
 
 
 def run(operator, obj, **properties):
@@ -73,7 +64,7 @@ def test_rigidify_operator_reproduces_an_affine_map(scene, rng):
     points = own_positions(target).astype(float)
     linear = np.eye(3) + 0.25 * rng.normal(size=(3, 3))
     shift = rng.normal(size=3)
-    pins = spread(rest, 5)
+    pins = spread_pins(rest, 5)
     pin(cage, pins)
     posed = rest.copy()
     posed[pins] = rest[pins] @ linear.T + shift
@@ -95,7 +86,7 @@ def test_rigidify_operator_reproduces_an_affine_map(scene, rng):
 def test_rigidify_changes_only_the_free_vertices_and_reports(scene, rng):
     cage, _ = bound_character(rng)
     rest = own_positions(cage).astype(float)
-    pins = spread(rest, 8)
+    pins = spread_pins(rest, 8)
     pin(cage, pins)
     posed = rest.copy()
     posed[pins] += 0.3 * rng.normal(size=(len(pins), 3))
@@ -174,7 +165,7 @@ def test_bad_input_leaves_the_cage_unchanged(scene, rng):
     bpy.data.objects.remove(handle)
     outside = api.add_handle(cage, (8.0, 0.5, 2.5))
     outside.mvc_handle.weight = 1.0
-    pin(cage, spread(rest.astype(float), 4))
+    pin(cage, spread_pins(rest.astype(float), 4))
     result = api.rigidify(cage)
     assert "1 handle(s) lie outside the cage" in result["message"]
     # The operator also runs with a handle active (it stands for its cage).
@@ -197,7 +188,7 @@ def test_targets_bound_at_different_rest_poses_are_refused(scene, rng):
     set_vertices(cage, rest * 1.1)
     second = mesh_object("Second", interior_points(*character(), 50, rng) * 1.1, [])
     api.bind(second, cage)
-    pin(cage, spread(rest, 4))
+    pin(cage, spread_pins(rest, 4))
     before = own_positions(cage).copy()
     with pytest.raises(api.RigidifyError, match="different rest poses"):
         api.rigidify(cage)
@@ -242,7 +233,7 @@ def test_fit_to_shape_from_a_shape_key_and_positions(scene, rng):
 def test_rigidify_in_edit_mode_writes_the_edit_mesh(scene, rng):
     cage, _ = bound_character(rng)
     rest = own_positions(cage).astype(float)
-    pins = spread(rest, 5)
+    pins = spread_pins(rest, 5)
     linear = np.eye(3) + 0.2 * rng.normal(size=(3, 3))
     posed = rest.copy()
     posed[pins] = rest[pins] @ linear.T
@@ -323,7 +314,7 @@ def test_distortion_maps_of_an_affine_deformation(scene, rng):
     depsgraph = bpy.context.evaluated_depsgraph_get()
     assert "mvc_volume" in target.evaluated_get(depsgraph).data.attributes
     target.mvc_rigidify.distortion_maps = True
-    pins = spread(rest, 6)
+    pins = spread_pins(rest, 6)
     pin(cage, pins)
     posed = own_positions(cage).astype(float)
     posed[pins[:3]] += 0.5
@@ -413,7 +404,7 @@ def test_keyed_results_and_a_fitted_frame_range_play_back(scene, rng):
             <= 1e-5 * size_of(points)
     # Rigidify with Key Result keys the solved pose at the current frame.
     cage.data.animation_data_clear()
-    pins = spread(rest, 5)
+    pins = spread_pins(rest, 5)
     pin(cage, pins)
     bpy.context.scene.frame_set(7)
     solved = api.rigidify(cage, keyframe=True)["vertices"]
@@ -753,7 +744,7 @@ def test_fit_frames_operator_keys_every_frame_or_nothing(scene, rng, monkeypatch
 
 def test_building_the_solver_shows_progress(scene, rng, capsys):
     cage, _ = bound_character(rng)
-    pin(cage, spread(own_positions(cage).astype(float), 5))
+    pin(cage, spread_pins(own_positions(cage).astype(float), 5))
     glue.clear_cache()  # as after reopening the file
     capsys.readouterr()
     assert run(bpy.ops.mvc_cage.rigidify, cage) == {"FINISHED"}

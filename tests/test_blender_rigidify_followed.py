@@ -8,12 +8,14 @@ bpy = pytest.importorskip("bpy")
 
 from blender_helpers import evaluated_positions, own_positions  # noqa: E402
 from mathutils import Vector  # noqa: E402
-from test_blender_rigidify import bound_character, pin, run, size_of, spread  # noqa: E402
+from test_blender_rigidify import bound_character, pin, run, size_of  # noqa: E402
 
 from mvc_cage_addon import api  # noqa: E402
 from mvc_cage_addon.blender import rigidify as glue  # noqa: E402
 from mvc_cage_addon.blender import storage  # noqa: E402
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
+
+from points import spread_pins  # noqa: E402
 
 # Cage positions are float32: 1e-5 of the cage size covers their rounding through a solve.
 TOLERANCE = 1e-5
@@ -61,7 +63,7 @@ def add_armature(cage, offset=(0.0, 0.5, 0.0), scale=None):
 def test_armature_cage_handle_on_the_posed_cage_and_solve_refused(scene, rng):
     cage, target = bound_character(rng, count=80)
     size = size_of(own_positions(cage))
-    pin(cage, spread(own_positions(cage).astype(float), 5))
+    pin(cage, spread_pins(own_positions(cage).astype(float), 5))
     add_armature(cage, offset=(0.0, 0.1 * size, 0.0))
     posed = evaluated_positions(cage)
     assert np.abs(posed - own_positions(cage)).max() > 0.09 * size  # the bone moves the cage
@@ -97,7 +99,7 @@ def test_shape_keyed_cage_meets_the_handle_and_pins_in_the_followed_mix(scene, r
     cage, target = bound_character(rng, count=80)
     rest = own_positions(cage).astype(float)
     size = size_of(rest)
-    pins = spread(rest, 5)
+    pins = spread_pins(rest, 5)
     pin(cage, pins)
     cage.shape_key_add(name="Basis")
     half = cage.shape_key_add(name="Half")
@@ -134,7 +136,7 @@ def test_pins_moved_in_a_shape_key_are_the_pins(scene, rng):
     cage, target = bound_character(rng, count=80)
     rest = own_positions(cage).astype(float)
     size = size_of(rest)
-    pins = spread(rest, 6)
+    pins = spread_pins(rest, 6)
     pin(cage, pins)
     cage.shape_key_add(name="Basis")
     pose = cage.shape_key_add(name="Pose")
@@ -260,7 +262,7 @@ def test_overridden_cage_handle_in_a_local_collection_and_solve_refused(scene, r
 ])
 def test_bad_sampling_settings_are_refused(scene, rng, options, words):
     cage, _ = bound_character(rng, count=30)
-    pin(cage, spread(own_positions(cage).astype(float), 5))
+    pin(cage, spread_pins(own_positions(cage).astype(float), 5))
     before = own_positions(cage).copy()
     with pytest.raises(api.RigidifyError, match=words):
         api.rigidify(cage, **options)
@@ -269,7 +271,7 @@ def test_bad_sampling_settings_are_refused(scene, rng, options, words):
 
 def test_nan_pin_is_named_and_reports_are_printed_once(scene, rng, capfd):
     cage, _ = bound_character(rng, count=30)
-    pins = spread(own_positions(cage).astype(float), 5)
+    pins = spread_pins(own_positions(cage).astype(float), 5)
     pin(cage, pins)
     capfd.readouterr()
     assert run(bpy.ops.mvc_cage.rigidify, cage) == {"FINISHED"}
@@ -291,7 +293,7 @@ def test_cage_with_generative_modifier_is_written_where_followed(scene, rng):
     cage.modifiers.new("Sub", "SUBSURF")
     point = interior_point(target)
     handle = api.add_handle(cage, cage.matrix_world @ Vector(point))
-    pin(cage, spread(own_positions(cage).astype(float), 5))
+    pin(cage, spread_pins(own_positions(cage).astype(float), 5))
     handle.location.z += 0.05 * size
     bpy.context.view_layer.update()
     api.rigidify(cage)

@@ -16,7 +16,7 @@ from mvc_cage_addon.core.rigidify import (
 )
 
 from cages import DATA, character, icosphere, jittered_sphere, ju_cage, read_obj
-from points import interior_points
+from points import interior_points, spread_pins
 
 
 def random_rotation(rng):
@@ -41,16 +41,6 @@ def sphere_solver():
 def armadillo_solver():
     vertices, triangles = ju_cage("armadillo")
     return CageSolver(vertices, triangles)
-
-
-def spread_pins(vertices, count):
-    """count cage vertices far apart (greedy farthest point), so they are not coplanar."""
-    chosen = [0]
-    distance = np.linalg.norm(vertices - vertices[0], axis=1)
-    for _ in range(count - 1):
-        chosen.append(int(distance.argmax()))
-        distance = np.minimum(distance, np.linalg.norm(vertices - vertices[chosen[-1]], axis=1))
-    return np.array(chosen)
 
 
 # ---------------------------------------------------------------------------------------------
