@@ -72,6 +72,33 @@ def add_shape_key(obj, name, positions, keys=()):
     return key
 
 
+def add_camera(location, rotation=(np.pi / 2, 0.0, 0.0)):
+    """A camera at location (looking along +y unless rotation, Euler XYZ, says otherwise), made
+    the scene's camera."""
+    camera = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    bpy.context.scene.collection.objects.link(camera)
+    camera.location = location
+    camera.rotation_euler = rotation
+    bpy.context.scene.camera = camera
+    return camera
+
+
+def workbench_render(width, height):
+    """Render the scene with Workbench at width x height pixels (100 %)."""
+    render = bpy.context.scene.render
+    render.engine = "BLENDER_WORKBENCH"
+    render.resolution_x, render.resolution_y = width, height
+    render.resolution_percentage = 100
+
+
+def image_pixels(path, width, height):
+    """(height, width, 4) float RGBA pixels of the image file at path (bottom row first)."""
+    image = bpy.data.images.load(str(path))
+    pixels = np.array(image.pixels[:]).reshape(height, width, 4)
+    bpy.data.images.remove(image)
+    return pixels
+
+
 # The start of a script for a fresh Python process (`python -c`): the add-on registered from the
 # checkout at {root}, the core made to fail if it is asked to compute coordinates (a reopened
 # file must use the stored ones), the .blend at {path} opened, and evaluated(obj) -> (n,3)

@@ -5,23 +5,17 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from blender_helpers import box_cage  # noqa: E402
+from blender_helpers import add_camera, box_cage, image_pixels, workbench_render  # noqa: E402
 from test_blender_binding import sphere_target  # noqa: E402
 
 from mvc_cage_addon import api  # noqa: E402
 
 
 def render(path):
-    scene = bpy.context.scene
-    scene.render.engine = "BLENDER_WORKBENCH"
-    scene.render.resolution_x, scene.render.resolution_y = 160, 120
-    scene.render.resolution_percentage = 100
-    scene.render.filepath = str(path)
+    workbench_render(160, 120)
+    bpy.context.scene.render.filepath = str(path)
     bpy.ops.render.render(write_still=True)
-    image = bpy.data.images.load(str(path))
-    pixels = np.array(image.pixels[:]).reshape(120, 160, 4)
-    bpy.data.images.remove(image)
-    return pixels
+    return image_pixels(path, 160, 120)
 
 
 def silhouette_columns(pixels):
@@ -34,11 +28,7 @@ def test_render_shows_the_deformation(scene, tmp_path):
     target, cage = sphere_target(), box_cage()
     cage.hide_render = True
     api.bind(target, cage)
-    camera = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
-    bpy.context.scene.collection.objects.link(camera)
-    camera.location = (0.0, -5.0, 0.0)
-    camera.rotation_euler = (np.pi / 2, 0.0, 0.0)
-    bpy.context.scene.camera = camera
+    add_camera((0.0, -5.0, 0.0))
     before = render(tmp_path / "rest.png")
     # Move the cage's right half: the sphere's right side should bulge out to +x.
     for vertex in cage.data.vertices:
@@ -65,23 +55,15 @@ def test_animation_render_with_a_cage_hidden_from_renders(scene, tmp_path):
     for frame, x in ((1, 0.0), (3, 1.0)):
         cage.location = (x, 0.0, 0.0)
         cage.keyframe_insert("location", frame=frame)
-    camera = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
-    bpy.context.scene.collection.objects.link(camera)
-    camera.location = (0.0, -5.0, 0.0)
-    camera.rotation_euler = (np.pi / 2, 0.0, 0.0)
+    add_camera((0.0, -5.0, 0.0))
     scene_ = bpy.context.scene
-    scene_.camera = camera
     scene_.frame_set(1)
     # F12 of the current frame, then an animation render of frames 1..3 (as `blender -b -a`).
     still = render(tmp_path / "still.png")
     scene_.frame_start, scene_.frame_end = 1, 3
     scene_.render.filepath = str(tmp_path / "frame_####")
     bpy.ops.render.render(animation=True)
-    images = []
-    for frame in (1, 3):
-        image = bpy.data.images.load(str(tmp_path / f"frame_{frame:04d}.png"))
-        images.append(np.array(image.pixels[:]).reshape(120, 160, 4))
-        bpy.data.images.remove(image)
+    images = [image_pixels(tmp_path / f"frame_{frame:04d}.png", 160, 120) for frame in (1, 3)]
     first, last = (silhouette_columns(image) for image in images)
     assert silhouette_columns(still) == first
     # One unit to the right at frame 3: the whole silhouette shifts right.

@@ -5,7 +5,15 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from blender_helpers import evaluated_positions, mesh_object, own_positions, set_vertices  # noqa: E402
+from blender_helpers import (  # noqa: E402
+    add_camera,
+    evaluated_positions,
+    image_pixels,
+    mesh_object,
+    own_positions,
+    set_vertices,
+    workbench_render,
+)
 
 from mvc_cage_addon import api  # noqa: E402
 from mvc_cage_addon.blender import rigidify as glue  # noqa: E402
@@ -330,14 +338,35 @@ def random_turn(rng):
     return q if np.linalg.det(q) > 0 else -q
 
 
-def test_live_mode_in_an_animation_render(scene, tmp_path):
-    """Rendering frame 11 of an animated handle shows that frame's solved cage."""
+def ball_in_character(radius, centre):
+    """(cage, target): the character cage (hidden from renders) and a ball of radius at centre
+    bound to it."""
     vertices, triangles = character()
     cage = mesh_object("Cage", vertices, triangles)
     cage.hide_render = True
     ball, ball_faces = icosphere(2)
-    target = mesh_object("Ball", 0.4 * ball + np.array([1.5, 0.5, 4.4]), ball_faces)
+    target = mesh_object("Ball", radius * ball + np.array(centre), ball_faces)
     api.bind(target, cage)
+    return cage, target
+
+
+def render_frames_1_and_11(tmp_path):
+    """(first, eleventh): the image paths of a still render of frame 1 and of an animation render
+    of frame 11 alone (as `blender -b -a`)."""
+    scene = bpy.context.scene
+    scene.frame_set(1)
+    scene.render.filepath = str(tmp_path / "first.png")
+    bpy.ops.render.render(write_still=True)
+    scene.frame_start = scene.frame_end = 11
+    scene.render.filepath = str(tmp_path / "frame_")
+    bpy.ops.render.render(animation=True)
+    return tmp_path / "first.png", tmp_path / "frame_0011.png"
+
+
+def test_live_mode_in_an_animation_render(scene, tmp_path):
+    """Rendering frame 11 of an animated handle shows that frame's solved cage."""
+    vertices, _ = character()
+    cage, _ = ball_in_character(0.4, (1.5, 0.5, 4.4))
     pin(cage, np.flatnonzero(vertices[:, 2] < 2.2))
     handle = api.add_handle(cage, (1.5, 0.5, 4.5))
     handle.location = (1.5, 0.5, 4.5)
@@ -345,33 +374,19 @@ def test_live_mode_in_an_animation_render(scene, tmp_path):
     handle.location = (3.5, 0.5, 4.5)
     handle.keyframe_insert("location", frame=11)
     cage.mvc_rigidify.live = True
-    camera = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
-    bpy.context.scene.collection.objects.link(camera)
-    camera.location = (1.5, -14.0, 2.5)
-    camera.rotation_euler = (np.pi / 2, 0.0, 0.0)
-    scene = bpy.context.scene
-    scene.camera = camera
-    scene.render.engine = "BLENDER_WORKBENCH"
-    scene.render.resolution_x, scene.render.resolution_y = 160, 120
-    scene.render.resolution_percentage = 100
+    add_camera((1.5, -14.0, 2.5))
+    workbench_render(160, 120)
 
     def columns(path):
-        image = bpy.data.images.load(str(path))
-        pixels = np.array(image.pixels[:]).reshape(120, 160, 4)
-        bpy.data.images.remove(image)
+        pixels = image_pixels(path, 160, 120)
         background = pixels[0, 0, :3]
         found = np.flatnonzero((np.abs(pixels[..., :3] - background).sum(axis=2) > 0.1)
                                .any(axis=0))
         return found.min(), found.max()
 
-    scene.frame_set(1)
-    scene.render.filepath = str(tmp_path / "first.png")
-    bpy.ops.render.render(write_still=True)
-    scene.frame_start = scene.frame_end = 11
-    scene.render.filepath = str(tmp_path / "frame_")
-    bpy.ops.render.render(animation=True)
-    left_1, right_1 = columns(tmp_path / "first.png")
-    left_11, right_11 = columns(tmp_path / "frame_0011.png")
+    first, eleventh = render_frames_1_and_11(tmp_path)
+    left_1, right_1 = columns(first)
+    left_11, right_11 = columns(eleventh)
     # The handle moved 2 units right (about 1/7 of the 160-pixel view at this distance).
     assert left_11 - left_1 > 15 and right_11 - right_1 > 15
 
@@ -778,42 +793,24 @@ def test_followed_maps_wait_for_edit_mode_to_end_and_say_so(scene, rng):
 
 def test_followed_colour_map_in_an_animation_render(scene, tmp_path):
     """Rendering frame 11 of an animated cage shows that frame's volume colours."""
-    vertices, triangles = character()
-    cage = mesh_object("Cage", vertices, triangles)
-    cage.hide_render = True
-    ball, ball_faces = icosphere(2)
-    target = mesh_object("Ball", 0.6 * ball + np.array([1.5, 0.5, 2.5]), ball_faces)
-    api.bind(target, cage)
+    vertices, _ = character()
+    cage, target = ball_in_character(0.6, (1.5, 0.5, 2.5))
     target.mvc_rigidify.distortion_maps = True
     target.mvc_rigidify.distortion_color = "VOLUME"
     for frame, stretch in ((1, 1.0), (11, 2.0)):  # volume 1 (white) to 2 (red)
         key_cage_pose(cage, vertices * np.array([1.0, 1.0, stretch]), frame)
-    camera = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
-    bpy.context.scene.collection.objects.link(camera)
-    camera.location = (1.5, -14.0, 3.5)
-    camera.rotation_euler = (np.pi / 2, 0.0, 0.0)
-    scene = bpy.context.scene
-    scene.camera = camera
-    scene.render.engine = "BLENDER_WORKBENCH"
-    scene.display.shading.light = "FLAT"
-    scene.display.shading.color_type = "VERTEX"
-    scene.render.resolution_x, scene.render.resolution_y = 80, 60
-    scene.render.resolution_percentage = 100
+    add_camera((1.5, -14.0, 3.5))
+    workbench_render(80, 60)
+    shading = bpy.context.scene.display.shading
+    shading.light = "FLAT"
+    shading.color_type = "VERTEX"
 
     def ball_colour(path):
-        image = bpy.data.images.load(str(path))
-        pixels = np.array(image.pixels[:]).reshape(60, 80, 4)[..., :3]
-        bpy.data.images.remove(image)
+        pixels = image_pixels(path, 80, 60)[..., :3]
         inside = np.abs(pixels - pixels[0, 0]).sum(axis=2) > 0.1
         assert inside.sum() > 50
         return pixels[inside].mean(axis=0)
 
-    scene.frame_set(1)
-    scene.render.filepath = str(tmp_path / "first.png")
-    bpy.ops.render.render(write_still=True)
-    scene.frame_start = scene.frame_end = 11
-    scene.render.filepath = str(tmp_path / "frame_")
-    bpy.ops.render.render(animation=True)
-    first, eleventh = ball_colour(tmp_path / "first.png"), ball_colour(tmp_path / "frame_0011.png")
+    first, eleventh = (ball_colour(path) for path in render_frames_1_and_11(tmp_path))
     assert abs(first[0] - first[1]) < 0.1  # white-grey: volume 1
     assert eleventh[0] - eleventh[1] > 0.3  # red: volume 2
