@@ -7,6 +7,7 @@ bpy = pytest.importorskip("bpy")
 
 from blender_helpers import (  # noqa: E402
     add_camera,
+    add_shape_key,
     evaluated_positions,
     image_pixels,
     mesh_object,
@@ -214,10 +215,7 @@ def test_fit_to_shape_from_a_shape_key_and_positions(scene, rng):
     offset = np.array(target.matrix_world)[:3, 3] - np.array(cage.matrix_world)[:3, 3]
     weights = mean_value_coordinates(rest - offset, triangles, points, order=0).weights
     shape = weights @ (posed - offset)
-    target.shape_key_add(name="Basis")
-    key = target.shape_key_add(name="Pose")
-    key.data.foreach_set("co", shape.astype(np.float32).ravel())
-    key.value = 0.0
+    add_shape_key(target, "Pose", shape).value = 0.0
     assert run(bpy.ops.mvc_cage.fit_to_shape, target, shape_key="Pose") == {"FINISHED"}
     fitted = own_positions(cage).astype(float)
     assert np.abs(fitted - posed).max() <= 1e-4 * size_of(rest)
@@ -396,15 +394,8 @@ def test_keyed_results_and_a_fitted_frame_range_play_back(scene, rng):
     rest = own_positions(cage).astype(float)
     points = own_positions(target).astype(float)
     weights = mean_value_coordinates(rest, cage_triangles(cage), points, order=0).weights
-    posed = rest + 0.2 * rng.normal(size=rest.shape)
     # An animated mesh with the target's vertex count: its "Pose" key goes 0 -> 1 over 1-5.
-    source = mesh_object("Sequence", points, [])
-    source.shape_key_add(name="Basis")
-    key = source.shape_key_add(name="Pose")
-    key.data.foreach_set("co", (weights @ posed).astype(np.float32).ravel())
-    for frame, value in ((1, 0.0), (5, 1.0)):
-        key.value = value
-        key.keyframe_insert("value", frame=frame)
+    source, posed = animated_sequence(rng, target, weights, rest)
     bpy.context.scene.frame_set(2)
     result = api.fit_cage_frames(target, source, 1, 5)
     assert result["frames"] == [1, 2, 3, 4, 5] and max(result["misfits"]) < 1e-6
@@ -675,12 +666,7 @@ def animated_sequence(rng, target, weights, rest, name="Sequence"):
     points = own_positions(target).astype(float)
     posed = rest + 0.2 * rng.normal(size=rest.shape)
     source = mesh_object(name, points, [])
-    source.shape_key_add(name="Basis")
-    key = source.shape_key_add(name="Pose")
-    key.data.foreach_set("co", (weights @ posed).astype(np.float32).ravel())
-    for frame, value in ((1, 0.0), (5, 1.0)):
-        key.value = value
-        key.keyframe_insert("value", frame=frame)
+    add_shape_key(source, "Pose", weights @ posed, keys=((1, 0.0), (5, 1.0)))
     return source, posed
 
 

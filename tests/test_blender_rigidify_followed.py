@@ -6,7 +6,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from blender_helpers import evaluated_positions, own_positions  # noqa: E402
+from blender_helpers import add_shape_key, evaluated_positions, own_positions  # noqa: E402
 from mathutils import Vector  # noqa: E402
 from test_blender_rigidify import bound_character, pin, run, size_of  # noqa: E402
 
@@ -41,6 +41,16 @@ def key_positions(block):
     buffer = np.empty(len(block.data) * 3, dtype=np.float32)
     block.data.foreach_get("co", buffer)
     return buffer.reshape(-1, 3).astype(np.float64)
+
+
+def pinned_character(rng, count, pin_count):
+    """(cage, target, rest, size, pins): bound_character(rng, count=count) with pin_count pins
+    spread over its cage; rest : (V,3) float64 cage positions, size : the cage's diagonal."""
+    cage, target = bound_character(rng, count=count)
+    rest = own_positions(cage).astype(float)
+    pins = spread_pins(rest, pin_count)
+    pin(cage, pins)
+    return cage, target, rest, size_of(rest), pins
 
 
 def add_armature(cage, offset=(0.0, 0.5, 0.0), scale=None):
@@ -96,15 +106,8 @@ def test_armature_cage_handle_on_the_posed_cage_and_solve_refused(scene, rng):
 
 
 def test_shape_keyed_cage_meets_the_handle_and_pins_in_the_followed_mix(scene, rng):
-    cage, target = bound_character(rng, count=80)
-    rest = own_positions(cage).astype(float)
-    size = size_of(rest)
-    pins = spread_pins(rest, 5)
-    pin(cage, pins)
-    cage.shape_key_add(name="Basis")
-    half = cage.shape_key_add(name="Half")
-    for point in half.data:
-        point.co.z += 0.2 * size
+    cage, target, rest, size, pins = pinned_character(rng, 80, 5)
+    half = add_shape_key(cage, "Half", rest + np.array([0.0, 0.0, 0.2 * size]))
     half.value = 0.5
     cage.active_shape_key_index = 1  # the key being edited is not the one the target follows
     bpy.context.view_layer.update()
@@ -133,17 +136,10 @@ def test_shape_keyed_cage_meets_the_handle_and_pins_in_the_followed_mix(scene, r
 
 
 def test_pins_moved_in_a_shape_key_are_the_pins(scene, rng):
-    cage, target = bound_character(rng, count=80)
-    rest = own_positions(cage).astype(float)
-    size = size_of(rest)
-    pins = spread_pins(rest, 6)
-    pin(cage, pins)
-    cage.shape_key_add(name="Basis")
-    pose = cage.shape_key_add(name="Pose")
-    pose.value = 1.0
-    moved = pins[:3]
-    for index in moved:
-        pose.data[int(index)].co.x += 0.2 * size
+    cage, target, rest, size, pins = pinned_character(rng, 80, 6)
+    moved = rest.copy()
+    moved[pins[:3], 0] += 0.2 * size
+    add_shape_key(cage, "Pose", moved).value = 1.0
     cage.active_shape_key_index = 0  # Basis selected, as usual
     bpy.context.view_layer.update()
     shown = evaluated_positions(cage)
@@ -161,11 +157,7 @@ def test_fit_cage_with_shape_keys_matches_the_followed_target(scene, rng):
     cage, target = bound_character(rng, count=150)
     rest = own_positions(cage).astype(float)
     size = size_of(rest)
-    cage.shape_key_add(name="Basis")
-    lift = cage.shape_key_add(name="Lift")
-    for point in lift.data:
-        point.co.z += 0.3 * size
-    lift.value = 0.5
+    add_shape_key(cage, "Lift", rest + np.array([0.0, 0.0, 0.3 * size])).value = 0.5
     bpy.context.view_layer.update()
     wanted_cage = rest * np.array([1.1, 1.0, 0.9])
     weights = storage.weights_view(target).T.astype(np.float64)
@@ -183,10 +175,7 @@ def test_distortion_maps_of_the_posed_cage(scene, rng):
     # At rest every inside vertex has det J = 1: the minimum is of those, not 0.
     assert info["volume_min"] == pytest.approx(1.0, abs=1e-6)
     assert info["stretch_max"] == pytest.approx(1.0, abs=1e-6)
-    cage.shape_key_add(name="Basis")
-    wide = cage.shape_key_add(name="Wide")
-    for point in wide.data:
-        point.co.x *= 2.0
+    wide = add_shape_key(cage, "Wide", rest * np.array([2.0, 1.0, 1.0]))
     wide.value = 1.0
     cage.active_shape_key_index = 0
     bpy.context.view_layer.update()
@@ -311,13 +300,8 @@ def test_fit_frames_on_a_cage_with_an_animated_shape_key(scene, rng):
     weights = storage.weights_view(target).T.astype(np.float64)
     source, posed = animated_sequence(rng, target, weights, rest)
     # The cage's own key, keyed 1 -> 0 over the range: each frame is written at its value.
-    cage.shape_key_add(name="Basis")
-    lift = cage.shape_key_add(name="Lift")
-    for point in lift.data:
-        point.co.z += 0.2 * size
-    for frame, value in ((1, 1.0), (5, 0.0)):
-        lift.value = value
-        lift.keyframe_insert("value", frame=frame)
+    add_shape_key(cage, "Lift", rest + np.array([0.0, 0.0, 0.2 * size]),
+                  keys=((1, 1.0), (5, 0.0)))
     scene_ = bpy.context.scene
     scene_.frame_set(3)
     result = api.fit_cage_frames(target, source, 1, 5)
