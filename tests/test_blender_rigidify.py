@@ -47,6 +47,18 @@ def pin(cage, indices):
     group.add([int(i) for i in indices], 1.0, "REPLACE")
 
 
+def live_handle(cage, start, end):
+    """A handle of cage keyed at start on frame 1 and at end on frame 11, with the cage solved
+    live (Live on)."""
+    handle = api.add_handle(cage, start)
+    handle.location = start
+    handle.keyframe_insert("location", frame=1)
+    handle.location = end
+    handle.keyframe_insert("location", frame=11)
+    cage.mvc_rigidify.live = True
+    return handle
+
+
 def run(operator, obj, **properties):
     """The operator's result set on obj, or "ERROR: message" for an error it reported (Blender
     turns those into a RuntimeError when called from Python)."""
@@ -270,12 +282,7 @@ def test_live_mode_follows_an_animated_handle_without_lag(scene, rng):
     points = own_positions(target).astype(float)
     weights = mean_value_coordinates(rest, cage_triangles(cage), points, order=0).weights
     pin(cage, np.flatnonzero(rest[:, 2] < 0.2))
-    handle = api.add_handle(cage, (1.5, 0.5, 4.5))
-    handle.location = (1.5, 0.5, 4.5)
-    handle.keyframe_insert("location", frame=1)
-    handle.location = (3.5, 0.5, 4.0)
-    handle.keyframe_insert("location", frame=11)
-    cage.mvc_rigidify.live = True
+    handle = live_handle(cage, (1.5, 0.5, 4.5), (3.5, 0.5, 4.0))
     previous = None
     for frame in (6, 11, 3):
         bpy.context.scene.frame_set(frame)
@@ -366,12 +373,7 @@ def test_live_mode_in_an_animation_render(scene, tmp_path):
     vertices, _ = character()
     cage, _ = ball_in_character(0.4, (1.5, 0.5, 4.4))
     pin(cage, np.flatnonzero(vertices[:, 2] < 2.2))
-    handle = api.add_handle(cage, (1.5, 0.5, 4.5))
-    handle.location = (1.5, 0.5, 4.5)
-    handle.keyframe_insert("location", frame=1)
-    handle.location = (3.5, 0.5, 4.5)
-    handle.keyframe_insert("location", frame=11)
-    cage.mvc_rigidify.live = True
+    live_handle(cage, (1.5, 0.5, 4.5), (3.5, 0.5, 4.5))
     add_camera((1.5, -14.0, 2.5))
     workbench_render(160, 120)
 

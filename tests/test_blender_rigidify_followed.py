@@ -37,6 +37,18 @@ def interior_point(target):
     return own_positions(target).astype(float).mean(axis=0)
 
 
+def moved_handle(cage, target, shown, size):
+    """(point, handle): a handle added at interior_point(target), checked to stand where the
+    cage at shown (V,3, cage local) takes the point, then moved 0.1 size along x."""
+    point = interior_point(target)
+    handle = api.add_handle(cage, cage.matrix_world @ Vector(point))
+    assert np.abs(np.array(handle.location) - image(target, point, shown)).max() \
+        <= TOLERANCE * size
+    handle.location.x += 0.1 * size
+    bpy.context.view_layer.update()
+    return point, handle
+
+
 def key_positions(block):
     buffer = np.empty(len(block.data) * 3, dtype=np.float32)
     block.data.foreach_get("co", buffer)
@@ -77,13 +89,9 @@ def test_armature_cage_handle_on_the_posed_cage_and_solve_refused(scene, rng):
     add_armature(cage, offset=(0.0, 0.1 * size, 0.0))
     posed = evaluated_positions(cage)
     assert np.abs(posed - own_positions(cage)).max() > 0.09 * size  # the bone moves the cage
-    point = interior_point(target)
-    handle = api.add_handle(cage, cage.matrix_world @ Vector(point))
-    # Placed where the cage the target follows takes the point, not the unposed mesh.
-    assert np.abs(np.array(handle.location) - image(target, point, posed)).max() \
-        <= TOLERANCE * size
-    handle.location.x += 0.1 * size
-    bpy.context.view_layer.update()
+    # The handle is placed where the cage the target follows takes the point, not the unposed
+    # mesh.
+    point, handle = moved_handle(cage, target, posed, size)
     before = own_positions(cage).copy()
     with pytest.raises(api.RigidifyError, match="deformed by its modifier 'Arm' .Armature."):
         api.rigidify(cage)
@@ -111,13 +119,8 @@ def test_shape_keyed_cage_meets_the_handle_and_pins_in_the_followed_mix(scene, r
     half.value = 0.5
     cage.active_shape_key_index = 1  # the key being edited is not the one the target follows
     bpy.context.view_layer.update()
-    point = interior_point(target)
     shown = evaluated_positions(cage)
-    handle = api.add_handle(cage, cage.matrix_world @ Vector(point))
-    assert np.abs(np.array(handle.location) - image(target, point, shown)).max() \
-        <= TOLERANCE * size
-    handle.location.x += 0.1 * size
-    bpy.context.view_layer.update()
+    point, handle = moved_handle(cage, target, shown, size)
     offset_before = key_positions(half) - key_positions(cage.data.shape_keys.key_blocks[0])
     result = api.rigidify(cage)
     bpy.context.view_layer.update()
