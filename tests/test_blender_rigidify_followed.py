@@ -49,6 +49,17 @@ def moved_handle(cage, target, shown, size):
     return point, handle
 
 
+def assert_solve_refused(cage, match, advice):
+    """api.rigidify(cage) raises a RigidifyError matching match (a regular expression), the
+    Rigidify operator reports an error line containing advice, and the cage is not written."""
+    before = own_positions(cage).copy()
+    with pytest.raises(api.RigidifyError, match=match):
+        api.rigidify(cage)
+    line = run(bpy.ops.mvc_cage.rigidify, cage)
+    assert line.startswith("ERROR") and advice in line
+    assert np.array_equal(own_positions(cage), before)
+
+
 def key_positions(block):
     buffer = np.empty(len(block.data) * 3, dtype=np.float32)
     block.data.foreach_get("co", buffer)
@@ -93,11 +104,8 @@ def test_armature_cage_handle_on_the_posed_cage_and_solve_refused(scene, rng):
     # mesh.
     point, handle = moved_handle(cage, target, posed, size)
     before = own_positions(cage).copy()
-    with pytest.raises(api.RigidifyError, match="deformed by its modifier 'Arm' .Armature."):
-        api.rigidify(cage)
-    line = run(bpy.ops.mvc_cage.rigidify, cage)
-    assert line.startswith("ERROR") and "apply or disable the modifier" in line
-    assert np.array_equal(own_positions(cage), before)
+    assert_solve_refused(cage, "deformed by its modifier 'Arm' .Armature.",
+                         "apply or disable the modifier")
     # Solving without writing is still possible, in the followed cage's space.
     result = api.rigidify(cage, write=False)
     assert np.abs(image(target, point, result["vertices"]) - np.array(handle.location)).max() \
@@ -238,12 +246,8 @@ def test_overridden_cage_handle_in_a_local_collection_and_solve_refused(scene, r
     assert len(now) == empties + 2 and all(o.users_collection for o in now)
     # The linked mesh is never written: the pose would be lost with the file.
     pin(cage, [0, 1, 2, 3])
-    before = own_positions(cage).copy()
-    with pytest.raises(api.RigidifyError, match="linked from .*lib.blend.*would not be saved"):
-        api.rigidify(cage)
-    line = run(bpy.ops.mvc_cage.rigidify, cage)
-    assert line.startswith("ERROR") and "make its mesh local" in line
-    assert np.array_equal(own_positions(cage), before)
+    assert_solve_refused(cage, "linked from .*lib.blend.*would not be saved",
+                         "make its mesh local")
 
 
 @pytest.mark.parametrize("options, words", [
