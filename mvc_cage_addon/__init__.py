@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """MVC Cage Deform: bind a mesh to a triangle cage with exact 3D mean value coordinates.
 
 The numpy core (``mvc_cage_addon.core``) needs no Blender; the Blender glue is imported only when

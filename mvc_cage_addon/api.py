@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Python API for scripts: bind, unbind and inspect bindings (needs bpy and the add-on registered).
 
     from mvc_cage_addon import api

@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """What the command-line scripts share: their arguments, opening the .blend, the add-on, exit
 codes and outputs written whole or not at all.
 

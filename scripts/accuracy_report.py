@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Accuracy of the core against 60-digit finite differences, by cage and kind of point.
 
     python scripts/accuracy_report.py [--points N]

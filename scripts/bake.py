@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Bake the cage-driven deformation of bound targets over a frame range.
 
     python scripts/bake.py FILE.blend --targets NAME [NAME...] --frames START END

@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Benchmarks, each against a baseline measured in the same run.
 
     python scripts/benchmark.py [--quick] [--only core|blender|rigidify] [--log [FILE]]

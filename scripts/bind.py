@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Bind named mesh objects to a named cage in a .blend and save it.
 
     python scripts/bind.py FILE.blend --cage NAME --targets NAME [NAME...] [--output OUT.blend]

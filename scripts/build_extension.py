@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Build and validate the extension zip with Blender's own extension tool.
 
     python scripts/build_extension.py [--output-dir build]

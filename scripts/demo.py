@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Demo: bind a subdivided Suzanne to a generated cage, pose the cage, render before/after.
 
     bash scripts/dev.sh demo                       (sets up .venv, then runs this)

@@ -1,4 +1,6 @@
 #!/usr/bin/env bash
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+# SPDX-License-Identifier: GPL-3.0-or-later
 # Set-up and entry points: `bash scripts/dev.sh test` (lint + whole test suite) and
 # `bash scripts/dev.sh demo` (the demo).  Creates .venv from requirements.txt when missing or stale.
 set -euo pipefail

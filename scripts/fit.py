@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Fit the cage of a bound mesh to a shape: a shape key, another mesh, or a mesh sequence.
 
     python scripts/fit.py FILE.blend --target NAME (--shape-key KEY | --source NAME)

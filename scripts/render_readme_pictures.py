@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Render the README's pictures headless (Workbench) from the Ju 2005 models.
 
     python scripts/render_readme_pictures.py [--output-dir docs/images] [--data DIR]

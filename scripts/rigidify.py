@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Rigidify a cage from its pins and handles, once or per frame, and save.
 
     python scripts/rigidify.py FILE.blend --cage NAME [--rigidity R] [--smoothness S]

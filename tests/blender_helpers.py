@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Helpers for tests under the bpy module: scenes, meshes from arrays, evaluated positions."""
 
 import bpy

@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Test cages: convex, non-convex, jittered sphere, a voxel character, and the Ju 2005 cages."""
 
 from pathlib import Path

@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Test points of every kind relative to a cage, built deterministically (seeded)."""
 
 import numpy as np

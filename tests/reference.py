@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Independent high-precision MVC (eq. 10 in mpmath) and finite-difference derivatives."""
 
 import mpmath

@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Agreement with 60-digit finite differences at points of every kind (errata's table)."""
 
 import numpy as np

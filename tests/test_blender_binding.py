@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Binding under the bpy module: live deformation, unbind, strength, mask, sharing a cage."""
 
 import numpy as np

@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """What the bind says: limits, warnings and failures, through api.bind and bpy.ops.mvc_cage.bind.
 
 Every failure of the operator ends its progress bar and reports one line; a bind that would be

@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """A Workbench render of a deformed frame differs from the rest frame where the cage moved."""
 
 import numpy as np

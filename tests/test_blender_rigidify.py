@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Rigidify and fit to shape under the bpy module: the operators, handles, the API, bad input."""
 
 import numpy as np

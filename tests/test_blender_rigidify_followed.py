@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Rigidify, Fit Cage, Add Handle and Distortion Maps on the cage the targets follow (the evaluated
 cage: shape keys, deforming modifiers), library data, bad settings and messages (bpy module)."""
 

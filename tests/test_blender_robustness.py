@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Bad input gives a clear message and leaves everything intact; bindings survive save/reopen."""
 
 import subprocess

@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Hardening under the bpy module: a 1,000-frame soak of an animated cage, cancelled binds, and a
 file saved mid-session that reopens with its binding intact."""
 

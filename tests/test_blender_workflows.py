@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Production workflows under the bpy module: duplicates, library overrides, modifier stacks,
 animation renders, cage changes and deletion, masks, Apply, and the registry of bound targets.
 

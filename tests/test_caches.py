@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Prepared cages cached by content, and the evaluation tables cached on a prepared cage."""
 
 import numpy as np

@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Seeded fuzz test of mean_value_coordinates over random closed cages and points of every kind.
 
 Cages: radially perturbed icospheres (non-convex), random voxel blobs (coplanar faces, support

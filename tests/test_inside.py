@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """points_inside against hand cases and the solid-angle winding number (tests/points.py)."""
 
 import numpy as np

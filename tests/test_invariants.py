@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Identities MVC satisfy exactly, checked to round-off at interior and exterior points."""
 
 import numpy as np

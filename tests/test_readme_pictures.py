@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """scripts/render_readme_pictures.py: its colour ramp, and a picture it renders."""
 
 import subprocess

@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Rigidify and fit to shape (core): affine reproduction, rigidity, the least-squares system,
 invariance under similarity transforms, Q against the core's Hessians, fit to the Ju cages, and
 bad input."""

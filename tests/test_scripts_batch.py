@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """scripts/bind.py and scripts/bake.py end to end, both ways the bpy module runs them: as
 `python scripts/X.py FILE ARGS` in a subprocess, and in this process as Blender would
 (`blender -b FILE --python scripts/X.py -- ARGS`: the file opened first, argv as Blender's)."""

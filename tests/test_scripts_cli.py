@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """The scripts' command lines: usage errors are one line with exit code 2, every option has help."""
 
 import argparse

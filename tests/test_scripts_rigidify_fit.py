@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """scripts/rigidify.py and scripts/fit.py end to end, both ways the bpy module runs them (see
 test_scripts_batch.py): once, and per frame into keyed cage shape keys."""
 

@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """The eq_k helpers: closed forms and series agree across the switch-over and with mpmath."""
 
 import mpmath

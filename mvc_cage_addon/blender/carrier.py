@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """The carrier: a faces-free mesh, linked to no collection, holding a target's offsets.
 
 The "MVC Cage" node group samples it (see nodes.py): writing a small carrier mesh is much cheaper

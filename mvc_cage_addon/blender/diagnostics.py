@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """The cage checks: the panel's pre-bind counts (cached by content) and bad faces named by index."""
 
 import bpy

@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Distortion maps: point attributes of a bound target measuring how its cage deforms it.
 
 At each target vertex x (rest position), with the cage P now (target space):

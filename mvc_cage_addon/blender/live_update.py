@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """What runs on every depsgraph update and frame change: the session cache and live deformation.
 
 For each registered target (registry.py) the update reads the bound cage in the given depsgraph

@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """How much memory a bind needs at its peak, and the limit it is checked against.
 
 A bind of N target vertices to a cage of V vertices and F triangles holds:

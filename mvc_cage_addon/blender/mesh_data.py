@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Reading mesh positions, the cage (evaluated or its own mesh) and the mesh reaching a modifier."""
 
 import bmesh

@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """The warnings a stored binding carries, one line each: shown in the panel, reported by the bind
 operator and printed in background runs."""
 

@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """The "MVC Cage" Geometry Nodes group: the incoming mesh moved by offsets sampled from a carrier.
 
 The add-on writes per-vertex offsets lambda(rest) @ (cage_now - cage_rest) into a small faces-free

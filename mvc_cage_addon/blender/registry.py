@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """The registry of bound targets, so that an update costs per binding, not per scene object.
 
 It holds every object with a stored binding or an MVC Cage modifier, and which target owns each

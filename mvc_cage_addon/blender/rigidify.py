@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Rigidify and fit to shape on Blender objects: the cage's rest pose, pins, handles and solvers.
 
 A cage's rest pose is the one stored with the bindings of its targets (storage.rest_cage_vertices,

@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Rigidify and fit to shape in the UI: settings, handle settings, operators and the N-panel."""
 
 import bpy

@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """What is saved in the .blend: the stored binding's format, its fingerprints and read helpers.
 
 The binding lives in the target object's ID property "mvc_cage_binding" (format 2):

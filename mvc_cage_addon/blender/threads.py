@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """The update threads: large numpy products and copies split into column blocks."""
 
 from concurrent.futures import ThreadPoolExecutor

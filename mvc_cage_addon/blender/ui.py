@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Pieces the add-on's panels and modal operators share: the sidebar tab and the modal timer."""
 
 

@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Chunks of points: their size, the worker threads, and the path each chunk takes.
 
 A chunk writes the raw (unnormalised) rows of its points and returns the pairs near a support

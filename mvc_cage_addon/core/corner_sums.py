@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Sums of per-corner contributions into the cage vertices, written into the output rows.
 
 Corner values (3F rows, or 3F rows per component) are summed per vertex by gathers over

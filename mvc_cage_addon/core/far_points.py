@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Points beyond tolerances.EXTRAPOLATE_BEYOND cage diagonals: fitted along their rays.
 
 There the direct formulas lose about eps r^2 or more (r diagonals away), and return NaN once

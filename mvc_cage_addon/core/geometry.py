@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Vectorised point-triangle closest points (Ericson, Real-Time Collision Detection, 5.1.5).
 
 Example (a point above the unit right triangle in z = 0, and one beyond its hypotenuse):

@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Robust inside/outside test of points against a closed triangle cage.
 
 A point outside the cage's bounding box is outside.  Every other point casts three rays in fixed

@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """3D Mean Value Coordinates (Ju, Schaefer, Warren 2005) with exact gradients and Hessians.
 
 Per triangle T and point eta (note, eq. 6-10): with u_k = p_k - eta, the directed edge j of T runs

@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """The pass after all chunks: fix the support-plane pairs, copy the raw sums when asked for, turn
 the raw sums w, grad w, H w into the coordinates lambda = w / W and their derivatives, set the
 inside flag (fix_inside where the total's sign is unreliable), and give points on the surface

@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """MeanValueCoordinates: the result of an evaluation, and the arrays every chunk writes its rows
 into while it runs (raw sums first; normalise.py turns them into the coordinates in place).
 

@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Rigidify and fit to shape: cage poses found by least squares on the deformation's derivatives.
 
 f(x) = sum_i lambda_i(x) p_i is linear in the cage P (V,3): at a sample eta, J f = P^t G and

@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """The scalar order-1 path: gradients in each triangle's basis u_0, u_1, u_2 with scalar
 coefficients, summed into vertices by one small matrix product per vertex (BLAS).
 

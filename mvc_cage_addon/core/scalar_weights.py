@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """The scalar order-0 path: corner weights from dot products only (no 3-vectors formed).
 
 |u|^2 and det(A_T) are linear in [x, 1, |x|^2] (one matrix product), u_a . u_b follows from

@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """The eq_k helper functions of the note, accurate for theta in [0, pi).
 
 Closed forms cancel catastrophically near theta = 0, so below SERIES_SWITCH_ANGLE a Taylor series

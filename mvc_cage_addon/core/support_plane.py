@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Pairs whose point lies near the triangle's support plane (the 0/0 of the closed forms there).
 
 Chunks collect such (point, triangle) pairs as Candidates, with their contribution taken out

@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Every numerical tolerance of the core, with where its value comes from.
 
 Lengths are relative to the cage's bounding-box diagonal unless said otherwise.

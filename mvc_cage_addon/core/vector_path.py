@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """The vector formulas: per (point, edge) and per (point, triangle) terms with their closed-form
 Jacobians and Hessians (the errata's corrected eq. 16/17).
 

@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Per-thread scratch arrays that the chunk kernels reuse from one chunk to the next.
 
 Example:
