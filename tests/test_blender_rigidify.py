@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Rigidify and fit to shape under the bpy module: the operators, handles, the API, bad input."""
 
 import numpy as np
@@ -5,14 +9,23 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from blender_helpers import evaluated_positions, mesh_object, own_positions, set_vertices  # noqa: E402
+from blender_helpers import (  # noqa: E402
+    add_camera,
+    add_shape_key,
+    evaluated_positions,
+    image_pixels,
+    mesh_object,
+    own_positions,
+    set_vertices,
+    workbench_render,
+)
 
 from mvc_cage_addon import api  # noqa: E402
 from mvc_cage_addon.blender import rigidify as glue  # noqa: E402
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
 
 from cages import character, icosphere  # noqa: E402
-from points import interior_points  # noqa: E402
+from points import interior_points, spread_pins  # noqa: E402
 
 # Cage positions are float32 in Blender: 1e-6 of the cage size covers their rounding.
 FLOAT32_TOLERANCE = 1e-6
@@ -38,13 +51,16 @@ def pin(cage, indices):
     group.add([int(i) for i in indices], 1.0, "REPLACE")
 
 
-def spread(vertices, count):
-    chosen = [0]
-    distance = np.linalg.norm(vertices - vertices[0], axis=1)
-    for _ in range(count - 1):
-        chosen.append(int(distance.argmax()))
-        distance = np.minimum(distance, np.linalg.norm(vertices - vertices[chosen[-1]], axis=1))
-    return np.array(chosen)
+def live_handle(cage, start, end):
+    """A handle of cage keyed at start on frame 1 and at end on frame 11, with the cage solved
+    live (Live on)."""
+    handle = api.add_handle(cage, start)
+    handle.location = start
+    handle.keyframe_insert("location", frame=1)
+    handle.location = end
+    handle.keyframe_insert("location", frame=11)
+    cage.mvc_rigidify.live = True
+    return handle
 
 
 def run(operator, obj, **properties):
@@ -73,7 +89,7 @@ def test_rigidify_operator_reproduces_an_affine_map(scene, rng):
     points = own_positions(target).astype(float)
     linear = np.eye(3) + 0.25 * rng.normal(size=(3, 3))
     shift = rng.normal(size=3)
-    pins = spread(rest, 5)
+    pins = spread_pins(rest, 5)
     pin(cage, pins)
     posed = rest.copy()
     posed[pins] = rest[pins] @ linear.T + shift
@@ -95,7 +111,7 @@ def test_rigidify_operator_reproduces_an_affine_map(scene, rng):
 def test_rigidify_changes_only_the_free_vertices_and_reports(scene, rng):
     cage, _ = bound_character(rng)
     rest = own_positions(cage).astype(float)
-    pins = spread(rest, 8)
+    pins = spread_pins(rest, 8)
     pin(cage, pins)
     posed = rest.copy()
     posed[pins] += 0.3 * rng.normal(size=(len(pins), 3))
@@ -174,7 +190,7 @@ def test_bad_input_leaves_the_cage_unchanged(scene, rng):
     bpy.data.objects.remove(handle)
     outside = api.add_handle(cage, (8.0, 0.5, 2.5))
     outside.mvc_handle.weight = 1.0
-    pin(cage, spread(rest.astype(float), 4))
+    pin(cage, spread_pins(rest.astype(float), 4))
     result = api.rigidify(cage)
     assert "1 handle(s) lie outside the cage" in result["message"]
     # The operator also runs with a handle active (it stands for its cage).
@@ -197,7 +213,7 @@ def test_targets_bound_at_different_rest_poses_are_refused(scene, rng):
     set_vertices(cage, rest * 1.1)
     second = mesh_object("Second", interior_points(*character(), 50, rng) * 1.1, [])
     api.bind(second, cage)
-    pin(cage, spread(rest, 4))
+    pin(cage, spread_pins(rest, 4))
     before = own_positions(cage).copy()
     with pytest.raises(api.RigidifyError, match="different rest poses"):
         api.rigidify(cage)
@@ -215,10 +231,7 @@ def test_fit_to_shape_from_a_shape_key_and_positions(scene, rng):
     offset = np.array(target.matrix_world)[:3, 3] - np.array(cage.matrix_world)[:3, 3]
     weights = mean_value_coordinates(rest - offset, triangles, points, order=0).weights
     shape = weights @ (posed - offset)
-    target.shape_key_add(name="Basis")
-    key = target.shape_key_add(name="Pose")
-    key.data.foreach_set("co", shape.astype(np.float32).ravel())
-    key.value = 0.0
+    add_shape_key(target, "Pose", shape).value = 0.0
     assert run(bpy.ops.mvc_cage.fit_to_shape, target, shape_key="Pose") == {"FINISHED"}
     fitted = own_positions(cage).astype(float)
     assert np.abs(fitted - posed).max() <= 1e-4 * size_of(rest)
@@ -242,7 +255,7 @@ def test_fit_to_shape_from_a_shape_key_and_positions(scene, rng):
 def test_rigidify_in_edit_mode_writes_the_edit_mesh(scene, rng):
     cage, _ = bound_character(rng)
     rest = own_positions(cage).astype(float)
-    pins = spread(rest, 5)
+    pins = spread_pins(rest, 5)
     linear = np.eye(3) + 0.2 * rng.normal(size=(3, 3))
     posed = rest.copy()
     posed[pins] = rest[pins] @ linear.T
@@ -273,12 +286,7 @@ def test_live_mode_follows_an_animated_handle_without_lag(scene, rng):
     points = own_positions(target).astype(float)
     weights = mean_value_coordinates(rest, cage_triangles(cage), points, order=0).weights
     pin(cage, np.flatnonzero(rest[:, 2] < 0.2))
-    handle = api.add_handle(cage, (1.5, 0.5, 4.5))
-    handle.location = (1.5, 0.5, 4.5)
-    handle.keyframe_insert("location", frame=1)
-    handle.location = (3.5, 0.5, 4.0)
-    handle.keyframe_insert("location", frame=11)
-    cage.mvc_rigidify.live = True
+    handle = live_handle(cage, (1.5, 0.5, 4.5), (3.5, 0.5, 4.0))
     previous = None
     for frame in (6, 11, 3):
         bpy.context.scene.frame_set(frame)
@@ -323,7 +331,7 @@ def test_distortion_maps_of_an_affine_deformation(scene, rng):
     depsgraph = bpy.context.evaluated_depsgraph_get()
     assert "mvc_volume" in target.evaluated_get(depsgraph).data.attributes
     target.mvc_rigidify.distortion_maps = True
-    pins = spread(rest, 6)
+    pins = spread_pins(rest, 6)
     pin(cage, pins)
     posed = own_positions(cage).astype(float)
     posed[pins[:3]] += 0.5
@@ -339,48 +347,50 @@ def random_turn(rng):
     return q if np.linalg.det(q) > 0 else -q
 
 
-def test_live_mode_in_an_animation_render(scene, tmp_path):
-    """Rendering frame 11 of an animated handle shows that frame's solved cage."""
+def ball_in_character(radius, centre):
+    """(cage, target): the character cage (hidden from renders) and a ball of radius at centre
+    bound to it."""
     vertices, triangles = character()
     cage = mesh_object("Cage", vertices, triangles)
     cage.hide_render = True
     ball, ball_faces = icosphere(2)
-    target = mesh_object("Ball", 0.4 * ball + np.array([1.5, 0.5, 4.4]), ball_faces)
+    target = mesh_object("Ball", radius * ball + np.array(centre), ball_faces)
     api.bind(target, cage)
-    pin(cage, np.flatnonzero(vertices[:, 2] < 2.2))
-    handle = api.add_handle(cage, (1.5, 0.5, 4.5))
-    handle.location = (1.5, 0.5, 4.5)
-    handle.keyframe_insert("location", frame=1)
-    handle.location = (3.5, 0.5, 4.5)
-    handle.keyframe_insert("location", frame=11)
-    cage.mvc_rigidify.live = True
-    camera = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
-    bpy.context.scene.collection.objects.link(camera)
-    camera.location = (1.5, -14.0, 2.5)
-    camera.rotation_euler = (np.pi / 2, 0.0, 0.0)
+    return cage, target
+
+
+def render_frames_1_and_11(tmp_path):
+    """(first, eleventh): the image paths of a still render of frame 1 and of an animation render
+    of frame 11 alone (as `blender -b -a`)."""
     scene = bpy.context.scene
-    scene.camera = camera
-    scene.render.engine = "BLENDER_WORKBENCH"
-    scene.render.resolution_x, scene.render.resolution_y = 160, 120
-    scene.render.resolution_percentage = 100
-
-    def columns(path):
-        image = bpy.data.images.load(str(path))
-        pixels = np.array(image.pixels[:]).reshape(120, 160, 4)
-        bpy.data.images.remove(image)
-        background = pixels[0, 0, :3]
-        found = np.flatnonzero((np.abs(pixels[..., :3] - background).sum(axis=2) > 0.1)
-                               .any(axis=0))
-        return found.min(), found.max()
-
     scene.frame_set(1)
     scene.render.filepath = str(tmp_path / "first.png")
     bpy.ops.render.render(write_still=True)
     scene.frame_start = scene.frame_end = 11
     scene.render.filepath = str(tmp_path / "frame_")
     bpy.ops.render.render(animation=True)
-    left_1, right_1 = columns(tmp_path / "first.png")
-    left_11, right_11 = columns(tmp_path / "frame_0011.png")
+    return tmp_path / "first.png", tmp_path / "frame_0011.png"
+
+
+def test_live_mode_in_an_animation_render(scene, tmp_path):
+    """Rendering frame 11 of an animated handle shows that frame's solved cage."""
+    vertices, _ = character()
+    cage, _ = ball_in_character(0.4, (1.5, 0.5, 4.4))
+    pin(cage, np.flatnonzero(vertices[:, 2] < 2.2))
+    live_handle(cage, (1.5, 0.5, 4.5), (3.5, 0.5, 4.5))
+    add_camera((1.5, -14.0, 2.5))
+    workbench_render(160, 120)
+
+    def columns(path):
+        pixels = image_pixels(path, 160, 120)
+        background = pixels[0, 0, :3]
+        found = np.flatnonzero((np.abs(pixels[..., :3] - background).sum(axis=2) > 0.1)
+                               .any(axis=0))
+        return found.min(), found.max()
+
+    first, eleventh = render_frames_1_and_11(tmp_path)
+    left_1, right_1 = columns(first)
+    left_11, right_11 = columns(eleventh)
     # The handle moved 2 units right (about 1/7 of the 160-pixel view at this distance).
     assert left_11 - left_1 > 15 and right_11 - right_1 > 15
 
@@ -390,15 +400,8 @@ def test_keyed_results_and_a_fitted_frame_range_play_back(scene, rng):
     rest = own_positions(cage).astype(float)
     points = own_positions(target).astype(float)
     weights = mean_value_coordinates(rest, cage_triangles(cage), points, order=0).weights
-    posed = rest + 0.2 * rng.normal(size=rest.shape)
     # An animated mesh with the target's vertex count: its "Pose" key goes 0 -> 1 over 1-5.
-    source = mesh_object("Sequence", points, [])
-    source.shape_key_add(name="Basis")
-    key = source.shape_key_add(name="Pose")
-    key.data.foreach_set("co", (weights @ posed).astype(np.float32).ravel())
-    for frame, value in ((1, 0.0), (5, 1.0)):
-        key.value = value
-        key.keyframe_insert("value", frame=frame)
+    source, posed = animated_sequence(rng, target, weights, rest)
     bpy.context.scene.frame_set(2)
     result = api.fit_cage_frames(target, source, 1, 5)
     assert result["frames"] == [1, 2, 3, 4, 5] and max(result["misfits"]) < 1e-6
@@ -413,7 +416,7 @@ def test_keyed_results_and_a_fitted_frame_range_play_back(scene, rng):
             <= 1e-5 * size_of(points)
     # Rigidify with Key Result keys the solved pose at the current frame.
     cage.data.animation_data_clear()
-    pins = spread(rest, 5)
+    pins = spread_pins(rest, 5)
     pin(cage, pins)
     bpy.context.scene.frame_set(7)
     solved = api.rigidify(cage, keyframe=True)["vertices"]
@@ -669,12 +672,7 @@ def animated_sequence(rng, target, weights, rest, name="Sequence"):
     points = own_positions(target).astype(float)
     posed = rest + 0.2 * rng.normal(size=rest.shape)
     source = mesh_object(name, points, [])
-    source.shape_key_add(name="Basis")
-    key = source.shape_key_add(name="Pose")
-    key.data.foreach_set("co", (weights @ posed).astype(np.float32).ravel())
-    for frame, value in ((1, 0.0), (5, 1.0)):
-        key.value = value
-        key.keyframe_insert("value", frame=frame)
+    add_shape_key(source, "Pose", weights @ posed, keys=((1, 0.0), (5, 1.0)))
     return source, posed
 
 
@@ -753,7 +751,7 @@ def test_fit_frames_operator_keys_every_frame_or_nothing(scene, rng, monkeypatch
 
 def test_building_the_solver_shows_progress(scene, rng, capsys):
     cage, _ = bound_character(rng)
-    pin(cage, spread(own_positions(cage).astype(float), 5))
+    pin(cage, spread_pins(own_positions(cage).astype(float), 5))
     glue.clear_cache()  # as after reopening the file
     capsys.readouterr()
     assert run(bpy.ops.mvc_cage.rigidify, cage) == {"FINISHED"}
@@ -787,42 +785,24 @@ def test_followed_maps_wait_for_edit_mode_to_end_and_say_so(scene, rng):
 
 def test_followed_colour_map_in_an_animation_render(scene, tmp_path):
     """Rendering frame 11 of an animated cage shows that frame's volume colours."""
-    vertices, triangles = character()
-    cage = mesh_object("Cage", vertices, triangles)
-    cage.hide_render = True
-    ball, ball_faces = icosphere(2)
-    target = mesh_object("Ball", 0.6 * ball + np.array([1.5, 0.5, 2.5]), ball_faces)
-    api.bind(target, cage)
+    vertices, _ = character()
+    cage, target = ball_in_character(0.6, (1.5, 0.5, 2.5))
     target.mvc_rigidify.distortion_maps = True
     target.mvc_rigidify.distortion_color = "VOLUME"
     for frame, stretch in ((1, 1.0), (11, 2.0)):  # volume 1 (white) to 2 (red)
         key_cage_pose(cage, vertices * np.array([1.0, 1.0, stretch]), frame)
-    camera = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
-    bpy.context.scene.collection.objects.link(camera)
-    camera.location = (1.5, -14.0, 3.5)
-    camera.rotation_euler = (np.pi / 2, 0.0, 0.0)
-    scene = bpy.context.scene
-    scene.camera = camera
-    scene.render.engine = "BLENDER_WORKBENCH"
-    scene.display.shading.light = "FLAT"
-    scene.display.shading.color_type = "VERTEX"
-    scene.render.resolution_x, scene.render.resolution_y = 80, 60
-    scene.render.resolution_percentage = 100
+    add_camera((1.5, -14.0, 3.5))
+    workbench_render(80, 60)
+    shading = bpy.context.scene.display.shading
+    shading.light = "FLAT"
+    shading.color_type = "VERTEX"
 
     def ball_colour(path):
-        image = bpy.data.images.load(str(path))
-        pixels = np.array(image.pixels[:]).reshape(60, 80, 4)[..., :3]
-        bpy.data.images.remove(image)
+        pixels = image_pixels(path, 80, 60)[..., :3]
         inside = np.abs(pixels - pixels[0, 0]).sum(axis=2) > 0.1
         assert inside.sum() > 50
         return pixels[inside].mean(axis=0)
 
-    scene.frame_set(1)
-    scene.render.filepath = str(tmp_path / "first.png")
-    bpy.ops.render.render(write_still=True)
-    scene.frame_start = scene.frame_end = 11
-    scene.render.filepath = str(tmp_path / "frame_")
-    bpy.ops.render.render(animation=True)
-    first, eleventh = ball_colour(tmp_path / "first.png"), ball_colour(tmp_path / "frame_0011.png")
+    first, eleventh = (ball_colour(path) for path in render_frames_1_and_11(tmp_path))
     assert abs(first[0] - first[1]) < 0.1  # white-grey: volume 1
     assert eleventh[0] - eleventh[1] > 0.3  # red: volume 2

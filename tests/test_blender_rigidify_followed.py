@@ -1,3 +1,7 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
 """Rigidify, Fit Cage, Add Handle and Distortion Maps on the cage the targets follow (the evaluated
 cage: shape keys, deforming modifiers), library data, bad settings and messages (bpy module)."""
 
@@ -6,14 +10,16 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from blender_helpers import evaluated_positions, own_positions  # noqa: E402
+from blender_helpers import add_shape_key, evaluated_positions, own_positions  # noqa: E402
 from mathutils import Vector  # noqa: E402
-from test_blender_rigidify import bound_character, pin, run, size_of, spread  # noqa: E402
+from test_blender_rigidify import bound_character, pin, run, size_of  # noqa: E402
 
 from mvc_cage_addon import api  # noqa: E402
 from mvc_cage_addon.blender import rigidify as glue  # noqa: E402
 from mvc_cage_addon.blender import storage  # noqa: E402
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
+
+from points import spread_pins  # noqa: E402
 
 # Cage positions are float32: 1e-5 of the cage size covers their rounding through a solve.
 TOLERANCE = 1e-5
@@ -35,10 +41,43 @@ def interior_point(target):
     return own_positions(target).astype(float).mean(axis=0)
 
 
+def moved_handle(cage, target, shown, size):
+    """(point, handle): a handle added at interior_point(target), checked to stand where the
+    cage at shown (V,3, cage local) takes the point, then moved 0.1 size along x."""
+    point = interior_point(target)
+    handle = api.add_handle(cage, cage.matrix_world @ Vector(point))
+    assert np.abs(np.array(handle.location) - image(target, point, shown)).max() \
+        <= TOLERANCE * size
+    handle.location.x += 0.1 * size
+    bpy.context.view_layer.update()
+    return point, handle
+
+
+def assert_solve_refused(cage, match, advice):
+    """api.rigidify(cage) raises a RigidifyError matching match (a regular expression), the
+    Rigidify operator reports an error line containing advice, and the cage is not written."""
+    before = own_positions(cage).copy()
+    with pytest.raises(api.RigidifyError, match=match):
+        api.rigidify(cage)
+    line = run(bpy.ops.mvc_cage.rigidify, cage)
+    assert line.startswith("ERROR") and advice in line
+    assert np.array_equal(own_positions(cage), before)
+
+
 def key_positions(block):
     buffer = np.empty(len(block.data) * 3, dtype=np.float32)
     block.data.foreach_get("co", buffer)
     return buffer.reshape(-1, 3).astype(np.float64)
+
+
+def pinned_character(rng, count, pin_count):
+    """(cage, target, rest, size, pins): bound_character(rng, count=count) with pin_count pins
+    spread over its cage; rest : (V,3) float64 cage positions, size : the cage's diagonal."""
+    cage, target = bound_character(rng, count=count)
+    rest = own_positions(cage).astype(float)
+    pins = spread_pins(rest, pin_count)
+    pin(cage, pins)
+    return cage, target, rest, size_of(rest), pins
 
 
 def add_armature(cage, offset=(0.0, 0.5, 0.0), scale=None):
@@ -61,23 +100,16 @@ def add_armature(cage, offset=(0.0, 0.5, 0.0), scale=None):
 def test_armature_cage_handle_on_the_posed_cage_and_solve_refused(scene, rng):
     cage, target = bound_character(rng, count=80)
     size = size_of(own_positions(cage))
-    pin(cage, spread(own_positions(cage).astype(float), 5))
+    pin(cage, spread_pins(own_positions(cage).astype(float), 5))
     add_armature(cage, offset=(0.0, 0.1 * size, 0.0))
     posed = evaluated_positions(cage)
     assert np.abs(posed - own_positions(cage)).max() > 0.09 * size  # the bone moves the cage
-    point = interior_point(target)
-    handle = api.add_handle(cage, cage.matrix_world @ Vector(point))
-    # Placed where the cage the target follows takes the point, not the unposed mesh.
-    assert np.abs(np.array(handle.location) - image(target, point, posed)).max() \
-        <= TOLERANCE * size
-    handle.location.x += 0.1 * size
-    bpy.context.view_layer.update()
+    # The handle is placed where the cage the target follows takes the point, not the unposed
+    # mesh.
+    point, handle = moved_handle(cage, target, posed, size)
     before = own_positions(cage).copy()
-    with pytest.raises(api.RigidifyError, match="deformed by its modifier 'Arm' .Armature."):
-        api.rigidify(cage)
-    line = run(bpy.ops.mvc_cage.rigidify, cage)
-    assert line.startswith("ERROR") and "apply or disable the modifier" in line
-    assert np.array_equal(own_positions(cage), before)
+    assert_solve_refused(cage, "deformed by its modifier 'Arm' .Armature.",
+                         "apply or disable the modifier")
     # Solving without writing is still possible, in the followed cage's space.
     result = api.rigidify(cage, write=False)
     assert np.abs(image(target, point, result["vertices"]) - np.array(handle.location)).max() \
@@ -94,25 +126,13 @@ def test_armature_cage_handle_on_the_posed_cage_and_solve_refused(scene, rng):
 
 
 def test_shape_keyed_cage_meets_the_handle_and_pins_in_the_followed_mix(scene, rng):
-    cage, target = bound_character(rng, count=80)
-    rest = own_positions(cage).astype(float)
-    size = size_of(rest)
-    pins = spread(rest, 5)
-    pin(cage, pins)
-    cage.shape_key_add(name="Basis")
-    half = cage.shape_key_add(name="Half")
-    for point in half.data:
-        point.co.z += 0.2 * size
+    cage, target, rest, size, pins = pinned_character(rng, 80, 5)
+    half = add_shape_key(cage, "Half", rest + np.array([0.0, 0.0, 0.2 * size]))
     half.value = 0.5
     cage.active_shape_key_index = 1  # the key being edited is not the one the target follows
     bpy.context.view_layer.update()
-    point = interior_point(target)
     shown = evaluated_positions(cage)
-    handle = api.add_handle(cage, cage.matrix_world @ Vector(point))
-    assert np.abs(np.array(handle.location) - image(target, point, shown)).max() \
-        <= TOLERANCE * size
-    handle.location.x += 0.1 * size
-    bpy.context.view_layer.update()
+    point, handle = moved_handle(cage, target, shown, size)
     offset_before = key_positions(half) - key_positions(cage.data.shape_keys.key_blocks[0])
     result = api.rigidify(cage)
     bpy.context.view_layer.update()
@@ -131,17 +151,10 @@ def test_shape_keyed_cage_meets_the_handle_and_pins_in_the_followed_mix(scene, r
 
 
 def test_pins_moved_in_a_shape_key_are_the_pins(scene, rng):
-    cage, target = bound_character(rng, count=80)
-    rest = own_positions(cage).astype(float)
-    size = size_of(rest)
-    pins = spread(rest, 6)
-    pin(cage, pins)
-    cage.shape_key_add(name="Basis")
-    pose = cage.shape_key_add(name="Pose")
-    pose.value = 1.0
-    moved = pins[:3]
-    for index in moved:
-        pose.data[int(index)].co.x += 0.2 * size
+    cage, target, rest, size, pins = pinned_character(rng, 80, 6)
+    moved = rest.copy()
+    moved[pins[:3], 0] += 0.2 * size
+    add_shape_key(cage, "Pose", moved).value = 1.0
     cage.active_shape_key_index = 0  # Basis selected, as usual
     bpy.context.view_layer.update()
     shown = evaluated_positions(cage)
@@ -159,11 +172,7 @@ def test_fit_cage_with_shape_keys_matches_the_followed_target(scene, rng):
     cage, target = bound_character(rng, count=150)
     rest = own_positions(cage).astype(float)
     size = size_of(rest)
-    cage.shape_key_add(name="Basis")
-    lift = cage.shape_key_add(name="Lift")
-    for point in lift.data:
-        point.co.z += 0.3 * size
-    lift.value = 0.5
+    add_shape_key(cage, "Lift", rest + np.array([0.0, 0.0, 0.3 * size])).value = 0.5
     bpy.context.view_layer.update()
     wanted_cage = rest * np.array([1.1, 1.0, 0.9])
     weights = storage.weights_view(target).T.astype(np.float64)
@@ -181,10 +190,7 @@ def test_distortion_maps_of_the_posed_cage(scene, rng):
     # At rest every inside vertex has det J = 1: the minimum is of those, not 0.
     assert info["volume_min"] == pytest.approx(1.0, abs=1e-6)
     assert info["stretch_max"] == pytest.approx(1.0, abs=1e-6)
-    cage.shape_key_add(name="Basis")
-    wide = cage.shape_key_add(name="Wide")
-    for point in wide.data:
-        point.co.x *= 2.0
+    wide = add_shape_key(cage, "Wide", rest * np.array([2.0, 1.0, 1.0]))
     wide.value = 1.0
     cage.active_shape_key_index = 0
     bpy.context.view_layer.update()
@@ -244,12 +250,8 @@ def test_overridden_cage_handle_in_a_local_collection_and_solve_refused(scene, r
     assert len(now) == empties + 2 and all(o.users_collection for o in now)
     # The linked mesh is never written: the pose would be lost with the file.
     pin(cage, [0, 1, 2, 3])
-    before = own_positions(cage).copy()
-    with pytest.raises(api.RigidifyError, match="linked from .*lib.blend.*would not be saved"):
-        api.rigidify(cage)
-    line = run(bpy.ops.mvc_cage.rigidify, cage)
-    assert line.startswith("ERROR") and "make its mesh local" in line
-    assert np.array_equal(own_positions(cage), before)
+    assert_solve_refused(cage, "linked from .*lib.blend.*would not be saved",
+                         "make its mesh local")
 
 
 @pytest.mark.parametrize("options, words", [
@@ -260,7 +262,7 @@ def test_overridden_cage_handle_in_a_local_collection_and_solve_refused(scene, r
 ])
 def test_bad_sampling_settings_are_refused(scene, rng, options, words):
     cage, _ = bound_character(rng, count=30)
-    pin(cage, spread(own_positions(cage).astype(float), 5))
+    pin(cage, spread_pins(own_positions(cage).astype(float), 5))
     before = own_positions(cage).copy()
     with pytest.raises(api.RigidifyError, match=words):
         api.rigidify(cage, **options)
@@ -269,7 +271,7 @@ def test_bad_sampling_settings_are_refused(scene, rng, options, words):
 
 def test_nan_pin_is_named_and_reports_are_printed_once(scene, rng, capfd):
     cage, _ = bound_character(rng, count=30)
-    pins = spread(own_positions(cage).astype(float), 5)
+    pins = spread_pins(own_positions(cage).astype(float), 5)
     pin(cage, pins)
     capfd.readouterr()
     assert run(bpy.ops.mvc_cage.rigidify, cage) == {"FINISHED"}
@@ -291,7 +293,7 @@ def test_cage_with_generative_modifier_is_written_where_followed(scene, rng):
     cage.modifiers.new("Sub", "SUBSURF")
     point = interior_point(target)
     handle = api.add_handle(cage, cage.matrix_world @ Vector(point))
-    pin(cage, spread(own_positions(cage).astype(float), 5))
+    pin(cage, spread_pins(own_positions(cage).astype(float), 5))
     handle.location.z += 0.05 * size
     bpy.context.view_layer.update()
     api.rigidify(cage)
@@ -309,13 +311,8 @@ def test_fit_frames_on_a_cage_with_an_animated_shape_key(scene, rng):
     weights = storage.weights_view(target).T.astype(np.float64)
     source, posed = animated_sequence(rng, target, weights, rest)
     # The cage's own key, keyed 1 -> 0 over the range: each frame is written at its value.
-    cage.shape_key_add(name="Basis")
-    lift = cage.shape_key_add(name="Lift")
-    for point in lift.data:
-        point.co.z += 0.2 * size
-    for frame, value in ((1, 1.0), (5, 0.0)):
-        lift.value = value
-        lift.keyframe_insert("value", frame=frame)
+    add_shape_key(cage, "Lift", rest + np.array([0.0, 0.0, 0.2 * size]),
+                  keys=((1, 1.0), (5, 0.0)))
     scene_ = bpy.context.scene
     scene_.frame_set(3)
     result = api.fit_cage_frames(target, source, 1, 5)
