@@ -68,7 +68,7 @@ SCALAR_GRADIENT_SIZE_RATIO = 300.0
 
 #: The scalar order-1 path's gradients lose about 10 eps L / d at a distance d from a face, a few
 #: times more than the vector formulas, and faster below 1e-10: they reached 4x the accuracy
-#: target 30 eps / d near 2e-12 (figures in docs/drafts/figures-core12.md).  Points closer than
+#: target 30 eps / d near 2e-12 (figures in docs/benchmarks.md).  Points closer than
 #: this (of the diagonal) to a triangle take the vector formulas for order 1.
 SCALAR_GRADIENT_NEAR_SURFACE = 1e-8
 
@@ -80,7 +80,7 @@ SCALAR_WEIGHT_SIZE_RATIO = 3000.0
 #: their far-field form: N = u_a x (p_b - p_a) and det(A_T) = n_T . u_0 instead of u_a x u_b and
 #: u_0 . (u_1 x u_2), the same quantities without products of size r^2 (r diagonals away)
 #: cancelling to size r l (edges of length l), which lost eps r / l in each and made linear
-#: precision fall like eps r^3 instead of eps r^2 (figures in docs/drafts/figures-core12.md).
+#: precision fall like eps r^3 instead of eps r^2 (figures in docs/benchmarks.md).
 #: Nearer points keep the standard form, unchanged to the bit (the test points reach 5).
 FAR_FIELD = 10.0
 
@@ -94,7 +94,7 @@ SIGN_NEAR_SURFACE = 1e-6
 #: Extrapolation range, for the bind's report (blender/bind_job.py counts the vertices beyond it).
 #: Evaluated directly, linear precision (|sum_i lambda_i p_i - x| / distance) stays within 1e-6
 #: up to here and loses about eps r^2 at r diagonals beyond (worst over the fuzz test's cages:
-#: 3.9e-7 at 1e4, 2.4e-6 at 3e4; figures in docs/drafts/figures-core12.md).  Points beyond
+#: 3.9e-7 at 1e4, 2.4e-6 at 3e4; figures in docs/benchmarks.md).  Points beyond
 #: EXTRAPOLATE_BEYOND are fitted instead, and their linear precision holds at every distance
 #: (worst 7e-11 over the long fuzz mode's 60 cages, 4053 points from 50 to 1e300 diagonals).
 #: The range still matters for a bind: the coordinates grow like r and the bind stores them in
@@ -114,7 +114,7 @@ EXTRAPOLATION_RANGE = 1e4
 #: same at every distance beyond the cut-off), worst relative error of weights (order 0) /
 #: gradients (order 1) / Hessians, for cut-offs 30, 50, 100: 5.9e-6 / 1.4e-5 / 1.8e-4,
 #: 8.0e-7 / 1.9e-5 / 1.0e-3, 7.3e-7 / 5.5e-5 / 9.4e-3; with two nodes (1/2, 1) at 50:
-#: 2.8e-4 / 5.3e-4 / 9.3e-4 (figures in docs/drafts/figures-core12b.md).  Rows nearer than the
+#: 2.8e-4 / 5.3e-4 / 9.3e-4 (figures in docs/benchmarks.md).  Rows nearer than the
 #: cut-off are unchanged to the bit; the far rows cost four evaluations instead of one.
 EXTRAPOLATE_BEYOND = 50.0
 EXTRAPOLATION_NODES = (0.125, 0.25, 0.5, 1.0)
