@@ -27,7 +27,7 @@ MIB = 2**20
 # Bind Memory Limit when the add-on has no preferences entry (registered from a checkout).
 DEFAULT_LIMIT_MIB = 4096
 # Pairs per evaluation chunk and thread in the bind: inside the range where the core's order-0
-# speed is flat (see core.mvc._PAIRS_PER_CHUNK), and known here, so the estimate is not a bound.
+# speed is flat (see core.chunks.PAIRS_PER_CHUNK), and known here, so the estimate is not a bound.
 PAIRS_PER_THREAD = 32_000
 # Bytes of the order-0 evaluation's temporaries per pair in flight: tracemalloc peaks of 245
 # (icosphere cage, 1280 triangles) to 272 (Ju horse cage, 98 triangles) per pair, plus 10%.

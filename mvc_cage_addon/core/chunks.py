@@ -50,8 +50,9 @@ from .tolerances import SCALAR_GRADIENT_SIZE_RATIO, SCALAR_WEIGHT_SIZE_RATIO
 from .workspace import workspace
 
 # (point, triangle) pairs per chunk, per order: a chunk's temporaries stay in the L2/L3 caches
-# while numpy's per-call overhead is amortised.  Chosen by scripts/benchmark.py's chunk sweep;
-# figures in docs/benchmarks.md.
+# while numpy's per-call overhead is amortised.  Chosen from interleaved chunk-size sweeps of the
+# benchmark's cases (figures in docs/benchmarks.md; benchmark.py prints the order-0 kernel by
+# chunk size).
 PAIRS_PER_CHUNK = (48_000, 64_000, 32_000)
 # Bytes of temporaries per (point, triangle) pair, per order: a chunk's tracemalloc peak plus
 # 40% or more (figures in docs/benchmarks.md).
