@@ -346,18 +346,28 @@ def update_all(scene, depsgraph, updates=(), structural: bool | None = None) -> 
     edited = {update.id.original.name for update in updates
               if update.is_updated_geometry and isinstance(update.id, bpy.types.Mesh)}
     rendering = depsgraph.mode == "RENDER"
-    for obj in registry.targets():
+    targets = registry.targets()
+    for obj in targets:
         if obj.library is not None or not obj.evaluated_get(depsgraph).is_evaluated:
             continue  # linked data is not ours to change; or not in this depsgraph
-        if structural:
-            release_deleted_cage(obj)
-        if obj.data.name in edited and obj.session_uid in _cache:
-            check_target(obj)
-        update_target(obj, depsgraph)
+        try:
+            if structural:
+                release_deleted_cage(obj)
+            if obj.data.name in edited and obj.session_uid in _cache:
+                check_target(obj)
+            update_target(obj, depsgraph)
+        except Exception as error:  # one target's failure must not stop the others' updates
+            entry = _cache.setdefault(obj.session_uid, _new_entry())
+            _freeze(obj, entry, f"update failed ({type(error).__name__}: {error}): frozen at "
+                                "the last good shape, rebind")
         entry = _cache.get(obj.session_uid)
         if rendering and entry is not None and entry["status"]:
             print(f"{PREFIX}: render frame {scene.frame_current}, '{obj.name}': "
                   f"{entry['status']}", flush=True)
+    # Session state of targets that are gone (deleted, or unbound elsewhere) is not kept.
+    alive = {obj.session_uid for obj in targets}
+    for uid in [uid for uid in _cache if uid not in alive]:
+        del _cache[uid]
 
 
 def before_save() -> None:

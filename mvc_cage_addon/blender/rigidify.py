@@ -260,6 +260,12 @@ def write_cage(cage, vertices: np.ndarray, depsgraph=None) -> None:
     cage.data.update()
 
 
+def _check_keyable(cage, keyframe: bool) -> None:
+    """Refuse before anything is written: keying fails in edit mode (see key_cage)."""
+    if keyframe and cage.mode == "EDIT":
+        raise RigidifyError("leave edit mode to keyframe the cage")
+
+
 def key_cage(cage, frame: int | None = None) -> None:
     """Keyframe every cage vertex position (with shape keys: every key block's) at frame
     (default: the current one), so that the solved poses play back as animation."""
@@ -409,6 +415,7 @@ def rigidify(cage, *, smoothness: float | None = None, rigidity: float | None = 
     rest, triangles, _ = rest_pose(cage)
     if write:
         check_writable(cage, depsgraph)
+        _check_keyable(cage, keyframe)
     current = cage_positions(cage, depsgraph)
     pins = pinned_vertices(cage, use_selection)
     check_finite(cage, current)
@@ -503,6 +510,7 @@ def fit_to_shape(target, *, shape_key: str | None = None, positions=None, source
         raise RigidifyError(f"'{cage.name}' has {len(cage.data.vertices)} vertices, "
                             f"{len(vertices)} when '{target.name}' was bound: rebind")
     if write:
+        _check_keyable(cage, keyframe)
         write_cage(cage, vertices)
         if keyframe:
             key_cage(cage)
@@ -528,7 +536,12 @@ def refresh_distortion_maps(cage) -> list:
     done = []
     for target in bound_targets(cage):
         if target.mvc_rigidify.distortion_maps:
-            distortion.update_maps(target, distortion.current_cage(target))
+            try:
+                distortion.update_maps(target, distortion.current_cage(target))
+            except Exception as error:  # the pose is written: the maps' failure is only noted
+                print(f"MVC rigidify: distortion maps of '{target.name}' not refreshed: "
+                      f"{type(error).__name__}: {error}", flush=True)
+                continue
             done.append(target.name)
     return done
 

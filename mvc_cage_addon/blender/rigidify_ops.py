@@ -157,6 +157,12 @@ def _refuse(operator, line: str) -> set:
     return {"CANCELLED"}
 
 
+def _failed(operator, what: str, error: Exception) -> set:
+    """An unexpected error (a bug) still ends in one report line, never a traceback."""
+    message = " ".join(f"{what} failed: {type(error).__name__}: {error}".split())
+    return _refuse(operator, message)
+
+
 class MVC_CAGE_OT_rigidify(bpy.types.Operator):
     """Solve the active cage's free vertices from its pins (group 'mvc_pin') and handles, as
     smooth (and rigid) as possible"""
@@ -177,6 +183,8 @@ class MVC_CAGE_OT_rigidify(bpy.types.Operator):
         except RigidifyError as error:
             cage.mvc_rigidify.message = str(error)
             return _refuse(self, str(error))
+        except Exception as error:
+            return _failed(self, "rigidify", error)
         level = "WARNING" if result["warnings"] else "INFO"
         _say(self, level, result["message"])
         return {"FINISHED"}
@@ -200,16 +208,18 @@ class MVC_CAGE_OT_add_handle(bpy.types.Operator):
     def execute(self, context):
         cage = _active_cage(context)
         location = context.scene.cursor.location.copy()
-        if self.at_selection:
-            chosen = rigidify.pinned_vertices(cage, use_selection=True)
-            if len(chosen) == 0:
-                return _refuse(self, "no cage vertex is selected")
-            centre = rigidify.cage_positions(cage)[chosen].mean(axis=0)
-            location = cage.matrix_world @ Vector(centre.tolist())
         try:
+            if self.at_selection:
+                chosen = rigidify.pinned_vertices(cage, use_selection=True)
+                if len(chosen) == 0:
+                    return _refuse(self, "no cage vertex is selected")
+                centre = rigidify.cage_positions(cage)[chosen].mean(axis=0)
+                location = cage.matrix_world @ Vector(centre.tolist())
             empty = rigidify.add_handle(cage, location)
         except RigidifyError as error:
             return _refuse(self, str(error))
+        except Exception as error:
+            return _failed(self, "add handle", error)
         _say(self, "INFO", f"added handle '{empty.name}' for '{cage.name}'")
         return {"FINISHED"}
 
@@ -252,6 +262,8 @@ class MVC_CAGE_OT_fit_to_shape(bpy.types.Operator):
                 raise RigidifyError("choose a shape key or a mesh object to fit")
         except RigidifyError as error:
             return _refuse(self, str(error))
+        except Exception as error:
+            return _failed(self, "fit to shape", error)
         _say(self, "WARNING" if result["warnings"] else "INFO", result["message"])
         return {"FINISHED"}
 
@@ -408,7 +420,7 @@ class MVC_CAGE_OT_distortion_maps(bpy.types.Operator):
         except RigidifyError as error:
             return _refuse(self, str(error))
         except Exception as error:  # a bug: still one line
-            return _refuse(self, f"distortion maps failed: {type(error).__name__}: {error}")
+            return _failed(self, "distortion maps", error)
         finally:
             window_manager.progress_end()
         line = (f"distortion maps of {info['vertices']} vertices in {info['seconds']:.2f} s: "
