@@ -86,3 +86,17 @@ def test_keyframing_in_edit_mode_is_refused_before_anything_is_written(scene):
     finally:
         bpy.ops.object.mode_set(mode="OBJECT")
     assert np.array_equal(own_positions(cage), before)
+
+
+def test_a_rebind_rewrites_the_distortion_maps(scene):
+    from test_blender_rigidify import attribute_values
+
+    rng = np.random.default_rng(5)
+    cage, target = bound_character(rng, count=60)
+    target.mvc_rigidify.distortion_maps = True
+    set_vertices(cage, own_positions(cage) * np.array([1.5, 1.0, 1.0]))
+    bpy.context.view_layer.update()
+    assert np.allclose(attribute_values(target.data, "mvc_stretch"), 1.5, rtol=1e-5)
+    api.bind(target, cage)  # rebound at this pose: it is the new rest, the identity
+    bpy.context.view_layer.update()
+    assert np.allclose(attribute_values(target.data, "mvc_stretch"), 1.0, rtol=1e-5)

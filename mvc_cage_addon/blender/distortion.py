@@ -53,6 +53,11 @@ def clear_cache() -> None:
     _written.clear()
 
 
+def drop(target) -> None:
+    """The target is unbound: its maps' state is not kept."""
+    _written.pop(target.session_uid, None)
+
+
 def forget(target) -> None:
     """The next follow() writes the target's maps whatever its pose (settings changed)."""
     state = _written.get(target.session_uid)

@@ -62,13 +62,19 @@ def after_load() -> None:
 
 def new_entry(target) -> dict:
     """A fresh session entry for a target whose rest positions are those just bound."""
+    from . import distortion
+
     registry.add(target)
+    distortion.forget(target)  # maps written for the previous binding describe another rest
     entry = _cache[target.session_uid] = _new_entry()
     return entry
 
 
 def drop_entry(target) -> None:
+    from . import distortion
+
     _cache.pop(target.session_uid, None)
+    distortion.drop(target)
 
 
 def _entry(target):
