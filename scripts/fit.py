@@ -78,12 +78,14 @@ def main(argv: list[str]) -> None:
             result = fit(write=False, positions=positions.astype(float))
             return result, f"misfit {result['misfit']:.2e} cage sizes"
 
+        cage = target.mvc_cage.cage
+        if cage is not None:  # refused before any frame is solved (an unbound target: by fit)
+            try:
+                api.check_writable(cage)
+            except api.RigidifyError as error:
+                raise _cli.Failure(f"cannot fit the cage of '{target.name}': {error}") from None
         results = _cli.solve_per_frame(frames, fit_frame)
         cage = bpy.data.objects[results[-1]["cage"]]
-        try:
-            api.check_writable(cage)
-        except api.RigidifyError as error:
-            raise _cli.Failure(f"cannot fit the cage of '{target.name}': {error}") from None
         _cli.keyed_shape_keys(cage, PREFIX, frames, [result["vertices"] for result in results])
         print(f"'{cage.name}': {len(frames)} shape keys", flush=True)
     _cli.save_blend(output)

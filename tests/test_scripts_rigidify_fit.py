@@ -206,3 +206,22 @@ def test_per_frame_poses_refused_under_a_deforming_cage_modifier(scene, tmp_path
     assert code == 1, out
     assert "cannot rigidify 'Cage': 'Cage' is deformed by its modifier 'Lattice'" in out
     assert shot.read_bytes() == before
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_fit_per_frame_refused_before_any_frame_under_a_deforming_cage_modifier(
+        scene, tmp_path, capfd, mode):
+    shot, ball, cage, rest_cage, weights = unpinned_shot(tmp_path)
+    scan = mesh_object("Scan", own_positions(ball), [list(p.vertices) for p in ball.data.polygons])
+    lattice = bpy.data.objects.new("Lattice", bpy.data.lattices.new("Lattice"))
+    bpy.context.scene.collection.objects.link(lattice)
+    lattice.scale = (4.0, 4.0, 4.0)
+    cage.modifiers.new("Lattice", "LATTICE").object = lattice
+    bpy.ops.wm.save_mainfile()
+    before = shot.read_bytes()
+    code, out = run(mode, "fit.py", shot,
+                    ["--target", "Ball", "--source", scan.name, "--frames", "1", "3"], capfd)
+    assert code == 1, out
+    assert "cannot fit the cage of 'Ball': 'Cage' is deformed by its modifier 'Lattice'" in out
+    assert "misfit" not in out  # refused before the first frame was solved
+    assert shot.read_bytes() == before
