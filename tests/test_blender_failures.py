@@ -4,7 +4,8 @@
 
 """Unexpected failures stay contained: one target's failing update does not stop the others,
 operators report one line instead of a traceback, nothing is written before a refusal, and the
-session state of deleted targets is not kept (bpy module)."""
+session state of deleted targets is not kept, and an undo keeps the rigidify solvers (bpy
+module)."""
 
 import numpy as np
 import pytest
@@ -100,3 +101,26 @@ def test_a_rebind_rewrites_the_distortion_maps(scene):
     api.bind(target, cage)  # rebound at this pose: it is the new rest, the identity
     bpy.context.view_layer.update()
     assert np.allclose(attribute_values(target.data, "mvc_stretch"), 1.0, rtol=1e-5)
+
+
+def test_undo_keeps_the_solvers_and_drops_the_object_state(scene, monkeypatch):
+    from mvc_cage_addon.core import rigidify as core_rigidify
+
+    rng = np.random.default_rng(6)
+    cage, _ = bound_character(rng)
+    pin(cage, range(8))
+    glue.rigidify(cage)
+    glue._live_state["marker"] = object()
+    built = []
+    real = core_rigidify.CageSolver.__init__
+
+    def counting(self, *args, **kwargs):
+        built.append(1)
+        real(self, *args, **kwargs)
+
+    monkeypatch.setattr(core_rigidify.CageSolver, "__init__", counting)
+    for handler in list(bpy.app.handlers.undo_post):  # what Blender calls after Ctrl+Z
+        handler(bpy.context.scene)
+    assert "marker" not in glue._live_state
+    glue.rigidify(cage)
+    assert built == []  # the content-keyed solver was reused

@@ -40,9 +40,15 @@ _solvers: OrderedDict = OrderedDict()
 
 def clear_cache() -> None:
     """Forget the session's solvers (they are rebuilt on first use) and live-mode states."""
+    _solvers.clear()
+    clear_object_state()
+
+
+def clear_object_state() -> None:
+    """Forget the live-mode and distortion-map states, which name objects (after an undo they
+    may name other data); the solvers, keyed by the cage's content, stay valid."""
     from . import distortion
 
-    _solvers.clear()
     _live_state.clear()
     distortion.clear_cache()
 
@@ -749,10 +755,6 @@ def update_live(depsgraph) -> list:
             continue
         written.append(cage)
     return written
-
-
-def clear_live_state() -> None:
-    _live_state.clear()
 
 
 __all__ = ["rigidify", "fit_to_shape", "fit_cage", "add_handle", "handles", "rest_pose",

@@ -547,14 +547,20 @@ def _on_load(*_):
     rigidify.clear_cache()
 
 
+@persistent
+def _on_undo(*_):
+    # The solvers are keyed by the rest cage's content: an undo need not rebuild them.
+    rigidify.clear_object_state()
+
+
 # Live solves run before the binding's own handlers, so those deform the targets by the cage
 # just solved, in the same update.
 _HANDLERS = (
     (bpy.app.handlers.frame_change_post, _on_frame_change),
     (bpy.app.handlers.depsgraph_update_post, _on_depsgraph_update),
     (bpy.app.handlers.load_post, _on_load),
-    (bpy.app.handlers.undo_post, _on_load),
-    (bpy.app.handlers.redo_post, _on_load),
+    (bpy.app.handlers.undo_post, _on_undo),
+    (bpy.app.handlers.redo_post, _on_undo),
 )
 
 
