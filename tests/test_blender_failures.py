@@ -124,3 +124,19 @@ def test_undo_keeps_the_solvers_and_drops_the_object_state(scene, monkeypatch):
     assert "marker" not in glue._live_state
     glue.rigidify(cage)
     assert built == []  # the content-keyed solver was reused
+
+
+def test_a_failure_after_storing_leaves_the_target_unbound(scene, monkeypatch):
+    from mvc_cage_addon.blender import nodes, storage
+
+    target, cage = sphere_target(subdivisions=2), box_cage()
+    before = own_positions(target).copy()
+
+    def broken(modifier, count):
+        raise RuntimeError("socket missing")
+
+    monkeypatch.setattr(nodes, "set_bound_count", broken)
+    with pytest.raises(api.BindError, match="bind failed while adding the modifier .*left unbound"):
+        api.bind(target, cage)
+    assert storage.stored(target) is None and nodes.find_modifier(target) is None
+    assert np.array_equal(evaluated_positions(target), before)

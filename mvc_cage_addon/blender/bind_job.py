@@ -183,6 +183,16 @@ class BindJob:
             **({} if self.jacobians is None else {"jacobians": self.jacobians.ravel()}),
         })
         self.weights = self.jacobians = None  # the ID property holds the only copies now
+        try:
+            self._attach(target, cage)
+        except Exception as error:  # a stored binding without its modifier would mislead
+            unbind(target)
+            raise BindError(f"bind failed while adding the modifier ({type(error).__name__}: "
+                            f"{error}): '{target.name}' is left unbound") from error
+        return live_update.binding_info(target)
+
+    def _attach(self, target, cage) -> None:
+        """The modifier, carrier and session state of the binding just stored."""
         target.mvc_cage.cage = cage
         live_update.new_entry(target)  # the rest positions are those just bound
         carrier = ensure_carrier(target)
@@ -196,7 +206,6 @@ class BindJob:
         # Getting the depsgraph evaluates it, and the add-on's depsgraph handler then deforms
         # the new binding already; this call then finds the cage unchanged and returns.
         live_update.update_target(target, bpy.context.evaluated_depsgraph_get())
-        return live_update.binding_info(target)
 
 
 def _vertices(indices: np.ndarray, limit: int = 8) -> str:
