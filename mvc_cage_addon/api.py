@@ -31,7 +31,7 @@ def bind(target, cage, *, allow_open: bool = False, memory_limit: int | None = N
     the add-on has no preferences entry).  progress(done, total) is called after every step
     (at least once, when all are done) and may return False to cancel.
     cache_jacobians : also store grad lambda at the target's vertices (N x V x 3 float32, for
-    distortion maps without re-evaluation); default: target.mvc_rigidify.cache_jacobians.
+    distortion maps without re-evaluation); default: target.mvc_cage.cache_jacobians.
     Raises BindError with a one-line message (also when cancelled); the target and its
     settings are unchanged then.
     """
@@ -40,7 +40,7 @@ def bind(target, cage, *, allow_open: bool = False, memory_limit: int | None = N
     # Only once bound: a refused bind must not change what the panel shows.
     target.mvc_cage.allow_open = allow_open
     if cache_jacobians is not None:  # a rebind from the panel keeps it
-        target.mvc_rigidify.cache_jacobians = cache_jacobians
+        target.mvc_cage.cache_jacobians = cache_jacobians
     return info
 
 
@@ -119,7 +119,7 @@ def distortion_maps(target, progress=None) -> dict:
     "mvc_volume" (det J f) and "mvc_hessian" (||H f||) on a bound target's mesh for its cage's
     current pose, in bounded-memory chunks.  Returns {"vertices", "on_surface", "stretch_max",
     "volume_min", "hessian_max", "seconds"}.  Raises RigidifyError.  With
-    target.mvc_rigidify.distortion_maps on, rigidify and fit_cage rewrite them."""
+    target.mvc_cage.distortion_maps on, rigidify and fit_cage rewrite them."""
     from .blender.distortion import write_distortion_maps
 
     return write_distortion_maps(target, progress=progress)

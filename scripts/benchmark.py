@@ -208,7 +208,7 @@ def blender_benchmarks(quick: bool) -> None:
     from blender_helpers import evaluated_positions, mesh_object, reset_scene, set_vertices
 
     from mvc_cage_addon import api
-    from mvc_cage_addon.blender import live_update, storage
+    from mvc_cage_addon.blender import state, storage
 
     def mesh_deform_bind(target, cage, precision):
         modifier = target.modifiers.new("MeshDeform", "MESH_DEFORM")
@@ -302,8 +302,8 @@ def blender_benchmarks(quick: bool) -> None:
 
     held = target[storage.PROPERTY]["weights"]
     weights_bytes = len(held) * 4
-    entry = live_update._cache[target.session_uid]
-    cache_bytes = entry["cage"].nbytes + entry["deformed"].nbytes
+    entry = state.targets[target.session_uid]
+    cache_bytes = entry.cage_moved.nbytes + entry.offsets.nbytes
     carrier_bytes = len(target.mvc_cage.carrier.data.vertices) * 12
     total = weights_bytes + cache_bytes + carrier_bytes
     print(f"  memory held: weights {weights_bytes / 2**20:.1f} MiB + cache "

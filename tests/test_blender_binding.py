@@ -245,7 +245,7 @@ def test_quad_cage_with_nonconvex_shape_matches_the_core(scene):
 
 
 def test_single_vertex_edits_update_incrementally_and_exactly(scene):
-    from mvc_cage_addon.blender import live_update, storage
+    from mvc_cage_addon.blender import live_update, state, storage
 
     vertices, triangles = character()
     cage = mesh_object("Character", vertices, triangles)
@@ -260,7 +260,7 @@ def test_single_vertex_edits_update_incrementally_and_exactly(scene):
         posed[k] += rng.normal(scale=0.05, size=3)
         set_vertices(cage, posed)
         bpy.context.view_layer.update()
-        increments.append(live_update._cache[target.session_uid]["increments"])
+        increments.append(state.targets[target.session_uid].increments)
         error = np.abs(evaluated_positions(target) - weights @ posed).max()
         assert error < POSITION_TOLERANCE * size_of(posed), (step, error)
     assert max(increments) == live_update.INCREMENTAL_LIMIT and 0 in increments[1:]

@@ -17,7 +17,7 @@ from test_blender_binding import sphere_target  # noqa: E402
 from test_blender_rigidify import bound_character, pin, run  # noqa: E402
 
 from mvc_cage_addon import api  # noqa: E402
-from mvc_cage_addon.blender import live_update  # noqa: E402
+from mvc_cage_addon.blender import live_update, state  # noqa: E402
 from mvc_cage_addon.blender import rigidify as glue  # noqa: E402
 
 
@@ -48,11 +48,11 @@ def test_session_state_of_deleted_targets_is_dropped(scene):
     api.bind(target, cage)
     bpy.context.view_layer.update()
     uid = target.session_uid
-    assert uid in live_update._cache
+    assert uid in state.targets
     bpy.data.objects.remove(target)
     set_vertices(cage, own_positions(cage) * 1.1)
     bpy.context.view_layer.update()
-    assert uid not in live_update._cache
+    assert uid not in state.targets
 
 
 def test_unexpected_rigidify_error_is_one_report_line(scene, monkeypatch, capfd):
@@ -94,7 +94,7 @@ def test_a_rebind_rewrites_the_distortion_maps(scene):
 
     rng = np.random.default_rng(5)
     cage, target = bound_character(rng, count=60)
-    target.mvc_rigidify.distortion_maps = True
+    target.mvc_cage.distortion_maps = True
     set_vertices(cage, own_positions(cage) * np.array([1.5, 1.0, 1.0]))
     bpy.context.view_layer.update()
     assert np.allclose(attribute_values(target.data, "mvc_stretch"), 1.5, rtol=1e-5)
@@ -110,7 +110,7 @@ def test_undo_keeps_the_solvers_and_drops_the_object_state(scene, monkeypatch):
     cage, _ = bound_character(rng)
     pin(cage, range(8))
     glue.rigidify(cage)
-    glue._live_state["marker"] = object()
+    state.live_solved["marker"] = b""
     built = []
     real = core_rigidify.CageSolver.__init__
 
@@ -121,7 +121,7 @@ def test_undo_keeps_the_solvers_and_drops_the_object_state(scene, monkeypatch):
     monkeypatch.setattr(core_rigidify.CageSolver, "__init__", counting)
     for handler in list(bpy.app.handlers.undo_post):  # what Blender calls after Ctrl+Z
         handler(bpy.context.scene)
-    assert "marker" not in glue._live_state
+    assert "marker" not in state.live_solved
     glue.rigidify(cage)
     assert built == []  # the content-keyed solver was reused
 

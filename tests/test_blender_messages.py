@@ -22,9 +22,9 @@ bpy = pytest.importorskip("bpy")
 
 from blender_helpers import evaluated_positions, mesh_object, own_positions  # noqa: E402
 
-import mvc_cage_addon.blender as blender_module  # noqa: E402
 from mvc_cage_addon import api  # noqa: E402
-from mvc_cage_addon.blender import bind_job, storage  # noqa: E402
+from mvc_cage_addon.blender import bind_job, panels, storage  # noqa: E402
+from mvc_cage_addon.blender.operators import job  # noqa: E402
 from mvc_cage_addon.core.tolerances import EXTRAPOLATION_RANGE  # noqa: E402
 
 from cages import icosphere  # noqa: E402
@@ -49,10 +49,10 @@ class OperatorRun:
     def __init__(self, monkeypatch, capfd):
         self.calls = []
         self.capfd = capfd
-        begin, end = blender_module._progress_begin, blender_module._progress_end
-        monkeypatch.setattr(blender_module, "_progress_begin",
+        begin, end = job.progress_begin, job.progress_end
+        monkeypatch.setattr(job, "progress_begin",
                             lambda wm: (self.calls.append("begin"), begin(wm)))
-        monkeypatch.setattr(blender_module, "_progress_end",
+        monkeypatch.setattr(job, "progress_end",
                             lambda wm: (self.calls.append("end"), end(wm)))
 
     def __call__(self, target):
@@ -96,7 +96,7 @@ def draw_panel(target) -> list[str]:
             return lambda *args, **kwargs: self
 
     with bpy.context.temp_override(object=target, active_object=target):
-        blender_module.MVC_CAGE_PT_panel.draw(SimpleNamespace(layout=Layout()), bpy.context)
+        panels.MVC_CAGE_PT_panel.draw(SimpleNamespace(layout=Layout()), bpy.context)
     return labels
 
 

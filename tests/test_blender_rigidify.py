@@ -22,6 +22,7 @@ from blender_helpers import (  # noqa: E402
 
 from mvc_cage_addon import api  # noqa: E402
 from mvc_cage_addon.blender import rigidify as glue  # noqa: E402
+from mvc_cage_addon.blender import state  # noqa: E402
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
 
 from cages import character, icosphere  # noqa: E402
@@ -75,12 +76,12 @@ def run(operator, obj, **properties):
 
 
 def test_operators_are_undoable(addon):
-    from mvc_cage_addon.blender import rigidify_ops
+    from mvc_cage_addon import blender
 
-    for operator in (rigidify_ops.MVC_CAGE_OT_rigidify, rigidify_ops.MVC_CAGE_OT_add_handle,
-                     rigidify_ops.MVC_CAGE_OT_fit_to_shape, rigidify_ops.MVC_CAGE_OT_fit_frames,
-                     rigidify_ops.MVC_CAGE_OT_distortion_maps):
-        assert {"REGISTER", "UNDO"} <= operator.bl_options
+    operators = [cls for cls in blender.classes if issubclass(cls, bpy.types.Operator)]
+    assert len(operators) == 7
+    for operator in operators:
+        assert {"REGISTER", "UNDO"} <= operator.bl_options, operator.bl_idname
 
 
 def test_rigidify_operator_reproduces_an_affine_map(scene, rng):
@@ -330,7 +331,7 @@ def test_distortion_maps_of_an_affine_deformation(scene, rng):
     # They reach the evaluated mesh (for shaders) and follow rigidify when switched on.
     depsgraph = bpy.context.evaluated_depsgraph_get()
     assert "mvc_volume" in target.evaluated_get(depsgraph).data.attributes
-    target.mvc_rigidify.distortion_maps = True
+    target.mvc_cage.distortion_maps = True
     pins = spread_pins(rest, 6)
     pin(cage, pins)
     posed = own_positions(cage).astype(float)
@@ -450,26 +451,26 @@ class _Layout:
 
 
 def test_panels_draw(scene, rng):
-    from mvc_cage_addon.blender import rigidify_ops
+    from mvc_cage_addon.blender import panels
 
     cage, target = bound_character(rng)
     pin(cage, [0, 1, 2])
     api.add_handle(cage, (1.5, 0.5, 2.5))
     api.rigidify(cage)
     context = type("Context", (), {"active_object": cage, "scene": bpy.context.scene})()
-    assert rigidify_ops.MVC_CAGE_PT_rigidify.poll(context)
+    assert panels.MVC_CAGE_PT_rigidify.poll(context)
     lines = []
     panel = type("Panel", (), {"layout": _Layout(lines)})()
-    rigidify_ops.MVC_CAGE_PT_rigidify.draw(panel, context)
+    panels.MVC_CAGE_PT_rigidify.draw(panel, context)
     assert "Cage 'Cage': 3 pinned vertices" in lines and "Handles: 1" in lines
     assert any(line.startswith("solved") for line in lines)
     target.shape_key_add(name="Basis")
     target.shape_key_add(name="Pose")
     context.active_object = target
-    assert rigidify_ops.MVC_CAGE_PT_fit.poll(context)
-    assert not rigidify_ops.MVC_CAGE_PT_rigidify.poll(context)
+    assert panels.MVC_CAGE_PT_fit.poll(context)
+    assert not panels.MVC_CAGE_PT_rigidify.poll(context)
     lines.clear()
-    rigidify_ops.MVC_CAGE_PT_fit.draw(panel, context)
+    panels.MVC_CAGE_PT_fit.draw(panel, context)
     assert "[mvc_cage.fit_to_shape]" in lines and "[mvc_cage.distortion_maps]" in lines
     assert "[mvc_cage.fit_frames]" in lines
 
@@ -503,7 +504,7 @@ def test_distortion_maps_follow_cage_edits_and_frames(scene, rng, monkeypatch):
     _, other = bound_character(rng, name="Other", count=40)
     other_cage = bound_cage_of(other)
     rest = own_positions(cage).astype(float)
-    target.mvc_rigidify.distortion_maps = True
+    target.mvc_cage.distortion_maps = True
     bpy.context.view_layer.update()
     # Switched on: written at once, for the rest pose (the identity).
     assert np.allclose(attribute_values(target.data, "mvc_volume"), 1.0, rtol=1e-5)
@@ -544,7 +545,7 @@ def test_distortion_maps_follow_cage_edits_and_frames(scene, rng, monkeypatch):
     set_vertices(other_cage, own_positions(other_cage) * 1.1)
     bpy.context.view_layer.update()
     assert calls == [] and "mvc_volume" not in other.data.attributes
-    target.mvc_rigidify.distortion_maps = False
+    target.mvc_cage.distortion_maps = False
     set_vertices(cage, rest)
     bpy.context.view_layer.update()
     assert calls == []
@@ -555,7 +556,7 @@ def bound_cage_of(target):
 
 
 def test_cached_jacobians_are_stored_and_drive_the_maps(scene, rng, tmp_path, monkeypatch):
-    from mvc_cage_addon.blender import distortion, memory, rigidify_ops, storage
+    from mvc_cage_addon.blender import distortion, memory, panels, storage
 
     vertices, triangles = character()
     cage = mesh_object("Cage", vertices, triangles)
@@ -563,16 +564,16 @@ def test_cached_jacobians_are_stored_and_drive_the_maps(scene, rng, tmp_path, mo
     target = mesh_object("Target", points, [])
     target.mvc_cage.cage = cage
     # Before binding, the panel shows what the cache would take.
-    target.mvc_rigidify.cache_jacobians = True
+    target.mvc_cage.cache_jacobians = True
     size = memory.jacobian_bytes(200, 60)
     assert size == 200 * 60 * 3 * 4
-    lines = rigidify_ops.jacobian_lines(target)
+    lines = panels.jacobian_lines(target)
     assert f"Cache: 200 x 60 x 3 float32 will take {size / 2**20:.1f} MiB" in lines
     assert any(line.startswith("(Hessians not cached") for line in lines)
     assert memory.bind_memory(200, 60, 116, 1000, True) > memory.bind_memory(200, 60, 116, 1000)
     api.bind(target, cage)
     assert api.binding_info(target)["jacobian_bytes"] == size
-    assert "Jacobians cached: " in rigidify_ops.jacobian_lines(target)[0]
+    assert "Jacobians cached: " in panels.jacobian_lines(target)[0]
     cached = storage.jacobians_view(target).copy()  # the view dies with the file
     # From the positions as Blender stores them (float32).
     exact = mean_value_coordinates(own_positions(cage).astype(float), triangles,
@@ -588,7 +589,7 @@ def test_cached_jacobians_are_stored_and_drive_the_maps(scene, rng, tmp_path, mo
     # With the cache the maps follow the cage with no evaluation of the coordinates.
     monkeypatch.setattr(distortion, "mean_value_coordinates",
                         lambda *a, **k: pytest.fail("derivatives re-evaluated"))
-    target.mvc_rigidify.distortion_maps = True
+    target.mvc_cage.distortion_maps = True
     linear = np.diag([1.6, 1.0, 0.8]) @ random_turn(rng)
     set_vertices(cage, vertices @ linear.T)
     bpy.context.view_layer.update()
@@ -600,23 +601,23 @@ def test_cached_jacobians_are_stored_and_drive_the_maps(scene, rng, tmp_path, mo
     lines = []
     panel = type("Panel", (), {"layout": _Layout(lines)})()
     context = type("Context", (), {"active_object": target, "scene": bpy.context.scene})()
-    rigidify_ops.MVC_CAGE_PT_fit.draw(panel, context)
+    panels.MVC_CAGE_PT_fit.draw(panel, context)
     assert distortion.hessian_status(target) in lines
     monkeypatch.undo()
     info = api.distortion_maps(target)
     assert info["hessian_current"] and distortion.hessian_status(target) == ""
     assert np.abs(attribute_values(target.data, "mvc_hessian")).max() <= 1e-4
     # Switched off: the panel says the next bind drops the cache, and it does.
-    target.mvc_rigidify.cache_jacobians = False
-    assert "(dropped at the next bind)" in rigidify_ops.jacobian_lines(target)[0]
+    target.mvc_cage.cache_jacobians = False
+    assert "(dropped at the next bind)" in panels.jacobian_lines(target)[0]
     api.bind(target, cage)
     assert storage.jacobians_view(target) is None
     assert api.binding_info(target)["jacobian_bytes"] == 0
     assert (f"Cache: 200 x 60 x 3 float32 would take {size / 2**20:.1f} MiB at the next bind"
-            in rigidify_ops.jacobian_lines(target))
+            in panels.jacobian_lines(target))
     # Passed to api.bind, the setting is kept for rebinds from the panel.
     api.bind(target, cage, cache_jacobians=True)
-    assert target.mvc_rigidify.cache_jacobians and storage.jacobians_view(target) is not None
+    assert target.mvc_cage.cache_jacobians and storage.jacobians_view(target) is not None
 
 
 def test_distortion_colour_map_in_the_viewport(scene, rng):
@@ -654,15 +655,15 @@ def test_distortion_colour_map_in_the_viewport(scene, rng):
     depsgraph = bpy.context.evaluated_depsgraph_get()
     assert distortion.COLOR_ATTRIBUTE in target.evaluated_get(depsgraph).data.color_attributes
     # Kept as the mesh's setting: with Keep Updated the colours follow the cage.
-    assert target.mvc_rigidify.distortion_color == "VOLUME"
-    target.mvc_rigidify.distortion_maps = True
+    assert target.mvc_cage.distortion_color == "VOLUME"
+    target.mvc_cage.distortion_maps = True
     set_vertices(cage, rest * np.array([1.0, 1.0, 0.5]))
     bpy.context.view_layer.update()
     attribute = target.data.color_attributes[distortion.COLOR_ATTRIBUTE]
     attribute.data.foreach_get("color", colors)
     assert np.allclose(colors.reshape(-1, 4)[:, :3], blue, atol=1e-4)
     # Switched off: the colour attribute goes (no colours of an older pose left).
-    target.mvc_rigidify.distortion_color = "NONE"
+    target.mvc_cage.distortion_color = "NONE"
     assert distortion.COLOR_ATTRIBUTE not in target.data.color_attributes
 
 
@@ -752,7 +753,7 @@ def test_fit_frames_operator_keys_every_frame_or_nothing(scene, rng, monkeypatch
 def test_building_the_solver_shows_progress(scene, rng, capsys):
     cage, _ = bound_character(rng)
     pin(cage, spread_pins(own_positions(cage).astype(float), 5))
-    glue.clear_cache()  # as after reopening the file
+    state.clear_on_load()  # as after reopening the file
     capsys.readouterr()
     assert run(bpy.ops.mvc_cage.rigidify, cage) == {"FINISHED"}
     printed = capsys.readouterr().out
@@ -766,7 +767,7 @@ def test_building_the_solver_shows_progress(scene, rng, capsys):
 def test_followed_maps_wait_for_edit_mode_to_end_and_say_so(scene, rng):
     cage, target = bound_character(rng, count=60)
     rest = own_positions(cage).astype(float)
-    target.mvc_rigidify.distortion_maps = True
+    target.mvc_cage.distortion_maps = True
     bpy.context.view_layer.update()
     bpy.context.view_layer.objects.active = target
     target.select_set(True)
@@ -787,8 +788,8 @@ def test_followed_colour_map_in_an_animation_render(scene, tmp_path):
     """Rendering frame 11 of an animated cage shows that frame's volume colours."""
     vertices, _ = character()
     cage, target = ball_in_character(0.6, (1.5, 0.5, 2.5))
-    target.mvc_rigidify.distortion_maps = True
-    target.mvc_rigidify.distortion_color = "VOLUME"
+    target.mvc_cage.distortion_maps = True
+    target.mvc_cage.distortion_color = "VOLUME"
     for frame, stretch in ((1, 1.0), (11, 2.0)):  # volume 1 (white) to 2 (red)
         key_cage_pose(cage, vertices * np.array([1.0, 1.0, stretch]), frame)
     add_camera((1.5, -14.0, 3.5))

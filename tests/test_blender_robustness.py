@@ -25,7 +25,7 @@ from blender_helpers import (  # noqa: E402
 from test_blender_binding import POSITION_TOLERANCE, sphere_target  # noqa: E402
 
 from mvc_cage_addon import api  # noqa: E402
-from mvc_cage_addon.blender import bind_job, live_update, storage  # noqa: E402
+from mvc_cage_addon.blender import bind_job, state, storage  # noqa: E402
 from mvc_cage_addon.blender.diagnostics import cage_diagnostics  # noqa: E402
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
 
@@ -168,7 +168,7 @@ def test_unknown_format_version_is_reported(scene):
     target, cage = sphere_target(), box_cage()
     api.bind(target, cage)
     target[storage.PROPERTY]["version"] = 999
-    live_update.clear_cache()
+    state.clear_on_load()
     cage.location = (1, 0, 0)
     bpy.context.view_layer.update()
     assert "unknown format version 999" in api.binding_info(target)["status"]
@@ -256,11 +256,11 @@ def test_binding_holds_one_float32_copy_of_the_weights(scene):
     view = storage.weights_view(target)  # cage-major: one row per cage vertex
     assert view.dtype == np.float32 and view.shape == (8, info["target_vertices"])
     assert np.shares_memory(view, np.frombuffer(memoryview(stored), dtype=np.float32))
-    assert all("weights" not in entry for entry in live_update._cache.values())
+    assert all(not hasattr(entry, "weights") for entry in state.targets.values())
     # The session cache holds the last cage and deformed positions only: (V + N) x 3 floats.
-    entry = live_update._cache[target.session_uid]
-    assert entry["cage"].shape == (8, 3)
-    assert entry["deformed"].shape == (len(target.data.vertices), 3)
+    entry = state.targets[target.session_uid]
+    assert entry.cage_moved.shape == (8, 3)
+    assert entry.offsets.shape == (len(target.data.vertices), 3)
 
 
 def test_cage_diagnostics_shown_before_binding(scene):
@@ -296,7 +296,7 @@ def test_undo_handler_drops_session_state(scene):
     """Undo restores ID data (binding, carrier) but not the session cache; the undo_post handler
     must drop it so that the next update rewrites the carrier.  (The undo operator itself needs
     a window: bpy.ops.ed.undo.poll() fails under the bpy module, so it is simulated here.)"""
-    import mvc_cage_addon.blender as glue
+    from mvc_cage_addon.blender import handlers
 
     target, cage = sphere_target(), box_cage()
     api.bind(target, cage)
@@ -308,7 +308,7 @@ def test_undo_handler_drops_session_state(scene):
     carrier.data.vertices.foreach_set("co", np.zeros(3 * len(carrier.data.vertices), np.float32))
     carrier.data.update()
     for handler in bpy.app.handlers.undo_post:
-        if handler.__name__ == glue._on_undo.__name__:
+        if handler.__name__ == handlers.on_undo.__name__:
             handler(bpy.context.scene)
     bpy.context.view_layer.update()
     np.testing.assert_allclose(evaluated_positions(target), good, atol=1e-6)

@@ -263,6 +263,7 @@ def test_escape_cancels_the_interactive_bind(scene, monkeypatch):
 
     class Driver:  # the operator's own methods on a stand-in for its instance
         STEP_SECONDS = operator_class.STEP_SECONDS
+        CANCELLED_LINE = operator_class.CANCELLED_LINE
         reports = []
 
         def report(self, kind, message):
@@ -270,11 +271,13 @@ def test_escape_cancels_the_interactive_bind(scene, monkeypatch):
 
         _progress_open = False
         _timer = None
+        _job = None
 
-    for name in ("_start", "_progress", "_end", "_fail", "_finish", "modal"):
+    for name in ("_begin", "progress", "_end", "_fail", "_finish", "modal", "start_job",
+                 "step_job", "failure_line", "finish_job"):
         setattr(Driver, name, getattr(operator_class, name))
     driver = Driver()
-    driver._start(bpy.context)
+    driver._begin(bpy.context)
     driver._timer = bpy.context.window_manager.event_timer_add(0.01, window=None)
     driver._points_per_step = 64
     for _ in range(3):
@@ -286,7 +289,7 @@ def test_escape_cancels_the_interactive_bind(scene, monkeypatch):
     # Run to the end the same way, it binds.
     driver = Driver()
     driver.reports = []
-    driver._start(bpy.context)
+    driver._begin(bpy.context)
     driver._timer = bpy.context.window_manager.event_timer_add(0.01, window=None)
     driver._points_per_step = 64
     while (result := driver.modal(bpy.context, _Event("TIMER"))) == {"RUNNING_MODAL"}:

@@ -98,7 +98,7 @@ def test_rest_pose_helpers(scene):
 
 
 def test_format_1_binding_is_flagged_rebind(scene, tmp_path, capfd):
-    from mvc_cage_addon.blender import live_update, storage
+    from mvc_cage_addon.blender import state, storage
 
     target, cage = sphere_target(), box_cage()
     api.bind(target, cage)
@@ -118,7 +118,7 @@ def test_format_1_binding_is_flagged_rebind(scene, tmp_path, capfd):
     assert "format version 1" in capfd.readouterr().out
     np.testing.assert_allclose(evaluated_positions(target), before, atol=1e-6)
     assert storage.rest_cage_vertices(target) is None and storage.weights_view(target) is None
-    live_update.clear_cache()
+    state.clear_on_load()
     api.bind(target, cage)  # rebinding gives a working binding of the current format
     assert status(target) == ""
     cage.location = (0.6, 0.0, 0.0)
@@ -454,7 +454,7 @@ class NoObjects:
 
 
 def test_updates_follow_the_registry_not_the_scene(scene):
-    from mvc_cage_addon.blender import live_update, registry
+    from mvc_cage_addon.blender import live_update, registry, state
 
     target, cage = sphere_target(), box_cage()
     api.bind(target, cage)
@@ -471,7 +471,7 @@ def test_updates_follow_the_registry_not_the_scene(scene):
     np.testing.assert_allclose(evaluated_positions(target), own_positions(target) + [0.25, 0, 0],
                                atol=POSITION_TOLERANCE)
     # Rebuilt on load: a saved file's bindings are found again.
-    live_update.clear_cache()
+    state.clear_on_load()
     assert set(registry.targets()) == {target, copy}
 
 
@@ -642,7 +642,7 @@ class Layout:
 
 
 def panel_labels(obj):
-    from mvc_cage_addon.blender import MVC_CAGE_PT_panel
+    from mvc_cage_addon.blender.panels import MVC_CAGE_PT_panel
 
     layout = Layout()
     bpy.context.view_layer.objects.active = obj

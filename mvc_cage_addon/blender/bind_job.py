@@ -94,9 +94,8 @@ class BindJob:
             raise BindError(f"the target '{target.name}' has NaN or infinite coordinates at "
                             f"{_vertices(bad)}")
         n, v = len(self.points), len(self.cage_vertices)
-        if cache_jacobians is None:  # the target's bind setting (rigidify_ops)
-            cache_jacobians = getattr(getattr(target, "mvc_rigidify", None), "cache_jacobians",
-                                      False)
+        if cache_jacobians is None:  # the target's bind setting
+            cache_jacobians = target.mvc_cage.cache_jacobians
         self.order = 1 if cache_jacobians else 0
         self.chunk = max(64, STEP_BYTES // (8 * v * (4 if cache_jacobians else 1)))
         needed = memory.bind_memory(n, v, len(self.triangles), self.chunk, cache_jacobians)
@@ -149,6 +148,10 @@ class BindJob:
         self.residual = float(np.max([self.residual, residual.max()]))
         self.done += count
         return self.done >= self.total
+
+    def cancel(self) -> None:
+        """Stop before finish(): nothing was stored, the target is as it was."""
+        self.weights = self.jacobians = None
 
     def finish(self) -> dict:
         """Store the binding on the target, add the modifier and deform; returns binding_info."""
@@ -233,7 +236,7 @@ def bind(target, cage, *, allow_open=False, memory_limit=None, progress=None,
 
     progress(done, total) is called after every step, the last one included, and may return
     False to cancel.  cache_jacobians: also store the coordinates' gradients (default: the
-    target's setting mvc_rigidify.cache_jacobians).  Raises BindError with a user-facing message
+    target's setting mvc_cage.cache_jacobians).  Raises BindError with a user-facing message
     (also when cancelled); the target is untouched then.
     """
     job = BindJob(target, cage, allow_open=allow_open, memory_limit=memory_limit,

@@ -18,7 +18,7 @@ take stretch and volume from it (chunks of CACHED_CHUNK points, no evaluation) a
 "mvc_hessian" as last computed on request (write_distortion_maps), flagged in hessian_status.
 
 They are written as FLOAT point attributes of the target's mesh, which the MVC Cage modifier
-passes on to shaders (Attribute node), and, with a colour map chosen (target.mvc_rigidify
+passes on to shaders (Attribute node), and, with a colour map chosen (target.mvc_cage
 .distortion_color), as the colour attribute COLOR_ATTRIBUTE (active, for the viewport's solid
 shading with colour "Attribute", color_type 'VERTEX').  Vertices on the cage surface have no
 derivatives: 0 is written there and counted in the result.
@@ -31,7 +31,7 @@ import numpy as np
 
 from ..core.mvc import mean_value_coordinates
 from ..core.rigidify import RigidifyError
-from . import storage
+from . import state, storage
 from .mesh_data import cage_to_target, mesh_vertices, transform
 
 NAMES = ("mvc_stretch", "mvc_volume", "mvc_hessian")
@@ -44,25 +44,16 @@ CHUNK = 1024
 # a point (10 MB for V = 110).
 CACHED_CHUNK = 4096
 
-# Per session: target.session_uid -> {"pose": (V,3) cage (target space) of the last refresh,
-# "hessian": (V,3) cage of the last mvc_hessian written, or None}.
-_written: dict[int, dict] = {}
-
-
-def clear_cache() -> None:
-    _written.clear()
-
-
 def drop(target) -> None:
     """The target is unbound: its maps' state is not kept."""
-    _written.pop(target.session_uid, None)
+    state.distortion.pop(target.session_uid, None)
 
 
 def forget(target) -> None:
     """The next follow() writes the target's maps whatever its pose (settings changed)."""
-    state = _written.get(target.session_uid)
-    if state is not None:
-        state["pose"] = None
+    written = state.distortion.get(target.session_uid)
+    if written is not None:
+        written.pose = None
 
 
 def _stretch_volume(jacobians: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -161,14 +152,14 @@ def update_maps(target, cage_now: np.ndarray, *, evaluate: bool = False,
                             f"'{target.name}' was bound: rebind")
     gradients = None if evaluate else storage.jacobians_view(target)
     mesh = target.data
-    state = _written.setdefault(target.session_uid, {"pose": None, "hessian": None})
+    written = state.distortion.setdefault(target.session_uid, state.DistortionState())
     if gradients is None:
         points = _bound_points(target, data)
         triangles = storage.cage_triangles(target).astype(np.int64)
         stretch, volume, hessian, surface = distortion(rest_cage, triangles, cage_now, points,
                                                        progress=progress)
         _float_attribute(mesh, NAMES[2], hessian)
-        state["hessian"] = np.array(cage_now)
+        written.hessian = np.array(cage_now)
     else:
         if len(mesh.vertices) != len(gradients):
             raise RigidifyError(f"'{target.name}' has {len(mesh.vertices)} vertices, "
@@ -177,9 +168,9 @@ def update_maps(target, cage_now: np.ndarray, *, evaluate: bool = False,
         hessian = _read_attribute(mesh, NAMES[2])
     _float_attribute(mesh, NAMES[0], stretch)
     _float_attribute(mesh, NAMES[1], volume)
-    state["pose"] = np.array(cage_now)
+    written.pose = np.array(cage_now)
     size = float(np.linalg.norm(np.ptp(rest_cage, axis=0))) or 1.0
-    kind = target.mvc_rigidify.distortion_color
+    kind = target.mvc_cage.distortion_color
     if kind != "NONE":
         values = {"STRETCH": stretch, "VOLUME": volume, "HESSIAN": hessian}[kind]
         if values is None:
@@ -207,10 +198,10 @@ def _same_pose(a, b) -> bool:
 def follow(target, cage_now: np.ndarray) -> bool:
     """The live update's hook after target's cage moved: refresh its maps when they are
     switched on and not already of this pose.  True when written."""
-    if not target.mvc_rigidify.distortion_maps:
+    if not target.mvc_cage.distortion_maps:
         return False
-    state = _written.get(target.session_uid)
-    if state is not None and _same_pose(state["pose"], cage_now):
+    written = state.distortion.get(target.session_uid)
+    if written is not None and _same_pose(written.pose, cage_now):
         return False
     update_maps(target, cage_now)
     return True
@@ -218,12 +209,12 @@ def follow(target, cage_now: np.ndarray) -> bool:
 
 def hessian_status(target) -> str:
     """"" when the target's mvc_hessian is of its maps' current pose, else why it is not."""
-    state = _written.get(target.session_uid)
-    if state is None or state["pose"] is None:
+    written = state.distortion.get(target.session_uid)
+    if written is None or written.pose is None:
         return ""
-    if state["hessian"] is None:
+    if written.hessian is None:
         return "mvc_hessian is not of this pose: press Distortion Maps (not cached)"
-    if not _same_pose(state["pose"], state["hessian"]):
+    if not _same_pose(written.pose, written.hessian):
         return "mvc_hessian is of an earlier pose: press Distortion Maps (not cached)"
     return ""
 

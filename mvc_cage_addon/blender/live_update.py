@@ -16,7 +16,7 @@ shape (or passed through) with a status for the panel and one console line.
 import bpy
 import numpy as np
 
-from . import nodes, registry, storage, threads
+from . import distortion, nodes, registry, state, storage, threads
 from .carrier import ensure_carrier, remove_carrier, write_positions
 from .mesh_data import cage_to_target, mesh_vertices, read_cage, transform
 from .messages import bind_warnings
@@ -27,25 +27,6 @@ from .storage import FORMAT_VERSION, fingerprint, stored, view
 INCREMENTAL_FRACTION = 1 / 8
 INCREMENTAL_LIMIT = 32
 PREFIX = "MVC Cage"
-
-# target.session_uid -> {"cage": (V,3) float32 cage displacement | None,
-#                        "deformed": (N,3) float32 offsets | None, "increments": int,
-#                        "status": str (frozen: why), "notes": {kind: str} (warnings),
-#                        "printed": str (the last line printed)}
-_cache: dict[int, dict] = {}
-
-
-def shutdown() -> None:
-    """Drop the session cache and stop the update threads (the add-on is being disabled)."""
-    clear_cache()
-    threads.shutdown_pool()
-
-
-def clear_cache() -> None:
-    """Forget the session state (a file was loaded, or undo restored ID data)."""
-    _cache.clear()
-    registry.invalidate()
-
 
 def after_load() -> None:
     """Check and update every binding of a file just opened.
@@ -60,20 +41,16 @@ def after_load() -> None:
     update_all(context.scene, context.evaluated_depsgraph_get(), structural=True)
 
 
-def new_entry(target) -> dict:
+def new_entry(target) -> state.TargetState:
     """A fresh session entry for a target whose rest positions are those just bound."""
-    from . import distortion
-
     registry.add(target)
     distortion.forget(target)  # maps written for the previous binding describe another rest
-    entry = _cache[target.session_uid] = _new_entry()
+    entry = state.targets[target.session_uid] = state.TargetState()
     return entry
 
 
 def drop_entry(target) -> None:
-    from . import distortion
-
-    _cache.pop(target.session_uid, None)
+    state.targets.pop(target.session_uid, None)
     distortion.drop(target)
 
 
@@ -83,42 +60,37 @@ def _entry(target):
     On first use (e.g. after opening a file) the target's rest positions are checked against
     the fingerprint stored at bind.
     """
-    entry = _cache.get(target.session_uid)
+    entry = state.targets.get(target.session_uid)
     if entry is None and stored(target) is not None:
-        entry = _cache[target.session_uid] = _new_entry()
+        entry = state.targets[target.session_uid] = state.TargetState()
         check_target(target)
     return entry
 
 
-def _new_entry() -> dict:
-    return {"cage": None, "deformed": None, "increments": 0, "status": "", "notes": {},
-            "printed": ""}
-
-
 def _say(target, entry, line: str) -> None:
     """One console line per change of a target's state (headless and render runs read these)."""
-    if line and entry["printed"] != line:
+    if line and entry.printed != line:
         print(f"{PREFIX}: '{target.name}': {line}", flush=True)
-    entry["printed"] = line
+    entry.printed = line
 
 
 def _freeze(target, entry, status: str) -> None:
-    entry["status"] = status
+    entry.status = status
     _say(target, entry, status)
 
 
 def _note(target, entry, kind: str, message: str | None) -> None:
     if message:
-        if entry["notes"].get(kind) != message:
+        if entry.notes.get(kind) != message:
             print(f"{PREFIX}: '{target.name}': {message}", flush=True)
-        entry["notes"][kind] = message
+        entry.notes[kind] = message
     else:
-        entry["notes"].pop(kind, None)
+        entry.notes.pop(kind, None)
 
 
 def check_target(target) -> None:
     """Warn when the target's own rest positions differ from those bound."""
-    entry, data = _cache.get(target.session_uid), stored(target)
+    entry, data = state.targets.get(target.session_uid), stored(target)
     if entry is None or data is None:
         return
     if len(target.data.vertices) != data.get("base_vertices", data["shape"][0]):
@@ -198,7 +170,7 @@ def _own_carrier(target, modifier, entry) -> None:
     before = target.mvc_cage.carrier
     carrier = ensure_carrier(target)
     if carrier != before:
-        entry["cage"] = entry["deformed"] = None  # a full update into the new carrier
+        entry.cage_moved = entry.offsets = None  # a full update into the new carrier
         if before is not None:
             why = ("were linked from a library" if before.library is not None else
                    "were shared with another binding (a duplicate)")
@@ -295,38 +267,35 @@ def update_target(target, depsgraph) -> None:
           "own mesh, its modifiers and shape keys are not followed")
     rest = np.frombuffer(memoryview(data["rest_cage_in_target"]), np.float64).reshape(-1, 3)
     moved = (transform(relative, read.local) - rest).astype(np.float32)
-    last, offsets = entry["cage"], entry["deformed"]
+    last, offsets = entry.cage_moved, entry.offsets
     carrier = target.mvc_cage.carrier
     carrier_ok = len(carrier.data.vertices) == n and offsets is not None
-    if last is not None and carrier_ok and not entry["status"]:
+    if last is not None and carrier_ok and not entry.status:
         changed = np.flatnonzero((moved != last).any(axis=1))
         if len(changed) == 0:
             _distortion(target, entry, rest, moved)  # switched on since the last change
             return
-        if len(changed) <= INCREMENTAL_FRACTION * v and entry["increments"] < INCREMENTAL_LIMIT:
+        if len(changed) <= INCREMENTAL_FRACTION * v and entry.increments < INCREMENTAL_LIMIT:
             offsets += weights_t[changed].T @ (moved[changed] - last[changed])
-            entry["increments"] += 1
-            entry["cage"] = moved
+            entry.increments += 1
+            entry.cage_moved = moved
             write_positions(target, offsets)
             _distortion(target, entry, rest, moved)
             return
-    if entry["status"]:
-        entry["status"] = ""
+    if entry.status:
+        entry.status = ""
         _say(target, entry, "")
-    entry["cage"] = moved
-    entry["deformed"] = deform(weights_t, moved)
-    entry["increments"] = 0
-    write_positions(target, entry["deformed"])
+    entry.cage_moved = moved
+    entry.offsets = deform(weights_t, moved)
+    entry.increments = 0
+    write_positions(target, entry.offsets)
     _distortion(target, entry, rest, moved)
 
 
 def _distortion(target, entry, rest, moved) -> None:
     """Distortion maps follow the cage when the target has them on (one flag read otherwise)."""
-    settings = getattr(target, "mvc_rigidify", None)
-    if settings is None or not settings.distortion_maps:
+    if not target.mvc_cage.distortion_maps:
         return
-    from . import distortion
-
     try:
         distortion.follow(target, rest + moved)
     except Exception as error:  # in a handler: one line, and the other targets go on
@@ -359,21 +328,21 @@ def update_all(scene, depsgraph, updates=(), structural: bool | None = None) -> 
         try:
             if structural:
                 release_deleted_cage(obj)
-            if obj.data.name in edited and obj.session_uid in _cache:
+            if obj.data.name in edited and obj.session_uid in state.targets:
                 check_target(obj)
             update_target(obj, depsgraph)
         except Exception as error:  # one target's failure must not stop the others' updates
-            entry = _cache.setdefault(obj.session_uid, _new_entry())
+            entry = state.targets.setdefault(obj.session_uid, state.TargetState())
             _freeze(obj, entry, f"update failed ({type(error).__name__}: {error}): frozen at "
                                 "the last good shape, rebind")
-        entry = _cache.get(obj.session_uid)
-        if rendering and entry is not None and entry["status"]:
+        entry = state.targets.get(obj.session_uid)
+        if rendering and entry is not None and entry.status:
             print(f"{PREFIX}: render frame {scene.frame_current}, '{obj.name}': "
-                  f"{entry['status']}", flush=True)
+                  f"{entry.status}", flush=True)
     # Session state of targets that are gone (deleted, or unbound elsewhere) is not kept.
     alive = {obj.session_uid for obj in targets}
-    for uid in [uid for uid in _cache if uid not in alive]:
-        del _cache[uid]
+    for uid in [uid for uid in state.targets if uid not in alive]:
+        del state.targets[uid]
 
 
 def before_save() -> None:
@@ -392,7 +361,7 @@ def binding_info(target) -> dict | None:
         return None
     entry = _entry(target)
     shape = tuple(data.get("shape", (0, 0)))
-    notes = "; ".join(entry["notes"].values()) if entry else ""
+    notes = "; ".join(entry.notes.values()) if entry else ""
     return {
         "version": data.get("version"),
         "cage": target.mvc_cage.cage.name if target.mvc_cage.cage else None,
@@ -408,7 +377,7 @@ def binding_info(target) -> dict | None:
         "jacobian_bytes": len(data["jacobians"]) * 4 if "jacobians" in data else 0,
         "residual": data.get("residual"),
         "beyond_range": data.get("beyond_range", 0),
-        "status": (entry["status"] if entry else "") or _static_status(
+        "status": (entry.status if entry else "") or _static_status(
             target, data, nodes.find_modifier(target)) or notes,
         "warnings": bind_warnings(data),
     }

@@ -17,8 +17,6 @@ after reopening a file.
 
 from __future__ import annotations
 
-from collections import OrderedDict
-
 import bmesh
 import bpy
 import numpy as np
@@ -28,35 +26,20 @@ from ..core.cage import cached_cage
 from ..core.errors import CageError
 from ..core.mvc import mean_value_coordinates
 from ..core.rigidify import CageSolver, RigidifyError, cage_size, fit_cage, fit_cage_result
-from . import nodes, registry, storage
+from . import nodes, registry, state, storage
 from .mesh_data import cage_to_target, mesh_vertices, read_cage, transform
 
 PIN_GROUP = "mvc_pin"
 
-# Solvers kept for the session: (V^2 matrices, 24 V S bytes of sample gradients each).
-_SOLVERS_KEPT = 4
-_solvers: OrderedDict = OrderedDict()
-
-
-def clear_cache() -> None:
-    """Forget the session's solvers (they are rebuilt on first use) and live-mode states."""
-    _solvers.clear()
-    clear_object_state()
-
-
-def clear_object_state() -> None:
-    """Forget the live-mode and distortion-map states, which name objects (after an undo they
-    may name other data); the solvers, keyed by the cage's content, stay valid."""
-    from . import distortion
-
-    _live_state.clear()
-    distortion.clear_cache()
+# Solvers kept for the session (state.solvers): V^2 matrices, 24 V S bytes of sample
+# gradients each.
+SOLVERS_KEPT = 4
 
 
 def solver_memory() -> int:
     """Bytes the kept solvers hold (matrices, sample gradients, factorisations)."""
     total = 0
-    for solver in _solvers.values():
+    for solver in state.solvers.values():
         total += solver.Q.nbytes + solver.M.nbytes + solver.gradients.nbytes
         for factor in solver._factors.values():
             total += sum(getattr(factor, name).nbytes for name in
@@ -131,7 +114,7 @@ def get_solver(rest: np.ndarray, triangles: np.ndarray, sample_count: int, margi
             and margin > 0):
         raise RigidifyError(f"margin must be a positive number (in cage sizes), got {margin!r}")
     key = (storage.fingerprint(rest, triangles), int(sample_count), float(margin), int(seed))
-    solver = _solvers.get(key)
+    solver = state.solvers.get(key)
     if solver is None:
         try:
             size = cage_size(cached_cage(rest, triangles))
@@ -157,10 +140,10 @@ def get_solver(rest: np.ndarray, triangles: np.ndarray, sample_count: int, margi
         finally:
             if window_manager is not None:
                 window_manager.progress_end()
-        _solvers[key] = solver
-        while len(_solvers) > _SOLVERS_KEPT:
-            _solvers.popitem(last=False)
-    _solvers.move_to_end(key)
+        state.solvers[key] = solver
+        while len(state.solvers) > SOLVERS_KEPT:
+            state.solvers.popitem(last=False)
+    state.solvers.move_to_end(key)
     return solver
 
 
@@ -535,13 +518,13 @@ def fit_to_shape(target, *, shape_key: str | None = None, positions=None, source
 
 def refresh_distortion_maps(cage) -> list:
     """Rewrite the distortion maps of the cage's bound targets that have them switched on
-    (target.mvc_rigidify.distortion_maps) now, rather than at the next depsgraph update (from
+    (target.mvc_cage.distortion_maps) now, rather than at the next depsgraph update (from
     cached Jacobians when the binding has them); returns their names."""
     from . import distortion
 
     done = []
     for target in bound_targets(cage):
-        if target.mvc_rigidify.distortion_maps:
+        if target.mvc_cage.distortion_maps:
             try:
                 distortion.update_maps(target, distortion.current_cage(target))
             except Exception as error:  # the pose is written: the maps' failure is only noted
@@ -703,16 +686,12 @@ def fit_frames(target, source, frame_start: int, frame_end: int,
 # Live mode
 
 
-# cage.session_uid -> the constraint state last solved for (handle matrices, pinned positions)
-_live_state: dict = {}
-
-
 def live_cages() -> list:
     return [obj for obj in bpy.data.objects
             if obj.type == "MESH" and obj.mvc_rigidify.live and obj.library is None]
 
 
-def _state(cage, depsgraph) -> bytes:
+def _live_constraints(cage, depsgraph) -> bytes:
     """What a live solve depends on: the handles' matrices and settings, the pins' positions and
     the solver settings."""
     settings = cage.mvc_rigidify
@@ -741,12 +720,12 @@ def update_live(depsgraph) -> list:
         if cage.mode == "EDIT":
             continue  # the edit mesh is written by the operator, not on every update
         try:
-            state = _state(cage, depsgraph)
+            constraints = _live_constraints(cage, depsgraph)
         except ReferenceError:
             continue
-        if _live_state.get(cage.session_uid) == state:
+        if state.live_solved.get(cage.session_uid) == constraints:
             continue
-        _live_state[cage.session_uid] = state
+        state.live_solved[cage.session_uid] = constraints
         try:
             rigidify(cage, depsgraph=depsgraph)
         except RigidifyError as error:

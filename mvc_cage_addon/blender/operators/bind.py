@@ -1,0 +1,100 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
+"""Bind (a job: progress, Esc cancels) and Unbind."""
+
+import time
+
+import bpy
+
+from .. import bind_job, storage
+from . import common
+from .job import JobOperator
+
+
+class MVC_CAGE_OT_bind(JobOperator, bpy.types.Operator):
+    """Bind the active mesh to its cage with mean value coordinates (Esc cancels)"""
+
+    bl_idname = "mvc_cage.bind"
+    bl_label = "Bind"
+    bl_options = {"REGISTER", "UNDO"}
+
+    CANCELLED_LINE = "bind cancelled"
+    # Seconds of work between two looks at the event queue in the interactive bind.
+    STEP_SECONDS = 0.1
+
+    @classmethod
+    def poll(cls, context):
+        return common.active_mesh(context)
+
+    def start_job(self, context):
+        target = context.active_object
+        settings = target.mvc_cage
+        # No memory_limit: the job takes the add-on preference and names it when it refuses.
+        job = bind_job.BindJob(target, settings.cage, allow_open=settings.allow_open)
+        self._points_per_step = 256
+        self._printed_tenth = -1
+        if bpy.app.background:
+            print(f"MVC bind: 0% (0/{job.total} vertices)", flush=True)
+        return job
+
+    def step_job(self, context, interactive: bool) -> bool:
+        job = self._job
+        if not interactive:
+            finished = job.step()
+            percent = self.progress(context)
+            if bpy.app.background and not finished and percent // 10 != self._printed_tenth:
+                self._printed_tenth = percent // 10
+                print(f"MVC bind: {percent}% ({job.done}/{job.total} vertices)", flush=True)
+            return finished
+        start = time.perf_counter()
+        finished = job.step(self._points_per_step)
+        elapsed = time.perf_counter() - start
+        # Aim each step at STEP_SECONDS so Esc stays responsive.
+        scale = self.STEP_SECONDS / max(elapsed, 1e-4)
+        self._points_per_step = int(min(max(self._points_per_step * scale, 64), 1 << 20))
+        self.progress(context)
+        return finished
+
+    def failure_line(self, error: BaseException) -> str:
+        if isinstance(error, bind_job.BindError):
+            return str(error)
+        return common.failure_line("bind", error)
+
+    def finish_job(self, context) -> set:
+        notes = self._job.notes
+        info = self._job.finish()
+        for note in notes:
+            self.report({"WARNING"}, note)
+        if info["status"] and info["status"] not in notes:
+            self.report({"WARNING"}, info["status"])
+        for warning in info["warnings"]:
+            self.report({"WARNING"}, warning)
+        if info["outside"] and info["inside"]:  # none inside: info["warnings"] said it
+            self.report({"WARNING"}, f"{info['outside']} vertices lie outside the cage")
+        self.report({"INFO"}, f"bound {info['target_vertices']} vertices to "
+                              f"{info['cage_vertices']} cage vertices in "
+                              f"{info['bind_seconds']:.2f} s")
+        return {"FINISHED"}
+
+
+class MVC_CAGE_OT_unbind(bpy.types.Operator):
+    """Remove the binding and return the mesh to its own shape"""
+
+    bl_idname = "mvc_cage.unbind"
+    bl_label = "Unbind"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return common.active_mesh(context) and storage.stored(context.active_object) is not None
+
+    def execute(self, context):
+        try:
+            bind_job.unbind(context.active_object)
+        except bind_job.BindError as error:  # a linked target
+            return common.refuse(self, common.one_line(str(error)))
+        except Exception as error:
+            return common.refuse(self, common.one_line(common.failure_line("unbind", error)))
+        return {"FINISHED"}

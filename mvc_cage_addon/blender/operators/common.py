@@ -1,0 +1,50 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
+"""What the operators and panels share: which object is active, and one-line reports."""
+
+import traceback
+
+import bpy
+
+from .. import rigidify
+
+
+def active_mesh(context) -> bool:
+    return context.active_object is not None and context.active_object.type == "MESH"
+
+
+def active_cage(context):
+    """The active object's cage for rigidify (itself, or the cage it is bound to), or None."""
+    return rigidify.cage_of(context.active_object)
+
+
+def active_bound_mesh(context) -> bool:
+    obj = context.active_object
+    return obj is not None and obj.type == "MESH" and rigidify.bound_cage(obj) is not None
+
+
+def one_line(text: str) -> str:
+    """A message of several lines as one report line (parts joined by "; ")."""
+    return "; ".join(line.strip() for line in str(text).strip().splitlines() if line.strip())
+
+
+def refuse(operator, line: str) -> set:
+    """Report line as the operator's error; the result set of a refused operator."""
+    # Headless, Blender prints reports itself ("Info: ...", "Error: ..."): once is enough.
+    operator.report({"ERROR"}, line)
+    return {"CANCELLED"}
+
+
+def failure_line(what: str, error: BaseException, suffix: str = "") -> str:
+    """An unexpected error (a bug) as one report line, never a traceback (printed with
+    --debug-python)."""
+    if bpy.app.debug_python:
+        traceback.print_exception(error)
+    return f"{what} failed: {type(error).__name__}: {error}{suffix}"
+
+
+def failed(operator, what: str, error: BaseException) -> set:
+    """Refuse with the one line of an unexpected error (its lines joined by spaces)."""
+    return refuse(operator, " ".join(failure_line(what, error).split()))

@@ -1,0 +1,115 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
+"""The operator that runs a job in steps (Bind, Fit Frames): modal in the UI, with a progress
+bar and Esc to cancel; run to its end by execute() in scripts and background runs.
+
+A job has `done`, `total`, `step(...) -> bool` (True when finished), `finish()` (writes the
+result) and `cancel()` (nothing written, everything as it was).
+"""
+
+import bpy
+
+from . import common
+
+# Seconds between two timer events of a modal operator: its steps run on these events.
+TIMER_SECONDS = 0.01
+
+
+def progress_begin(window_manager) -> None:
+    window_manager.progress_begin(0, 100)
+
+
+def progress_end(window_manager) -> None:
+    window_manager.progress_end()
+
+
+class JobOperator:
+    """Mixin of the operators that run a job; subclasses define:
+
+    - start_job(context) -> the job (raises to refuse: nothing started);
+    - step_job(context, interactive) -> bool, one step (interactive: in the modal loop);
+    - finish_job(context) -> result set, after the progress bar ended: self._job.finish() and
+      the reports;
+    - failure_line(error) -> str, the one report line of an error;
+    - CANCELLED_LINE, reported when Esc cancels.
+    """
+
+    CANCELLED_LINE = "cancelled"
+
+    _job = None
+    _timer = None
+    _progress_open = False
+
+    def _begin(self, context) -> None:
+        self._job = self.start_job(context)
+        progress_begin(context.window_manager)
+        self._progress_open = True
+
+    def progress(self, context) -> int:
+        """Show the job's progress; returns it in percent."""
+        job = self._job
+        percent = int(100 * job.done / max(job.total, 1))
+        context.window_manager.progress_update(percent)
+        return percent
+
+    def _end(self, context) -> None:
+        """Remove the modal timer and end the progress bar, whichever of them are running."""
+        if self._timer is not None:
+            context.window_manager.event_timer_remove(self._timer)
+            self._timer = None
+        if self._progress_open:
+            self._progress_open = False
+            progress_end(context.window_manager)
+
+    def _fail(self, context, error: BaseException) -> set:
+        """Every failure path: end the progress bar, cancel the job, report one line."""
+        self._end(context)
+        job, self._job = self._job, None
+        if job is not None:
+            job.cancel()
+        return common.refuse(self, common.one_line(self.failure_line(error)))
+
+    def _finish(self, context) -> set:
+        self._end(context)
+        result = self.finish_job(context)
+        self._job = None
+        return result
+
+    def execute(self, context):
+        try:
+            self._begin(context)
+            while not self.step_job(context, interactive=False):
+                pass
+            return self._finish(context)
+        except Exception as error:
+            return self._fail(context, error)
+
+    def invoke(self, context, event):
+        if bpy.app.background or context.window is None:
+            return self.execute(context)
+        try:
+            self._begin(context)
+        except Exception as error:
+            return self._fail(context, error)
+        window_manager = context.window_manager
+        self._timer = window_manager.event_timer_add(TIMER_SECONDS, window=context.window)
+        window_manager.modal_handler_add(self)
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context, event):
+        if event.type == "ESC":
+            self._end(context)
+            job, self._job = self._job, None
+            job.cancel()
+            self.report({"WARNING"}, self.CANCELLED_LINE)
+            return {"CANCELLED"}
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        try:
+            if self.step_job(context, interactive=True):
+                return self._finish(context)
+        except Exception as error:
+            return self._fail(context, error)
+        return {"RUNNING_MODAL"}

@@ -1,0 +1,74 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
+"""The add-on's runtime state for the session: what is not saved in the .blend.
+
+Everything here is rebuilt on demand: `clear_on_load()` drops it all when a file is opened (or
+the add-on is disabled), `clear_on_undo()` drops what names objects (undo and redo restore ID
+data, so an entry may describe other data) and keeps the solvers, which are keyed by the rest
+cage's content.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import registry
+
+
+@dataclass
+class TargetState:
+    """The live update's state of one bound target (state.targets[target.session_uid])."""
+
+    # (V,3) float32 cage displacement (cage now - cage at rest, target space) last written
+    cage_moved: np.ndarray | None = None
+    # (N,3) float32 offsets lambda(rest) @ cage_moved last written into the carrier
+    offsets: np.ndarray | None = None
+    # incremental updates since the last full one (they accumulate float32 round-off)
+    increments: int = 0
+    # why the target is frozen at its last good shape ("" when it follows its cage)
+    status: str = ""
+    # warnings that do not freeze it, by kind ("mask", "edited", "source", "distortion")
+    notes: dict[str, str] = field(default_factory=dict)
+    # the last line printed about it (one console line per change of state)
+    printed: str = ""
+
+
+@dataclass
+class DistortionState:
+    """The distortion maps last written on one target (state.distortion[target.session_uid])."""
+
+    # (V,3) cage (target space) of the last stretch and volume written; None: write them next
+    pose: np.ndarray | None = None
+    # (V,3) cage of the last mvc_hessian written, or None
+    hessian: np.ndarray | None = None
+
+
+# target.session_uid -> its live-update state
+targets: dict[int, TargetState] = {}
+# target.session_uid -> its distortion maps' state
+distortion: dict[int, DistortionState] = {}
+# The rigidify solvers, by the content of the rest cage and the solver settings (the oldest is
+# dropped first): they survive undo, as their key does not name objects.
+solvers: OrderedDict = OrderedDict()
+# cage.session_uid -> the constraint state last solved for in live mode (handle matrices,
+# pinned positions and the solver settings, as bytes)
+live_solved: dict[int, bytes] = {}
+
+
+def clear_on_undo() -> None:
+    """Drop the state that names objects: undo or redo restored ID data."""
+    targets.clear()
+    distortion.clear()
+    live_solved.clear()
+    registry.invalidate()
+
+
+def clear_on_load() -> None:
+    """Drop every session state: a file was opened, or the add-on is being disabled."""
+    clear_on_undo()
+    solvers.clear()
