@@ -14,6 +14,8 @@ unchanged and marks it with the point attribute COUNT_MISMATCH, which the live u
 
 import bpy
 
+from . import compat
+
 GROUP_NAME = "MVC Cage"
 MODIFIER_NAME = "MVC Cage"
 # Bumped when the group's sockets or meaning change: files with an older group get a new one.
@@ -159,29 +161,22 @@ def ensure_modifier(target: bpy.types.Object) -> bpy.types.Modifier:
 
 def _set(modifier, name: str, value) -> bool:
     """Set a group input on the modifier; True when it changed."""
-    identifier = socket_identifier(name, modifier.node_group)
-    if modifier.get(identifier) == value:  # an unchanged value would still re-evaluate
-        return False
-    modifier[identifier] = value
-    return True
+    return compat.set_modifier_input(modifier, socket_identifier(name, modifier.node_group), value)
 
 
 def get_input(modifier, name: str):
     """The value of a group input on the modifier (None for an empty object input)."""
     try:
-        return modifier.get(socket_identifier(name, modifier.node_group))
+        identifier = socket_identifier(name, modifier.node_group)
     except KeyError:
         return None
+    return compat.modifier_input(modifier, identifier)
 
 
 def set_mask(modifier: bpy.types.Modifier, vertex_group: str, invert: bool) -> bool:
     """Drive the Mask input by a vertex group (or 1.0 when empty); True when it changed."""
     identifier = socket_identifier("Mask", modifier.node_group)
-    changed = False
-    for key, value in (("_use_attribute", bool(vertex_group)), ("_attribute_name", vertex_group)):
-        if modifier.get(identifier + key) != value:
-            modifier[identifier + key] = value
-            changed = True
+    changed = compat.set_modifier_input_attribute(modifier, identifier, vertex_group)
     return _set(modifier, "Invert Mask", bool(invert)) or changed
 
 
@@ -189,7 +184,7 @@ def set_objects(modifier: bpy.types.Modifier, cage, carrier) -> None:
     changed = _set(modifier, "Cage", cage)
     changed = _set(modifier, "Positions", carrier) or changed
     if changed:
-        # Writing the input's ID property does not tell the depsgraph that the modifier now
+        # Writing the input does not tell the depsgraph that the modifier now
         # depends on other objects; assigning the group again rebuilds the relations.
         modifier.node_group = modifier.node_group
 
