@@ -17,7 +17,7 @@ from .blender.bind_job import BindError
 from .blender.bind_job import bind as _bind
 from .blender.bind_job import unbind as _unbind
 from .blender.live_update import binding_info
-from .core.rigidify import RigidifyError
+from .core.errors import RigidifyError
 
 __all__ = ["bind", "unbind", "binding_info", "BindError", "rigidify", "fit_cage", "add_handle",
            "distortion_maps", "fit_cage_frames", "check_writable", "RigidifyError"]

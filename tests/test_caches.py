@@ -36,7 +36,7 @@ def test_the_cache_keeps_the_last_few_cages_only(monkeypatch):
         return original(vertices, triangles, allow_open=allow_open)
 
     monkeypatch.setattr(cage_module, "prepare_cage", counting_prepare)
-    kept = cage_module._PREPARED_CAGES
+    kept = cage_module.PREPARED_CAGES
     triangles = icosphere(1)[1]
     cages = [icosphere(1)[0] * (1.0 + 0.1 * k) for k in range(kept + 1)]
     first = cached_cage(cages[0], triangles)

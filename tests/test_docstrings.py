@@ -24,7 +24,8 @@ def test_docstring_examples(name):
 
 @pytest.mark.parametrize("name", ["mvc", "cage", "geometry", "series", "chunks", "vector_path",
                                   "scalar_weights", "scalar_gradients", "support_plane",
-                                  "corner_sums", "outputs", "workspace", "inside"])
+                                  "corner_sums", "outputs", "workspace", "inside", "sampling",
+                                  "rotations", "least_squares", "fit"])
 def test_public_modules_show_an_example(name):
     module = importlib.import_module(f"mvc_cage_addon.core.{name}")
     assert ">>> " in module.__doc__

@@ -9,7 +9,7 @@ bad input."""
 import numpy as np
 import pytest
 
-from mvc_cage_addon.core import rigidify
+from mvc_cage_addon.core import sampling
 from mvc_cage_addon.core.mvc import mean_value_coordinates
 from mvc_cage_addon.core.rigidify import (
     CageSolver,
@@ -435,7 +435,7 @@ def test_cage_too_thin_for_the_margin(monkeypatch):
     with pytest.raises(RigidifyError, match="too thin for the margin"):
         CageSolver(vertices, triangles, margin=1.0)
     # Fewer samples than asked (candidates capped): a warning, carried into every message.
-    monkeypatch.setattr(rigidify, "_MAX_CANDIDATES", 5000)
+    monkeypatch.setattr(sampling, "MAX_CANDIDATES", 5000)
     solver = CageSolver(vertices, triangles, sample_count=500, margin=0.7)
     assert 0 < len(solver.samples) < 500 and solver.warnings
     result = solver.solve(pinned=(spread_pins(vertices, 4), vertices[spread_pins(vertices, 4)]))

@@ -63,3 +63,10 @@ def index_list(indices: np.ndarray, limit: int = 8) -> str:
     """'3, 5, 9' or '3, 5, ... and 4 more' (at most limit indices shown)."""
     shown = ", ".join(str(int(i)) for i in indices[:limit])
     return shown + (f" and {len(indices) - limit} more" if len(indices) > limit else "")
+
+
+def vertex_list(indices: np.ndarray, limit: int = 8) -> str:
+    """'vertex 3' or '12 vertices: 3, 5, ... and 4 more' (Blender vertex indices)."""
+    if len(indices) == 1:
+        return f"vertex {int(indices[0])}"
+    return f"{len(indices)} vertices: {index_list(indices, limit)}"

@@ -310,26 +310,63 @@ def _structural(updates) -> bool:
                for update in updates)
 
 
-def update_all(scene, depsgraph, updates=(), structural: bool | None = None) -> None:
-    """Update every registered target evaluated in this depsgraph; `updates` are the depsgraph's
-    ID updates (new objects are registered, targets whose own mesh changed get their fingerprint
-    checked, and deleted cages are released after relinking changes, or when `structural`)."""
-    updates = list(updates)
+def _touched(updates) -> set[int]:
+    """session_uid of the original IDs the depsgraph re-evaluated (any reason: transform,
+    geometry, modifiers, settings)."""
+    return {update.id.original.session_uid for update in updates}
+
+
+def _may_have_moved(target, touched: set[int]) -> bool:
+    """Whether target's deformation may differ from the one written, from the depsgraph's
+    updates alone (no cage read): the target or its bound cage (object or mesh) re-evaluated,
+    which covers what drives the cage (an armature, hooks, drivers, parents), or a target not
+    yet followed in this session, or frozen (its state is checked on every update)."""
+    entry = state.targets.get(target.session_uid)
+    if entry is None or entry.cage_moved is None or entry.status:
+        return True
+    if target.session_uid in touched:
+        return True
+    modifier = nodes.find_modifier(target)
+    cage = nodes.get_input(modifier, "Cage") if modifier is not None else None
+    if cage is None or cage.session_uid in touched:
+        return True
+    return cage.data is not None and cage.data.session_uid in touched
+
+
+def update_all(scene, depsgraph, updates=None, structural: bool | None = None) -> None:
+    """Update the registered targets evaluated in this depsgraph.
+
+    updates: the depsgraph's ID updates (new objects are registered, targets whose own mesh
+    changed get their fingerprint checked, and only the targets whose cage or own object was
+    re-evaluated are updated); None (a frame change, a file loaded): anything may have
+    changed, every target is updated.  Deleted cages are released after relinking changes, or
+    when `structural`.
+    """
+    everything = updates is None
+    updates = [] if everything else list(updates)
     registry.add_from_updates(updates)
     if structural is None:
         structural = _structural(updates)
+    everything = everything or structural
+    touched = _touched(updates)
     edited = {update.id.original.name for update in updates
               if update.is_updated_geometry and isinstance(update.id, bpy.types.Mesh)}
     rendering = depsgraph.mode == "RENDER"
     targets = registry.targets()
     for obj in targets:
+        if not everything and not _may_have_moved(obj, touched):
+            continue  # the idle path: nothing it follows was re-evaluated
         if obj.library is not None or not obj.evaluated_get(depsgraph).is_evaluated:
             continue  # linked data is not ours to change; or not in this depsgraph
         try:
             if structural:
                 release_deleted_cage(obj)
-            if obj.data.name in edited and obj.session_uid in state.targets:
-                check_target(obj)
+            entry = state.targets.get(obj.session_uid)
+            if obj.data.name in edited and entry is not None:
+                if entry.own_mesh_write:  # the distortion maps written on it, not an edit
+                    entry.own_mesh_write = False
+                else:
+                    check_target(obj)
             update_target(obj, depsgraph)
         except Exception as error:  # one target's failure must not stop the others' updates
             entry = state.targets.setdefault(obj.session_uid, state.TargetState())

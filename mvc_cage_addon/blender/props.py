@@ -12,7 +12,7 @@ settings moved out of mvc_rigidify are brought up to date by versioning.py.
 
 import bpy
 
-from . import distortion, memory, nodes
+from . import distortion, memory, nodes, state
 
 # Library overrides of a bound character may change these (a local carrier, a posed cage).
 OVERRIDABLE = {"LIBRARY_OVERRIDABLE"}
@@ -46,6 +46,17 @@ def _distortion_switched(settings, context) -> None:
     if settings.distortion_color == "NONE" and obj.type == "MESH":
         distortion.remove_colors(obj.data)  # no colours left over from an earlier pose
     obj.update_tag()
+
+
+def _live_switched(settings, context) -> None:
+    # The live cages are kept in a set (state.live_cages) rather than found on every update.
+    cage = settings.id_data
+    if state.live_cages is None:
+        return  # found in bpy.data on next use
+    if settings.live:
+        state.live_cages[cage.session_uid] = cage
+    else:
+        state.live_cages.pop(cage.session_uid, None)
 
 
 def _is_mesh(_settings, obj) -> bool:
@@ -139,7 +150,7 @@ class MVCRigidifySettings(MovedSettings, bpy.types.PropertyGroup):
         name="Key Result", default=False,
         description="Keyframe the solved cage at the current frame, for animation")
     live: bpy.props.BoolProperty(
-        name="Live", default=False,
+        name="Live", default=False, update=_live_switched,
         description="Re-solve whenever a handle or a pinned vertex moves, and on every frame "
                     "change (animated handles)")
     energy_before: bpy.props.FloatProperty(name="Energy Before")

@@ -36,6 +36,9 @@ class TargetState:
     notes: dict[str, str] = field(default_factory=dict)
     # the last line printed about it (one console line per change of state)
     printed: str = ""
+    # the add-on wrote attributes on the target's mesh (distortion maps): the next geometry
+    # update of that mesh is this write, not an edit, and needs no fingerprint of its vertices
+    own_mesh_write: bool = False
 
 
 @dataclass
@@ -48,6 +51,18 @@ class DistortionState:
     hessian: np.ndarray | None = None
 
 
+@dataclass
+class LiveSolve:
+    """What the last live solve of a cage was for (state.live_solved[cage.session_uid])."""
+
+    # the handles' matrices and settings, the pins' positions and the solver settings, as bytes
+    constraints: bytes
+    # session_uid of the cage's handles then
+    handles: frozenset[int]
+    # the solver and handle settings then (they change without a depsgraph update)
+    settings: tuple
+
+
 # target.session_uid -> its live-update state
 targets: dict[int, TargetState] = {}
 # target.session_uid -> its distortion maps' state
@@ -55,13 +70,18 @@ distortion: dict[int, DistortionState] = {}
 # The rigidify solvers, by the content of the rest cage and the solver settings (the oldest is
 # dropped first): they survive undo, as their key does not name objects.
 solvers: OrderedDict = OrderedDict()
-# cage.session_uid -> the constraint state last solved for in live mode (handle matrices,
-# pinned positions and the solver settings, as bytes)
-live_solved: dict[int, bytes] = {}
+# cage.session_uid -> what its last live solve was for
+live_solved: dict[int, LiveSolve] = {}
+# cage.session_uid -> the cages with Live on (None: not known, found in bpy.data on next use);
+# kept by the Live setting's update and the depsgraph's new objects, so that an update does not
+# scan every object of the file
+live_cages: dict | None = None
 
 
 def clear_on_undo() -> None:
     """Drop the state that names objects: undo or redo restored ID data."""
+    global live_cages
+    live_cages = None
     targets.clear()
     distortion.clear()
     live_solved.clear()

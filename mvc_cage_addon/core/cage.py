@@ -25,16 +25,11 @@ import threading
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .errors import CageError
 from .tolerances import DEGENERATE_AREA
-
-if TYPE_CHECKING:
-    from .scalar_gradients import GradientTables
-    from .scalar_weights import ScalarTables
 
 
 @dataclass(frozen=True)
@@ -90,7 +85,8 @@ class CageTopology:
     centre: np.ndarray  # (3,) mean of the used vertices
     radius: float  # max distance of a used vertex from centre
     diagnostics: CageDiagnostics
-    # Tables the evaluation derives from this cage, built on first use (see derived_table).
+    # Tables the evaluation derives from this cage, built on first use by the modules that use
+    # them (derived_table: scalar_weights.scalar_tables, scalar_gradients.gradient_tables).
     # The arrays above never change after prepare_cage, so these never go stale.
     derived: dict = field(default_factory=dict, compare=False, repr=False)
 
@@ -109,21 +105,6 @@ class CageTopology:
         """Diagonal over the longest edge of the smallest triangle (see
         tolerances.SCALAR_WEIGHT_SIZE_RATIO), computed once."""
         return self.derived_table("smallest_triangle_ratio", _smallest_triangle_ratio)
-
-    def scalar_tables(self) -> ScalarTables:
-        """The scalar order-0 path's constant tables (scalar_weights.ScalarTables), built once."""
-        from .scalar_weights import build_scalar_tables
-
-        return self.derived_table("scalar_tables", build_scalar_tables)
-
-    def gradient_tables(self) -> GradientTables:
-        """The scalar order-1 path's constant tables (scalar_gradients.GradientTables), built
-        once (with the scalar tables they extend)."""
-        from .scalar_gradients import build_gradient_tables
-
-        tables = self.scalar_tables()
-        return self.derived_table("gradient_tables",
-                                  lambda cage: build_gradient_tables(cage, tables))
 
 
 def _smallest_triangle_ratio(topology: CageTopology) -> float:
@@ -326,8 +307,8 @@ def read_only(value) -> None:
             read_only(getattr(value, name))
 
 
-_PREPARED_CAGES = 4  # cages kept by cached_cage: a script alternating a few cages hits
-_prepared: OrderedDict = OrderedDict()
+PREPARED_CAGES = 4  # cages kept by cached_cage: a script alternating a few cages hits
+_prepared_cages: OrderedDict = OrderedDict()
 _prepared_lock = threading.Lock()
 
 
@@ -348,6 +329,12 @@ def _content_key(vertices, triangles, allow_open: bool) -> tuple | None:
     return (*key, digest.hexdigest())
 
 
+def clear_prepared_cages() -> None:
+    """Forget the cages cached_cage keeps (the next call on any cage prepares it again)."""
+    with _prepared_lock:
+        _prepared_cages.clear()
+
+
 def cached_cage(vertices, triangles, allow_open: bool = False) -> CageTopology:
     """prepare_cage, remembering the last few cages by a hash of their content: calling again
     with equal arrays returns the same CageTopology (and the tables the evaluation derived from
@@ -359,13 +346,13 @@ def cached_cage(vertices, triangles, allow_open: bool = False) -> CageTopology:
     if key is None:
         return prepare_cage(vertices, triangles, allow_open=allow_open)
     with _prepared_lock:
-        topology = _prepared.get(key)
+        topology = _prepared_cages.get(key)
         if topology is not None:
-            _prepared.move_to_end(key)
+            _prepared_cages.move_to_end(key)
             return topology
     topology = prepare_cage(vertices, triangles, allow_open=allow_open)
     with _prepared_lock:
-        _prepared[key] = topology
-        while len(_prepared) > _PREPARED_CAGES:
-            _prepared.popitem(last=False)
+        _prepared_cages[key] = topology
+        while len(_prepared_cages) > PREPARED_CAGES:
+            _prepared_cages.popitem(last=False)
     return topology

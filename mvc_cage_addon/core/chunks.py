@@ -79,10 +79,10 @@ def scalar_path_tables(topology: CageTopology, order: int) -> tuple:
     if order <= 1:
         ratio = topology.smallest_triangle_ratio()
         if order == 0 and ratio <= SCALAR_WEIGHT_SIZE_RATIO:
-            tables = topology.scalar_tables()
+            tables = scalar_weights.scalar_tables(topology)
         elif order == 1 and ratio <= SCALAR_GRADIENT_SIZE_RATIO:
-            tables = topology.scalar_tables()
-            gradient_tables = topology.gradient_tables()
+            tables = scalar_weights.scalar_tables(topology)
+            gradient_tables = scalar_gradients.gradient_tables(topology)
     return tables, gradient_tables
 
 

@@ -2,7 +2,8 @@
 #
 # SPDX-License-Identifier: GPL-3.0-or-later
 
-"""Exceptions of the core: bad cages and cancelled computations."""
+"""Exceptions of the core: bad cages, rigidify problems that cannot be posed, cancelled
+computations."""
 
 
 class CageError(ValueError):
@@ -11,3 +12,9 @@ class CageError(ValueError):
 
 class ComputationCancelled(Exception):
     """The progress callback returned False; no partial result is returned."""
+
+
+class RigidifyError(CageError):
+    """A rigidify or fit-to-shape problem that cannot be posed: nothing constrained, every
+    vertex pinned, NaN in a pin or handle, a frame handle on the cage surface, or a cage too thin
+    for the sample margin.  A subclass of CageError (and so of ValueError)."""

@@ -12,12 +12,13 @@ Example (raw weights and gradients of one point written into the outputs, as a c
     >>> import numpy as np
     >>> from mvc_cage_addon.core.cage import prepare_cage
     >>> from mvc_cage_addon.core.outputs import MeanValueCoordinates
-    >>> from mvc_cage_addon.core.scalar_gradients import write_rows
+    >>> from mvc_cage_addon.core.scalar_gradients import gradient_tables, write_rows
+    >>> from mvc_cage_addon.core.scalar_weights import scalar_tables
     >>> cage = prepare_cage(np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]),
     ...                     [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
     >>> outputs = MeanValueCoordinates.allocate(1, 4, order=1, unnormalised=False)
     >>> needs_vector, candidates, total = write_rows(
-    ...     cage, cage.scalar_tables(), cage.gradient_tables(), np.array([[0.1, 0.2, 0.3]]),
+    ...     cage, scalar_tables(cage), gradient_tables(cage), np.array([[0.1, 0.2, 0.3]]),
     ...     slice(0, 1), outputs)
     >>> outputs.gradients.shape, needs_vector.tolist(), bool(total[0] > 0)
     ((1, 4, 3), [False], True)
@@ -34,7 +35,7 @@ from .cage import CageTopology
 from .corner_sums import write_raw_rows, write_vertex_rows
 from .geometry import closest_point_on_triangle
 from .outputs import MeanValueCoordinates
-from .scalar_weights import ScalarTables, corner_weights
+from .scalar_weights import ScalarTables, corner_weights, scalar_tables
 from .tolerances import BAND_KAPPA, SCALAR_EQ1_SWITCH, SCALAR_GRADIENT_NEAR_SURFACE
 from .vector_path import cross3
 from .workspace import workspace
@@ -60,9 +61,17 @@ class GradientTables:
     corner_vertices: np.ndarray
 
 
+def gradient_tables(topology: CageTopology) -> GradientTables:
+    """The constant tables of write_rows for this cage (with the scalar tables they extend),
+    built once and kept on it."""
+    tables = scalar_tables(topology)
+    return topology.derived_table("gradient_tables",
+                                  lambda cage: build_gradient_tables(cage, tables))
+
+
 def build_gradient_tables(topology: CageTopology, tables: ScalarTables) -> GradientTables:
     """The constant tables of write_rows for this cage, given its scalar tables
-    (CageTopology.gradient_tables keeps them on the cage)."""
+    (gradient_tables keeps them)."""
     tri = topology.triangles
     n_triangles = len(tri)
     p = topology.vertices - topology.centre

@@ -12,11 +12,11 @@ Example (raw corner weights of a tetrahedron at one point, corner-major (3,F,P))
 
     >>> import numpy as np
     >>> from mvc_cage_addon.core.cage import prepare_cage
-    >>> from mvc_cage_addon.core.scalar_weights import corner_weights
+    >>> from mvc_cage_addon.core.scalar_weights import corner_weights, scalar_tables
     >>> cage = prepare_cage(np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]),
     ...                     [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
     >>> w, needs_vector, candidates, terms = corner_weights(
-    ...     cage, cage.scalar_tables(), np.array([[0.1, 0.2, 0.3]]), offset=0)
+    ...     cage, scalar_tables(cage), np.array([[0.1, 0.2, 0.3]]), offset=0)
     >>> w.shape, needs_vector.tolist(), terms.gram.shape
     ((3, 4, 1), [False], (3, 4, 1))
 """
@@ -62,9 +62,13 @@ class ScalarTables:
     far_sq: float
 
 
+def scalar_tables(topology: CageTopology) -> ScalarTables:
+    """The constant tables of corner_weights for this cage, built once and kept on it."""
+    return topology.derived_table("scalar_tables", build_scalar_tables)
+
+
 def build_scalar_tables(topology: CageTopology) -> ScalarTables:
-    """The constant tables of corner_weights for this cage (CageTopology.scalar_tables keeps
-    them on the cage)."""
+    """The constant tables of corner_weights for this cage (scalar_tables keeps them)."""
     centre = topology.centre
     p = topology.vertices - centre
     tri = topology.triangles

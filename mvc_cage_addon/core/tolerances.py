@@ -118,3 +118,18 @@ EXTRAPOLATION_RANGE = 1e4
 #: cut-off are unchanged to the bit; the far rows cost four evaluations instead of one.
 EXTRAPOLATE_BEYOND = 50.0
 EXTRAPOLATION_NODES = (0.125, 0.25, 0.5, 1.0)
+
+# -- rigidify and fit to shape (least_squares.py, solver.py) -----------------------------------
+
+#: Eigenvalues of the reduced system below this fraction of the largest count as free directions.
+#: The affine null space of Q sits below 2e-16 of its largest eigenvalue; the first non-affine
+#: eigenvalue at 1e-3 (Ju armadillo cage), 4e-3 (horse), 4e-4 (642-vertex icosphere), S = 2000
+#: and the default margin.
+UNDETERMINED = 1e-11
+
+#: Singular values of the hard handle rows below this fraction of the largest are dependent rows:
+#: dropped, and the handles solved in the least-squares sense.
+DEPENDENT_ROWS = 1e-9
+
+#: A hard constraint residual above this (in cage sizes) is reported as conflicting.
+CONFLICT = 1e-9

@@ -6,7 +6,7 @@
 
 import bpy
 
-from ...core.rigidify import RigidifyError
+from ...core.errors import RigidifyError
 from .. import distortion
 from ..props import DISTORTION_COLORS
 from . import common

@@ -6,7 +6,7 @@
 
 import bpy
 
-from ...core.rigidify import RigidifyError
+from ...core.errors import RigidifyError
 from .. import rigidify
 from . import common
 from .job import JobOperator

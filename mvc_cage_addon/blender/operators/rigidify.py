@@ -7,7 +7,7 @@
 import bpy
 from mathutils import Vector
 
-from ...core.rigidify import RigidifyError
+from ...core.errors import RigidifyError
 from .. import rigidify
 from . import common
 
