@@ -21,6 +21,7 @@ from blender_helpers import (  # noqa: E402
 )
 
 from mvc_cage_addon import api  # noqa: E402
+from mvc_cage_addon.blender import binding  # noqa: E402
 from mvc_cage_addon.blender import rigidify as glue  # noqa: E402
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
 
@@ -164,7 +165,7 @@ def test_handles_drive_the_cage(scene, rng):
 
 
 def cage_triangles(cage):
-    return glue.rest_pose(cage)[1]
+    return binding.rest_pose(cage)[1]
 
 
 def test_bad_input_leaves_the_cage_unchanged(scene, rng):
@@ -551,7 +552,7 @@ def test_distortion_maps_follow_cage_edits_and_frames(scene, rng, monkeypatch):
 
 
 def bound_cage_of(target):
-    return glue.bound_cage(target)
+    return binding.bound_cage(target)
 
 
 def test_cached_jacobians_are_stored_and_drive_the_maps(scene, rng, tmp_path, monkeypatch):

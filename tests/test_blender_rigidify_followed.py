@@ -15,8 +15,7 @@ from mathutils import Vector  # noqa: E402
 from test_blender_rigidify import bound_character, pin, run, size_of  # noqa: E402
 
 from mvc_cage_addon import api  # noqa: E402
-from mvc_cage_addon.blender import rigidify as glue  # noqa: E402
-from mvc_cage_addon.blender import storage  # noqa: E402
+from mvc_cage_addon.blender import binding, storage  # noqa: E402
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
 
 from points import spread_pins  # noqa: E402
@@ -297,7 +296,7 @@ def test_cage_with_generative_modifier_is_written_where_followed(scene, rng):
     handle.location.z += 0.05 * size
     bpy.context.view_layer.update()
     api.rigidify(cage)
-    assert glue.cage_positions(cage).shape == own_positions(cage).shape
+    assert binding.followed_cage_local(cage).shape == own_positions(cage).shape
     assert np.abs(image(target, point, own_positions(cage).astype(float))
                   - np.array(handle.location)).max() <= TOLERANCE * size
 

@@ -32,7 +32,8 @@ import numpy as np
 from ..core.mvc import mean_value_coordinates
 from ..core.rigidify import RigidifyError
 from . import storage
-from .mesh_data import cage_to_target, mesh_vertices, transform
+from .binding import followed_cage_target_local
+from .mesh_data import mesh_vertices
 
 NAMES = ("mvc_stretch", "mvc_volume", "mvc_hessian")
 COLOR_ATTRIBUTE = "mvc_distortion_color"
@@ -228,24 +229,12 @@ def hessian_status(target) -> str:
     return ""
 
 
-def current_cage(target) -> np.ndarray:
-    """(V,3) float64 the target's cage now as the target follows it (rigidify.cage_positions),
-    in the target's object space."""
-    from .rigidify import bound_cage, cage_positions
-
-    cage = bound_cage(target)
-    if cage is None:
-        raise RigidifyError(f"the cage of '{target.name}' was deleted")
-    depsgraph = bpy.context.evaluated_depsgraph_get()
-    return transform(cage_to_target(cage, target, depsgraph), cage_positions(cage, depsgraph))
-
-
 def write_distortion_maps(target, progress=None) -> dict:
     """Compute the three attributes for target's current cage pose (derivatives evaluated) and
     write them on its mesh; see update_maps for the result."""
     if storage.current(target) is None:
         raise RigidifyError(f"'{target.name}' is not bound (in the current format): bind it")
-    return update_maps(target, current_cage(target), evaluate=True, progress=progress)
+    return update_maps(target, followed_cage_target_local(target), evaluate=True, progress=progress)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -4,12 +4,12 @@
 
 """Rigidify and fit to shape on Blender objects: the cage's rest pose, pins, handles and solvers.
 
-A cage's rest pose is the one stored with the bindings of its targets (storage.rest_cage_vertices,
-cage local space).  Pins are the cage vertices in the vertex group "mvc_pin" (or the edit-mode
-selection) where the targets follow them (cage_positions: the evaluated cage); handles are
-Empties whose settings (Object.mvc_handle) name the cage, with the rest location and frame
-captured when the handle was added.  Solved poses are written so that the followed cage becomes
-them (write_cage), or refused (check_writable).  Solvers
+A cage's rest pose is the one stored with the bindings of its targets (binding.rest_pose, the
+rest space).  Pins are the cage vertices in the vertex group "mvc_pin" (or the edit-mode
+selection) where the targets follow them (binding.followed_cage_local: the evaluated cage);
+handles are Empties whose settings (Object.mvc_handle) name the cage, with the rest location
+and frame captured when the handle was added.  Solved poses are written so that the followed
+cage becomes them (write_cage), or refused (check_writable).  Solvers
 (samples, Hessian energy matrix, factorisations: core.rigidify.CageSolver) are kept for the
 session by the content of the rest pose and the sampling settings, and rebuilt on first use
 after reopening a file.
@@ -28,8 +28,17 @@ from ..core.cage import cached_cage
 from ..core.errors import CageError
 from ..core.mvc import mean_value_coordinates
 from ..core.rigidify import CageSolver, RigidifyError, cage_size, fit_cage, fit_cage_result
-from . import nodes, registry, storage
-from .mesh_data import cage_to_target, mesh_vertices, read_cage, transform
+from . import storage
+from .binding import (
+    bound_cage,
+    bound_targets,
+    followed_cage,
+    followed_cage_local,
+    followed_cage_target_local,
+    rest_pose,
+)
+from .diagnostics import index_list
+from .mesh_data import cage_to_target, mesh_vertices, transform
 
 PIN_GROUP = "mvc_pin"
 
@@ -62,60 +71,6 @@ def solver_memory() -> int:
             total += sum(getattr(factor, name).nbytes for name in
                          ("system_free", "system_pinned", "inverse", "keep", "particular"))
     return total
-
-
-# ---------------------------------------------------------------------------------------------
-# The cage and its bound targets
-
-
-def bound_cage(target):
-    """The cage object a bound target's modifier follows, or None."""
-    if storage.current(target) is None:
-        return None
-    modifier = nodes.find_modifier(target)
-    cage = nodes.get_input(modifier, "Cage") if modifier is not None else None
-    return cage if cage is not None else target.mvc_cage.cage
-
-
-def bound_targets(cage) -> list:
-    """The targets bound (in the current format) to this cage."""
-    return [t for t in registry.targets() if t != cage and bound_cage(t) == cage]
-
-
-def cage_of(obj):
-    """The cage an object stands for: itself when it is a bound cage, its cage for a handle."""
-    if obj is None:
-        return None
-    if obj.type == "EMPTY":
-        return obj.mvc_handle.cage
-    if obj.type == "MESH" and bound_targets(obj):
-        return obj
-    return None
-
-
-def rest_pose(cage):
-    """(V,3) rest vertices (cage local), (F,3) triangles and the bound targets of a cage.
-
-    Raises RigidifyError for an unbound cage, a cage whose vertex count changed since binding,
-    and a cage bound by several targets at different rest poses.
-    """
-    targets = bound_targets(cage)
-    if not targets:
-        raise RigidifyError(f"'{cage.name}' is not the cage of a bound mesh: bind a mesh to it "
-                            "first")
-    rest = storage.rest_cage_vertices(targets[0])
-    triangles = storage.cage_triangles(targets[0]).astype(np.int64)
-    if len(rest) != len(cage.data.vertices):
-        raise RigidifyError(f"'{cage.name}' has {len(cage.data.vertices)} vertices, "
-                            f"{len(rest)} when '{targets[0].name}' was bound: rebind")
-    size = float(np.linalg.norm(np.ptp(rest, axis=0))) or 1.0
-    for other in targets[1:]:
-        other_rest = storage.rest_cage_vertices(other)
-        if other_rest.shape != rest.shape or np.abs(other_rest - rest).max() > 1e-6 * size:
-            raise RigidifyError(f"'{cage.name}' is bound by '{targets[0].name}' and "
-                                f"'{other.name}' at different rest poses: rebind them at one "
-                                "pose")
-    return rest, triangles, targets
 
 
 def get_solver(rest: np.ndarray, triangles: np.ndarray, sample_count: int, margin: float,
@@ -177,38 +132,15 @@ _KEEPS_POSITIONS = {"UV_PROJECT", "UV_WARP", "VERTEX_WEIGHT_EDIT", "VERTEX_WEIGH
                     "VERTEX_WEIGHT_PROXIMITY", "NORMAL_EDIT", "WEIGHTED_NORMAL", "COLLISION"}
 
 
-def _followed(cage, depsgraph=None):
-    """mesh_data.CageMesh of the cage as its targets follow it (the first bound target's
-    topology decides between the evaluated and the own mesh, as in the live update)."""
-    if depsgraph is None:
-        depsgraph = bpy.context.evaluated_depsgraph_get()
-    targets = bound_targets(cage)
-    data = storage.current(targets[0]) if targets else None
-    expected = data.get("cage_topology") if data is not None else None
-    return read_cage(cage, depsgraph, expected_topology=expected)
-
-
-def cage_positions(cage, depsgraph=None) -> np.ndarray:
-    """(V,3) float64 cage positions in its local space as its targets follow them: the edit mesh
-    in edit mode, else the evaluated mesh (shape keys and deforming modifiers applied), or the
-    own mesh when the cage's modifiers change its topology."""
-    if cage.mode == "EDIT":
-        mesh = bmesh.from_edit_mesh(cage.data)
-        mesh.verts.ensure_lookup_table()
-        return np.array([v.co[:] for v in mesh.verts], dtype=np.float64)
-    return _followed(cage, depsgraph).local
-
-
 def check_finite(cage, positions: np.ndarray, indices: np.ndarray | None = None) -> None:
     """RigidifyError naming the cage vertices (of indices, default all) whose positions (V,3)
     are NaN or infinite."""
     indices = np.arange(len(positions)) if indices is None else np.asarray(indices)
     bad = indices[~np.isfinite(positions[indices]).all(axis=1)]
     if len(bad):
-        from .bind_job import _vertices
-
-        raise RigidifyError(f"the cage '{cage.name}' has NaN or infinite coordinates at "
-                            f"{_vertices(bad)}")
+        where = f"vertex {int(bad[0])}" if len(bad) == 1 else \
+            f"{len(bad)} vertices: {index_list(bad, 8)}"
+        raise RigidifyError(f"the cage '{cage.name}' has NaN or infinite coordinates at {where}")
 
 
 def check_writable(cage, depsgraph=None) -> None:
@@ -230,7 +162,7 @@ def check_writable(cage, depsgraph=None) -> None:
             f"'{cage.name}': its {what} '{owner.name}' is {how} {where}, so a pose written here "
             "would not be saved: pose the cage in the library file, or make its mesh local")
     editing = cage.mode == "EDIT"
-    if _followed(cage, depsgraph).source != "evaluated":
+    if followed_cage(cage, depsgraph).source != "evaluated":
         return  # the targets follow the own mesh, which is written
     moving = [m for m in cage.modifiers if m.show_viewport and m.type not in _KEEPS_POSITIONS
               and (m.show_in_editmode or not editing)]
@@ -242,10 +174,10 @@ def check_writable(cage, depsgraph=None) -> None:
 
 
 def write_cage(cage, vertices: np.ndarray, depsgraph=None) -> None:
-    """Make the followed cage (cage_positions) (V,3) vertices, cage local: in edit mode into the
-    edit mesh; else the displacement vertices - followed is added to the own mesh and, with
-    shape keys, to every key block (Basis included), which moves the evaluated mix by exactly
-    that much.  check_writable first."""
+    """Make the followed cage (binding.followed_cage_local) (V,3) vertices, cage local: in edit
+    mode into the edit mesh; else the displacement vertices - followed is added to the own
+    mesh and, with shape keys, to every key block (Basis included), which moves the evaluated
+    mix by exactly that much.  check_writable first."""
     if cage.mode == "EDIT":
         mesh = bmesh.from_edit_mesh(cage.data)
         mesh.verts.ensure_lookup_table()
@@ -253,7 +185,7 @@ def write_cage(cage, vertices: np.ndarray, depsgraph=None) -> None:
             vertex.co = co
         bmesh.update_edit_mesh(cage.data)
         return
-    displacement = np.asarray(vertices, dtype=np.float64) - cage_positions(cage, depsgraph)
+    displacement = np.asarray(vertices, dtype=np.float64) - followed_cage_local(cage, depsgraph)
     own = mesh_vertices(cage.data) + displacement
     cage.data.vertices.foreach_set("co", own.astype(np.float32).ravel())
     keys = cage.data.shape_keys
@@ -333,7 +265,7 @@ def add_handle(cage, location_world, name: str = "MVC Handle"):
     coordinates = mean_value_coordinates(rest, triangles, q, order=1)
     if coordinates.on_surface[0]:
         raise RigidifyError("a handle cannot sit on the cage surface: move the 3D cursor")
-    current = cage_positions(cage)
+    current = followed_cage_local(cage)
     check_finite(cage, current)
     image = coordinates.weights[0] @ current
     jacobian = current.T @ coordinates.gradients[0]
@@ -422,7 +354,7 @@ def rigidify(cage, *, smoothness: float | None = None, rigidity: float | None = 
     if write:
         check_writable(cage, depsgraph)
         _check_keyable(cage, keyframe)
-    current = cage_positions(cage, depsgraph)
+    current = followed_cage_local(cage, depsgraph)
     pins = pinned_vertices(cage, use_selection)
     check_finite(cage, current)
     points, frames = handle_constraints(cage, handles(cage), depsgraph)
@@ -543,7 +475,7 @@ def refresh_distortion_maps(cage) -> list:
     for target in bound_targets(cage):
         if target.mvc_rigidify.distortion_maps:
             try:
-                distortion.update_maps(target, distortion.current_cage(target))
+                distortion.update_maps(target, followed_cage_target_local(target))
             except Exception as error:  # the pose is written: the maps' failure is only noted
                 print(f"MVC rigidify: distortion maps of '{target.name}' not refreshed: "
                       f"{type(error).__name__}: {error}", flush=True)
@@ -726,7 +658,7 @@ def _state(cage, depsgraph) -> bytes:
         parts.append(repr((handle.name, h.use_point, h.use_frame, h.weight)).encode())
     pins = pinned_vertices(cage, settings.use_selection)
     parts.append(pins.tobytes())
-    parts.append(cage_positions(cage, depsgraph)[pins].tobytes())
+    parts.append(followed_cage_local(cage, depsgraph)[pins].tobytes())
     return b"".join(parts)
 
 
@@ -757,5 +689,5 @@ def update_live(depsgraph) -> list:
     return written
 
 
-__all__ = ["rigidify", "fit_to_shape", "fit_cage", "add_handle", "handles", "rest_pose",
-           "bound_targets", "pinned_vertices", "PIN_GROUP", "RigidifyError"]
+__all__ = ["rigidify", "fit_to_shape", "fit_cage", "add_handle", "handles", "pinned_vertices",
+           "PIN_GROUP", "RigidifyError"]

@@ -8,7 +8,7 @@ import bpy
 from bpy.app.handlers import persistent
 from mathutils import Vector
 
-from . import live_update, rigidify, ui
+from . import binding, live_update, rigidify, ui
 from .rigidify import RigidifyError
 
 
@@ -138,12 +138,12 @@ def draw_jacobian_setting(layout, target) -> None:
 
 
 def _active_cage(context):
-    return rigidify.cage_of(context.active_object)
+    return binding.cage_of(context.active_object)
 
 
 def _active_bound_mesh(context) -> bool:
     obj = context.active_object
-    return obj is not None and obj.type == "MESH" and rigidify.bound_cage(obj) is not None
+    return obj is not None and obj.type == "MESH" and binding.bound_cage(obj) is not None
 
 
 def _say(operator, level: str, line: str) -> None:
@@ -213,7 +213,7 @@ class MVC_CAGE_OT_add_handle(bpy.types.Operator):
                 chosen = rigidify.pinned_vertices(cage, use_selection=True)
                 if len(chosen) == 0:
                     return _refuse(self, "no cage vertex is selected")
-                centre = rigidify.cage_positions(cage)[chosen].mean(axis=0)
+                centre = binding.followed_cage_local(cage)[chosen].mean(axis=0)
                 location = cage.matrix_world @ Vector(centre.tolist())
             empty = rigidify.add_handle(cage, location)
         except RigidifyError as error:

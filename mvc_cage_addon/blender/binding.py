@@ -1,0 +1,224 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
+"""A binding's spaces: the one place that says which positions a feature reads, in which space.
+
+Rigidify, handles, fit to shape and distortion maps all ask the same questions of a binding.
+Each answer names its space:
+
+- `*_world`: Blender's world space (the 3D cursor, an Empty's matrix_world);
+- `*_cage_local`: the cage object's own space, now (what the cage's mesh holds);
+- `*_target_local`: the bound target's object space (where the weights were computed: the rest
+  cage and the bound positions are stored there);
+- `*_rest`: the rest space, the cage's local space at bind (storage.rest_cage_vertices), where a
+  handle's rest point lives and where the solver's samples are.
+
+Queries: the bound targets of a cage (bound_targets), the cage a target follows (bound_cage),
+what an object stands for (cage_of), the rest pose (rest_pose), the positions the mesh was bound
+at (bound_positions_target_local), the mesh reaching the modifier now
+(incoming_positions_target_local), the followed (evaluated) cage (followed_cage_local,
+followed_cage_target_local) and evaluated sources (evaluated_positions_local: a mesh object
+with its modifiers and shape keys as shown).  Conversions between spaces: cage_world,
+world_to_cage_local, cage_local_to_world, cage_to_target_matrix.
+"""
+
+from __future__ import annotations
+
+import bmesh
+import bpy
+import numpy as np
+
+from ..core.rigidify import RigidifyError
+from . import nodes, registry, storage
+from .mesh_data import (
+    CageMesh,
+    cage_to_target,
+    incoming_vertices,
+    mesh_vertices,
+    read_cage,
+    transform,
+)
+
+# ---------------------------------------------------------------------------------------------
+# Who is bound to whom
+
+
+def bound_cage(target):
+    """The cage object a bound target's modifier follows, or None."""
+    if storage.current(target) is None:
+        return None
+    modifier = nodes.find_modifier(target)
+    cage = nodes.get_input(modifier, "Cage") if modifier is not None else None
+    return cage if cage is not None else target.mvc_cage.cage
+
+
+def bound_targets(cage) -> list:
+    """The targets bound (in the current format) to this cage."""
+    return [t for t in registry.targets() if t != cage and bound_cage(t) == cage]
+
+
+def cage_of(obj):
+    """The cage an object stands for: itself when it is a bound cage, its cage for a handle."""
+    if obj is None:
+        return None
+    if obj.type == "EMPTY":
+        return obj.mvc_handle.cage
+    if obj.type == "MESH" and bound_targets(obj):
+        return obj
+    return None
+
+
+# ---------------------------------------------------------------------------------------------
+# The rest space
+
+
+def rest_pose(cage):
+    """(V,3) rest vertices (the rest space: cage local at bind), (F,3) triangles and the bound
+    targets of a cage.
+
+    Raises RigidifyError for an unbound cage, a cage whose vertex count changed since binding,
+    and a cage bound by several targets at different rest poses.
+    """
+    targets = bound_targets(cage)
+    if not targets:
+        raise RigidifyError(f"'{cage.name}' is not the cage of a bound mesh: bind a mesh to it "
+                            "first")
+    rest = storage.rest_cage_vertices(targets[0])
+    triangles = storage.cage_triangles(targets[0]).astype(np.int64)
+    if len(rest) != len(cage.data.vertices):
+        raise RigidifyError(f"'{cage.name}' has {len(cage.data.vertices)} vertices, "
+                            f"{len(rest)} when '{targets[0].name}' was bound: rebind")
+    size = float(np.linalg.norm(np.ptp(rest, axis=0))) or 1.0
+    for other in targets[1:]:
+        other_rest = storage.rest_cage_vertices(other)
+        if other_rest.shape != rest.shape or np.abs(other_rest - rest).max() > 1e-6 * size:
+            raise RigidifyError(f"'{cage.name}' is bound by '{targets[0].name}' and "
+                                f"'{other.name}' at different rest poses: rebind them at one "
+                                "pose")
+    return rest, triangles, targets
+
+
+def rest_key(rest_rest: np.ndarray) -> str:
+    """A fingerprint of a rest pose (V,3), for what was captured against it (handles)."""
+    return storage.fingerprint(np.asarray(rest_rest, dtype=np.float64))
+
+
+# ---------------------------------------------------------------------------------------------
+# The target's positions
+
+
+def bound_positions_target_local(target) -> np.ndarray:
+    """(N,3) float64: the positions the target's mesh was bound at (the mesh as it reached the
+    modifier then), target local.  Those the weights and any cached Jacobians belong to.
+
+    Bindings stored without them are given lambda @ rest cage, which is the same by linear
+    precision for a closed cage (to the float32 weights' round-off).
+    """
+    data = storage.current(target)
+    if data is None:
+        raise RigidifyError(f"'{target.name}' is not bound (in the current format): bind it")
+    stored = storage.bound_positions(target)
+    if stored is not None:
+        return stored
+    return storage.view(data).T.astype(np.float64) @ storage.rest_cage_in_target(target)
+
+
+def incoming_positions_target_local(target) -> np.ndarray:
+    """(N,3) float64: the target's mesh as it reaches its MVC Cage modifier now (shape keys and
+    the modifiers above it included), target local; what the modifier adds its offsets to."""
+    return incoming_vertices(target, nodes.find_modifier(target))
+
+
+def evaluated_positions_local(obj, depsgraph=None) -> np.ndarray:
+    """(n,3) float64: a mesh object's evaluated mesh (its modifiers and shape keys as shown), in
+    its own object space."""
+    if depsgraph is None:
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+    evaluated = obj.evaluated_get(depsgraph)
+    mesh = evaluated.to_mesh()
+    try:
+        return mesh_vertices(mesh)
+    finally:
+        evaluated.to_mesh_clear()
+
+
+# ---------------------------------------------------------------------------------------------
+# The followed cage
+
+
+def followed_cage(cage, depsgraph=None) -> CageMesh:
+    """mesh_data.CageMesh of the cage as its targets follow it (the first bound target's
+    topology decides between the evaluated and the own mesh, as in the live update)."""
+    if depsgraph is None:
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+    targets = bound_targets(cage)
+    data = storage.current(targets[0]) if targets else None
+    expected = data.get("cage_topology") if data is not None else None
+    return read_cage(cage, depsgraph, expected_topology=expected)
+
+
+def followed_cage_local(cage, depsgraph=None) -> np.ndarray:
+    """(V,3) float64 cage positions, cage local, as its targets follow them: the edit mesh in
+    edit mode, else the evaluated mesh (shape keys and deforming modifiers applied), or the own
+    mesh when the cage's modifiers change its topology."""
+    if cage.mode == "EDIT":
+        mesh = bmesh.from_edit_mesh(cage.data)
+        mesh.verts.ensure_lookup_table()
+        return np.array([v.co[:] for v in mesh.verts], dtype=np.float64)
+    return followed_cage(cage, depsgraph).local
+
+
+def followed_cage_target_local(target, depsgraph=None) -> np.ndarray:
+    """(V,3) float64 the target's cage now as the target follows it, in the target's object
+    space (the space of storage.rest_cage_in_target)."""
+    cage = bound_cage(target)
+    if cage is None:
+        raise RigidifyError(f"the cage of '{target.name}' was deleted")
+    if depsgraph is None:
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+    return transform(cage_to_target_matrix(cage, target, depsgraph),
+                     followed_cage_local(cage, depsgraph))
+
+
+# ---------------------------------------------------------------------------------------------
+# Conversions between spaces
+
+
+def cage_world(cage, depsgraph=None) -> np.ndarray:
+    """(4,4) float64: the cage's local space to world, as evaluated in the depsgraph."""
+    if depsgraph is None:
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+    return np.array(cage.evaluated_get(depsgraph).matrix_world, dtype=np.float64)
+
+
+def world_to_cage_local(cage, points_world: np.ndarray, depsgraph=None) -> np.ndarray:
+    """points (n,3) from world to the cage's local space now."""
+    to_local = np.linalg.inv(cage_world(cage, depsgraph))
+    return transform(to_local, np.asarray(points_world, dtype=np.float64).reshape(-1, 3))
+
+
+def cage_local_to_world(cage, points_cage_local: np.ndarray, depsgraph=None) -> np.ndarray:
+    """points (n,3) from the cage's local space now to world."""
+    return transform(cage_world(cage, depsgraph),
+                     np.asarray(points_cage_local, dtype=np.float64).reshape(-1, 3))
+
+
+def matrix_cage_local(cage, matrix_world, depsgraph=None) -> np.ndarray:
+    """(4,4) float64: an object's world matrix expressed in the cage's local space now (a
+    handle's frame relative to the cage, which moving both together leaves unchanged)."""
+    return np.linalg.inv(cage_world(cage, depsgraph)) @ np.array(matrix_world, dtype=np.float64)
+
+
+def cage_to_target_matrix(cage, target, depsgraph=None) -> np.ndarray:
+    """(4,4) float64: the cage's local space to the target's, now."""
+    if depsgraph is None:
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+    return cage_to_target(cage, target, depsgraph)
+
+
+def target_local_to_cage_local(target, cage, points_target_local: np.ndarray,
+                               depsgraph=None) -> np.ndarray:
+    """points (n,3) from the target's object space to the cage's, now."""
+    to_cage = np.linalg.inv(cage_to_target_matrix(cage, target, depsgraph))
+    return transform(to_cage, np.asarray(points_target_local, dtype=np.float64).reshape(-1, 3))
