@@ -53,6 +53,7 @@ __all__ = [
     "sample_interior",
     "closest_rotations",
     "DEFAULT_MARGIN",
+    "MAX_SOFT_WEIGHT",
     "cage_size",
 ]
 
@@ -72,6 +73,13 @@ DEPENDENT_ROWS = 1e-9
 
 #: A hard constraint residual above this (in cage sizes) is reported as conflicting.
 CONFLICT = 1e-9
+
+#: The largest soft weight (pins and handles); larger ones are refused: use a hard constraint.
+#: A soft row of weight w stiffens its direction w times more than the energies do, so the
+#: reduced system's condition number grows like w.  Measured on the 60-vertex character cage of
+#: the tests (feet pinned, one point handle): the soft pose is the hard one's to 8e-10 of the
+#: cage size at w = 1e6, 1e-6 at 1e9 and only 2e-3 at 1e12.
+MAX_SOFT_WEIGHT = 1e6
 
 # Factorisations kept per solver: a live session alternates few pin and handle sets.
 _FACTORS_KEPT = 4
@@ -296,6 +304,9 @@ def _weight(value, name: str) -> float:
     weight = float(value)
     if np.isnan(weight) or weight <= 0:
         raise RigidifyError(f"{name} weight must be positive (None or inf: hard), got {value!r}")
+    if np.isfinite(weight) and weight > MAX_SOFT_WEIGHT:
+        raise RigidifyError(f"{name} weight {weight:g} is above the largest soft weight, at most "
+                            f"{MAX_SOFT_WEIGHT:g}: make it hard (None or inf) instead")
     return weight
 
 
@@ -337,11 +348,14 @@ class _Factor:
     dependent_rows: int
 
 
-def _factorise(pinned: np.ndarray, quadratic: np.ndarray, hard_rows: np.ndarray) -> _Factor:
+def _factorise(pinned: np.ndarray, quadratic: np.ndarray, hard_rows: np.ndarray,
+               reference: np.ndarray | None = None) -> _Factor:
     """Solution operators of min P^t K P / 2 - P^t b with pins and hard rows C P = D.
 
     The hard rows' SVD on the free vertices gives their least-squares solution operator and an
     orthonormal basis of their null space; K restricted to it is eigen-decomposed once.
+    reference (V,V): the part of K that sets the scale of the free-direction cut-off (the
+    energies without the soft rows, whose weights would otherwise move it); default K.
     """
     n_vertices = len(quadratic)
     free = np.setdiff1d(np.arange(n_vertices), pinned)
@@ -360,6 +374,13 @@ def _factorise(pinned: np.ndarray, quadratic: np.ndarray, hard_rows: np.ndarray)
         reduced = null.T @ reduced @ null
     values, vectors = np.linalg.eigh(0.5 * (reduced + reduced.T))
     largest = max(float(values[-1]) if values.size else 0.0, 0.0)
+    if reference is not None and values.size:
+        # Relative to the energies, not to a soft row's scale: a heavy soft handle must not
+        # push the energies' own directions below the cut-off.
+        scale = reference[np.ix_(free, free)]
+        if null is not None:
+            scale = null.T @ scale @ null
+        largest = max(float(np.linalg.eigvalsh(0.5 * (scale + scale.T))[-1]), 0.0) or largest
     good = values > UNDETERMINED * largest if largest > 0 else np.zeros(len(values), bool)
     if null is not None:
         vectors = null @ vectors
@@ -442,9 +463,10 @@ class CageSolver:
     # -- energies -------------------------------------------------------------------------
 
     def energy(self, vertices) -> float:
-        """Smoothness energy E(P) = trace(P^t Q P) of a pose P (V,3)."""
+        """Smoothness energy E(P) = trace(P^t Q P) >= 0 of a pose P (V,3)."""
         p = self._pose(vertices, "vertices")
-        return float(np.einsum("ic,ic->", p, self.Q @ p))
+        # Q is positive semi-definite: a negative value is round-off around 0 (affine poses).
+        return max(float(np.einsum("ic,ic->", p, self.Q @ p)), 0.0)
 
     def jacobians(self, vertices) -> np.ndarray:
         """(S,3,3) J f at the samples for the pose P (V,3): J[s, c, a] = d f_c / d x_a."""
@@ -550,7 +572,8 @@ class CageSolver:
         """_factorise, cached by key (the pinned set, handle rows and weights); quadratic is
         called for K (V,V) on a miss only."""
         if key not in self._factors:
-            self._factors[key] = _factorise(pinned, quadratic(), hard_rows)
+            system, reference = quadratic()
+            self._factors[key] = _factorise(pinned, system, hard_rows, reference)
             while len(self._factors) > _FACTORS_KEPT:
                 self._factors.popitem(last=False)
         self._factors.move_to_end(key)
@@ -598,6 +621,10 @@ class CageSolver:
         if not (np.isfinite(smoothness) and smoothness >= 0 and np.isfinite(rigidity)
                 and rigidity >= 0) or smoothness + rigidity == 0:
             raise RigidifyError("smoothness and rigidity must be finite, >= 0, not both 0")
+        if isinstance(iterations, bool) or not isinstance(iterations, (int, np.integer)) \
+                or iterations < 1:
+            raise RigidifyError(f"iterations must be a whole number of at least 1, got "
+                                f"{iterations!r}")
         current = self.rest_vertices if current is None else self._pose(current, "current")
         pins, pin_positions, rows, warnings = self._constraints(pinned, point_handles,
                                                                 frame_handles)
@@ -613,8 +640,10 @@ class CageSolver:
 
         def factor_for(weight):
             def quadratic():
-                return (smoothness * self.Q + weight * self.M
-                        + (soft_rows.T * soft_scale) @ soft_rows)
+                energies = smoothness * self.Q + weight * self.M
+                if not len(soft_rows):
+                    return energies, None
+                return energies + (soft_rows.T * soft_scale) @ soft_rows, energies
             return self._factor((*key_base, weight), pins, quadratic, hard_rows)
 
         n_samples = len(self.samples)
