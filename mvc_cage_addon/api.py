@@ -75,11 +75,15 @@ def fit_cage(target, *, shape_key: str | None = None, positions=None, source=Non
     """Pose the cage of a bound target so that the deformed target matches a shape.
 
     One of shape_key (a shape key of the target), positions ((N,3) in the target's object
-    space, N its bound vertex count) or source (a mesh object with N vertices, its local
-    positions).  smoothness : weight of the Hessian energy (0: the least-squares fit).  Returns
-    a dict: vertices ((V,3) cage local), misfit (largest, in cage sizes), energy (None when
-    smoothness is 0), message, warnings, regularised, cage (its name).  Written like
-    rigidify's pose (the followed cage becomes it).  Raises RigidifyError.
+    space, N its bound vertex count) or source (a mesh object with N vertices: its evaluated
+    mesh, modifiers and shape keys included, in its object space).  The fit makes the mesh
+    *show* that shape: what the shape keys and modifiers above MVC Cage add now is accounted
+    for, and a fitted shape key that is showing is set to 0 (said in the message).
+    smoothness : weight of the Hessian energy (0: the least-squares fit).  Returns a dict:
+    vertices ((V,3) cage local), misfit (largest distance between the shape and the mesh as
+    the modifier then shows it, in cage sizes), energy (None when smoothness is 0), message,
+    warnings, regularised, cage (its name).  Written like rigidify's pose (the followed cage
+    becomes it).  Raises RigidifyError.
     """
     return _rigidify.fit_to_shape(target, shape_key=shape_key, positions=positions,
                                   source=source, smoothness=smoothness, write=write,
@@ -106,11 +110,13 @@ def check_writable(cage) -> None:
 
 
 def add_handle(cage, location) -> object:
-    """A handle Empty for a bound cage at a world location (3,), placed where the followed
-    (evaluated) cage takes that point; returns the Empty, linked into the cage's first
-    collection this file may change (else the scene's).  Its settings (empty.mvc_handle:
-    use_point, use_frame, weight with 0 = hard) choose the constraint; its world matrix is the
-    target.  Raises RigidifyError."""
+    """A handle Empty for a bound cage at a world location (3,): the Empty appears there and
+    stands for the point of the volume that the followed (evaluated, possibly posed) cage
+    shows there; returns the Empty, linked into the cage's first collection this file may
+    change (else the scene's).  Its settings (empty.mvc_handle: use_point, use_frame, weight
+    with 0 = hard, at most core.rigidify.MAX_SOFT_WEIGHT) choose the constraint; its world
+    matrix is the target, compared with its frame in the cage's space when it was added.
+    Raises RigidifyError."""
     return _rigidify.add_handle(cage, location)
 
 

@@ -41,11 +41,13 @@ def interior_point(target):
 
 
 def moved_handle(cage, target, shown, size):
-    """(point, handle): a handle added at interior_point(target), checked to stand where the
-    cage at shown (V,3, cage local) takes the point, then moved 0.1 size along x."""
+    """(point, handle): a handle added with the 3D cursor where the cage at shown (V,3, cage
+    local) takes interior_point(target), so that it stands for that rest point; checked to
+    appear at the cursor, then moved 0.1 size along x."""
     point = interior_point(target)
-    handle = api.add_handle(cage, cage.matrix_world @ Vector(point))
-    assert np.abs(np.array(handle.location) - image(target, point, shown)).max() \
+    cursor = cage.matrix_world @ Vector(image(target, point, shown).tolist())
+    handle = api.add_handle(cage, cursor)
+    assert np.abs(np.array(handle.matrix_world.translation) - np.array(cursor)).max() \
         <= TOLERANCE * size
     handle.location.x += 0.1 * size
     bpy.context.view_layer.update()

@@ -13,7 +13,7 @@ from ..core.cage import diagnose_cage, prepare_cage
 from ..core.errors import CageError
 from ..core.mvc import evaluate
 from ..core.tolerances import EXTRAPOLATION_RANGE
-from . import live_update, memory, nodes, registry, storage
+from . import distortion, live_update, memory, nodes, registry, rigidify, storage
 from .carrier import ensure_carrier, remove_carrier
 from .diagnostics import faces_of_triangles, index_list
 from .mesh_data import cage_to_target, incoming_vertices, mesh_vertices, read_cage, transform
@@ -166,6 +166,7 @@ class BindJob:
             "rest_cage": self.cage_local.astype(np.float64).ravel(),
             "rest_cage_in_target": self.cage_vertices.astype(np.float64).ravel(),
             "cage_to_target": self.cage_to_target.astype(np.float64).ravel(),
+            "bound_positions": self.points.astype(np.float32).ravel(),
             "cage_topology": self.cage_topology,
             "cage_source": self.cage_source,
             "cage_name": cage.name,
@@ -189,6 +190,8 @@ class BindJob:
             unbind(target)
             raise BindError(f"bind failed while adding the modifier ({type(error).__name__}: "
                             f"{error}): '{target.name}' is left unbound") from error
+        # Handles captured against an earlier rest stand for the points under them now.
+        rigidify.rebase_handles(cage)
         return live_update.binding_info(target)
 
     def _attach(self, target, cage) -> None:
@@ -259,6 +262,7 @@ def unbind(target) -> bool:
     if modifier is not None:
         target.modifiers.remove(modifier)
     remove_carrier(target)
+    distortion.remove_maps(target.data)  # "the mesh exactly as it was"
     live_update.drop_entry(target)
     registry.discard(target)
     target.update_tag()

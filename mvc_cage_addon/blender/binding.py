@@ -15,12 +15,13 @@ Each answer names its space:
   handle's rest point lives and where the solver's samples are.
 
 Queries: the bound targets of a cage (bound_targets), the cage a target follows (bound_cage),
-what an object stands for (cage_of), the rest pose (rest_pose), the positions the mesh was bound
-at (bound_positions_target_local), the mesh reaching the modifier now
-(incoming_positions_target_local), the followed (evaluated) cage (followed_cage_local,
-followed_cage_target_local) and evaluated sources (evaluated_positions_local: a mesh object
-with its modifiers and shape keys as shown).  Conversions between spaces: cage_world,
-world_to_cage_local, cage_local_to_world, cage_to_target_matrix.
+what an object stands for (cage_of), the rest pose (rest_pose), the positions the mesh was
+bound at (bound_positions_target_local), the mesh reaching the modifier now
+(incoming_positions_target_local) and leaving it (shown_positions_target_local), the followed
+(evaluated) cage (followed_cage_local, followed_cage_target_local) and evaluated sources
+(evaluated_positions_local: a mesh object with its modifiers and shape keys as shown).
+Conversions between spaces: cage_world, world_to_cage_local, cage_local_to_world,
+matrix_cage_local, cage_to_target_matrix, target_local_to_cage_local.
 """
 
 from __future__ import annotations
@@ -128,6 +129,29 @@ def incoming_positions_target_local(target) -> np.ndarray:
     """(N,3) float64: the target's mesh as it reaches its MVC Cage modifier now (shape keys and
     the modifiers above it included), target local; what the modifier adds its offsets to."""
     return incoming_vertices(target, nodes.find_modifier(target))
+
+
+def shown_positions_target_local(target) -> np.ndarray:
+    """(N,3) float64: the target's mesh as its MVC Cage modifier leaves it now (the modifiers
+    below it switched off for one evaluation), target local: what the deformation shows."""
+    modifiers = list(target.modifiers)
+    ours = nodes.find_modifier(target)
+    below = modifiers[modifiers.index(ours) + 1:] if ours is not None else []
+    return incoming_vertices(target, below[0] if below else None)
+
+
+def deformed_positions_target_local(target, incoming_target_local: np.ndarray,
+                                    cage_target_local: np.ndarray) -> np.ndarray:
+    """(N,3) what the modifier makes of incoming positions (N,3) with the cage at
+    cage_target_local (V,3): incoming + lambda @ (cage - rest cage), in float64 blocks (the
+    stored weights are float32: a whole float64 copy would take 8 N V bytes)."""
+    weights = storage.weights_view(target)  # (V,N)
+    delta = np.asarray(cage_target_local, dtype=np.float64) - storage.rest_cage_in_target(target)
+    out = np.array(incoming_target_local, dtype=np.float64)
+    for start in range(0, out.shape[0], 4096):
+        stop = min(start + 4096, out.shape[0])
+        out[start:stop] += weights[:, start:stop].T.astype(np.float64) @ delta
+    return out
 
 
 def evaluated_positions_local(obj, depsgraph=None) -> np.ndarray:

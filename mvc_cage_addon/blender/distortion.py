@@ -32,8 +32,7 @@ import numpy as np
 from ..core.mvc import mean_value_coordinates
 from ..core.rigidify import RigidifyError
 from . import storage
-from .binding import followed_cage_target_local
-from .mesh_data import mesh_vertices
+from .binding import bound_positions_target_local, followed_cage_target_local
 
 NAMES = ("mvc_stretch", "mvc_volume", "mvc_hessian")
 COLOR_ATTRIBUTE = "mvc_distortion_color"
@@ -134,11 +133,12 @@ def _read_attribute(mesh, name: str) -> np.ndarray | None:
 
 
 def _bound_points(target, data) -> np.ndarray:
-    points = mesh_vertices(target.data)
-    if len(points) != data["shape"][0]:
-        raise RigidifyError(f"'{target.name}' has {len(points)} vertices, {data['shape'][0]} "
-                            "when bound: rebind")
-    return points
+    """(N,3) the positions the target was bound at (those the cached Jacobians belong to), not
+    its own vertices: a modifier or shape key above MVC Cage moves them."""
+    if len(target.data.vertices) != data["shape"][0]:
+        raise RigidifyError(f"'{target.name}' has {len(target.data.vertices)} vertices, "
+                            f"{data['shape'][0]} when bound: rebind")
+    return bound_positions_target_local(target)
 
 
 def update_maps(target, cage_now: np.ndarray, *, evaluate: bool = False,
@@ -281,6 +281,15 @@ def write_colors(mesh, rgba: np.ndarray) -> None:
     attribute.data.foreach_set("color", rgba.ravel())
     mesh.color_attributes.active_color = attribute
     mesh.color_attributes.render_color_index = mesh.color_attributes.active_color_index
+
+
+def remove_maps(mesh) -> None:
+    """Remove every attribute the maps wrote (NAMES and the colour attribute) from a mesh."""
+    for name in NAMES:
+        attribute = mesh.attributes.get(name)
+        if attribute is not None:
+            mesh.attributes.remove(attribute)
+    remove_colors(mesh)
 
 
 def remove_colors(mesh) -> None:

@@ -27,15 +27,31 @@ from mathutils import Matrix
 from ..core.cage import cached_cage
 from ..core.errors import CageError
 from ..core.mvc import mean_value_coordinates
-from ..core.rigidify import CageSolver, RigidifyError, cage_size, fit_cage, fit_cage_result
+from ..core.rigidify import (
+    MAX_SOFT_WEIGHT,
+    CageSolver,
+    RigidifyError,
+    cage_size,
+    fit_cage,
+    fit_cage_result,
+)
 from . import storage
 from .binding import (
     bound_cage,
+    bound_positions_target_local,
     bound_targets,
+    cage_world,
+    deformed_positions_target_local,
+    evaluated_positions_local,
     followed_cage,
     followed_cage_local,
     followed_cage_target_local,
+    incoming_positions_target_local,
+    matrix_cage_local,
+    rest_key,
     rest_pose,
+    shown_positions_target_local,
+    world_to_cage_local,
 )
 from .diagnostics import index_list
 from .mesh_data import cage_to_target, mesh_vertices, transform
@@ -255,20 +271,75 @@ def handles(cage) -> list:
     return sorted(found, key=lambda obj: obj.name)
 
 
+def rest_point(rest_rest: np.ndarray, triangles: np.ndarray, current_cage_local: np.ndarray,
+               point_cage_local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(q (3,) rest space, J f(q) (3,3)): the rest-space point that the cage at
+    current_cage_local (V,3) takes to point_cage_local (3,), by Newton's method on f(q) = point
+    from q = point (exact at rest).  Raises RigidifyError on the cage surface or when the
+    posed cage does not reach the point (folded there)."""
+    point = np.asarray(point_cage_local, dtype=np.float64).reshape(3)
+    size = float(np.linalg.norm(np.ptp(rest_rest, axis=0))) or 1.0
+    q = point.copy()
+
+    def evaluate(at):
+        mvc = mean_value_coordinates(rest_rest, triangles, at[None], order=1)
+        if mvc.on_surface[0]:
+            raise RigidifyError("a handle cannot sit on the cage surface: move the 3D cursor")
+        return point - mvc.weights[0] @ current_cage_local, current_cage_local.T @ \
+            mvc.gradients[0]
+
+    residual, jacobian = evaluate(q)
+    for _ in range(50):
+        if np.linalg.norm(residual) <= 1e-12 * size:
+            break
+        try:
+            step = np.linalg.solve(jacobian, residual)
+        except np.linalg.LinAlgError:
+            break
+        for _ in range(20):  # halve the step until the residual falls
+            trial_residual, trial_jacobian = evaluate(q + step)
+            if np.linalg.norm(trial_residual) < np.linalg.norm(residual):
+                break
+            step = step / 2
+        q, residual, jacobian = q + step, trial_residual, trial_jacobian
+    if not np.linalg.norm(residual) <= 1e-9 * size:
+        raise RigidifyError("the posed cage does not reach that point (it folds there): move "
+                            "the 3D cursor, or add the handle with the cage at rest")
+    return q, jacobian
+
+
+def _capture(handle, cage, q: np.ndarray, jacobian: np.ndarray, matrix_world: np.ndarray,
+             key: str, depsgraph) -> None:
+    """Store what a handle stands for: its rest point q, the Jacobian there, its frame in the
+    cage's local space now, the rest pose's key and its name."""
+    settings = handle.mvc_handle
+    settings.rest_location = q
+    settings.rest_jacobian = np.asarray(jacobian, dtype=np.float64).ravel()
+    settings.rest_matrix = np.asarray(matrix_world, dtype=np.float64).ravel()
+    settings.rest_frame = matrix_cage_local(cage, matrix_world, depsgraph).ravel()
+    settings.rest_key = key
+    settings.rest_owner = handle.name
+
+
+def _capture_where_it_is(handle, cage, rest, triangles, current, key, depsgraph) -> None:
+    """Re-base a handle: it stands for the rest point under it now, with its current frame."""
+    world = np.array(handle.evaluated_get(depsgraph).matrix_world, dtype=np.float64)
+    point = world_to_cage_local(cage, world[:3, 3], depsgraph)[0]
+    q, jacobian = rest_point(rest, triangles, current, point)
+    _capture(handle, cage, q, jacobian, world, key, depsgraph)
+
+
 def add_handle(cage, location_world, name: str = "MVC Handle"):
-    """A new handle Empty at a world location (the rest-space point it stands for is that
-    location in the cage's local space), placed where the current cage deformation takes that
-    point, so that adding it changes nothing.  Returns the Empty."""
+    """A new handle Empty at a world location (3,) (the 3D cursor), standing for the rest-space
+    point that the followed cage takes there (rest_point), so that adding it changes nothing.
+    Returns the Empty."""
     rest, triangles, _ = rest_pose(cage)
-    to_local = np.array(cage.matrix_world.inverted(), dtype=np.float64)
-    q = transform(to_local, np.asarray(location_world, dtype=np.float64).reshape(1, 3))
-    coordinates = mean_value_coordinates(rest, triangles, q, order=1)
-    if coordinates.on_surface[0]:
-        raise RigidifyError("a handle cannot sit on the cage surface: move the 3D cursor")
-    current = followed_cage_local(cage)
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    current = followed_cage_local(cage, depsgraph)
     check_finite(cage, current)
-    image = coordinates.weights[0] @ current
-    jacobian = current.T @ coordinates.gradients[0]
+    location_world = np.asarray(location_world, dtype=np.float64).reshape(3)
+    q, jacobian = rest_point(rest, triangles, current,
+                             world_to_cage_local(cage, location_world, depsgraph)[0])
     # The cage's first collection that this file may change (not linked, not overridden),
     # else the scene's own.
     local = [c for c in cage.users_collection
@@ -285,44 +356,111 @@ def add_handle(cage, location_world, name: str = "MVC Handle"):
                             f"{str(error).splitlines()[-1]}") from None
     empty.empty_display_type = "ARROWS"
     empty.empty_display_size = 0.08 * float(np.linalg.norm(np.ptp(rest, axis=0)))
-    empty.matrix_world = Matrix.Translation(cage.matrix_world @ Matrix.Translation(image)
-                                            .to_translation())
-    settings = empty.mvc_handle
-    settings.cage = cage
-    settings.rest_location = q[0]
-    settings.rest_jacobian = jacobian.ravel()
-    settings.rest_matrix = np.array(empty.matrix_world, dtype=np.float64).ravel()
+    empty.matrix_world = Matrix.Translation(location_world.tolist())
+    empty.mvc_handle.cage = cage
+    _capture(empty, cage, q, jacobian, np.array(empty.matrix_world, dtype=np.float64),
+             rest_key(rest), depsgraph)
     return empty
 
 
-def handle_constraints(cage, objects, depsgraph=None) -> tuple[list, list]:
-    """(point_handles, frame_handles) for core.rigidify from handle Empties.
+def rebase_handles(cage) -> list:
+    """After a bind at a new rest pose: every handle of the cage captured against another rest
+    stands for the point under it now (the cage is at its new rest, so a solve with nothing
+    moved keeps it).  Returns the names re-based; nothing when the rest pose is not one."""
+    try:
+        rest, triangles, _ = rest_pose(cage)
+    except RigidifyError:
+        return []
+    key = rest_key(rest)
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    current = followed_cage_local(cage, depsgraph)
+    done = []
+    for handle in handles(cage):
+        if handle.mvc_handle.rest_key == key:
+            continue
+        try:
+            _capture_where_it_is(handle, cage, rest, triangles, current, key, depsgraph)
+        except RigidifyError:
+            continue  # on the surface: the solve names it
+        done.append(handle.name)
+    return done
+
+
+def _check_weight(handle) -> float | None:
+    """A handle's weight for the core (None: hard), refused by name when not a number in
+    0..MAX_SOFT_WEIGHT."""
+    weight = float(handle.mvc_handle.weight)
+    if not np.isfinite(weight) or weight < 0:
+        raise RigidifyError(f"handle '{handle.name}' has weight {weight!r}: use 0 (hard) or a "
+                            "positive number")
+    if weight > MAX_SOFT_WEIGHT:
+        raise RigidifyError(f"handle '{handle.name}' has weight {weight:g}, above the largest "
+                            f"soft weight (at most {MAX_SOFT_WEIGHT:g}): use 0 to make it hard")
+    return weight if weight > 0 else None
+
+
+def handle_constraints(cage, objects, depsgraph=None, rest=None, triangles=None,
+                       current=None) -> tuple[list, list, list]:
+    """(point_handles, frame_handles, notes) for core.rigidify from handle Empties.
 
     Point: f(q) = the Empty's location in cage local space.  Frame: J f(q) = D J0, with D the
-    change of the Empty's 3x3 frame since it was added (in cage local space) and J0 the Jacobian
-    there when it was added.  Weight 0 is a hard constraint.
+    change of the Empty's 3x3 frame since it was captured, both in the cage's local space (so
+    that moving the cage object with its parented handles changes nothing) and J0 the Jacobian
+    captured with it.  Weight 0 is a hard constraint.  Handles the depsgraph does not evaluate
+    (excluded from the view layer, disabled in viewports, in another scene) are ignored;
+    copies of a handle (same rest point, another name) are re-based where they are; both are
+    said in notes.  Handles captured against another rest pose are refused by name.
     """
     # The evaluated matrices: animated and just-moved handles are where the scene shows them.
     if depsgraph is None:
         depsgraph = bpy.context.evaluated_depsgraph_get()
-    cage_world = np.array(cage.evaluated_get(depsgraph).matrix_world, dtype=np.float64)
-    to_local = np.linalg.inv(cage_world)
-    points, frames = [], []
+    if rest is None:
+        rest, triangles, _ = rest_pose(cage)
+    if current is None:
+        current = followed_cage_local(cage, depsgraph)
+    key = rest_key(rest)
+    to_local = np.linalg.inv(cage_world(cage, depsgraph))
+    points, frames, ignored, notes = [], [], [], []
     for obj in objects:
         settings = obj.mvc_handle
-        world = np.array(obj.evaluated_get(depsgraph).matrix_world, dtype=np.float64)
+        evaluated = obj.evaluated_get(depsgraph)
+        if not evaluated.is_evaluated:
+            ignored.append(obj.name)
+            continue
+        weight = _check_weight(obj)
+        if settings.rest_key and settings.rest_key != key:
+            raise RigidifyError(f"handle '{obj.name}' was added at another rest pose of "
+                                f"'{cage.name}' (before a rebind): delete it and add it again")
+        owner = settings.rest_owner
+        if owner and owner != obj.name:
+            original = bpy.data.objects.get(owner)
+            if original is not None and original.type == "EMPTY" \
+                    and original.mvc_handle.cage == cage \
+                    and np.allclose(original.mvc_handle.rest_location, settings.rest_location):
+                _capture_where_it_is(obj, cage, rest, triangles, current, key, depsgraph)
+                notes.append(f"'{obj.name}' is a copy of handle '{owner}': re-based to hold "
+                             "the point under it")
+            else:
+                settings.rest_owner = obj.name  # renamed
+        world = np.array(evaluated.matrix_world, dtype=np.float64)
         q = np.array(settings.rest_location, dtype=np.float64)
-        weight = settings.weight if settings.weight > 0 else None
         if settings.use_point:
             target = transform(to_local, world[:3, 3].reshape(1, 3))[0]
             points.append((q, target, weight))
         if settings.use_frame:
-            rest_world = np.array(settings.rest_matrix, dtype=np.float64).reshape(4, 4)
-            change = world[:3, :3] @ np.linalg.inv(rest_world[:3, :3])
-            local = to_local[:3, :3] @ change @ cage_world[:3, :3]
+            if settings.rest_key:
+                rest_local = np.array(settings.rest_frame, dtype=np.float64).reshape(4, 4)
+            else:  # captured by an earlier version: its world frame, taken as relative to now
+                rest_local = to_local @ np.array(settings.rest_matrix,
+                                                 dtype=np.float64).reshape(4, 4)
+            change = (to_local @ world)[:3, :3] @ np.linalg.inv(rest_local[:3, :3])
             jacobian = np.array(settings.rest_jacobian, dtype=np.float64).reshape(3, 3)
-            frames.append((q, local @ jacobian, weight))
-    return points, frames
+            frames.append((q, change @ jacobian, weight))
+    if ignored:
+        names = ", ".join(f"'{name}'" for name in ignored)
+        notes.append(f"ignored {len(ignored)} handle(s) that this view layer does not evaluate "
+                     f"(excluded, disabled in viewports or in another scene): {names}")
+    return points, frames, notes
 
 
 # ---------------------------------------------------------------------------------------------
@@ -357,12 +495,14 @@ def rigidify(cage, *, smoothness: float | None = None, rigidity: float | None = 
     current = followed_cage_local(cage, depsgraph)
     pins = pinned_vertices(cage, use_selection)
     check_finite(cage, current)
-    points, frames = handle_constraints(cage, handles(cage), depsgraph)
+    points, frames, notes = handle_constraints(cage, handles(cage), depsgraph, rest, triangles,
+                                               current)
     solver = get_solver(rest, triangles, sample_count, margin, seed, f"'{cage.name}'")
     pinned = (pins, current[pins]) if len(pins) else None
     result = solver.solve(pinned=pinned, point_handles=points, frame_handles=frames,
                           rigidity=rigidity, iterations=iterations, current=current,
                           smoothness=smoothness)
+    message = "; ".join([result.message] + notes)
     before = solver.energy(current)
     if write:
         write_cage(cage, result.vertices, depsgraph)
@@ -371,7 +511,7 @@ def rigidify(cage, *, smoothness: float | None = None, rigidity: float | None = 
         refresh_distortion_maps(cage)
     settings.energy_before = before
     settings.energy_after = result.energy
-    settings.message = result.message
+    settings.message = message
     return {
         "vertices": result.vertices,
         "energy_before": before,
@@ -382,8 +522,8 @@ def rigidify(cage, *, smoothness: float | None = None, rigidity: float | None = 
         "iterations": result.iterations,
         "constraint_residual": result.constraint_residual,
         "soft_residual": result.soft_residual,
-        "message": result.message,
-        "warnings": list(result.warnings),
+        "message": message,
+        "warnings": list(result.warnings) + notes,
         "regularised": result.regularised,
         "conflicting": result.conflicting,
         "pins": len(pins),
@@ -394,21 +534,42 @@ def rigidify(cage, *, smoothness: float | None = None, rigidity: float | None = 
     }
 
 
-def shape_key_positions(target, name: str) -> np.ndarray:
+def _shape_key(target, name: str):
     keys = target.data.shape_keys
     block = keys.key_blocks.get(name) if keys is not None else None
     if block is None:
         raise RigidifyError(f"'{target.name}' has no shape key '{name}'")
+    return block
+
+
+def shape_key_positions(target, name: str) -> np.ndarray:
+    """(N,3) float64 positions a shape key of the target holds (target local)."""
+    block = _shape_key(target, name)
     buffer = np.empty(len(block.data) * 3, dtype=np.float32)
     block.data.foreach_get("co", buffer)
     return buffer.reshape(-1, 3).astype(np.float64)
 
 
+def _showing(target, block) -> bool:
+    """Whether a relative shape key (not the reference) adds to the mesh now."""
+    keys = target.data.shape_keys
+    return (keys.use_relative and block != keys.reference_key and not block.mute
+            and block.value != 0.0 and not target.show_only_shape_key)
+
+
 def fit_to_shape(target, *, shape_key: str | None = None, positions=None, source=None,
                  smoothness: float = 0.0, write: bool = True, keyframe: bool = False) -> dict:
-    """The cage pose whose deformation of a bound target best matches a shape (see
+    """The cage pose whose deformation of a bound target makes the mesh show a shape (see
     api.fit_cage); written into the cage (and keyed at the current frame with keyframe).
-    Raises RigidifyError; the cage is unchanged then."""
+
+    The mesh shows incoming + lambda @ (cage - rest): the incoming mesh (shape keys and
+    modifiers above MVC Cage) now, not the bound positions.  So the fit's targets are the
+    shape minus that difference (incoming - bound), and the misfit is measured on the mesh as
+    the modifier leaves it after the write (predicted the same way with write=False).  A
+    shape key fitted while it shows would show twice: its value is set to 0 (said in the
+    message).  A source mesh object is read evaluated (its modifiers and shape keys).
+    Raises RigidifyError; the cage is unchanged then.
+    """
     if storage.current(target) is None:
         raise RigidifyError(f"'{target.name}' is not bound (in the current format): bind it")
     cage = bound_cage(target)
@@ -419,28 +580,57 @@ def fit_to_shape(target, *, shape_key: str | None = None, positions=None, source
     given = [x is not None for x in (shape_key, positions, source)]
     if sum(given) != 1:
         raise RigidifyError("give one of shape_key, positions or source")
+    weights = storage.weights_view(target).T  # (N,V) float32 view
+    n_bound = weights.shape[0]
+    notes = []
+    hidden_key = None
     if shape_key is not None:
         wanted = shape_key_positions(target, shape_key)
+        block = _shape_key(target, shape_key)
+        if _showing(target, block):
+            hidden_key = (block, block.value)
     elif source is not None:
         if source.type != "MESH":
             raise RigidifyError(f"'{source.name}' is not a mesh")
-        wanted = mesh_vertices(source.data)
+        wanted = evaluated_positions_local(source)
     else:
         wanted = np.asarray(positions, dtype=np.float64)
-    weights = storage.weights_view(target).T  # (N,V) float32 view
-    if wanted.shape != (weights.shape[0], 3):
-        raise RigidifyError(f"the shape has {len(wanted)} vertices, the binding "
-                            f"{weights.shape[0]}")
+    if wanted.ndim != 2 or wanted.shape[1] != 3:
+        raise RigidifyError(f"the shape is {_shape_text(wanted.shape)}, the binding needs "
+                            f"({n_bound}, 3): one x, y, z row per vertex")
+    if len(wanted) != n_bound:
+        raise RigidifyError(f"the shape has {len(wanted)} vertices, the binding {n_bound}")
+    if write:
+        _check_keyable(cage, keyframe)
+    if hidden_key is not None:
+        hidden_key[0].value = 0.0  # read the incoming mesh without it (restored below)
+    try:
+        incoming = incoming_positions_target_local(target)
+    finally:
+        if hidden_key is not None and not write:
+            hidden_key[0].value = hidden_key[1]
+    if incoming.shape != (n_bound, 3):
+        raise RigidifyError(f"the mesh reaching the modifier of '{target.name}' has "
+                            f"{len(incoming)} vertices, {n_bound} when bound: rebind")
+    if hidden_key is not None and write:
+        notes.append(f"shape key '{shape_key}' set to 0 (it was {hidden_key[1]:g}): the cage "
+                     "now shows it")
+    # What the fit must make lambda @ cage: the shape less what the incoming mesh adds now.
+    goal = wanted - (incoming - bound_positions_target_local(target))
     rest_in_target = storage.rest_cage_in_target(target)
     triangles = storage.cage_triangles(target).astype(np.int64)
-    solver = None
-    if smoothness > 0:
-        settings = cage.mvc_rigidify
-        solver = get_solver(rest_in_target, triangles, settings.sample_count, settings.margin,
-                            settings.seed, f"'{cage.name}'")
-        result = solver.fit(weights, wanted, smoothness=smoothness)
-    else:
-        result = fit_cage_result(weights, wanted, current=rest_in_target)
+    try:
+        if smoothness > 0:
+            settings = cage.mvc_rigidify
+            solver = get_solver(rest_in_target, triangles, settings.sample_count,
+                                settings.margin, settings.seed, f"'{cage.name}'")
+            result = solver.fit(weights, goal, smoothness=smoothness)
+        else:
+            result = fit_cage_result(weights, goal, current=rest_in_target)
+    except RigidifyError:
+        if hidden_key is not None and write:
+            hidden_key[0].value = hidden_key[1]
+        raise
     depsgraph = bpy.context.evaluated_depsgraph_get()
     to_cage = np.linalg.inv(cage_to_target(cage, target, depsgraph))
     vertices = transform(to_cage, result.vertices)
@@ -448,21 +638,33 @@ def fit_to_shape(target, *, shape_key: str | None = None, positions=None, source
         raise RigidifyError(f"'{cage.name}' has {len(cage.data.vertices)} vertices, "
                             f"{len(vertices)} when '{target.name}' was bound: rebind")
     if write:
-        _check_keyable(cage, keyframe)
         write_cage(cage, vertices)
         if keyframe:
             key_cage(cage)
         refresh_distortion_maps(cage)
-    cage.mvc_rigidify.message = result.message
+        bpy.context.view_layer.update()
+        shown = shown_positions_target_local(target)
+    else:
+        shown = deformed_positions_target_local(target, incoming, result.vertices)
+    size = float(np.linalg.norm(np.ptp(rest_in_target, axis=0))) or 1.0
+    misfit = float(np.sqrt(((shown - wanted) ** 2).sum(axis=1)).max()) / size
+    message = "; ".join([f"fitted {len(vertices)} cage vertices to {n_bound} targets: largest "
+                         f"misfit {misfit:.2e} of the cage size on the mesh as shown",
+                         *result.warnings, *notes])
+    cage.mvc_rigidify.message = message
     return {
         "vertices": vertices,
-        "misfit": result.soft_residual,
+        "misfit": misfit,
         "energy": result.energy,
-        "message": result.message,
-        "warnings": list(result.warnings),
+        "message": message,
+        "warnings": list(result.warnings) + notes,
         "regularised": result.regularised,
         "cage": cage.name,
     }
+
+
+def _shape_text(shape: tuple) -> str:
+    return "(" + ", ".join(str(n) for n in shape) + ")"
 
 
 def refresh_distortion_maps(cage) -> list:
@@ -531,12 +733,7 @@ class FitFramesJob:
         frame = self.frames[self.done]
         try:
             self.scene.frame_set(frame)
-            evaluated = self.source.evaluated_get(bpy.context.evaluated_depsgraph_get())
-            mesh = evaluated.to_mesh()
-            try:
-                positions = mesh_vertices(mesh)
-            finally:
-                evaluated.to_mesh_clear()
+            positions = evaluated_positions_local(self.source)
             result = fit_to_shape(self.target, positions=positions, smoothness=self.smoothness,
                                   write=False)
         except RigidifyError as error:

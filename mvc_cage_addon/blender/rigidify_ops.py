@@ -95,10 +95,18 @@ class MVCHandleSettings(bpy.types.PropertyGroup):
     weight: bpy.props.FloatProperty(name="Weight", default=0.0, min=0.0,
                                     description="0: a hard constraint; otherwise a soft one "
                                                 "with this weight")
+    # What was captured when the handle was added (or re-based): its point in the rest space,
+    # the Jacobian there, and its frame (rest_frame: in the cage's local space then; handles of
+    # earlier versions hold only rest_matrix, in world space).
     rest_location: bpy.props.FloatVectorProperty(name="Rest Location", size=3,
                                                  subtype="XYZ")
     rest_jacobian: bpy.props.FloatVectorProperty(size=9)
     rest_matrix: bpy.props.FloatVectorProperty(size=16)
+    rest_frame: bpy.props.FloatVectorProperty(size=16)
+    # binding.rest_key of the rest pose it was captured against ("" for earlier versions), and
+    # the handle's name then (a copy has another name and the same rest point).
+    rest_key: bpy.props.StringProperty()
+    rest_owner: bpy.props.StringProperty()
 
 
 def _mib(size: int) -> str:

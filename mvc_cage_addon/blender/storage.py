@@ -18,6 +18,8 @@ The binding lives in the target object's ID property "mvc_cage_binding" (format 
   are followed) or "own" (its modifiers change its topology: its own mesh is followed).
 - "target_fingerprint": the target mesh's own positions at bind, for the "edited since binding"
   warning; "cage_name": for messages once the cage is gone; statistics for the panel.
+- "bound_positions" (bindings made since it was added): float32 (N*3), the target's mesh as it
+  reached the modifier at bind, target local (the positions the weights and Jacobians belong to).
 - "jacobians" (optional, the "Cache Jacobians" bind setting): float32 (N*V*3), grad lambda_i at
   each bound vertex, point-major ((N, V, 3) flattened), zero rows on the cage surface.
 
@@ -97,6 +99,15 @@ def rest_cage_in_target(target) -> np.ndarray | None:
     weights were computed from), or None."""
     data = current(target)
     return None if data is None else _rows(data, "rest_cage_in_target", np.float64)
+
+
+def bound_positions(target) -> np.ndarray | None:
+    """(N,3) float64: the target's mesh as it reached the modifier at bind (target local), or
+    None (not bound, or bound before they were stored: binding.bound_positions_target_local)."""
+    data = current(target)
+    if data is None or "bound_positions" not in data:
+        return None
+    return _rows(data, "bound_positions", np.float32).astype(np.float64)
 
 
 def cage_triangles(target) -> np.ndarray | None:
