@@ -111,6 +111,22 @@ def test_a_solve_with_nothing_moved_after_a_rebind_keeps_the_cage(scene, rng):
     assert displacement(reached, handle.location) <= 1e-5 * size
 
 
+def test_a_handle_captured_against_another_rest_is_refused_by_name(scene, rng):
+    cage, target = bound_character(rng, count=60)
+    rest = own_positions(cage).astype(float)
+    other = mesh_object("Other Cage", rest * 1.2 + 3.0, cage_triangles(target))
+    api.bind(mesh_object("Other Target", own_positions(target) * 1.2 + 3.0), other)
+    pin(other, feet(rest))
+    handle = api.add_handle(cage, (1.5, 0.5, 4.5))
+    handle.mvc_handle.cage = other  # pointed at another cage by hand
+    bpy.context.view_layer.update()
+    before = own_positions(other).copy()
+    with pytest.raises(api.RigidifyError, match=f"handle '{handle.name}' was added at another "
+                                                "rest pose of 'Other Cage'"):
+        api.rigidify(other)
+    assert np.array_equal(own_positions(other), before)
+
+
 def cage_triangles(target):
     from mvc_cage_addon.blender import storage
 
