@@ -21,7 +21,8 @@ bound at (bound_positions_target_local), the mesh reaching the modifier now
 (evaluated) cage (followed_cage_local, followed_cage_target_local) and evaluated sources
 (evaluated_positions_local: a mesh object with its modifiers and shape keys as shown).
 Conversions between spaces: cage_world, world_to_cage_local, cage_local_to_world,
-matrix_cage_local, cage_to_target_matrix, target_local_to_cage_local.
+matrix_cage_local, cage_to_target_matrix, target_local_to_cage_local, and cage_local_to_rest
+(a point of the followed, possibly posed, cage back to the rest point it shows).
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ import bmesh
 import bpy
 import numpy as np
 
+from ..core.mvc import mean_value_coordinates
 from ..core.rigidify import RigidifyError
 from . import nodes, registry, storage
 from .mesh_data import (
@@ -246,3 +248,41 @@ def target_local_to_cage_local(target, cage, points_target_local: np.ndarray,
     """points (n,3) from the target's object space to the cage's, now."""
     to_cage = np.linalg.inv(cage_to_target_matrix(cage, target, depsgraph))
     return transform(to_cage, np.asarray(points_target_local, dtype=np.float64).reshape(-1, 3))
+
+
+def cage_local_to_rest(rest_rest: np.ndarray, triangles: np.ndarray,
+                       current_cage_local: np.ndarray,
+                       point_cage_local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(q (3,) rest space, J f(q) (3,3)): the rest-space point that the cage at
+    current_cage_local (V,3) takes to point_cage_local (3,), by Newton's method on f(q) = point
+    from q = point (exact at rest).  Raises RigidifyError on the cage surface or when the
+    posed cage does not reach the point (folded there)."""
+    point = np.asarray(point_cage_local, dtype=np.float64).reshape(3)
+    size = float(np.linalg.norm(np.ptp(rest_rest, axis=0))) or 1.0
+    q = point.copy()
+
+    def evaluate(at):
+        mvc = mean_value_coordinates(rest_rest, triangles, at[None], order=1)
+        if mvc.on_surface[0]:
+            raise RigidifyError("a handle cannot sit on the cage surface: move the 3D cursor")
+        return point - mvc.weights[0] @ current_cage_local, current_cage_local.T @ \
+            mvc.gradients[0]
+
+    residual, jacobian = evaluate(q)
+    for _ in range(50):
+        if np.linalg.norm(residual) <= 1e-12 * size:
+            break
+        try:
+            step = np.linalg.solve(jacobian, residual)
+        except np.linalg.LinAlgError:
+            break
+        for _ in range(20):  # halve the step until the residual falls
+            trial_residual, trial_jacobian = evaluate(q + step)
+            if np.linalg.norm(trial_residual) < np.linalg.norm(residual):
+                break
+            step = step / 2
+        q, residual, jacobian = q + step, trial_residual, trial_jacobian
+    if not np.linalg.norm(residual) <= 1e-9 * size:
+        raise RigidifyError("the posed cage does not reach that point (it folds there): move "
+                            "the 3D cursor, or add the handle with the cage at rest")
+    return q, jacobian

@@ -26,7 +26,6 @@ from mathutils import Matrix
 
 from ..core.cage import cached_cage
 from ..core.errors import CageError
-from ..core.mvc import mean_value_coordinates
 from ..core.rigidify import (
     MAX_SOFT_WEIGHT,
     CageSolver,
@@ -40,6 +39,7 @@ from .binding import (
     bound_cage,
     bound_positions_target_local,
     bound_targets,
+    cage_local_to_rest,
     cage_world,
     deformed_positions_target_local,
     evaluated_positions_local,
@@ -51,10 +51,11 @@ from .binding import (
     rest_key,
     rest_pose,
     shown_positions_target_local,
+    target_local_to_cage_local,
     world_to_cage_local,
 )
 from .diagnostics import index_list
-from .mesh_data import cage_to_target, mesh_vertices, transform
+from .mesh_data import mesh_vertices, transform
 
 PIN_GROUP = "mvc_pin"
 
@@ -271,43 +272,6 @@ def handles(cage) -> list:
     return sorted(found, key=lambda obj: obj.name)
 
 
-def rest_point(rest_rest: np.ndarray, triangles: np.ndarray, current_cage_local: np.ndarray,
-               point_cage_local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(q (3,) rest space, J f(q) (3,3)): the rest-space point that the cage at
-    current_cage_local (V,3) takes to point_cage_local (3,), by Newton's method on f(q) = point
-    from q = point (exact at rest).  Raises RigidifyError on the cage surface or when the
-    posed cage does not reach the point (folded there)."""
-    point = np.asarray(point_cage_local, dtype=np.float64).reshape(3)
-    size = float(np.linalg.norm(np.ptp(rest_rest, axis=0))) or 1.0
-    q = point.copy()
-
-    def evaluate(at):
-        mvc = mean_value_coordinates(rest_rest, triangles, at[None], order=1)
-        if mvc.on_surface[0]:
-            raise RigidifyError("a handle cannot sit on the cage surface: move the 3D cursor")
-        return point - mvc.weights[0] @ current_cage_local, current_cage_local.T @ \
-            mvc.gradients[0]
-
-    residual, jacobian = evaluate(q)
-    for _ in range(50):
-        if np.linalg.norm(residual) <= 1e-12 * size:
-            break
-        try:
-            step = np.linalg.solve(jacobian, residual)
-        except np.linalg.LinAlgError:
-            break
-        for _ in range(20):  # halve the step until the residual falls
-            trial_residual, trial_jacobian = evaluate(q + step)
-            if np.linalg.norm(trial_residual) < np.linalg.norm(residual):
-                break
-            step = step / 2
-        q, residual, jacobian = q + step, trial_residual, trial_jacobian
-    if not np.linalg.norm(residual) <= 1e-9 * size:
-        raise RigidifyError("the posed cage does not reach that point (it folds there): move "
-                            "the 3D cursor, or add the handle with the cage at rest")
-    return q, jacobian
-
-
 def _capture(handle, cage, q: np.ndarray, jacobian: np.ndarray, matrix_world: np.ndarray,
              key: str, depsgraph) -> None:
     """Store what a handle stands for: its rest point q, the Jacobian there, its frame in the
@@ -325,21 +289,21 @@ def _capture_where_it_is(handle, cage, rest, triangles, current, key, depsgraph)
     """Re-base a handle: it stands for the rest point under it now, with its current frame."""
     world = np.array(handle.evaluated_get(depsgraph).matrix_world, dtype=np.float64)
     point = world_to_cage_local(cage, world[:3, 3], depsgraph)[0]
-    q, jacobian = rest_point(rest, triangles, current, point)
+    q, jacobian = cage_local_to_rest(rest, triangles, current, point)
     _capture(handle, cage, q, jacobian, world, key, depsgraph)
 
 
 def add_handle(cage, location_world, name: str = "MVC Handle"):
     """A new handle Empty at a world location (3,) (the 3D cursor), standing for the rest-space
-    point that the followed cage takes there (rest_point), so that adding it changes nothing.
-    Returns the Empty."""
+    point that the followed cage takes there (binding.cage_local_to_rest), so that adding it
+    changes nothing.  Returns the Empty."""
     rest, triangles, _ = rest_pose(cage)
     depsgraph = bpy.context.evaluated_depsgraph_get()
     current = followed_cage_local(cage, depsgraph)
     check_finite(cage, current)
     location_world = np.asarray(location_world, dtype=np.float64).reshape(3)
-    q, jacobian = rest_point(rest, triangles, current,
-                             world_to_cage_local(cage, location_world, depsgraph)[0])
+    q, jacobian = cage_local_to_rest(rest, triangles, current,
+                                     world_to_cage_local(cage, location_world, depsgraph)[0])
     # The cage's first collection that this file may change (not linked, not overridden),
     # else the scene's own.
     local = [c for c in cage.users_collection
@@ -631,9 +595,7 @@ def fit_to_shape(target, *, shape_key: str | None = None, positions=None, source
         if hidden_key is not None and write:
             hidden_key[0].value = hidden_key[1]
         raise
-    depsgraph = bpy.context.evaluated_depsgraph_get()
-    to_cage = np.linalg.inv(cage_to_target(cage, target, depsgraph))
-    vertices = transform(to_cage, result.vertices)
+    vertices = target_local_to_cage_local(target, cage, result.vertices)
     if len(vertices) != len(cage.data.vertices):
         raise RigidifyError(f"'{cage.name}' has {len(cage.data.vertices)} vertices, "
                             f"{len(vertices)} when '{target.name}' was bound: rebind")
