@@ -257,6 +257,24 @@ def test_distortion_maps_agree_cached_and_uncached_with_a_modifier_above(scene, 
     assert cached_stretch.max() > 1.05  # the pose distorts
 
 
+def test_distortion_maps_of_a_binding_saved_without_its_bound_positions(scene, rng):
+    """A binding stored before the bound positions were (an earlier file): the maps are
+    evaluated at lambda @ rest cage, the same points for a closed cage."""
+    cage, target = bound_character(rng, count=120)
+    displace = target.modifiers.new("Displace", "DISPLACE")
+    displace.direction, displace.strength = "X", 1.6
+    target.modifiers.move(len(target.modifiers) - 1, 0)  # above MVC Cage
+    api.bind(target, cage, cache_jacobians=True)
+    set_vertices(cage, posed_character(own_positions(cage).astype(float), rng))
+    bpy.context.view_layer.update()
+    target.mvc_rigidify.distortion_maps = True
+    bpy.context.view_layer.update()
+    cached = read_map(target, "mvc_stretch")
+    del target["mvc_cage_binding"]["bound_positions"]
+    api.distortion_maps(target)
+    assert np.abs(read_map(target, "mvc_stretch") - cached).max() <= 1e-5 * cached.max()
+
+
 # ---------------------------------------------------------------------------------------------
 # 6. Add Handle on a posed cage
 
