@@ -242,7 +242,7 @@ def test_distortion_maps_agree_cached_and_uncached_with_a_modifier_above(scene, 
     set_vertices(cage, posed_character(vertices, rng))
     bpy.context.view_layer.update()
     for obj in (target, uncached):
-        obj.mvc_rigidify.distortion_maps = True  # Keep Updated
+        obj.mvc_cage.distortion_maps = True  # Keep Updated
     bpy.context.view_layer.update()
     cached_stretch = read_map(target, "mvc_stretch")
     cached_volume = read_map(target, "mvc_volume")
@@ -267,7 +267,7 @@ def test_distortion_maps_of_a_binding_saved_without_its_bound_positions(scene, r
     api.bind(target, cage, cache_jacobians=True)
     set_vertices(cage, posed_character(own_positions(cage).astype(float), rng))
     bpy.context.view_layer.update()
-    target.mvc_rigidify.distortion_maps = True
+    target.mvc_cage.distortion_maps = True
     bpy.context.view_layer.update()
     cached = read_map(target, "mvc_stretch")
     del target["mvc_cage_binding"]["bound_positions"]
@@ -348,7 +348,7 @@ def test_handles_outside_the_view_layer_are_ignored_and_listed(scene, rng, how):
 
 def test_unbind_removes_the_distortion_attributes(scene, rng):
     cage, target = bound_character(rng, count=80)
-    target.mvc_rigidify.distortion_color = "STRETCH"
+    target.mvc_cage.distortion_color = "STRETCH"
     api.distortion_maps(target)
     names = {"mvc_stretch", "mvc_volume", "mvc_hessian", "mvc_distortion_color"}
     assert names <= set(target.data.attributes.keys())
