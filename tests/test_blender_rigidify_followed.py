@@ -15,8 +15,7 @@ from mathutils import Vector  # noqa: E402
 from test_blender_rigidify import bound_character, pin, run, size_of  # noqa: E402
 
 from mvc_cage_addon import api  # noqa: E402
-from mvc_cage_addon.blender import rigidify as glue  # noqa: E402
-from mvc_cage_addon.blender import storage  # noqa: E402
+from mvc_cage_addon.blender import binding, storage  # noqa: E402
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
 
 from points import spread_pins  # noqa: E402
@@ -42,11 +41,13 @@ def interior_point(target):
 
 
 def moved_handle(cage, target, shown, size):
-    """(point, handle): a handle added at interior_point(target), checked to stand where the
-    cage at shown (V,3, cage local) takes the point, then moved 0.1 size along x."""
+    """(point, handle): a handle added with the 3D cursor where the cage at shown (V,3, cage
+    local) takes interior_point(target), so that it stands for that rest point; checked to
+    appear at the cursor, then moved 0.1 size along x."""
     point = interior_point(target)
-    handle = api.add_handle(cage, cage.matrix_world @ Vector(point))
-    assert np.abs(np.array(handle.location) - image(target, point, shown)).max() \
+    cursor = cage.matrix_world @ Vector(image(target, point, shown).tolist())
+    handle = api.add_handle(cage, cursor)
+    assert np.abs(np.array(handle.matrix_world.translation) - np.array(cursor)).max() \
         <= TOLERANCE * size
     handle.location.x += 0.1 * size
     bpy.context.view_layer.update()
@@ -297,7 +298,7 @@ def test_cage_with_generative_modifier_is_written_where_followed(scene, rng):
     handle.location.z += 0.05 * size
     bpy.context.view_layer.update()
     api.rigidify(cage)
-    assert glue.cage_positions(cage).shape == own_positions(cage).shape
+    assert binding.followed_cage_local(cage).shape == own_positions(cage).shape
     assert np.abs(image(target, point, own_positions(cage).astype(float))
                   - np.array(handle.location)).max() <= TOLERANCE * size
 

@@ -32,7 +32,7 @@ import numpy as np
 from ..core.mvc import mean_value_coordinates
 from ..core.rigidify import RigidifyError
 from . import state, storage
-from .mesh_data import cage_to_target, mesh_vertices, transform
+from .binding import bound_positions_target_local, followed_cage_target_local
 
 NAMES = ("mvc_stretch", "mvc_volume", "mvc_hessian")
 COLOR_ATTRIBUTE = "mvc_distortion_color"
@@ -124,11 +124,12 @@ def _read_attribute(mesh, name: str) -> np.ndarray | None:
 
 
 def _bound_points(target, data) -> np.ndarray:
-    points = mesh_vertices(target.data)
-    if len(points) != data["shape"][0]:
-        raise RigidifyError(f"'{target.name}' has {len(points)} vertices, {data['shape'][0]} "
-                            "when bound: rebind")
-    return points
+    """(N,3) the positions the target was bound at (those the cached Jacobians belong to), not
+    its own vertices: a modifier or shape key above MVC Cage moves them."""
+    if len(target.data.vertices) != data["shape"][0]:
+        raise RigidifyError(f"'{target.name}' has {len(target.data.vertices)} vertices, "
+                            f"{data['shape'][0]} when bound: rebind")
+    return bound_positions_target_local(target)
 
 
 def update_maps(target, cage_now: np.ndarray, *, evaluate: bool = False,
@@ -219,24 +220,12 @@ def hessian_status(target) -> str:
     return ""
 
 
-def current_cage(target) -> np.ndarray:
-    """(V,3) float64 the target's cage now as the target follows it (rigidify.cage_positions),
-    in the target's object space."""
-    from .rigidify import bound_cage, cage_positions
-
-    cage = bound_cage(target)
-    if cage is None:
-        raise RigidifyError(f"the cage of '{target.name}' was deleted")
-    depsgraph = bpy.context.evaluated_depsgraph_get()
-    return transform(cage_to_target(cage, target, depsgraph), cage_positions(cage, depsgraph))
-
-
 def write_distortion_maps(target, progress=None) -> dict:
     """Compute the three attributes for target's current cage pose (derivatives evaluated) and
     write them on its mesh; see update_maps for the result."""
     if storage.current(target) is None:
         raise RigidifyError(f"'{target.name}' is not bound (in the current format): bind it")
-    return update_maps(target, current_cage(target), evaluate=True, progress=progress)
+    return update_maps(target, followed_cage_target_local(target), evaluate=True, progress=progress)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -283,6 +272,15 @@ def write_colors(mesh, rgba: np.ndarray) -> None:
     attribute.data.foreach_set("color", rgba.ravel())
     mesh.color_attributes.active_color = attribute
     mesh.color_attributes.render_color_index = mesh.color_attributes.active_color_index
+
+
+def remove_maps(mesh) -> None:
+    """Remove every attribute the maps wrote (NAMES and the colour attribute) from a mesh."""
+    for name in NAMES:
+        attribute = mesh.attributes.get(name)
+        if attribute is not None:
+            mesh.attributes.remove(attribute)
+    remove_colors(mesh)
 
 
 def remove_colors(mesh) -> None:

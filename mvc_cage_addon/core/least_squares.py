@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import RigidifyError
-from .tolerances import DEPENDENT_ROWS, UNDETERMINED
+from .tolerances import DEPENDENT_ROWS, MAX_SOFT_WEIGHT, UNDETERMINED
 
 
 @dataclass
@@ -93,6 +93,9 @@ def constraint_weight(value, name: str) -> float:
     weight = float(value)
     if np.isnan(weight) or weight <= 0:
         raise RigidifyError(f"{name} weight must be positive (None or inf: hard), got {value!r}")
+    if np.isfinite(weight) and weight > MAX_SOFT_WEIGHT:
+        raise RigidifyError(f"{name} weight {weight:g} is above the largest soft weight, at most "
+                            f"{MAX_SOFT_WEIGHT:g}: make it hard (None or inf) instead")
     return weight
 
 
@@ -134,11 +137,14 @@ class Factor:
     dependent_rows: int
 
 
-def factorise(pinned: np.ndarray, quadratic: np.ndarray, hard_rows: np.ndarray) -> Factor:
+def factorise(pinned: np.ndarray, quadratic: np.ndarray, hard_rows: np.ndarray,
+              reference: np.ndarray | None = None) -> Factor:
     """Solution operators of min P^t K P / 2 - P^t b with pins and hard rows C P = D.
 
     The hard rows' SVD on the free vertices gives their least-squares solution operator and an
     orthonormal basis of their null space; K restricted to it is eigen-decomposed once.
+    reference (V,V): the part of K that sets the scale of the free-direction cut-off (the
+    energies without the soft rows, whose weights would otherwise move it); default K.
     """
     n_vertices = len(quadratic)
     free = np.setdiff1d(np.arange(n_vertices), pinned)
@@ -157,6 +163,13 @@ def factorise(pinned: np.ndarray, quadratic: np.ndarray, hard_rows: np.ndarray) 
         reduced = null.T @ reduced @ null
     values, vectors = np.linalg.eigh(0.5 * (reduced + reduced.T))
     largest = max(float(values[-1]) if values.size else 0.0, 0.0)
+    if reference is not None and values.size:
+        # Relative to the energies, not to a soft row's scale: a heavy soft handle must not
+        # push the energies' own directions below the cut-off.
+        scale = reference[np.ix_(free, free)]
+        if null is not None:
+            scale = null.T @ scale @ null
+        largest = max(float(np.linalg.eigvalsh(0.5 * (scale + scale.T))[-1]), 0.0) or largest
     good = values > UNDETERMINED * largest if largest > 0 else np.zeros(len(values), bool)
     if null is not None:
         vectors = null @ vectors

@@ -42,6 +42,7 @@ from .least_squares import SolveResult
 from .rotations import closest_rotations
 from .sampling import DEFAULT_MARGIN, cage_size, sample_interior
 from .solver import CageSolver
+from .tolerances import MAX_SOFT_WEIGHT
 
 __all__ = [
     "CageSolver",
@@ -52,5 +53,6 @@ __all__ = [
     "sample_interior",
     "closest_rotations",
     "DEFAULT_MARGIN",
+    "MAX_SOFT_WEIGHT",
     "cage_size",
 ]

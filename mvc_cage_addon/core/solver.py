@@ -107,9 +107,10 @@ class CageSolver:
     # -- energies -------------------------------------------------------------------------
 
     def energy(self, vertices) -> float:
-        """Smoothness energy E(P) = trace(P^t Q P) of a pose P (V,3)."""
+        """Smoothness energy E(P) = trace(P^t Q P) >= 0 of a pose P (V,3)."""
         p = self._pose(vertices, "vertices")
-        return float(np.einsum("ic,ic->", p, self.Q @ p))
+        # Q is positive semi-definite: a negative value is round-off around 0 (affine poses).
+        return max(float(np.einsum("ic,ic->", p, self.Q @ p)), 0.0)
 
     def jacobians(self, vertices) -> np.ndarray:
         """(S,3,3) J f at the samples for the pose P (V,3): J[s, c, a] = d f_c / d x_a."""
@@ -216,9 +217,10 @@ class CageSolver:
 
     def _factor(self, key, pinned: np.ndarray, quadratic, hard_rows: np.ndarray):
         """factorise, cached by key (the pinned set, handle rows and weights); quadratic is
-        called for K (V,V) on a miss only."""
+        called on a miss only, for (K (V,V), the energies part of K or None: see factorise)."""
         if key not in self._factors:
-            self._factors[key] = factorise(pinned, quadratic(), hard_rows)
+            system, reference = quadratic()
+            self._factors[key] = factorise(pinned, system, hard_rows, reference)
             while len(self._factors) > _FACTORS_KEPT:
                 self._factors.popitem(last=False)
         self._factors.move_to_end(key)
@@ -245,6 +247,10 @@ class CageSolver:
         if not (np.isfinite(smoothness) and smoothness >= 0 and np.isfinite(rigidity)
                 and rigidity >= 0) or smoothness + rigidity == 0:
             raise RigidifyError("smoothness and rigidity must be finite, >= 0, not both 0")
+        if isinstance(iterations, bool) or not isinstance(iterations, (int, np.integer)) \
+                or iterations < 1:
+            raise RigidifyError(f"iterations must be a whole number of at least 1, got "
+                                f"{iterations!r}")
         current = self.rest_vertices if current is None else self._pose(current, "current")
         pins, pin_positions, rows, warnings = self._constraints(pinned, point_handles,
                                                                 frame_handles)
@@ -260,8 +266,10 @@ class CageSolver:
 
         def factor_for(weight):
             def quadratic():
-                return (smoothness * self.Q + weight * self.M
-                        + (soft_rows.T * soft_scale) @ soft_rows)
+                energies = smoothness * self.Q + weight * self.M
+                if not len(soft_rows):
+                    return energies, None
+                return energies + (soft_rows.T * soft_scale) @ soft_rows, energies
             return self._factor((*key_base, weight), pins, quadratic, hard_rows)
 
         n_samples = len(self.samples)

@@ -133,3 +133,10 @@ DEPENDENT_ROWS = 1e-9
 
 #: A hard constraint residual above this (in cage sizes) is reported as conflicting.
 CONFLICT = 1e-9
+
+#: The largest soft weight (pins and handles); larger ones are refused: use a hard constraint.
+#: A soft row of weight w stiffens its direction w times more than the energies do, so the
+#: reduced system's condition number grows like w.  Measured on the 60-vertex character cage of
+#: the tests (feet pinned, one point handle): the soft pose is the hard one's to 8e-10 of the
+#: cage size at w = 1e6, 1e-6 at 1e9 and only 2e-3 at 1e12.
+MAX_SOFT_WEIGHT = 1e6

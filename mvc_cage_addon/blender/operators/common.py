@@ -8,7 +8,7 @@ import traceback
 
 import bpy
 
-from .. import rigidify
+from .. import binding
 
 
 def active_mesh(context) -> bool:
@@ -17,12 +17,12 @@ def active_mesh(context) -> bool:
 
 def active_cage(context):
     """The active object's cage for rigidify (itself, or the cage it is bound to), or None."""
-    return rigidify.cage_of(context.active_object)
+    return binding.cage_of(context.active_object)
 
 
 def active_bound_mesh(context) -> bool:
     obj = context.active_object
-    return obj is not None and obj.type == "MESH" and rigidify.bound_cage(obj) is not None
+    return obj is not None and obj.type == "MESH" and binding.bound_cage(obj) is not None
 
 
 def one_line(text: str) -> str:
