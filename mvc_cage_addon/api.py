@@ -12,15 +12,20 @@
     api.fit_cage(target, shape_key="Smile")  # dict
 """
 
+from .blender import cage_pose as _cage_pose
+from .blender import distortion as _distortion
+from .blender import fit as _fit
+from .blender import handles as _handles
 from .blender import rigidify as _rigidify
 from .blender.bind_job import BindError
 from .blender.bind_job import bind as _bind
 from .blender.bind_job import unbind as _unbind
 from .blender.live_update import binding_info
-from .core.errors import RigidifyError
+from .core.errors import DistortionError, RigidifyError
 
 __all__ = ["bind", "unbind", "binding_info", "BindError", "rigidify", "fit_cage", "add_handle",
-           "distortion_maps", "fit_cage_frames", "check_writable", "RigidifyError"]
+           "distortion_maps", "fit_cage_frames", "check_writable", "RigidifyError",
+           "DistortionError"]
 
 
 def bind(target, cage, *, allow_open: bool = False, memory_limit: int | None = None,
@@ -85,7 +90,7 @@ def fit_cage(target, *, shape_key: str | None = None, positions=None, source=Non
     warnings, regularised, cage (its name).  Written like rigidify's pose (the followed cage
     becomes it).  Raises RigidifyError.
     """
-    return _rigidify.fit_to_shape(target, shape_key=shape_key, positions=positions,
+    return _fit.fit_to_shape(target, shape_key=shape_key, positions=positions,
                                   source=source, smoothness=smoothness, write=write,
                                   keyframe=keyframe)
 
@@ -97,7 +102,7 @@ def fit_cage_frames(target, source, frame_start: int, frame_end: int,
     frame is fitted.  progress(done, total) may return False to cancel.  Returns {"frames",
     "misfits", "message"}; the scene returns to its current frame.  Raises RigidifyError; the
     cage and its animation are unchanged then."""
-    return _rigidify.fit_frames(target, source, frame_start, frame_end, smoothness, progress)
+    return _fit.fit_frames(target, source, frame_start, frame_end, smoothness, progress)
 
 
 def check_writable(cage) -> None:
@@ -106,7 +111,7 @@ def check_writable(cage) -> None:
     modifier moves its vertices (Armature, Lattice...).  rigidify, fit_cage and
     fit_cage_frames check this before writing; call it before writing their write=False
     poses yourself."""
-    _rigidify.check_writable(cage)
+    _cage_pose.check_writable(cage)
 
 
 def add_handle(cage, location) -> object:
@@ -117,15 +122,13 @@ def add_handle(cage, location) -> object:
     with 0 = hard, at most core.rigidify.MAX_SOFT_WEIGHT) choose the constraint; its world
     matrix is the target, compared with its frame in the cage's space when it was added.
     Raises RigidifyError."""
-    return _rigidify.add_handle(cage, location)
+    return _handles.add_handle(cage, location)
 
 
 def distortion_maps(target, progress=None) -> dict:
     """Write the point attributes "mvc_stretch" (largest / smallest singular value of J f),
     "mvc_volume" (det J f) and "mvc_hessian" (||H f||) on a bound target's mesh for its cage's
     current pose, in bounded-memory chunks.  Returns {"vertices", "on_surface", "stretch_max",
-    "volume_min", "hessian_max", "seconds"}.  Raises RigidifyError.  With
-    target.mvc_cage.distortion_maps on, rigidify and fit_cage rewrite them."""
-    from .blender.distortion import write_distortion_maps
-
-    return write_distortion_maps(target, progress=progress)
+    "volume_min", "hessian_max", "seconds"}.  Raises DistortionError (also when progress returns
+    False).  With target.mvc_cage.distortion_maps on, rigidify and fit_cage rewrite them."""
+    return _distortion.write_distortion_maps(target, progress=progress)

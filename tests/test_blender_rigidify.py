@@ -21,8 +21,7 @@ from blender_helpers import (  # noqa: E402
 )
 
 from mvc_cage_addon import api  # noqa: E402
-from mvc_cage_addon.blender import binding, state  # noqa: E402
-from mvc_cage_addon.blender import rigidify as glue  # noqa: E402
+from mvc_cage_addon.blender import binding, cage_pose, fit, handles, solvers, state  # noqa: E402  # noqa: E402
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
 
 from cages import character, icosphere  # noqa: E402
@@ -48,7 +47,8 @@ def bound_character(rng, name="Target", count=300, location=(0.0, 0.0, 0.0)):
 
 
 def pin(cage, indices):
-    group = cage.vertex_groups.get(glue.PIN_GROUP) or cage.vertex_groups.new(name=glue.PIN_GROUP)
+    name = cage_pose.PIN_GROUP
+    group = cage.vertex_groups.get(name) or cage.vertex_groups.new(name=name)
     group.add([int(i) for i in indices], 1.0, "REPLACE")
 
 
@@ -141,7 +141,7 @@ def test_handles_drive_the_cage(scene, rng):
     head = np.array([1.5, 0.5, 4.5])
     bpy.context.scene.cursor.location = (world[:3, :3] @ head + world[:3, 3]).tolist()
     assert run(bpy.ops.mvc_cage.add_handle, cage) == {"FINISHED"}
-    handle = glue.handles(cage)[0]
+    handle = handles.handles(cage)[0]
     assert handle.mvc_handle.cage == cage
     assert np.allclose(handle.mvc_handle.rest_location, head)
     # Adding a handle changes nothing: solving now keeps the cage.
@@ -178,7 +178,7 @@ def test_bad_input_leaves_the_cage_unchanged(scene, rng):
     # All vertices pinned.
     pin(cage, range(len(rest)))
     assert "all 60 cage vertices are pinned" in run(bpy.ops.mvc_cage.rigidify, cage)
-    cage.vertex_groups.remove(cage.vertex_groups[glue.PIN_GROUP])
+    cage.vertex_groups.remove(cage.vertex_groups[cage_pose.PIN_GROUP])
     # A NaN in a handle.
     handle = api.add_handle(cage, (1.5, 0.5, 2.5))
     handle.location.x = float("nan")
@@ -243,7 +243,7 @@ def test_fit_to_shape_from_a_shape_key_and_positions(scene, rng):
     set_vertices(cage, rest)
     result = api.fit_cage(target, positions=shape, smoothness=1.0)
     assert result["energy"] is not None and result["misfit"] > 0
-    solver = glue.get_solver(rest, triangles, 2000, 0.01, 0)
+    solver = solvers.get_solver(rest, triangles, 2000, 0.01, 0)
     assert solver.energy(result["vertices"]) < solver.energy(posed)
     with pytest.raises(api.RigidifyError, match="one of shape_key, positions or source"):
         api.fit_cage(target)
@@ -587,7 +587,9 @@ def test_cached_jacobians_are_stored_and_drive_the_maps(scene, rng, tmp_path, mo
     target, cage = bpy.data.objects["Target"], bpy.data.objects["Cage"]
     assert np.array_equal(storage.jacobians_view(target), cached)
     # With the cache the maps follow the cage with no evaluation of the coordinates.
-    monkeypatch.setattr(distortion, "mean_value_coordinates",
+    from mvc_cage_addon.core import distortion as distortion_maths
+
+    monkeypatch.setattr(distortion_maths, "mean_value_coordinates",
                         lambda *a, **k: pytest.fail("derivatives re-evaluated"))
     target.mvc_cage.distortion_maps = True
     linear = np.diag([1.6, 1.0, 0.8]) @ random_turn(rng)
@@ -715,7 +717,7 @@ def test_fit_frames_operator_keys_every_frame_or_nothing(scene, rng, monkeypatch
     before = played_back(cage, (1, 2, 4, 9))
     scene_.frame_set(3)
     calls = []
-    real_key = glue.key_cage
+    real_key = fit.key_cage
 
     def failing_key(cage_, frame=None):
         calls.append(frame)
@@ -723,7 +725,7 @@ def test_fit_frames_operator_keys_every_frame_or_nothing(scene, rng, monkeypatch
             raise RuntimeError("disk full")
         real_key(cage_, frame)
 
-    monkeypatch.setattr(glue, "key_cage", failing_key)
+    monkeypatch.setattr(fit, "key_cage", failing_key)
     line = run(bpy.ops.mvc_cage.fit_frames, target, source="Sequence", use_scene_range=False,
                frame_start=1, frame_end=5)
     assert line.startswith("ERROR") and "disk full" in line and calls == [1, 2, 3]

@@ -13,9 +13,9 @@ from ..core.cage import diagnose_cage, prepare_cage
 from ..core.errors import CageError
 from ..core.mvc import evaluate
 from ..core.tolerances import EXTRAPOLATION_RANGE
-from . import distortion, live_update, memory, nodes, registry, rigidify, storage
+from . import distortion, handles, live_update, memory, nodes, registry, storage
 from .carrier import ensure_carrier, remove_carrier
-from .diagnostics import faces_of_triangles, index_list
+from .diagnostics import faces_of_triangles, index_list, vertex_list
 from .mesh_data import cage_to_target, incoming_vertices, mesh_vertices, read_cage, transform
 from .storage import fingerprint
 from .threads import in_column_blocks
@@ -92,7 +92,7 @@ class BindJob:
         bad = np.flatnonzero(~np.isfinite(self.points).all(axis=1))
         if len(bad):
             raise BindError(f"the target '{target.name}' has NaN or infinite coordinates at "
-                            f"{_vertices(bad)}")
+                            f"{vertex_list(bad)}")
         n, v = len(self.points), len(self.cage_vertices)
         if cache_jacobians is None:  # the target's bind setting
             cache_jacobians = target.mvc_cage.cache_jacobians
@@ -158,7 +158,7 @@ class BindJob:
         target, cage = self.target, self.cage
         if self.non_finite:
             bad = np.concatenate(self.non_finite)
-            raise BindError(f"the weights of {_vertices(bad)} are not finite (NaN or infinite), "
+            raise BindError(f"the weights of {vertex_list(bad)} are not finite (NaN or infinite), "
                             "nothing was stored: are those vertices very far from the cage?")
         inside, on = self.inside, self.on_surface
         own_points = mesh_vertices(target.data)
@@ -194,7 +194,7 @@ class BindJob:
             raise BindError(f"bind failed while adding the modifier ({type(error).__name__}: "
                             f"{error}): '{target.name}' is left unbound") from error
         # Handles captured against an earlier rest stand for the points under them now.
-        rigidify.rebase_handles(cage)
+        handles.rebase_handles(cage)
         return live_update.binding_info(target)
 
     def _attach(self, target, cage) -> None:
@@ -212,13 +212,6 @@ class BindJob:
         # Getting the depsgraph evaluates it, and the add-on's depsgraph handler then deforms
         # the new binding already; this call then finds the cage unchanged and returns.
         live_update.update_target(target, bpy.context.evaluated_depsgraph_get())
-
-
-def _vertices(indices: np.ndarray, limit: int = 8) -> str:
-    """'vertex 3' or '12 vertices: 3, 5, ... and 4 more' (Blender vertex indices)."""
-    if len(indices) == 1:
-        return f"vertex {int(indices[0])}"
-    return f"{len(indices)} vertices: {index_list(indices, limit)}"
 
 
 def _cage_message(cage, depsgraph, source, vertices, triangles, error: CageError) -> str:

@@ -11,10 +11,11 @@ At each target vertex x (rest position), with the cage P now (target space):
 - "mvc_hessian": ||H f(x)||_F over the three coordinates (0 for an affine map).
 
 J f(x) = sum_i p_i (x) grad lambda_i(x) and H f(x) = sum_i p_i (x) H lambda_i(x) are linear in
-the cage.  Without a cache the derivatives are re-evaluated (order 2) for each refresh, in chunks
-of CHUNK points, so memory stays bounded.  A binding made with "Cache Jacobians" stores
+the cage (core/distortion.py computes the maps).  Without a cache the derivatives are
+re-evaluated (order 2) for each refresh, in chunks of core.distortion.CHUNK points, so memory
+stays bounded.  A binding made with "Cache Jacobians" stores
 grad lambda at the bound vertices (storage.jacobians_view, N x V x 3 float32): refreshes then
-take stretch and volume from it (chunks of CACHED_CHUNK points, no evaluation) and leave
+take stretch and volume from it (no evaluation) and leave
 "mvc_hessian" as last computed on request (write_distortion_maps), flagged in hessian_status.
 
 They are written as FLOAT point attributes of the target's mesh, which the MVC Cage modifier
@@ -29,20 +30,13 @@ import time
 import bpy
 import numpy as np
 
-from ..core.mvc import mean_value_coordinates
-from ..core.rigidify import RigidifyError
+from ..core.distortion import color_map, distortion, distortion_from_gradients
+from ..core.errors import ComputationCancelled, DistortionError
 from . import state, storage
 from .binding import bound_positions_target_local, followed_cage_target_local
 
 NAMES = ("mvc_stretch", "mvc_volume", "mvc_hessian")
 COLOR_ATTRIBUTE = "mvc_distortion_color"
-
-# Points per order-2 evaluation: about 2,300 bytes of temporaries per (point, triangle) pair and
-# 96 bytes per (point, cage vertex) of outputs, so 1024 points stay near 30 MB for V = 200.
-CHUNK = 1024
-# Points per chunk from cached gradients: a float64 copy of their (c,V,3) gradients, 24 V bytes
-# a point (10 MB for V = 110).
-CACHED_CHUNK = 4096
 
 def drop(target) -> None:
     """The target is unbound: its maps' state is not kept."""
@@ -54,54 +48,6 @@ def forget(target) -> None:
     written = state.distortion.get(target.session_uid)
     if written is not None:
         written.pose = None
-
-
-def _stretch_volume(jacobians: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """stretch, volume (n,) of Jacobians (n,3,3)."""
-    values = np.linalg.svd(jacobians, compute_uv=False)
-    return values[:, 0] / np.maximum(values[:, 2], 1e-300), np.linalg.det(jacobians)
-
-
-def distortion(rest_cage: np.ndarray, triangles: np.ndarray, cage: np.ndarray,
-               points: np.ndarray, chunk: int = CHUNK, progress=None) -> tuple:
-    """(stretch, volume, hessian, on_surface) (N,) for points (N,3) in the rest cage's space,
-    the cage moved from rest_cage (V,3) to cage (V,3).  progress(done, total) may return False
-    to cancel (RigidifyError)."""
-    n = len(points)
-    stretch, volume, hessian = np.zeros(n), np.zeros(n), np.zeros(n)
-    surface = np.zeros(n, dtype=bool)
-    for start in range(0, n, chunk):
-        piece = slice(start, min(start + chunk, n))
-        mvc = mean_value_coordinates(rest_cage, triangles, points[piece], order=2)
-        ok = ~mvc.on_surface
-        jacobian = np.einsum("vc,nva->nca", cage, mvc.gradients[ok])
-        s, v = np.zeros((2, piece.stop - piece.start))
-        s[ok], v[ok] = _stretch_volume(jacobian)
-        stretch[piece], volume[piece] = s, v
-        h = np.zeros_like(s)
-        h[ok] = np.sqrt((np.einsum("vc,nvab->ncab", cage, mvc.hessians[ok]) ** 2)
-                        .sum(axis=(1, 2, 3)))
-        hessian[piece] = h
-        surface[piece] = mvc.on_surface
-        if progress is not None and progress(piece.stop, n) is False:
-            raise RigidifyError("distortion maps cancelled")
-    return stretch, volume, hessian, surface
-
-
-def distortion_from_gradients(gradients: np.ndarray, cage: np.ndarray,
-                              chunk: int = CACHED_CHUNK) -> tuple:
-    """(stretch, volume, on_surface) (N,) from cached gradients (N,V,3) float32 (rows of zeros
-    for vertices on the cage surface) and the cage (V,3) in the same space."""
-    n = len(gradients)
-    stretch, volume = np.zeros(n), np.zeros(n)
-    surface = np.zeros(n, dtype=bool)
-    for start in range(0, n, chunk):
-        piece = slice(start, min(start + chunk, n))
-        jacobian = np.einsum("vc,nva->nca", cage, gradients[piece].astype(np.float64))
-        stretch[piece], volume[piece] = _stretch_volume(jacobian)
-        surface[piece] = ~jacobian.any(axis=(1, 2))
-    stretch[surface] = volume[surface] = 0.0
-    return stretch, volume, surface
 
 
 def _float_attribute(mesh, name: str, values: np.ndarray) -> None:
@@ -127,7 +73,7 @@ def _bound_points(target, data) -> np.ndarray:
     """(N,3) the positions the target was bound at (those the cached Jacobians belong to), not
     its own vertices: a modifier or shape key above MVC Cage moves them."""
     if len(target.data.vertices) != data["shape"][0]:
-        raise RigidifyError(f"'{target.name}' has {len(target.data.vertices)} vertices, "
+        raise DistortionError(f"'{target.name}' has {len(target.data.vertices)} vertices, "
                             f"{data['shape'][0]} when bound: rebind")
     return bound_positions_target_local(target)
 
@@ -139,17 +85,17 @@ def update_maps(target, cage_now: np.ndarray, *, evaluate: bool = False,
     evaluate: re-evaluate the derivatives (all three maps) even when the binding caches its
     Jacobians; otherwise a cached binding updates stretch and volume only.  Returns
     {"vertices", "on_surface", "stretch_max", "volume_min", "hessian_max", "hessian_current",
-    "cached", "seconds"}.  Raises RigidifyError.
+    "cached", "seconds"}.  Raises DistortionError.
     """
     start = time.perf_counter()
     data = storage.current(target)
     if data is None:
-        raise RigidifyError(f"'{target.name}' is not bound (in the current format): bind it")
+        raise DistortionError(f"'{target.name}' is not bound (in the current format): bind it")
     if target.mode == "EDIT":  # the edit mesh would overwrite the attributes on leaving
-        raise RigidifyError(f"'{target.name}' is in edit mode: leave it to write its maps")
+        raise DistortionError(f"'{target.name}' is in edit mode: leave it to write its maps")
     rest_cage = storage.rest_cage_in_target(target)
     if len(cage_now) != len(rest_cage):
-        raise RigidifyError(f"the cage has {len(cage_now)} vertices, {len(rest_cage)} when "
+        raise DistortionError(f"the cage has {len(cage_now)} vertices, {len(rest_cage)} when "
                             f"'{target.name}' was bound: rebind")
     gradients = None if evaluate else storage.jacobians_view(target)
     mesh = target.data
@@ -157,13 +103,16 @@ def update_maps(target, cage_now: np.ndarray, *, evaluate: bool = False,
     if gradients is None:
         points = _bound_points(target, data)
         triangles = storage.cage_triangles(target).astype(np.int64)
-        stretch, volume, hessian, surface = distortion(rest_cage, triangles, cage_now, points,
-                                                       progress=progress)
+        try:
+            stretch, volume, hessian, surface = distortion(rest_cage, triangles, cage_now,
+                                                           points, progress=progress)
+        except ComputationCancelled:
+            raise DistortionError("distortion maps cancelled") from None
         _float_attribute(mesh, NAMES[2], hessian)
         written.hessian = np.array(cage_now)
     else:
         if len(mesh.vertices) != len(gradients):
-            raise RigidifyError(f"'{target.name}' has {len(mesh.vertices)} vertices, "
+            raise DistortionError(f"'{target.name}' has {len(mesh.vertices)} vertices, "
                                 f"{len(gradients)} when bound: rebind")
         stretch, volume, surface = distortion_from_gradients(gradients, cage_now)
         hessian = _read_attribute(mesh, NAMES[2])
@@ -178,6 +127,9 @@ def update_maps(target, cage_now: np.ndarray, *, evaluate: bool = False,
             values = np.zeros(len(mesh.vertices))
         write_colors(mesh, color_map(kind, values, size))
     mesh.update()
+    entry = state.targets.get(target.session_uid)
+    if entry is not None:
+        entry.own_mesh_write = True  # the next update of this mesh needs no edit check
     return {"vertices": len(stretch), "on_surface": int(surface.sum()),
             "stretch_max": float(stretch.max(initial=0.0)),
             # Vertices on the cage surface hold 0, not a determinant: left out.
@@ -224,40 +176,12 @@ def write_distortion_maps(target, progress=None) -> dict:
     """Compute the three attributes for target's current cage pose (derivatives evaluated) and
     write them on its mesh; see update_maps for the result."""
     if storage.current(target) is None:
-        raise RigidifyError(f"'{target.name}' is not bound (in the current format): bind it")
+        raise DistortionError(f"'{target.name}' is not bound (in the current format): bind it")
     return update_maps(target, followed_cage_target_local(target), evaluate=True, progress=progress)
 
 
 # ---------------------------------------------------------------------------------------------
-# Colour maps
-
-# Blue (low) - white - red (high), at t = 0, 0.5, 1.
-_RAMP = np.array([[0.05, 0.15, 0.85], [1.0, 1.0, 1.0], [0.85, 0.05, 0.05]])
-
-
-def color_map(kind: str, values: np.ndarray, size: float = 1.0) -> np.ndarray:
-    """(n,4) float32 RGBA for a map's values (n,): "STRETCH" 1 white to 3 red; "VOLUME"
-    log2(det) from -1 (blue, half the volume) through 0 (white) to 1 (red, double), inverted
-    (det <= 0) black; "HESSIAN" ||H f|| times the cage size from 0 (white) to 4 (red)."""
-    values = np.asarray(values, dtype=np.float64)
-    if kind == "STRETCH":
-        t = 0.5 + 0.25 * (values - 1.0)
-    elif kind == "VOLUME":
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = 0.5 + 0.5 * np.log2(np.where(values > 0, values, 1.0))
-    elif kind == "HESSIAN":
-        t = 0.5 + values * size / 8.0
-    else:
-        raise ValueError(f"unknown colour map {kind!r}")
-    t = np.clip(t, 0.0, 1.0)
-    low = t < 0.5
-    u = np.where(low, 2 * t, 2 * t - 1)[:, None]
-    rgb = np.where(low[:, None], (1 - u) * _RAMP[0] + u * _RAMP[1],
-                   (1 - u) * _RAMP[1] + u * _RAMP[2])
-    if kind == "VOLUME":
-        rgb[values <= 0] = 0.0
-    return np.column_stack([rgb, np.ones(len(values))]).astype(np.float32)
-
+# Colour attributes
 
 def write_colors(mesh, rgba: np.ndarray) -> None:
     """rgba (n,4) into the colour attribute COLOR_ATTRIBUTE (FLOAT_COLOR, points), made the

@@ -16,20 +16,21 @@
 import bpy
 from bpy.app.handlers import persistent
 
-from . import live_update, rigidify, state, versioning
+from . import live_rigidify, live_update, state, versioning
 
 _solving_live = False
 
 
-def _solve_live(depsgraph) -> None:
-    """Solve the live cages; the cage writes are evaluated before returning, so that the bound
-    targets show this frame's solved cage (no one-frame lag)."""
+def _solve_live(depsgraph, updates=None) -> None:
+    """Solve the live cages (those whose inputs are among the depsgraph's updates; all of them
+    when None); the cage writes are evaluated before returning, so that the bound targets show
+    this frame's solved cage (no one-frame lag)."""
     global _solving_live
     if _solving_live:
         return  # the evaluation of our own writes
     _solving_live = True
     try:
-        if rigidify.update_live(depsgraph):
+        if live_rigidify.update_live(depsgraph, updates):
             depsgraph.update()
     finally:
         _solving_live = False
@@ -37,7 +38,7 @@ def _solve_live(depsgraph) -> None:
 
 @persistent
 def on_depsgraph_update(scene, depsgraph):
-    _solve_live(depsgraph)
+    _solve_live(depsgraph, depsgraph.updates)
     live_update.update_all(scene, depsgraph, depsgraph.updates)
 
 

@@ -6,7 +6,7 @@
 
 import bpy
 
-from . import diagnostics, distortion, live_update, memory, rigidify
+from . import cage_pose, diagnostics, distortion, handles, live_update, memory
 from .operators import bind as bind_operators
 from .operators import common
 from .operators import distortion as distortion_operators
@@ -131,13 +131,13 @@ class MVC_CAGE_PT_rigidify(SidebarPanel, bpy.types.Panel):
         layout = self.layout
         cage = common.active_cage(context)
         settings = cage.mvc_rigidify
-        handles = rigidify.handles(cage)
-        pins = rigidify.pinned_vertices(cage, settings.use_selection)
+        cage_handles = handles.handles(cage)
+        pins = cage_pose.pinned_vertices(cage, settings.use_selection)
         layout.label(text=f"Cage '{cage.name}': {len(pins)} pinned vertices")
         layout.prop(settings, "use_selection")
         box = layout.box()
-        box.label(text=f"Handles: {len(handles)}")
-        for handle in handles:
+        box.label(text=f"Handles: {len(cage_handles)}")
+        for handle in cage_handles:
             row = box.row(align=True)
             row.label(text=handle.name)
             row.prop(handle.mvc_handle, "use_point", text="", icon="EMPTY_AXIS")

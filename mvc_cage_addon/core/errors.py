@@ -18,3 +18,8 @@ class RigidifyError(CageError):
     """A rigidify or fit-to-shape problem that cannot be posed: nothing constrained, every
     vertex pinned, NaN in a pin or handle, a frame handle on the cage surface, or a cage too thin
     for the sample margin.  A subclass of CageError (and so of ValueError)."""
+
+
+class DistortionError(CageError):
+    """Distortion maps that cannot be written: the target is not bound (in the current format),
+    in edit mode, has another vertex count than bound, or the maps were cancelled."""

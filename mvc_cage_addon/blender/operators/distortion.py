@@ -6,7 +6,7 @@
 
 import bpy
 
-from ...core.errors import RigidifyError
+from ...core.errors import DistortionError
 from .. import distortion
 from ..props import DISTORTION_COLORS
 from . import common
@@ -48,7 +48,7 @@ class MVC_CAGE_OT_distortion_maps(bpy.types.Operator):
                 target,
                 progress=lambda done, total: window_manager.progress_update(
                     int(100 * done / max(total, 1))))
-        except RigidifyError as error:
+        except DistortionError as error:
             return common.refuse(self, str(error))
         except Exception as error:  # a bug: still one line
             return common.failed(self, "distortion maps", error)

@@ -7,7 +7,7 @@
 import bpy
 
 from ...core.errors import RigidifyError
-from .. import rigidify
+from .. import fit
 from . import common
 from .job import JobOperator
 
@@ -43,13 +43,13 @@ class MVC_CAGE_OT_fit_to_shape(FitOperator, bpy.types.Operator):
         target = context.active_object
         try:
             if self.shape_key:
-                result = rigidify.fit_to_shape(target, shape_key=self.shape_key,
+                result = fit.fit_to_shape(target, shape_key=self.shape_key,
                                                smoothness=self.smoothness)
             elif self.source:
                 source = bpy.data.objects.get(self.source)
                 if source is None:
                     raise RigidifyError(f"no object '{self.source}'")
-                result = rigidify.fit_to_shape(target, source=source,
+                result = fit.fit_to_shape(target, source=source,
                                                smoothness=self.smoothness)
             else:
                 raise RigidifyError("choose a shape key or a mesh object to fit")
@@ -89,7 +89,7 @@ class MVC_CAGE_OT_fit_frames(FitOperator, JobOperator, bpy.types.Operator):
         scene = context.scene
         start, end = ((scene.frame_start, scene.frame_end) if self.use_scene_range else
                       (self.frame_start, self.frame_end))
-        return rigidify.FitFramesJob(target, source, start, end, self.smoothness)
+        return fit.FitFramesJob(target, source, start, end, self.smoothness)
 
     def step_job(self, context, interactive: bool) -> bool:
         finished = self._job.step()

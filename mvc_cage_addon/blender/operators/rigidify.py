@@ -8,7 +8,7 @@ import bpy
 from mathutils import Vector
 
 from ...core.errors import RigidifyError
-from .. import binding, rigidify
+from .. import binding, cage_pose, handles, rigidify
 from . import common
 
 
@@ -58,12 +58,12 @@ class MVC_CAGE_OT_add_handle(bpy.types.Operator):
         location = context.scene.cursor.location.copy()
         try:
             if self.at_selection:
-                chosen = rigidify.pinned_vertices(cage, use_selection=True)
+                chosen = cage_pose.pinned_vertices(cage, use_selection=True)
                 if len(chosen) == 0:
                     return common.refuse(self, "no cage vertex is selected")
                 centre = binding.followed_cage_local(cage)[chosen].mean(axis=0)
                 location = cage.matrix_world @ Vector(centre.tolist())
-            empty = rigidify.add_handle(cage, location)
+            empty = handles.add_handle(cage, location)
         except RigidifyError as error:
             return common.refuse(self, str(error))
         except Exception as error:
