@@ -38,7 +38,6 @@ from .mesh_data import (
     CageMesh,
     cage_to_target,
     incoming_vertices,
-    mesh_vertices,
     read_cage,
     transform,
 )
@@ -154,19 +153,6 @@ def deformed_positions_target_local(target, incoming_target_local: np.ndarray,
         stop = min(start + 4096, out.shape[0])
         out[start:stop] += weights[:, start:stop].T.astype(np.float64) @ delta
     return out
-
-
-def evaluated_positions_local(obj, depsgraph=None) -> np.ndarray:
-    """(n,3) float64: a mesh object's evaluated mesh (its modifiers and shape keys as shown), in
-    its own object space."""
-    if depsgraph is None:
-        depsgraph = bpy.context.evaluated_depsgraph_get()
-    evaluated = obj.evaluated_get(depsgraph)
-    mesh = evaluated.to_mesh()
-    try:
-        return mesh_vertices(mesh)
-    finally:
-        evaluated.to_mesh_clear()
 
 
 # ---------------------------------------------------------------------------------------------

@@ -119,6 +119,19 @@ def evaluated_cage(cage: bpy.types.Object, target: bpy.types.Object, depsgraph,
     return transform(cage_to_target(cage, target, depsgraph), vertices), triangles
 
 
+def evaluated_positions_local(obj, depsgraph=None) -> np.ndarray:
+    """(n,3) float64: a mesh object's evaluated mesh (its modifiers and shape keys as shown), in
+    its own object space."""
+    if depsgraph is None:
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+    evaluated = obj.evaluated_get(depsgraph)
+    mesh = evaluated.to_mesh()
+    try:
+        return mesh_vertices(mesh)
+    finally:
+        evaluated.to_mesh_clear()
+
+
 def incoming_vertices(target: bpy.types.Object, modifier) -> np.ndarray:
     """(n,3) float64: the target's mesh as it reaches `modifier` (or the end of its stack when
     None), shape keys and the modifiers before it included, in the viewport's evaluation.
@@ -131,13 +144,7 @@ def incoming_vertices(target: bpy.types.Object, modifier) -> np.ndarray:
     for m in switched:
         m.show_viewport = False
     try:
-        depsgraph = bpy.context.evaluated_depsgraph_get()
-        target_eval = target.evaluated_get(depsgraph)
-        mesh = target_eval.to_mesh()
-        try:
-            return mesh_vertices(mesh)
-        finally:
-            target_eval.to_mesh_clear()
+        return evaluated_positions_local(target)
     finally:
         for m in switched:
             m.show_viewport = True
