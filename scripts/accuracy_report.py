@@ -28,15 +28,8 @@ from _cli import Parser, at_least, script_argv  # noqa: E402
 
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
 
+import points as point_sets  # noqa: E402
 from cages import character, cube, jittered_sphere, l_shape  # noqa: E402
-from points import (  # noqa: E402
-    far_outside,
-    interior_points,
-    near_edge,
-    near_face,
-    near_vertex,
-    support_plane_points,
-)
 from reference import distance_to_cage, reference  # noqa: E402
 
 # Points closer than this (of the cage diagonal) to the cage are left out of the table.
@@ -74,15 +67,17 @@ def main(argv):
                        ("character", character)):
         v, f = make()
         size = float(np.linalg.norm(np.ptp(v, axis=0)))
-        kinds = [("interior", interior_points(v, f, args.points, rng))]
+        kinds = [("interior", point_sets.interior_points(v, f, args.points, rng))]
+        plane = point_sets.support_plane_points
         for d in (1e-4, 1e-7):
-            kinds += [(f"{d:g} from a face", near_face(v, f, d, rng, args.points)),
-                      (f"{d:g} from an edge", near_edge(v, f, d, rng, args.points)),
-                      (f"{d:g} from a vertex", near_vertex(v, f, d, rng, args.points))]
+            kinds += [(f"{d:g} from a face", point_sets.near_face(v, f, d, rng, args.points)),
+                      (f"{d:g} from an edge", point_sets.near_edge(v, f, d, rng, args.points)),
+                      (f"{d:g} from a vertex", point_sets.near_vertex(v, f, d, rng, args.points))]
         if name in ("L-shape", "character"):
-            kinds.append(("support plane, inside", support_plane_points(v, f, offsets, rng, True)))
-        kinds.append(("support plane, outside", support_plane_points(v, f, offsets, rng, False)))
-        kinds.append(("far outside (3x size)", far_outside(v, args.points, rng, factor=3.0)))
+            kinds.append(("support plane, inside", plane(v, f, offsets, rng, True)))
+        kinds.append(("support plane, outside", plane(v, f, offsets, rng, False)))
+        kinds.append(("far outside (3x size)",
+                      point_sets.far_outside(v, args.points, rng, factor=3.0)))
         for kind, points in kinds:
             # The generators can land a support-plane point on (or within 1e-12 of) a neighbouring
             # triangle: no kind here goes closer than 1e-7 of the size on purpose, and the

@@ -128,3 +128,15 @@ def evaluated(obj):
     obj_eval.to_mesh_clear()
     return out.reshape(-1, 3)
 """
+
+
+# Positions go through float32 weights and attributes: 1e-5 of the mesh size (the issue's bound).
+POSITION_TOLERANCE = 1e-5
+
+
+def sphere_target(name="Target", radius=0.6, subdivisions=2):
+    """An icosphere mesh object (cages.icosphere) of this radius, centred on the origin."""
+    from cages import icosphere
+
+    vertices, faces = icosphere(subdivisions)
+    return mesh_object(name, radius * vertices, faces)

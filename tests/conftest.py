@@ -11,6 +11,29 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+for tier in ("core", "blender"):  # test modules import helpers of their tier's other modules
+    sys.path.insert(0, str(Path(__file__).resolve().parent / tier))
+
+
+# Whole modules of long tests: the 60-digit reference, the soak, the scripts and the extension in
+# subprocesses, renders.  Single long tests carry @pytest.mark.slow themselves.
+SLOW_MODULES = {"test_mvc_reference", "test_soak", "test_scripts_batch",
+                "test_scripts_rigidify_fit", "test_extension_package", "test_readme_pictures",
+                "test_render"}
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark every test with its tier: "core" (tests/core, numpy only) or "blender"
+    (tests/blender, the bpy module), unless it is "slow" (then it is in neither quick tier:
+    `pytest -m core` stays under a minute)."""
+    for item in items:
+        if Path(str(item.fspath)).stem in SLOW_MODULES:
+            item.add_marker(pytest.mark.slow)
+        if item.get_closest_marker("slow") is not None:
+            continue
+        tier = Path(str(item.fspath)).parent.name
+        if tier in ("core", "blender"):
+            item.add_marker(getattr(pytest.mark, tier))
 
 
 

@@ -19,7 +19,7 @@ what an object stands for (cage_of), the rest pose (rest_pose), the positions th
 bound at (bound_positions_target_local), the mesh reaching the modifier now
 (incoming_positions_target_local) and leaving it (shown_positions_target_local), the followed
 (evaluated) cage (followed_cage_local, followed_cage_target_local) and evaluated sources
-(evaluated_positions_local: a mesh object with its modifiers and shape keys as shown).
+(mesh_data.evaluated_positions_local: a mesh object with its modifiers and shape keys as shown).
 Conversions between spaces: cage_world, world_to_cage_local, cage_local_to_world,
 matrix_cage_local, cage_to_target_matrix, target_local_to_cage_local, and cage_local_to_rest
 (a point of the followed, possibly posed, cage back to the rest point it shows).

@@ -19,7 +19,6 @@ from .binding import (
     bound_cage,
     bound_positions_target_local,
     deformed_positions_target_local,
-    evaluated_positions_local,
     incoming_positions_target_local,
     shown_positions_target_local,
     target_local_to_cage_local,
@@ -31,6 +30,7 @@ from .cage_pose import (
     refresh_distortion_maps,
     write_cage,
 )
+from .mesh_data import evaluated_positions_local
 from .solvers import get_solver
 
 

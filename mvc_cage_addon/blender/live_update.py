@@ -380,6 +380,10 @@ def update_all(scene, depsgraph, updates=None, structural: bool | None = None) -
     alive = {obj.session_uid for obj in targets}
     for uid in [uid for uid in state.targets if uid not in alive]:
         del state.targets[uid]
+    # Maps written during this update are evaluated with it (no handler sees them): a later
+    # geometry update of those meshes is an edit.
+    for entry in state.targets.values():
+        entry.own_mesh_write = False
 
 
 def before_save() -> None:

@@ -36,8 +36,9 @@ class TargetState:
     notes: dict[str, str] = field(default_factory=dict)
     # the last line printed about it (one console line per change of state)
     printed: str = ""
-    # the add-on wrote attributes on the target's mesh (distortion maps): the next geometry
-    # update of that mesh is this write, not an edit, and needs no fingerprint of its vertices
+    # the add-on wrote attributes on the target's mesh (distortion maps) outside an update: the
+    # next update's geometry change of that mesh is this write, not an edit, and needs no
+    # fingerprint of its vertices (cleared at the end of every update)
     own_mesh_write: bool = False
 
 

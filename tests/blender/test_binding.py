@@ -21,7 +21,7 @@ from blender_helpers import (  # noqa: E402
     set_vertices,
 )
 from mathutils import Vector  # noqa: E402
-from test_blender_rigidify import bound_character, pin, run, size_of  # noqa: E402
+from test_rigidify_objects import bound_character, pin, run, size_of  # noqa: E402
 
 from mvc_cage_addon import api  # noqa: E402
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
@@ -37,6 +37,15 @@ FIT = 1e-6
 
 def feet(rest):
     return np.flatnonzero(rest[:, 2] < 0.2)
+
+
+def character_on_its_feet(rng, count):
+    """The bound character (test_rigidify_objects.bound_character, count target vertices) with
+    its feet pinned: (cage, target, rest (V,3) float64 cage local, rest size)."""
+    cage, target = bound_character(rng, count=count)
+    rest = own_positions(cage).astype(float)
+    pin(cage, feet(rest))
+    return cage, target, rest, size_of(rest)
 
 
 def posed_character(rest, rng):
@@ -85,10 +94,7 @@ def test_turning_the_cage_object_with_its_parented_frame_handle_changes_nothing(
 
 
 def test_a_solve_with_nothing_moved_after_a_rebind_keeps_the_cage(scene, rng):
-    cage, target = bound_character(rng, count=100)
-    rest = own_positions(cage).astype(float)
-    size = size_of(rest)
-    pin(cage, feet(rest))
+    cage, target, rest, size = character_on_its_feet(rng, 100)
     handle = api.add_handle(cage, (1.5, 0.5, 4.5))
     handle.mvc_handle.use_frame = True
     handle.location.x += 0.8
@@ -310,10 +316,7 @@ def test_add_handle_on_a_posed_cage_puts_the_empty_at_the_cursor(scene, rng):
 @pytest.mark.parametrize("how", ["excluded collection", "disabled in viewports",
                                  "another scene"])
 def test_handles_outside_the_view_layer_are_ignored_and_listed(scene, rng, how):
-    cage, target = bound_character(rng, count=100)
-    rest = own_positions(cage).astype(float)
-    size = size_of(rest)
-    pin(cage, feet(rest))
+    cage, target, rest, size = character_on_its_feet(rng, 100)
     active = api.add_handle(cage, (1.5, 0.5, 4.5))
     active.location.x += 0.5
     stray = api.add_handle(cage, (3.5, 0.5, 3.5))
@@ -380,9 +383,7 @@ def test_energy_before_is_never_negative(scene, rng):
 
 
 def test_negative_iterations_and_a_nan_weight_are_refused_by_name(scene, rng):
-    cage, target = bound_character(rng, count=50)
-    rest = own_positions(cage).astype(float)
-    pin(cage, feet(rest))
+    cage, target, rest, _ = character_on_its_feet(rng, 50)
     handle = api.add_handle(cage, (1.5, 0.5, 4.5))
     handle.location.x += 0.3
     bpy.context.view_layer.update()
@@ -396,10 +397,7 @@ def test_negative_iterations_and_a_nan_weight_are_refused_by_name(scene, rng):
 
 
 def test_a_duplicated_handle_says_so_and_holds_its_own_point(scene, rng):
-    cage, target = bound_character(rng, count=80)
-    rest = own_positions(cage).astype(float)
-    size = size_of(rest)
-    pin(cage, feet(rest))
+    cage, target, rest, size = character_on_its_feet(rng, 80)
     original = api.add_handle(cage, (1.5, 0.5, 4.5))
     copy = original.copy()  # what Shift+D makes
     bpy.context.scene.collection.objects.link(copy)
@@ -421,10 +419,7 @@ def test_a_duplicated_handle_says_so_and_holds_its_own_point(scene, rng):
 
 
 def test_a_huge_soft_weight_is_the_hard_handle_or_refused(scene, rng):
-    cage, target = bound_character(rng, count=50)
-    rest = own_positions(cage).astype(float)
-    size = size_of(rest)
-    pin(cage, feet(rest))
+    cage, target, rest, size = character_on_its_feet(rng, 50)
     handle = api.add_handle(cage, (1.5, 0.5, 4.5))
     handle.location.x += 0.8
     bpy.context.view_layer.update()

@@ -325,6 +325,7 @@ def far_recipe():
     return vertices, triangles, diagonal, vertices.mean(axis=0), unit_vectors(rng, 50)
 
 
+@pytest.mark.slow  # 1e2 to 1e300 diagonals against the reference: seconds per order
 @pytest.mark.parametrize("order", [0, 1, 2])
 def test_far_points(order):
     """The issue's recipe at 10 to 1e300 diagonals.  Never inside (the raw total's sign was

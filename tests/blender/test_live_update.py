@@ -4,31 +4,40 @@
 
 """Binding under the bpy module: live deformation, unbind, strength, mask, sharing a cage."""
 
+
 import numpy as np
 import pytest
 
 bpy = pytest.importorskip("bpy")
 
+
 from blender_helpers import (  # noqa: E402
+    POSITION_TOLERANCE,
     box_cage,
     evaluated_positions,
     mesh_object,
     own_positions,
     set_vertices,
+    sphere_target,
 )
 
-from mvc_cage_addon import api  # noqa: E402
-from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
+from mvc_cage_addon import (  # noqa: E402
+    api,
+)
+from mvc_cage_addon.blender import (  # noqa: E402
+    live_update,
+    state,
+    storage,
+)
+from mvc_cage_addon.core.mvc import (  # noqa: E402
+    mean_value_coordinates,
+)
 
-from cages import character, icosphere  # noqa: E402
-
-# Positions go through float32 weights and attributes: 1e-5 of the mesh size (the issue's bound).
-POSITION_TOLERANCE = 1e-5
-
-
-def sphere_target(name="Target", radius=0.6, subdivisions=2):
-    vertices, faces = icosphere(subdivisions)
-    return mesh_object(name, radius * vertices, faces)
+from cages import (  # noqa: E402
+    DATA,
+    character,
+    read_obj,
+)
 
 
 def size_of(points):
@@ -282,3 +291,216 @@ def test_unregister_and_register_again(scene):
     bpy.context.view_layer.update()
     np.testing.assert_allclose(evaluated_positions(target), rest + [0.7, 0, 0],
                                atol=POSITION_TOLERANCE)
+
+
+def test_a_failing_target_update_is_flagged_and_the_others_still_update(scene, monkeypatch):
+    cage = box_cage()
+    first, second = sphere_target(subdivisions=2), sphere_target(subdivisions=2)
+    api.bind(first, cage)
+    api.bind(second, cage)
+    bpy.context.view_layer.update()
+    real = live_update.update_target
+
+    def failing(target, depsgraph):
+        if target == first:
+            raise ValueError("broken on purpose")
+        return real(target, depsgraph)
+
+    monkeypatch.setattr(live_update, "update_target", failing)
+    set_vertices(cage, own_positions(cage) * 1.5)
+    bpy.context.view_layer.update()  # no exception escapes the handler
+    assert np.allclose(evaluated_positions(second), own_positions(second) * 1.5, atol=1e-5)
+    status = api.binding_info(first)["status"]
+    assert "update failed (ValueError: broken on purpose)" in status
+
+
+def test_session_state_of_deleted_targets_is_dropped(scene):
+    cage = box_cage()
+    target = sphere_target(subdivisions=2)
+    api.bind(target, cage)
+    bpy.context.view_layer.update()
+    uid = target.session_uid
+    assert uid in state.targets
+    bpy.data.objects.remove(target)
+    set_vertices(cage, own_positions(cage) * 1.1)
+    bpy.context.view_layer.update()
+    assert uid not in state.targets
+
+
+def test_cage_deleted_renamed_or_edited_freezes_without_errors(scene):
+    target, cage = sphere_target(), box_cage()
+    api.bind(target, cage)
+    cage.location = (0.5, 0, 0)
+    bpy.context.view_layer.update()
+    np.testing.assert_allclose(evaluated_positions(target), own_positions(target) + [0.5, 0, 0],
+                               atol=1e-5)
+    cage.name = "Renamed"
+    cage.location = (0.25, 0, 0)
+    bpy.context.view_layer.update()
+    assert api.binding_info(target)["cage"] == "Renamed"
+    good = evaluated_positions(target)
+    np.testing.assert_allclose(good, own_positions(target) + [0.25, 0, 0], atol=1e-5)
+    # Cage topology changed: frozen at the last good shape, status says so.
+    bpy.context.view_layer.objects.active = cage
+    import bmesh
+
+    mesh = bmesh.new()
+    mesh.from_mesh(cage.data)
+    bmesh.ops.subdivide_edges(mesh, edges=mesh.edges[:1], cuts=1)
+    mesh.to_mesh(cage.data)
+    mesh.free()
+    cage.data.update()
+    bpy.context.view_layer.update()
+    assert "rebind" in api.binding_info(target)["status"]
+    np.testing.assert_allclose(evaluated_positions(target), good, atol=1e-6)
+    # Rebinding clears the status.
+    api.bind(target, cage)
+    assert api.binding_info(target)["status"] == ""
+    # Cage deleted: frozen, status says so.
+    bpy.data.objects.remove(cage)
+    bpy.context.view_layer.update()
+    assert "deleted" in api.binding_info(target)["status"]
+
+
+def test_target_vertex_count_change_freezes(scene):
+    target, cage = sphere_target(), box_cage()
+    api.bind(target, cage)
+    target.data.vertices.add(1)
+    target.data.update()
+    bpy.context.view_layer.update()
+    info = api.binding_info(target)
+    assert "vertices" in info["status"] and "rebind" in info["status"]
+    positions = evaluated_positions(target)
+    assert np.isfinite(positions).all()
+    np.testing.assert_allclose(positions[:-1], own_positions(target)[:-1], atol=1e-5)
+
+
+def test_unknown_format_version_is_reported(scene):
+    target, cage = sphere_target(), box_cage()
+    api.bind(target, cage)
+    target[storage.PROPERTY]["version"] = 999
+    state.clear_on_load()
+    cage.location = (1, 0, 0)
+    bpy.context.view_layer.update()
+    assert "unknown format version 999" in api.binding_info(target)["status"]
+
+
+def test_binding_holds_one_float32_copy_of_the_weights(scene):
+    target, cage = sphere_target(), box_cage()
+    info = api.bind(target, cage)
+    stored = target[storage.PROPERTY]["weights"]
+    assert stored.typecode == "f" and len(stored) == info["target_vertices"] * 8
+    view = storage.weights_view(target)  # cage-major: one row per cage vertex
+    assert view.dtype == np.float32 and view.shape == (8, info["target_vertices"])
+    assert np.shares_memory(view, np.frombuffer(memoryview(stored), dtype=np.float32))
+    assert all(not hasattr(entry, "weights") for entry in state.targets.values())
+    # The session cache holds the last cage and deformed positions only: (V + N) x 3 floats.
+    entry = state.targets[target.session_uid]
+    assert entry.cage_moved.shape == (8, 3)
+    assert entry.offsets.shape == (len(target.data.vertices), 3)
+
+
+def test_editing_the_bound_mesh_is_reported(scene, tmp_path):
+    target, cage = sphere_target(), box_cage()
+    api.bind(target, cage)
+    bpy.context.view_layer.update()
+    assert api.binding_info(target)["status"] == ""
+    edited = own_positions(target) * 1.1
+    set_vertices(target, edited)
+    bpy.context.view_layer.update()
+    assert "edited since binding" in api.binding_info(target)["status"]
+    # Reopened with a matching mesh: no warning; the check runs on first use after loading.
+    set_vertices(target, edited / 1.1)
+    path = str(tmp_path / "checked.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    assert api.binding_info(bpy.data.objects["Target"])["status"] == ""
+    api.bind(bpy.data.objects["Target"], bpy.data.objects["Cage"])
+    assert api.binding_info(bpy.data.objects["Target"])["status"] == ""
+
+
+@pytest.mark.parametrize("model, rest, poses", [
+    ("horse", "horse/bounding_meshb.obj",
+     ["horse/deformed_bounding_mesh1b.obj", "horse/deformed_bounding_mesh3b.obj"]),
+    ("armadillo", "armadillo/bounding_mesh.obj",
+     ["armadillo/deformed_fixed_1.obj", "armadillo/deformed_bounding_mesh4.obj"]),
+])
+def test_ju_models_match_the_core(scene, model, rest, poses):
+    mesh_file = {"horse": "horse/horse.obj", "armadillo": "armadillo/armadilloman.obj"}[model]
+    points, faces = read_obj(DATA / mesh_file)
+    cage_vertices, cage_faces = read_obj(DATA / rest)
+    target = mesh_object(model, points, faces)
+    cage = mesh_object(model + "_cage", cage_vertices, cage_faces)
+    api.bind(target, cage)
+    weights = mean_value_coordinates(cage_vertices, cage_faces, own_positions(target),
+                                     order=0).weights
+    size = float(np.linalg.norm(np.ptp(points, axis=0)))
+    for pose in poses:
+        posed, _ = read_obj(DATA / pose)
+        set_vertices(cage, posed)
+        bpy.context.view_layer.update()
+        error = np.abs(evaluated_positions(target) - weights @ posed).max()
+        assert error < POSITION_TOLERANCE * size, (pose, error)
+
+
+def test_an_idle_update_reads_no_cage_and_a_moved_cage_only_its_own(scene, monkeypatch):
+    """An update that moves nothing a binding follows (another object moved) reads no cage and
+    takes no fingerprint; moving one of three cages reads that cage alone, and its target
+    follows; moving a target reads its cage (the cage in the target's space changed)."""
+    pairs = []
+    for k in range(3):
+        cage = box_cage(f"Cage {k}")
+        cage.location = (4.0 * k, 0.0, 0.0)
+        target = sphere_target(f"Target {k}")
+        target.location = cage.location
+        api.bind(target, cage)
+        pairs.append((target, cage))
+    other = mesh_object("Unrelated", [[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]])
+    bpy.context.view_layer.update()
+    reads, fingerprints = [], []
+    real_read, real_fingerprint = live_update.read_cage, live_update.fingerprint
+
+    def counted_read(cage, *args, **kwargs):
+        reads.append(cage.name)
+        return real_read(cage, *args, **kwargs)
+
+    monkeypatch.setattr(live_update, "read_cage", counted_read)
+    monkeypatch.setattr(live_update, "fingerprint",
+                        lambda *a: (fingerprints.append(1), real_fingerprint(*a))[1])
+    other.location.z += 1.0
+    bpy.context.view_layer.update()
+    assert reads == [] and fingerprints == []
+    target, cage = pairs[1]
+    cage.scale = (1.5, 1.5, 1.5)
+    bpy.context.view_layer.update()
+    assert set(reads) == {"Cage 1"}
+    np.testing.assert_allclose(evaluated_positions(target), own_positions(target) * 1.5,
+                               atol=POSITION_TOLERANCE)
+    reads.clear()
+    pairs[2][0].location.y += 0.5  # the target moved away from its cage
+    bpy.context.view_layer.update()
+    assert set(reads) == {"Cage 2"}
+
+
+def test_writing_distortion_maps_is_not_taken_for_an_edit_of_the_mesh(scene, monkeypatch):
+    """The maps a cage move writes on the target's mesh are the add-on's own write: the update
+    they cause takes no fingerprint of the target's vertices (an edit would, and is reported)."""
+    target, cage = sphere_target(), box_cage()
+    api.bind(target, cage)
+    target.mvc_cage.distortion_maps = True
+    bpy.context.view_layer.update()
+    checked = []
+    real = live_update.check_target
+    monkeypatch.setattr(live_update, "check_target",
+                        lambda obj: (checked.append(obj.name), real(obj))[1])
+    cage.scale = (1.2, 1.2, 1.2)  # the update writes the maps
+    bpy.context.view_layer.update()
+    bpy.context.view_layer.update()
+    assert target.data.attributes.get("mvc_stretch") is not None and checked == []
+    api.distortion_maps(target)  # written outside an update: the next one sees the write
+    bpy.context.view_layer.update()
+    assert checked == []
+    set_vertices(target, own_positions(target) * 1.01)  # a real edit is still checked
+    bpy.context.view_layer.update()
+    assert checked == ["Target"]
+    assert "the mesh was edited since binding" in api.binding_info(target)["status"]

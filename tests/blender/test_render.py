@@ -9,8 +9,13 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from blender_helpers import add_camera, box_cage, image_pixels, workbench_render  # noqa: E402
-from test_blender_binding import sphere_target  # noqa: E402
+from blender_helpers import (  # noqa: E402
+    add_camera,
+    box_cage,
+    image_pixels,
+    sphere_target,  # noqa: E402
+    workbench_render,
+)
 
 from mvc_cage_addon import api  # noqa: E402
 

@@ -25,7 +25,7 @@ from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
 
 from cages import icosphere  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SCRIPTS = ROOT / "scripts"
 # Positions go through float32 weights: 1e-5 of the mesh size, as in test_blender_binding.
 TOLERANCE = 1e-5

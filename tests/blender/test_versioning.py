@@ -17,7 +17,7 @@ from blender_helpers import evaluated_positions, own_positions  # noqa: E402
 from mvc_cage_addon import api  # noqa: E402
 from mvc_cage_addon.blender import versioning  # noqa: E402
 
-SAVED = Path(__file__).resolve().parent / "data" / "settings_v0" / "settings_v0.blend"
+SAVED = Path(__file__).resolve().parents[1] / "data" / "settings_v0" / "settings_v0.blend"
 
 
 def _open(path) -> None:

@@ -12,7 +12,7 @@ bpy = pytest.importorskip("bpy")
 
 from blender_helpers import add_shape_key, evaluated_positions, own_positions  # noqa: E402
 from mathutils import Vector  # noqa: E402
-from test_blender_rigidify import bound_character, pin, run, size_of  # noqa: E402
+from test_rigidify_objects import bound_character, pin, run, size_of  # noqa: E402
 
 from mvc_cage_addon import api  # noqa: E402
 from mvc_cage_addon.blender import binding, storage  # noqa: E402
@@ -304,7 +304,7 @@ def test_cage_with_generative_modifier_is_written_where_followed(scene, rng):
 
 
 def test_fit_frames_on_a_cage_with_an_animated_shape_key(scene, rng):
-    from test_blender_rigidify import animated_sequence
+    from test_rigidify_objects import animated_sequence
 
     cage, target = bound_character(rng, count=150)
     rest = own_positions(cage).astype(float)

@@ -146,7 +146,7 @@ def test_beside_a_sliver_within_round_off():
     """A rotated cube whose top face is split about a point 1e-7 from one of its edges: points
     on the face's plane over the sliver, 1e-13 to 1e-10 off it on either side, are within
     round-off of the sliver's float64 plane; the exact ray parity decides."""
-    from test_fuzz import random_rotation, ray_parity
+    from test_mvc_fuzz import random_rotation, ray_parity
 
     vertices, triangles = cube()
     rng = np.random.default_rng(9)

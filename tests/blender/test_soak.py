@@ -29,7 +29,7 @@ from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
 
 from cages import character, icosphere  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 FRAMES = 1000
 SAVE_AT = 300  # the mid-session save (the first save takes ~5 MiB that it keeps)
 WARM_UP = 400  # the memory baseline: caches and first-use allocations have settled

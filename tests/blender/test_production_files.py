@@ -14,15 +14,16 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from blender_helpers import (  # noqa: E402
+from blender_helpers import (  # noqa: E402  # noqa: E402
+    POSITION_TOLERANCE,
     box_cage,  # noqa: E402
     evaluated_positions,
     mesh_object,
     own_positions,
     set_vertices,
+    sphere_target,
 )
-from test_blender_binding import POSITION_TOLERANCE, sphere_target  # noqa: E402
-from test_blender_render import render, silhouette_columns  # noqa: E402
+from test_render import render, silhouette_columns  # noqa: E402
 
 from mvc_cage_addon import api  # noqa: E402
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402

@@ -9,28 +9,52 @@ wrong (NaN anywhere) stores nothing; what is imprecise (open cage, far vertices)
 """
 
 import os
-import re
 import subprocess
 import sys
-import tracemalloc
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from blender_helpers import evaluated_positions, mesh_object, own_positions  # noqa: E402
+import re  # noqa: E402
+import tracemalloc  # noqa: E402
+from types import (  # noqa: E402
+    SimpleNamespace,
+)
 
-from mvc_cage_addon import api  # noqa: E402
-from mvc_cage_addon.blender import bind_job, panels, storage  # noqa: E402
-from mvc_cage_addon.blender.operators import job  # noqa: E402
-from mvc_cage_addon.core.tolerances import EXTRAPOLATION_RANGE  # noqa: E402
+from blender_helpers import (  # noqa: E402
+    BOX_QUADS,
+    box_cage,
+    box_vertices,
+    evaluated_positions,
+    mesh_object,
+    own_positions,
+    sphere_target,
+)
 
-from cages import icosphere  # noqa: E402
-from conftest import ROOT  # noqa: E402
+from mvc_cage_addon import (  # noqa: E402
+    api,
+)
+from mvc_cage_addon.blender import (  # noqa: E402
+    bind_job,
+    panels,
+    storage,
+)
+from mvc_cage_addon.blender.operators import (  # noqa: E402
+    job,
+)
+from mvc_cage_addon.core.tolerances import (  # noqa: E402
+    EXTRAPOLATION_RANGE,
+)
 
-BOX_QUADS = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+from cages import (  # noqa: E402
+    icosphere,
+)
+from conftest import (  # noqa: E402
+    ROOT,
+)
+
 BOX_VERTICES = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
 
 
@@ -176,19 +200,6 @@ def test_unbind_operator_failure_is_one_line(scene, monkeypatch, capfd):
 
 # -- item 13 and issue 12: non-finite results, residual, far vertices ---------------------------
 
-def test_far_vertices_bind_and_are_reported_beyond_the_range(scene):
-    # 1e20 and 3e19: the core extrapolates beyond tolerances.EXTRAPOLATE_BEYOND (its direct
-    # formulas returned NaN there): finite weights, reported as beyond the extrapolation range.
-    target = mesh_object("Far", [[0, 0, 0], [0.5, 0.2, 0.1], [1e20, 0, 0], [0, -1e20, 3e19]])
-    info = api.bind(target, box())
-    assert info["beyond_range"] == 2 and api.binding_info(target)["beyond_range"] == 2
-    assert any(w.startswith("2 vertices lie beyond") for w in info["warnings"])
-    weights = storage.weights_view(target).astype(float)  # (V, N) cage-major
-    assert np.isfinite(weights).all()
-    rows = np.abs(weights).max(axis=0)
-    assert (np.abs(weights.sum(axis=0) - 1.0) <= 1e-5 * np.maximum(rows, 1.0)).all()
-
-
 def test_non_finite_weights_fail_the_bind_naming_the_vertices(scene, monkeypatch):
     target = sphere()
     real = bind_job.evaluate
@@ -224,17 +235,25 @@ def test_residual_cannot_hide_a_nan(scene, monkeypatch):
     assert storage.stored(target) is None
 
 
-def test_vertices_beyond_the_extrapolation_range_are_reported(scene, monkeypatch, capfd):
+def test_vertices_beyond_the_extrapolation_range_bind_and_are_reported(scene, monkeypatch,
+                                                                        capfd):
     cage = box()  # diagonal 2 sqrt(3), centre 0
     diagonal = 2 * np.sqrt(3)
     far = 1.5 * EXTRAPOLATION_RANGE * diagonal
+    # 1e20 and 3e19: the core extrapolates beyond tolerances.EXTRAPOLATE_BEYOND (its direct
+    # formulas returned NaN there).
     points = [[0, 0, 0], [0.5, 0, 0], [far, 0, 0], [0, 0, -far],
-              [0.9 * EXTRAPOLATION_RANGE * diagonal, 0, 0]]
+              [0.9 * EXTRAPOLATION_RANGE * diagonal, 0, 0], [1e20, 0, 0], [0, -1e20, 3e19]]
     target = mesh_object("Far", points)
     info = api.bind(target, cage)
-    assert info["beyond_range"] == 2
+    assert info["beyond_range"] == 4 and api.binding_info(target)["beyond_range"] == 4
     warning = next(w for w in info["warnings"] if "extrapolation range" in w)
-    assert warning.startswith("2 vertices lie beyond")
+    assert warning.startswith("4 vertices lie beyond")
+    # Their weights are finite and sum to 1 (to float32, relative to their size).
+    weights = storage.weights_view(target).astype(float)  # (V, N) cage-major
+    assert np.isfinite(weights).all()
+    rows = np.abs(weights).max(axis=0)
+    assert (np.abs(weights.sum(axis=0) - 1.0) <= 1e-5 * np.maximum(rows, 1.0)).all()
     assert any(warning in label for label in draw_panel(target))
     api.unbind(target)
     target.mvc_cage.cage = cage
@@ -242,7 +261,7 @@ def test_vertices_beyond_the_extrapolation_range_are_reported(scene, monkeypatch
     assert result == {"FINISHED"}
     assert f"Warning: {warning}" in reports
     # Within the range: no warning.
-    near = mesh_object("Near", points[:2] + points[4:])
+    near = mesh_object("Near", points[:2] + points[4:5])
     assert api.bind(near, cage)["warnings"] == []
 
 
@@ -346,7 +365,7 @@ def test_failed_api_bind_leaves_allow_open_unchanged(scene):
     api.bind(target, open_cage, allow_open=True)
     assert target.mvc_cage.allow_open is True
     with pytest.raises(api.BindError):
-        api.bind(target, box("Closed", BOX_QUADS[:-1] + [BOX_QUADS[-1]]), allow_open=False,
+        api.bind(target, box("Closed", BOX_QUADS[:-1] + (BOX_QUADS[-1],)), allow_open=False,
                  memory_limit=1)
     assert target.mvc_cage.allow_open is True
 
@@ -423,6 +442,7 @@ def test_memory_limit_message_names_its_source(scene):
     target, cage = sphere(), box()
     with pytest.raises(api.BindError, match=r"over the limit of .* passed as memory_limit"):
         api.bind(target, cage, memory_limit=1000)
+    assert api.binding_info(target) is None
     # Registered from a checkout there is no preferences entry: the default limit applies.
     assert bpy.context.preferences.addons.get("mvc_cage_addon") is None
     small = mesh_object("Small", np.random.default_rng(3).uniform(-0.5, 0.5, (2000, 3)))
@@ -523,9 +543,16 @@ def test_progress_false_cancels_a_bind_done_in_one_step(scene):
     assert calls == [(n, n)] and info["target_vertices"] == n
 
 
-def test_progress_false_at_the_last_of_several_steps_cancels(scene, monkeypatch):
+def test_a_bind_cancelled_at_its_last_step_or_abandoned_leaves_the_target_untouched(
+        scene, monkeypatch):
     target, cage = sphere(), box()
+    before = own_positions(target).copy()
     monkeypatch.setattr(bind_job, "STEP_BYTES", 8 * 8 * 100)  # 100 points per step
+    # The job computes in steps; abandoning it after the first leaves nothing behind.
+    job = bind_job.BindJob(target, cage)
+    assert not job.step()
+    del job
+    assert _untouched(target)
     calls = []
 
     def cancel_at_the_end(done, total):
@@ -537,6 +564,7 @@ def test_progress_false_at_the_last_of_several_steps_cancels(scene, monkeypatch)
     n = len(target.data.vertices)
     assert len(calls) == -(-n // 100) and calls[-1] == n
     assert _untouched(target)
+    np.testing.assert_array_equal(own_positions(target), before)
 
 
 # -- a target with no vertex inside the cage keeps its warning ------------------------------------
@@ -568,3 +596,96 @@ def test_a_target_entirely_outside_the_cage_keeps_its_warning(scene, monkeypatch
     info = api.binding_info(partly)
     assert 0 < info["outside"] < len(partly.data.vertices) and info["warnings"] == []
     assert f"Warning: {info['outside']} vertices lie outside the cage" in reports
+
+
+def test_a_failure_after_storing_leaves_the_target_unbound(scene, monkeypatch):
+    from mvc_cage_addon.blender import nodes, storage
+
+    target, cage = sphere_target(subdivisions=2), box_cage()
+    before = own_positions(target).copy()
+
+    def broken(modifier, count):
+        raise RuntimeError("socket missing")
+
+    monkeypatch.setattr(nodes, "set_bound_count", broken)
+    with pytest.raises(api.BindError, match="bind failed while adding the modifier .*left unbound"):
+        api.bind(target, cage)
+    assert storage.stored(target) is None and nodes.find_modifier(target) is None
+    assert np.array_equal(evaluated_positions(target), before)
+
+
+def run_bind_operator(target):
+    """Run mvc_cage.bind on target: its result set, or the error it reported.
+
+    From Python, Blender turns an operator's ERROR report into a RuntimeError with the message.
+    """
+    with bpy.context.temp_override(object=target, active_object=target,
+                                   selected_objects=[target]):
+        try:
+            return bpy.ops.mvc_cage.bind()
+        except RuntimeError as error:
+            return str(error)
+
+
+def assert_untouched(target, before):
+    assert api.binding_info(target) is None
+    assert "MVC Cage" not in target.modifiers
+    np.testing.assert_array_equal(own_positions(target), before)
+
+
+@pytest.mark.parametrize("case", ["self", "not mesh", "no faces", "open", "misoriented",
+                                  "zero area", "no cage"])
+def test_bad_cages_report_and_change_nothing(scene, case):
+    target = sphere_target()
+    before = own_positions(target).copy()
+    cage = box_cage()
+    expected = {
+        "self": "cannot be the target", "not mesh": "not a mesh", "no faces": "no faces",
+        "open": "open: 2 boundary edges", "misoriented": "inconsistently oriented",
+        "zero area": "zero area", "no cage": "choose a cage",
+    }[case]
+    if case == "self":
+        cage = target
+    elif case == "not mesh":
+        cage = bpy.data.objects.new("Empty", None)
+        bpy.context.scene.collection.objects.link(cage)
+    elif case == "no faces":
+        cage = mesh_object("Points", [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    elif case == "open":
+        cage = box_cage("Open", quads=BOX_QUADS[:5])
+        expected = "open: 4 boundary edges"
+    elif case == "misoriented":
+        cage = box_cage("Flip", quads=BOX_QUADS[:5] + (BOX_QUADS[5][::-1],))
+    elif case == "zero area":
+        v = box_vertices()
+        v[1] = v[0]
+        cage = box_cage("Flat", vertices=v)
+    elif case == "no cage":
+        cage = None
+    with pytest.raises(api.BindError, match=expected):
+        api.bind(target, cage)
+    assert_untouched(target, before)
+    # The operator reports the same message instead of raising.
+    if case not in ("self", "not mesh"):  # the cage picker's poll refuses those two
+        target.mvc_cage.cage = cage
+        result = run_bind_operator(target)
+        assert isinstance(result, str) and expected in result, result
+        assert_untouched(target, before)
+
+
+def test_outside_vertices_are_counted(scene):
+    points = [[0, 0, 0], [0.5, 0.2, 0.1], [1.5, 0, 0], [0, -2, 0], [1.0, 0.3, 0.2]]
+    target = mesh_object("Points", points)  # two outside the 2-unit box, one on its face
+    info = api.bind(target, box_cage())
+    assert (info["inside"], info["on_surface"], info["outside"]) == (2, 1, 2)
+
+
+def test_bind_prints_progress_in_background(scene, capfd, monkeypatch):
+    target, cage = sphere_target(subdivisions=3), box_cage()
+    monkeypatch.setattr(bind_job, "STEP_BYTES", 8 * 8 * 64)  # 64 points per step
+    target.mvc_cage.cage = cage
+    assert run_bind_operator(target) == {"FINISHED"}
+    out = capfd.readouterr().out
+    lines = [line for line in out.splitlines() if line.startswith("MVC bind:")]
+    assert lines[0] == "MVC bind: 0% (0/642 vertices)" and len(lines) >= 10
+    assert "bound 642 vertices to 8 cage vertices" in out

@@ -4,10 +4,12 @@
 
 """Rigidify and fit to shape under the bpy module: the operators, handles, the API, bad input."""
 
+
 import numpy as np
 import pytest
 
 bpy = pytest.importorskip("bpy")
+
 
 from blender_helpers import (  # noqa: E402
     add_camera,
@@ -20,14 +22,33 @@ from blender_helpers import (  # noqa: E402
     workbench_render,
 )
 
-from mvc_cage_addon import api  # noqa: E402
-from mvc_cage_addon.blender import binding, cage_pose, fit, handles, solvers, state  # noqa: E402  # noqa: E402
-from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
+from mvc_cage_addon import (  # noqa: E402
+    api,
+)
+from mvc_cage_addon.blender import (  # noqa: E402
+    binding,
+    cage_pose,
+    fit,
+    handles,
+    panels,
+    solvers,
+    state,
+    storage,
+)
+from mvc_cage_addon.blender import rigidify as glue  # noqa: E402
+from mvc_cage_addon.core.mvc import (  # noqa: E402
+    mean_value_coordinates,
+)
 
-from cages import character, icosphere  # noqa: E402
-from points import interior_points, spread_pins  # noqa: E402
+from cages import (  # noqa: E402
+    character,
+    icosphere,
+)
+from points import (  # noqa: E402
+    interior_points,
+    spread_pins,
+)
 
-# Cage positions are float32 in Blender: 1e-6 of the cage size covers their rounding.
 FLOAT32_TOLERANCE = 1e-6
 
 
@@ -451,7 +472,6 @@ class _Layout:
 
 
 def test_panels_draw(scene, rng):
-    from mvc_cage_addon.blender import panels
 
     cage, target = bound_character(rng)
     pin(cage, [0, 1, 2])
@@ -556,7 +576,7 @@ def bound_cage_of(target):
 
 
 def test_cached_jacobians_are_stored_and_drive_the_maps(scene, rng, tmp_path, monkeypatch):
-    from mvc_cage_addon.blender import distortion, memory, panels, storage
+    from mvc_cage_addon.blender import distortion, memory
 
     vertices, triangles = character()
     cage = mesh_object("Cage", vertices, triangles)
@@ -809,3 +829,83 @@ def test_followed_colour_map_in_an_animation_render(scene, tmp_path):
     first, eleventh = (ball_colour(path) for path in render_frames_1_and_11(tmp_path))
     assert abs(first[0] - first[1]) < 0.1  # white-grey: volume 1
     assert eleventh[0] - eleventh[1] > 0.3  # red: volume 2
+
+
+def test_unexpected_rigidify_error_is_one_report_line(scene, monkeypatch, capfd):
+    rng = np.random.default_rng(3)
+    cage, _ = bound_character(rng)
+    pin(cage, range(6))
+
+    def broken(cage):
+        raise ZeroDivisionError("a bug\nwith two lines")
+
+    monkeypatch.setattr(glue, "rigidify", broken)
+    capfd.readouterr()
+    result = run(bpy.ops.mvc_cage.rigidify, cage)
+    expected = "rigidify failed: ZeroDivisionError: a bug with two lines"
+    assert result.strip() == f"ERROR: Error: {expected}"
+    assert "Traceback" not in capfd.readouterr().out
+
+
+def test_keyframing_in_edit_mode_is_refused_before_anything_is_written(scene):
+    rng = np.random.default_rng(4)
+    cage, _ = bound_character(rng)
+    pin(cage, range(8))
+    moved = own_positions(cage).copy()
+    moved[:4] += 0.3  # a pose the solve changes the free vertices for
+    set_vertices(cage, moved)
+    before = own_positions(cage).copy()
+    bpy.context.view_layer.objects.active = cage
+    bpy.ops.object.mode_set(mode="EDIT")
+    try:
+        with pytest.raises(api.RigidifyError, match="leave edit mode to keyframe the cage"):
+            glue.rigidify(cage, keyframe=True)
+    finally:
+        bpy.ops.object.mode_set(mode="OBJECT")
+    assert np.array_equal(own_positions(cage), before)
+
+
+def test_a_rebind_rewrites_the_distortion_maps(scene):
+    from test_rigidify_objects import attribute_values
+
+    rng = np.random.default_rng(5)
+    cage, target = bound_character(rng, count=60)
+    target.mvc_cage.distortion_maps = True
+    set_vertices(cage, own_positions(cage) * np.array([1.5, 1.0, 1.0]))
+    bpy.context.view_layer.update()
+    assert np.allclose(attribute_values(target.data, "mvc_stretch"), 1.5, rtol=1e-5)
+    api.bind(target, cage)  # rebound at this pose: it is the new rest, the identity
+    bpy.context.view_layer.update()
+    assert np.allclose(attribute_values(target.data, "mvc_stretch"), 1.0, rtol=1e-5)
+
+
+def test_live_mode_keeps_its_cages_and_reads_none_on_an_idle_update(scene, rng, monkeypatch):
+    """Live cages are a kept set (Live switched on or off, duplicates), not found by scanning
+    the file's objects on every update; an update that moves none of a live cage's inputs
+    reads nothing of it, moving its handle re-solves it."""
+    from mvc_cage_addon.blender import live_rigidify
+
+    cage, target = bound_character(rng)
+    pin(cage, np.flatnonzero(own_positions(cage)[:, 2] < 0.2))
+    handle = api.add_handle(cage, (1.5, 0.5, 4.5))
+    other = mesh_object("Unrelated", [[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]])
+    cage.mvc_rigidify.live = True
+    bpy.context.view_layer.update()
+    assert set(state.live_cages) == {cage.session_uid}
+    read = []
+    real = live_rigidify._live_constraints
+    monkeypatch.setattr(live_rigidify, "_live_constraints",
+                        lambda *args: (read.append(args[0].name), real(*args))[1])
+    other.location.z += 1.0
+    bpy.context.view_layer.update()
+    assert read == []
+    before = own_positions(cage).copy()
+    handle.location.x += 0.5
+    bpy.context.view_layer.update()
+    assert read == ["Cage"] and np.abs(own_positions(cage) - before).max() > 1e-3
+    copy = cage.copy()  # a duplicate keeps Live on and joins the set at the next update
+    bpy.context.scene.collection.objects.link(copy)
+    bpy.context.view_layer.update()
+    assert copy.session_uid in state.live_cages
+    cage.mvc_rigidify.live = False
+    assert cage.session_uid not in state.live_cages

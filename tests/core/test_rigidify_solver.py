@@ -465,6 +465,7 @@ def test_fit_recovers_a_random_cage(character_solver, rng):
         fit_cage(weights, weights @ cage, smoothness=1.0)
 
 
+@pytest.mark.slow  # the Ju models: 15k and 48k targets
 @pytest.mark.parametrize("model, rest_file, poses", [
     ("armadillo/armadilloman.obj", "armadillo/bounding_mesh.obj",
      ["armadillo/deformed_fixed_1.obj", "armadillo/deformed_fixed_7.obj",
