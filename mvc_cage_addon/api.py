@@ -72,7 +72,10 @@ def rigidify(cage, **options) -> dict:
     regularised, conflicting, pins, point_handles, frame_handles, samples, margin (absolute).
     Raises RigidifyError (a ValueError) with a message; the cage is unchanged then.
     """
-    return _rigidify.rigidify(cage, **options)
+    if options.pop("write", True):
+        return _rigidify.rigidify(cage, **options)
+    options.pop("keyframe", None)  # nothing is written, so nothing is keyed
+    return _rigidify.solve(cage, **options)
 
 
 def fit_cage(target, *, shape_key: str | None = None, positions=None, source=None,

@@ -78,15 +78,26 @@ def _bound_points(target, data) -> np.ndarray:
     return bound_positions_target_local(target)
 
 
-def update_maps(target, cage_now: np.ndarray, *, evaluate: bool = False,
-                progress=None) -> dict:
-    """Write the maps of target for the cage at cage_now (V,3, target space).
-
-    evaluate: re-evaluate the derivatives (all three maps) even when the binding caches its
-    Jacobians; otherwise a cached binding updates stretch and volume only.  Returns
-    {"vertices", "on_surface", "stretch_max", "volume_min", "hessian_max", "hessian_current",
-    "cached", "seconds"}.  Raises DistortionError.
+def update_maps(target, cage_now: np.ndarray) -> dict:
+    """Write the maps of target for the cage at cage_now (V,3, target space): stretch and
+    volume from the binding's cached Jacobians when it has them (mvc_hessian stays as last
+    evaluated, flagged by hessian_status), else all three evaluated.  Returns {"vertices",
+    "on_surface", "stretch_max", "volume_min", "hessian_max", "hessian_current", "cached",
+    "seconds"}.  Raises DistortionError.
     """
+    return _write_maps(target, cage_now, storage.jacobians_view)
+
+
+def evaluate_maps(target, cage_now: np.ndarray, progress=None) -> dict:
+    """Write the three maps of target for the cage at cage_now (V,3, target space), their
+    derivatives evaluated even when the binding caches its Jacobians; progress(done, total) may
+    return False to cancel (DistortionError).  Returns what update_maps returns."""
+    return _write_maps(target, cage_now, lambda _target: None, progress)
+
+
+def _write_maps(target, cage_now: np.ndarray, cached_gradients, progress=None) -> dict:
+    """update_maps and evaluate_maps: cached_gradients(target) gives the (N,V,3) gradients the
+    maps are taken from, or None to evaluate them."""
     start = time.perf_counter()
     data = storage.current(target)
     if data is None:
@@ -97,7 +108,7 @@ def update_maps(target, cage_now: np.ndarray, *, evaluate: bool = False,
     if len(cage_now) != len(rest_cage):
         raise DistortionError(f"the cage has {len(cage_now)} vertices, {len(rest_cage)} when "
                             f"'{target.name}' was bound: rebind")
-    gradients = None if evaluate else storage.jacobians_view(target)
+    gradients = cached_gradients(target)
     mesh = target.data
     written = state.distortion.setdefault(target.session_uid, state.DistortionState())
     if gradients is None:
@@ -177,7 +188,7 @@ def write_distortion_maps(target, progress=None) -> dict:
     write them on its mesh; see update_maps for the result."""
     if storage.current(target) is None:
         raise DistortionError(f"'{target.name}' is not bound (in the current format): bind it")
-    return update_maps(target, followed_cage_target_local(target), evaluate=True, progress=progress)
+    return evaluate_maps(target, followed_cage_target_local(target), progress)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -28,17 +28,15 @@ from .handles import handle_constraints, handles
 from .solvers import get_solver
 
 
-def rigidify(cage, *, smoothness: float | None = None, rigidity: float | None = None,
-             iterations: int | None = None, use_selection: bool | None = None,
-             sample_count: int | None = None, margin: float | None = None,
-             seed: int | None = None, write: bool = True, keyframe: bool | None = None,
-             depsgraph=None) -> dict:
-    """Solve the cage's pose from its pins and handles and write it (see api.rigidify).
+def solve(cage, *, smoothness: float | None = None, rigidity: float | None = None,
+          iterations: int | None = None, use_selection: bool | None = None,
+          sample_count: int | None = None, margin: float | None = None, seed: int | None = None,
+          depsgraph=None) -> dict:
+    """Solve the cage's pose from its pins and handles without writing it (see api.rigidify
+    for the result); the cage's panel settings record the solve (energies, message).
 
-    Options default to the cage's panel settings (Object.mvc_rigidify); keyframe: key the
-    written pose at the current frame (key_cage); depsgraph: where the
-    handles are read (default: the context's).  Raises RigidifyError; the cage is unchanged
-    then.
+    Options default to the cage's panel settings (Object.mvc_rigidify); depsgraph: where the
+    handles are read (default: the context's).  Raises RigidifyError.
     """
     settings = cage.mvc_rigidify
     smoothness = settings.smoothness if smoothness is None else smoothness
@@ -48,11 +46,7 @@ def rigidify(cage, *, smoothness: float | None = None, rigidity: float | None = 
     sample_count = settings.sample_count if sample_count is None else sample_count
     margin = settings.margin if margin is None else margin
     seed = settings.seed if seed is None else seed
-    keyframe = settings.keyframe if keyframe is None else keyframe
     rest, triangles, _ = rest_pose(cage)
-    if write:
-        check_writable(cage, depsgraph)
-        check_keyable(cage, keyframe)
     current = followed_cage_local(cage, depsgraph)
     pins = pinned_vertices(cage, use_selection)
     check_finite(cage, current)
@@ -65,11 +59,6 @@ def rigidify(cage, *, smoothness: float | None = None, rigidity: float | None = 
                           smoothness=smoothness)
     message = "; ".join([result.message] + notes)
     before = solver.energy(current)
-    if write:
-        write_cage(cage, result.vertices, depsgraph)
-        if keyframe:
-            key_cage(cage)
-        refresh_distortion_maps(cage)
     settings.energy_before = before
     settings.energy_after = result.energy
     settings.message = message
@@ -93,3 +82,21 @@ def rigidify(cage, *, smoothness: float | None = None, rigidity: float | None = 
         "samples": len(solver.samples),
         "margin": solver.margin,
     }
+
+
+def rigidify(cage, *, keyframe: bool | None = None, depsgraph=None, **options) -> dict:
+    """Solve the cage's pose (solve, with these options) and write it so that the followed cage
+    becomes it; keyframe: key the written pose at the current frame (default: the cage's Key
+    Result setting).  Refused before solving when the pose could not be written or keyed.
+    Raises RigidifyError; the cage is unchanged then.
+    """
+    keyframe = cage.mvc_rigidify.keyframe if keyframe is None else keyframe
+    rest_pose(cage)  # "not the cage of a bound mesh" first
+    check_writable(cage, depsgraph)
+    check_keyable(cage, keyframe)
+    result = solve(cage, depsgraph=depsgraph, **options)
+    write_cage(cage, result["vertices"], depsgraph)
+    if keyframe:
+        key_cage(cage)
+    refresh_distortion_maps(cage)
+    return result
