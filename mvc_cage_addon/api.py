@@ -8,6 +8,7 @@
     info = api.bind(target, cage)       # dict, raises api.BindError with a message
     api.unbind(target)
     api.binding_info(target)            # dict or None
+    api.cage_modifiers(target)          # the MVC Cage modifiers, in stack order
     api.rigidify(cage, rigidity=1.0)    # dict, raises api.RigidifyError with a message
     api.fit_cage(target, shape_key="Smile")  # dict
 """
@@ -19,8 +20,9 @@ from .blender.bind_job import unbind as _unbind
 from .blender.live_update import binding_info
 from .core.rigidify import RigidifyError
 
-__all__ = ["bind", "unbind", "binding_info", "BindError", "rigidify", "fit_cage", "add_handle",
-           "distortion_maps", "fit_cage_frames", "check_writable", "RigidifyError"]
+__all__ = ["bind", "unbind", "binding_info", "cage_modifiers", "BindError", "rigidify",
+           "fit_cage", "add_handle", "distortion_maps", "fit_cage_frames", "check_writable",
+           "RigidifyError"]
 
 
 def bind(target, cage, *, allow_open: bool = False, memory_limit: int | None = None,
@@ -47,6 +49,14 @@ def bind(target, cage, *, allow_open: bool = False, memory_limit: int | None = N
 def unbind(target) -> bool:
     """Remove target's binding; True when there was one."""
     return _unbind(target)
+
+
+def cage_modifiers(target) -> list:
+    """target's MVC Cage modifiers in stack order, found by their node group whatever their
+    names ([] for an object that has none)."""
+    from .blender import nodes
+
+    return nodes.find_modifiers(target) if target.type == "MESH" else []
 
 
 def rigidify(cage, **options) -> dict:

@@ -95,6 +95,20 @@ def at_least(minimum: int):
     return parse
 
 
+def non_negative(text: str) -> float:
+    """An argparse type: a finite number of at least 0 (the panel's minimum for the weights)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value >= 0 or value == float("inf"):  # NaN compares false
+        raise argparse.ArgumentTypeError(f"must be a finite number of at least 0, got {text}")
+    return value
+
+
+non_negative.__name__ = "number >= 0"
+
+
 def writable_folder(parser: argparse.ArgumentParser, option: str, path: Path) -> Path:
     """path resolved, created when missing and checked writable (a test file is written and
     removed); a usage error naming option otherwise."""
@@ -189,7 +203,9 @@ def mesh_objects(names: list[str], role: str) -> list:
         if obj is None:
             raise InputError(f"no object named '{name}' ({role}) in {bpy.data.filepath}")
         if obj.type != "MESH":
-            raise InputError(f"the {role} '{name}' is a {obj.type.lower()}, not a mesh")
+            kind = obj.type.lower().replace("_", " ")
+            article = "an" if kind[0] in "aeiou" else "a"
+            raise InputError(f"the {role} '{name}' is {article} {kind}, not a mesh")
         found.append(obj)
     return found
 
@@ -209,13 +225,22 @@ def evaluated_vertices(obj, depsgraph):
 
 
 def check_output(path: Path | None, suffix: str, option: str) -> None:
-    """InputError unless path (when given) ends in suffix and its folder exists."""
+    """InputError unless path (when given) ends in suffix and its folder exists and takes a new
+    file (checked before any work: the output is written beside it, then moved over it)."""
     if path is None:
         return
     if path.suffix != suffix:
         raise InputError(f"{option} must end in {suffix}: {path}")
-    if not path.resolve().parent.is_dir():
-        raise InputError(f"no such folder: {path.resolve().parent}")
+    folder = path.resolve().parent
+    if not folder.is_dir():
+        raise InputError(f"no such folder: {folder}")
+    try:
+        # os.access says yes to root on read-only mounts: write for real.
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".write-test-"):
+            pass
+    except OSError as error:
+        raise InputError(f"{option}: cannot write to the folder {folder}: "
+                         f"{error.strerror or error}") from None
 
 
 def frame_range(pair: list[int] | None) -> list[int] | None:

@@ -10,17 +10,25 @@
 
 --npz        one float32 array per target, named by the object's name, of shape
              (frames, vertices, 3) in the target's object space, and an int array "frames".
-             The positions are the target's mesh as the "MVC Cage" modifier leaves it (modifiers
-             after it are left out for the bake, so the vertex count is the mesh's).
---alembic    the targets, with all their modifiers, through Blender's Alembic exporter.
+             The positions are the target's mesh as its (last) MVC Cage modifier leaves it
+             (modifiers after it are left out for the bake, so the vertex count is the mesh's).
+--alembic    the targets as the render shows them, with all their modifiers (a Subdivision at
+             the end of the stack is applied, not exported as a subdivision scheme), through
+             Blender's Alembic exporter.
 --shape-keys one shape key per frame ("MVC bake FRAME"), keyed 1 on its frame and 0 elsewhere
-             (constant interpolation); the live deformation is turned off (the target's MVC Cage
-             "Viewport" and "Render" toggles) and its other shape keys muted, so that the file
-             plays the bake; saved to FILE.blend itself unless --output is given.
+             (constant interpolation), holding the mesh as the (last) MVC Cage modifier leaves
+             it.  For playback without the add-on, what the keys hold is turned off: the
+             target's other shape keys are muted and its modifiers down to the last MVC Cage
+             one switched off (Viewport and Render); those below it stay on.  The target keeps a
+             record of what was changed, so a later bake (to shape keys again, npz or Alembic)
+             evaluates the target as it was before the first shape-key bake.  Saved to
+             FILE.blend itself unless --output is given.
 
+MVC Cage modifiers are found by their node group, whatever their names.
 Every frame is checked first: a frame whose binding reports a problem (a frozen or edited
 binding) stops the bake with exit code 1, naming the frame. Outputs are written whole or not at
-all. Exit codes: 0 baked, 2 usage or input error, 1 failure.
+all; their folders are checked writable before any work. Exit codes: 0 baked, 2 usage or input
+error, 1 failure.
 """
 
 import sys
@@ -31,8 +39,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _cli  # noqa: E402
 
 BAKE_PREFIX = "MVC bake "
-# The modifier the add-on adds to a bound target (its name in the modifier stack).
-MODIFIER_NAME = "MVC Cage"
+# On a target baked to shape keys: {"KIND:ATTRIBUTE:NAME": [user value, playback value]} for
+# each toggle the bake changed for playback (KIND "key": a shape key's mute; "modifier": a
+# modifier's show_viewport or show_render; "settings": the MVC Cage settings' toggles).
+PLAYBACK = "mvc_bake_playback"
 
 
 def parser() -> _cli.Parser:
@@ -71,13 +81,43 @@ def bound_targets(api, names: list[str]) -> list:
     return targets
 
 
-class BakeSetup:
-    """While baking: each target's live deformation on (its MVC Cage toggles), earlier bakes'
-    shape keys muted and, with later_off, the modifiers after MVC Cage off in the viewport (so
-    that the mesh keeps its vertex count); everything is restored on exit."""
+def _owner(target, kind: str, name: str):
+    if kind == "key":
+        keys = target.data.shape_keys
+        return keys.key_blocks.get(name) if keys is not None else None
+    if kind == "modifier":
+        return target.modifiers.get(name)
+    return target.mvc_cage
 
-    def __init__(self, targets, later_off: bool):
-        self.targets, self.later_off = targets, later_off
+
+def user_state(target) -> list:
+    """[(owner, attribute, the user's value)] for what an earlier --shape-keys bake changed on
+    target for playback and that is still as that bake left it (the user's later changes win)."""
+    record = target.get(PLAYBACK)
+    changes = []
+    for key, (user, playback) in (record.to_dict() if record is not None else {}).items():
+        kind, attribute, name = key.split(":", 2)
+        owner = _owner(target, kind, name)
+        if owner is not None and getattr(owner, attribute) == bool(playback):
+            changes.append((owner, attribute, bool(user)))
+    return changes
+
+
+def baked_modifiers(api, target) -> list:
+    """The modifiers whose result a bake holds: those down to the last MVC Cage modifier."""
+    modifiers = list(target.modifiers)
+    cages = api.cage_modifiers(target)
+    return modifiers[:modifiers.index(cages[-1]) + 1] if cages else []
+
+
+class BakeSetup:
+    """While baking: the target as the user had it before any shape-key bake (user_state), its
+    MVC Cage modifiers on, earlier bakes' shape keys muted and, with later_off, the modifiers
+    after the last MVC Cage off in the viewport (so that the mesh keeps its vertex count);
+    everything is restored on exit."""
+
+    def __init__(self, api, targets, later_off: bool):
+        self.api, self.targets, self.later_off = api, targets, later_off
         self.saved = []  # (object, attribute, value)
 
     def _set(self, owner, attribute, value):
@@ -87,15 +127,19 @@ class BakeSetup:
 
     def __enter__(self):
         for target in self.targets:
+            for owner, attribute, value in user_state(target):
+                self._set(owner, attribute, value)
             self._set(target.mvc_cage, "show_viewport", True)
             self._set(target.mvc_cage, "show_render", True)
+            for modifier in self.api.cage_modifiers(target):
+                self._set(modifier, "show_viewport", True)
+                self._set(modifier, "show_render", True)
             keys = target.data.shape_keys
             for block in keys.key_blocks if keys is not None else ():
                 if block.name.startswith(BAKE_PREFIX):
                     self._set(block, "mute", True)
             if self.later_off:
-                names = [m.name for m in target.modifiers]
-                after = names.index(MODIFIER_NAME) + 1 if MODIFIER_NAME in names else len(names)
+                after = len(baked_modifiers(self.api, target))
                 for modifier in list(target.modifiers)[after:]:
                     self._set(modifier, "show_viewport", False)
         return self
@@ -103,6 +147,38 @@ class BakeSetup:
     def __exit__(self, *_):
         for owner, attribute, value in reversed(self.saved):
             setattr(owner, attribute, value)
+
+
+def write_shape_keys(api, target, frames, positions) -> list[str]:
+    """The bake's shape keys on target, and what they hold turned off for playback (recorded in
+    PLAYBACK); returns the names of the modifiers turned off."""
+    for owner, attribute, value in user_state(target):
+        setattr(owner, attribute, value)  # back to the user's state, recorded afresh below
+    record = {}
+
+    def turn_off(kind, owner, name, attribute):
+        if getattr(owner, attribute):
+            record[f"{kind}:{attribute}:{name}"] = [1, 0]
+            setattr(owner, attribute, False)
+
+    keys = target.data.shape_keys
+    active = target.active_shape_key.name if target.active_shape_key is not None else None
+    for block in keys.key_blocks[1:] if keys is not None else ():
+        if not block.name.startswith(BAKE_PREFIX) and not block.mute:
+            record[f"key:mute:{block.name}"] = [0, 1]
+    _cli.keyed_shape_keys(target, BAKE_PREFIX, frames, positions)  # mutes the other keys
+    if active is not None and active in target.data.shape_keys.key_blocks:
+        target.active_shape_key_index = target.data.shape_keys.key_blocks.find(active)
+    turned_off = []
+    for modifier in baked_modifiers(api, target):
+        if modifier.show_viewport or modifier.show_render:
+            turned_off.append(modifier.name)
+        for attribute in ("show_viewport", "show_render"):
+            turn_off("modifier", modifier, modifier.name, attribute)
+    for attribute in ("show_viewport", "show_render"):  # the panel's toggles, kept in step
+        turn_off("settings", target.mvc_cage, "", attribute)
+    target[PLAYBACK] = record
+    return turned_off
 
 
 def step_frames(api, targets, frames, out: dict | None = None) -> None:
@@ -126,7 +202,7 @@ def step_frames(api, targets, frames, out: dict | None = None) -> None:
                     raise _cli.Failure(
                         f"frame {frame}: '{target.name}' evaluates to {len(positions)} "
                         f"vertices, its mesh has {out[target.name].shape[1]}: a modifier "
-                        f"before {MODIFIER_NAME} changes the vertex count")
+                        "before its MVC Cage modifier changes the vertex count")
                 out[target.name][number] = positions
         _cli.progress_line(number, frames)
 
@@ -146,7 +222,7 @@ def bake_npz(api, targets, frames, path: Path) -> None:
         arrays = {t.name: np.lib.format.open_memmap(
             files[t.name], mode="w+", dtype=np.float32, shape=(len(frames), len(t.data.vertices),
                                                                3)) for t in targets}
-        with BakeSetup(targets, later_off=True):
+        with BakeSetup(api, targets, later_off=True):
             step_frames(api, targets, frames, arrays)
         for array in arrays.values():
             array.flush()
@@ -166,9 +242,11 @@ def write_alembic(path: Path, targets, frames) -> None:
         obj.select_set(obj in targets)
     bpy.context.view_layer.objects.active = targets[0]
     with _cli.atomic_output(path, ".abc") as temporary:
+        # What the render shows: its evaluation (the exporter's default), and a Subdivision at
+        # the end of the stack applied rather than left to the reader (the default).
         result = bpy.ops.wm.alembic_export(filepath=str(temporary), start=frames[0],
-                                           end=frames[-1], selected=True,
-                                           as_background_job=False)
+                                           end=frames[-1], selected=True, apply_subdiv=True,
+                                           evaluation_mode="RENDER", as_background_job=False)
         if "FINISHED" not in result:
             raise _cli.Failure(f"the Alembic exporter returned {sorted(result)}")
     print(f"wrote {Path(path).resolve()}", flush=True)
@@ -179,6 +257,8 @@ def main(argv: list[str]) -> None:
     check_arguments(args)
     frames = _cli.frame_range(args.frames)
     file = _cli.open_blend(args.file)
+    if args.shape_keys and args.output is None:
+        _cli.check_output(file, ".blend", "FILE.blend")
     api = _cli.addon_api()
     targets = bound_targets(api, args.targets)
 
@@ -191,7 +271,7 @@ def main(argv: list[str]) -> None:
         if args.npz:
             bake_npz(api, targets, frames, args.npz)
         elif args.alembic:
-            with BakeSetup(targets, later_off=False):
+            with BakeSetup(api, targets, later_off=False):
                 step_frames(api, targets, frames)
                 write_alembic(args.alembic, targets, frames)
         else:
@@ -199,17 +279,15 @@ def main(argv: list[str]) -> None:
 
             positions = {t.name: np.empty((len(frames), len(t.data.vertices), 3), np.float32)
                          for t in targets}
-            with BakeSetup(targets, later_off=True):
+            with BakeSetup(api, targets, later_off=True):
                 step_frames(api, targets, frames, positions)
     finally:
         scene.frame_set(current)
     if args.shape_keys:
         for target in targets:
-            _cli.keyed_shape_keys(target, BAKE_PREFIX, frames, positions[target.name])
-            settings = target.mvc_cage
-            settings.show_viewport = settings.show_render = False
-            print(f"'{target.name}': {len(frames)} shape keys; live deformation turned off",
-                  flush=True)
+            turned_off = write_shape_keys(api, target, frames, positions[target.name])
+            print(f"'{target.name}': {len(frames)} shape keys; turned off for playback (the "
+                  f"keys hold them): {', '.join(turned_off) or 'nothing'}", flush=True)
         _cli.save_blend(args.output or file)
 
 

@@ -57,14 +57,19 @@ def main(argv: list[str]) -> None:
         try:
             info = api.bind(target, cage, allow_open=args.allow_open, progress=progress)
         except api.BindError as error:
-            raise _cli.Failure(f"cannot bind '{target.name}': {error}") from None
+            # The core names its Python argument; here it is an option of this script.
+            message = str(error).replace("pass allow_open=True", "pass --allow-open")
+            raise _cli.Failure(f"cannot bind '{target.name}': {message}") from None
         line = (f"  bound '{target.name}': {info['target_vertices']} vertices to "
                 f"{info['cage_vertices']} cage vertices in {time.perf_counter() - start:.2f} s")
-        if info.get("outside"):
-            line += f"; {info['outside']} vertices outside the cage (they extrapolate)"
+        outside = info.get("outside")
+        if outside:
+            line += (f"; {outside} {'vertex' if outside == 1 else 'vertices'} outside the cage "
+                     "(they extrapolate)")
         print(line, flush=True)
-        if info.get("status"):
-            print(f"  warning: '{target.name}': {info['status']}", flush=True)
+        # What the panel shows under the binding: its status, then the bind's warnings.
+        for warning in ([info["status"]] if info.get("status") else []) + info["warnings"]:
+            print(f"  warning: '{target.name}': {warning}", flush=True)
     _cli.save_blend(output)
 
 

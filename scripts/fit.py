@@ -37,7 +37,7 @@ def parser() -> _cli.Parser:
     shape = p.add_mutually_exclusive_group(required=True)
     shape.add_argument("--shape-key", metavar="KEY", help="a shape key of the target")
     shape.add_argument("--source", metavar="NAME", help="a mesh object with as many vertices")
-    p.add_argument("--smoothness", type=float, default=0.0,
+    p.add_argument("--smoothness", type=_cli.non_negative, default=0.0,
                    help="weight of the cage's smoothness energy (default 0: least squares)")
     p.add_frames_argument("with --source: fit at each of these frames, one shape key per frame")
     p.add_output_argument()

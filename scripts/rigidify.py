@@ -33,9 +33,9 @@ def parser() -> _cli.Parser:
     p = _cli.Parser(__file__, description="Rigidify a cage from its pins and handles and save.")
     p.add_blend_argument()
     p.add_argument("--cage", required=True, metavar="NAME", help="the cage object")
-    p.add_argument("--rigidity", type=float, help="as-rigid-as-possible weight")
-    p.add_argument("--smoothness", type=float, help="smoothness weight")
-    p.add_argument("--iterations", type=int, help="rigidity iterations")
+    p.add_argument("--rigidity", type=_cli.non_negative, help="as-rigid-as-possible weight (>= 0)")
+    p.add_argument("--smoothness", type=_cli.non_negative, help="smoothness weight (>= 0)")
+    p.add_argument("--iterations", type=_cli.at_least(1), help="rigidity iterations (>= 1)")
     p.add_argument("--use-selection", action="store_true", default=None,
                    help="pin the selected vertices instead of the group 'mvc_pin'")
     p.add_frames_argument("solve at each of these frames and key one shape key per frame")

@@ -568,3 +568,82 @@ def test_a_target_entirely_outside_the_cage_keeps_its_warning(scene, monkeypatch
     info = api.binding_info(partly)
     assert 0 < info["outside"] < len(partly.data.vertices) and info["warnings"] == []
     assert f"Warning: {info['outside']} vertices lie outside the cage" in reports
+
+
+# -- bind messages as the user reads them ------------------------------------------------------
+
+def test_nan_cage_vertex_is_a_bind_error_and_the_panel_says_it(scene, monkeypatch, capfd):
+    target = sphere()
+    vertices = BOX_VERTICES.copy()
+    vertices[5, 1] = np.nan
+    cage = box("Broken", vertices=vertices)
+    with pytest.raises(api.BindError, match=r"^the cage 'Broken' has NaN or infinite "
+                                            r"coordinates at vertex 5$"):
+        api.bind(target, cage)
+    assert api.binding_info(target) is None
+    target.mvc_cage.cage = cage
+    labels = draw_panel(target)  # the pre-bind check: a line, not an exception
+    assert "NaN or infinite coordinates at 1 vertex: 5" in labels, labels
+    OperatorRun(monkeypatch, capfd).assert_failed_in_one_line(
+        target, "the cage 'Broken' has NaN or infinite coordinates at vertex 5")
+
+
+def test_one_vertex_outside_is_said_in_the_singular(scene, monkeypatch, capfd):
+    target = sphere()
+    points = own_positions(target).copy()
+    points[3] = [3.0, 0.0, 0.0]
+    target.data.vertices.foreach_set("co", points.ravel())
+    target.data.update()
+    target.mvc_cage.cage = box()
+    result, _, reports = OperatorRun(monkeypatch, capfd)(target)
+    assert result == {"FINISHED"}
+    assert "Warning: 1 vertex lies outside the cage" in reports, reports
+
+
+def test_an_open_cage_refused_in_the_panel_names_the_checkbox(scene, monkeypatch, capfd):
+    target = sphere()
+    target.mvc_cage.cage = box("Open", BOX_QUADS[:-1])
+    error = OperatorRun(monkeypatch, capfd).assert_failed_in_one_line(target, "the cage is open")
+    assert "turn on Allow Open Cage to accept it" in error and "allow_open" not in error, error
+    with pytest.raises(api.BindError, match="pass allow_open=True"):  # the Python API's words
+        api.bind(target, target.mvc_cage.cage)
+
+
+def test_apply_ends_the_binding_without_calling_the_mesh_edited(scene, capfd):
+    target, cage = sphere(), box()
+    api.bind(target, cage)
+    cage.location.x = 0.3
+    bpy.context.view_layer.update()
+    capfd.readouterr()
+    (modifier,) = [m for m in target.modifiers if m.type == "NODES"]
+    with bpy.context.temp_override(object=target, active_object=target):
+        bpy.ops.object.modifier_apply(modifier=modifier.name)
+    bpy.context.view_layer.update()
+    out = capfd.readouterr().out
+    assert "applied or removed: binding removed" in out
+    assert "edited since binding" not in out, out
+    assert api.binding_info(target) is None
+
+
+def test_a_vertex_added_in_edit_mode_is_flagged_at_once(scene, capfd):
+    import bmesh
+
+    target, cage = sphere(), box()
+    api.bind(target, cage)
+    bpy.context.view_layer.objects.active = target
+    with bpy.context.temp_override(active_object=target, object=target,
+                                   selected_objects=[target]):
+        bpy.ops.object.mode_set(mode="EDIT")
+    try:
+        mesh = bmesh.from_edit_mesh(target.data)
+        mesh.verts.new((0.1, 0.1, 0.1))
+        bmesh.update_edit_mesh(target.data)
+        capfd.readouterr()
+        bpy.context.view_layer.update()
+        status = api.binding_info(target)["status"]
+        assert "no longer has the 162 vertices it was bound with" in status, status
+        assert "passed through unchanged, rebind" in capfd.readouterr().out
+    finally:
+        _leave_edit_mode(target)
+    bpy.context.view_layer.update()
+    assert "no longer has the 162 vertices" in api.binding_info(target)["status"]

@@ -181,6 +181,15 @@ def test_rigidify_and_fit_failures(scene, tmp_path, capfd, mode):
         ("fit.py", ["--target", "Ball", "--shape-key", "X", "--frames", "1", "2"], 2,
          "--frames goes with --source"),
         ("fit.py", ["--target", "Ball", "--source", "Cage"], 1, "cannot fit the cage of 'Ball'"),
+        # Out-of-range settings are usage errors, refused before the file is opened.
+        ("rigidify.py", ["--cage", "Cage", "--iterations", "-3"], 2,
+         "argument --iterations: must be at least 1, got -3"),
+        ("rigidify.py", ["--cage", "Cage", "--rigidity", "-2"], 2,
+         "argument --rigidity: must be a finite number of at least 0, got -2"),
+        ("rigidify.py", ["--cage", "Cage", "--smoothness", "nan"], 2,
+         "argument --smoothness: must be a finite number of at least 0, got nan"),
+        ("fit.py", ["--target", "Ball", "--shape-key", "X", "--smoothness", "-1"], 2,
+         "argument --smoothness: must be a finite number of at least 0, got -1"),
     ]
     for script, args, expected_code, message in cases:
         code, out = run(mode, script, shot, args, capfd)

@@ -81,6 +81,10 @@ class BindJob:
                               "followed")
         if len(self.triangles) == 0:
             raise BindError(f"the cage '{cage.name}' has no faces")
+        bad = np.flatnonzero(~np.isfinite(self.cage_vertices).all(axis=1))
+        if len(bad):
+            raise BindError(f"the cage '{cage.name}' has NaN or infinite coordinates at "
+                            f"{_vertices(bad)}")
         try:
             self.topology = prepare_cage(self.cage_vertices, self.triangles, allow_open=allow_open)
         except CageError as error:

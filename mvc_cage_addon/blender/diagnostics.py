@@ -17,8 +17,12 @@ _diagnostics_cache: dict[str, dict] = {}
 
 
 def cage_diagnostics(cage: bpy.types.Object, target: bpy.types.Object, depsgraph) -> dict:
-    """Counts of what would stop a bind: boundary, non-manifold, misoriented edges, zero-area."""
+    """Counts of what would stop a bind: boundary, non-manifold, misoriented edges, zero-area;
+    with NaN or infinite vertex coordinates, only those ("non_finite": their vertex indices)."""
     vertices, triangles = evaluated_cage(cage, target, depsgraph, triangulate=True)
+    bad = np.flatnonzero(~np.isfinite(vertices).all(axis=1))
+    if len(bad):  # the other checks cannot be made on such coordinates
+        return {"faces": len(triangles), "non_finite": bad}
     if len(triangles) < 4:
         return {"faces": len(triangles)}
     # The panel asks on every redraw and the check costs more than reading the cage: keyed by
@@ -53,7 +57,7 @@ def faces_of_triangles(cage: bpy.types.Object, depsgraph, triangles,
 def zero_area_faces(cage: bpy.types.Object, target: bpy.types.Object, depsgraph) -> np.ndarray:
     """The cage's zero-area faces (Blender face indices), for the panel's pre-bind check."""
     vertices, triangles = evaluated_cage(cage, target, depsgraph, triangulate=True)
-    if len(triangles) < 4:
+    if len(triangles) < 4 or not np.isfinite(vertices).all():
         return np.zeros(0, dtype=np.int64)
     return faces_of_triangles(cage, depsgraph, diagnose_cage(vertices, triangles)
                               .degenerate_triangles)

@@ -91,8 +91,8 @@ def _note(target, entry, kind: str, message: str | None) -> None:
 def check_target(target) -> None:
     """Warn when the target's own rest positions differ from those bound."""
     entry, data = state.targets.get(target.session_uid), stored(target)
-    if entry is None or data is None:
-        return
+    if entry is None or data is None or nodes.find_modifier(target) is None:
+        return  # (no modifier: it was applied, and the binding ends in update_target)
     if len(target.data.vertices) != data.get("base_vertices", data["shape"][0]):
         return  # the node group passes such a mesh through; update_target reports it
     now = fingerprint(mesh_vertices(target.data).astype(np.float32))
@@ -215,7 +215,15 @@ def _static_status(target, data, modifier) -> str:
     return ""
 
 
-def _incoming_mismatch(target, depsgraph) -> bool:
+def _incoming_mismatch(target, depsgraph, data) -> bool:
+    """Whether the node group passed the mesh through (its vertex count is not the bound one)."""
+    if target.data.is_editmode:
+        # In edit mode the evaluated mesh wraps the edit mesh and shows no attributes: count
+        # the edit mesh's vertices (a vertex added or deleted there changes the incoming count).
+        import bmesh
+
+        count = len(bmesh.from_edit_mesh(target.data).verts)
+        return count != data.get("base_vertices", data["shape"][0])
     mesh = target.evaluated_get(depsgraph).data
     return mesh is not None and mesh.attributes.get(nodes.COUNT_MISMATCH) is not None
 
@@ -247,7 +255,7 @@ def update_target(target, depsgraph) -> None:
         _freeze(target, entry, frozen)
         return
     cage = nodes.get_input(modifier, "Cage")
-    if _incoming_mismatch(target, depsgraph):
+    if _incoming_mismatch(target, depsgraph, data):
         _freeze(target, entry, f"the mesh reaching the modifier no longer has the {n} vertices "
                                "it was bound with: passed through unchanged, rebind")
         return

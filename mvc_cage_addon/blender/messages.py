@@ -7,6 +7,20 @@ operator and printed in background runs."""
 
 from ..core.tolerances import EXTRAPOLATION_RANGE
 
+# The core's hint for an open cage names its Python argument; the panel has a checkbox.
+API_ALLOW_OPEN = "pass allow_open=True to accept it"
+PANEL_ALLOW_OPEN = "turn on Allow Open Cage to accept it"
+
+
+def in_panel_words(message: str) -> str:
+    """A bind message as the panel's user reads it (settings named as the panel shows them)."""
+    return message.replace(API_ALLOW_OPEN, PANEL_ALLOW_OPEN)
+
+
+def count(number: int, singular: str, plural: str) -> str:
+    """"1 vertex", "2 vertices": the number with the noun that goes with it."""
+    return f"{number} {singular if number == 1 else plural}"
+
 
 def bind_warnings(data) -> list[str]:
     """Warnings for the stored binding data (the ID property group, or a dict of its fields)."""

@@ -128,6 +128,13 @@ def is_ours(group) -> bool:
     return bool(group.get("mvc_cage")) or group.name.startswith(GROUP_NAME)
 
 
+def find_modifiers(target: bpy.types.Object) -> list:
+    """The target's MVC Cage modifiers in stack order (found by their node group, so renaming
+    them is fine)."""
+    return [modifier for modifier in target.modifiers
+            if modifier.type == "NODES" and is_ours(modifier.node_group)]
+
+
 def find_modifier(target: bpy.types.Object):
     """The target's MVC Cage modifier (found by its node group, so renaming it is fine), or None."""
     for modifier in target.modifiers:

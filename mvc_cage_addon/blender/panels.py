@@ -61,6 +61,12 @@ def _draw_cage_checks(layout, settings, target, context) -> None:
     d = diagnostics.cage_diagnostics(settings.cage, target, context.evaluated_depsgraph_get())
     box = layout.box()
     box.label(text=f"Cage: {d['faces']} triangles")
+    if "non_finite" in d:
+        bad = d["non_finite"]
+        box.label(text=f"NaN or infinite coordinates at {len(bad)} "
+                       f"{'vertex' if len(bad) == 1 else 'vertices'}: "
+                       f"{diagnostics.index_list(bad, 4)}", icon="ERROR")
+        return
     if d["faces"] < 4:
         return
     closed = d["closed"]

@@ -8,7 +8,7 @@ import time
 
 import bpy
 
-from .. import bind_job, storage
+from .. import bind_job, messages, storage
 from . import common
 from .job import JobOperator
 
@@ -59,7 +59,7 @@ class MVC_CAGE_OT_bind(JobOperator, bpy.types.Operator):
 
     def failure_line(self, error: BaseException) -> str:
         if isinstance(error, bind_job.BindError):
-            return str(error)
+            return messages.in_panel_words(str(error))
         return common.failure_line("bind", error)
 
     def finish_job(self, context) -> set:
@@ -72,7 +72,9 @@ class MVC_CAGE_OT_bind(JobOperator, bpy.types.Operator):
         for warning in info["warnings"]:
             self.report({"WARNING"}, warning)
         if info["outside"] and info["inside"]:  # none inside: info["warnings"] said it
-            self.report({"WARNING"}, f"{info['outside']} vertices lie outside the cage")
+            outside = info["outside"]
+            self.report({"WARNING"}, f"{messages.count(outside, 'vertex', 'vertices')} "
+                                     f"{'lies' if outside == 1 else 'lie'} outside the cage")
         self.report({"INFO"}, f"bound {info['target_vertices']} vertices to "
                               f"{info['cage_vertices']} cage vertices in "
                               f"{info['bind_seconds']:.2f} s")

@@ -1,0 +1,276 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
+"""Bakes that play back exactly, from what a pipeline sees: the baked file played without the
+add-on's deformation equals the live result (modifiers above MVC Cage included once), a second
+bake of a baked file equals the first, the modifier is found whatever its name, Alembic holds
+what the render shows, and bad outputs and bind warnings are said before and as the panel does."""
+
+import sys
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from blender_helpers import evaluated_positions, own_positions  # noqa: E402
+from test_scripts_batch import (  # noqa: E402
+    MODES,
+    SCRIPTS,
+    TOLERANCE,
+    expected_at,
+    leftovers,
+    make_scene,
+    run,
+)
+
+from mvc_cage_addon import api  # noqa: E402
+
+
+@pytest.fixture
+def bound_file(scene, tmp_path, capfd):
+    """A .blend with Ball and Pebble bound to Cage by bind.py."""
+    make_scene(tmp_path / "shot.blend")
+    code, out = run("blender", "bind.py", tmp_path / "shot.blend",
+                    ["--cage", "Cage", "--targets", "Ball", "Pebble",
+                     "--output", str(tmp_path / "bound.blend")], capfd)
+    assert code == 0, out
+    return tmp_path / "bound.blend"
+
+
+def bake_script():
+    sys.path.insert(0, str(SCRIPTS))
+    import bake
+
+    return bake
+
+
+def cage_modifiers(obj) -> list:
+    """The MVC Cage modifiers as a user tells them: Geometry Nodes with the add-on's group."""
+    return [m for m in obj.modifiers
+            if m.type == "NODES" and m.node_group and m.node_group.name.startswith("MVC Cage")]
+
+
+def live_positions(name: str, frames) -> dict:
+    obj = bpy.data.objects[name]
+    out = {}
+    for frame in frames:
+        bpy.context.scene.frame_set(frame)
+        out[frame] = evaluated_positions(obj)
+    return out
+
+
+def playback(path, name: str, frames) -> dict:
+    """The positions a baked file plays, with the MVC Cage modifiers removed from the stack (as
+    if the add-on were absent: nothing of the binding can take part)."""
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    obj = bpy.data.objects[name]
+    for modifier in cage_modifiers(obj):
+        obj.modifiers.remove(modifier)
+    return live_positions(name, frames)
+
+
+def add_displace_above(obj, strength: float = 0.2):
+    """A Displace (no texture: every vertex along its normal by strength * 0.5) at the top."""
+    displace = obj.modifiers.new("Displace", "DISPLACE")
+    displace.strength = strength
+    obj.modifiers.move(len(obj.modifiers) - 1, 0)
+    return displace
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_shape_keys_over_a_displace_above_play_back_once(bound_file, tmp_path, capfd, mode):
+    bpy.ops.wm.open_mainfile(filepath=str(bound_file))
+    ball = bpy.data.objects["Ball"]
+    add_displace_above(ball)
+    bpy.ops.wm.save_mainfile()
+    live = live_positions("Ball", (2, 4))
+    # The Displace does move the mesh (0.1 along the normals) on top of the cage.
+    assert np.abs(np.linalg.norm(live[4] - expected_at("Ball", 4), axis=1) - 0.1).max() < 1e-4
+    bpy.ops.wm.open_mainfile(filepath=str(bound_file))
+    output = tmp_path / "keys.blend"
+    code, out = run(mode, "bake.py", bound_file, ["--targets", "Ball", "--frames", "2", "4",
+                                                   "--shape-keys", "--output", str(output)], capfd)
+    assert code == 0, out
+    assert "turned off for playback (the keys hold them): Displace, MVC Cage" in out, out
+    played = playback(output, "Ball", (2, 4))
+    for frame in (2, 4):
+        assert np.abs(played[frame] - live[frame]).max() < TOLERANCE, frame
+    ball = bpy.data.objects["Ball"]
+    assert not ball.modifiers["Displace"].show_viewport
+    assert not ball.modifiers["Displace"].show_render
+
+
+def test_a_modifier_below_stays_on_and_plays_on_the_bake(bound_file, tmp_path, capfd):
+    bpy.ops.wm.open_mainfile(filepath=str(bound_file))
+    ball = bpy.data.objects["Ball"]
+    ball.modifiers.new("Below", "DISPLACE").strength = 0.1
+    bpy.ops.wm.save_mainfile()
+    live = live_positions("Ball", (3,))
+    code, out = run("blender", "bake.py", bound_file,
+                    ["--targets", "Ball", "--frames", "3", "3", "--shape-keys"], capfd)
+    assert code == 0, out
+    played = playback(bound_file, "Ball", (3,))
+    assert bpy.data.objects["Ball"].modifiers["Below"].show_viewport
+    assert np.abs(played[3] - live[3]).max() < TOLERANCE
+
+
+def test_a_rebake_of_a_baked_file_equals_the_first_bake(bound_file, tmp_path, capfd):
+    """The corrective key the first bake muted for playback takes part in every later bake."""
+    bpy.ops.wm.open_mainfile(filepath=str(bound_file))
+    ball = bpy.data.objects["Ball"]
+    ball.shape_key_add(name="Basis")
+    bulge = ball.shape_key_add(name="Bulge")
+    rest = own_positions(ball)
+    bulge.data.foreach_set("co", (rest * [1.3, 1.0, 1.0]).ravel())
+    bulge.value = 1.0
+    ball.shape_key_add(name="Muted by the user").mute = True
+    ball.active_shape_key_index = 1
+    add_displace_above(ball, 0.1)
+    bpy.ops.wm.save_mainfile()
+    live = live_positions("Ball", (2, 3, 4))
+    code, out = run("blender", "bake.py", bound_file,
+                    ["--targets", "Ball", "--frames", "2", "4", "--shape-keys"], capfd)
+    assert code == 0, out
+    first = playback(bound_file, "Ball", (2, 3, 4))
+    for frame in (2, 3, 4):
+        assert np.abs(first[frame] - live[frame]).max() < TOLERANCE
+
+    # To npz from the baked file: the live result with the corrective, not without (0.15 off).
+    npz = tmp_path / "again.npz"
+    code, out = run("blender", "bake.py", bound_file,
+                    ["--targets", "Ball", "--frames", "2", "4", "--npz", str(npz)], capfd)
+    assert code == 0, out
+    with np.load(npz) as cache:
+        for index, frame in enumerate((2, 3, 4)):
+            assert np.abs(cache["Ball"][index] - live[frame]).max() < TOLERANCE, frame
+    # The npz bake leaves the file's playback as it was.
+    ball = bpy.data.objects["Ball"]
+    assert ball.data.shape_keys.key_blocks["Bulge"].mute
+    assert not ball.modifiers["Displace"].show_viewport
+
+    # To shape keys again, over the same file: the same playback as the first bake.
+    code, out = run("blender", "bake.py", bound_file,
+                    ["--targets", "Ball", "--frames", "2", "4", "--shape-keys"], capfd)
+    assert code == 0, out
+    second = playback(bound_file, "Ball", (2, 3, 4))
+    for frame in (2, 3, 4):
+        assert np.abs(second[frame] - first[frame]).max() < 1e-6, frame
+    # The user's own state is what the record gives back: Bulge on, the other key muted by
+    # the user, the active key kept.
+    bpy.ops.wm.open_mainfile(filepath=str(bound_file))
+    ball = bpy.data.objects["Ball"]
+    keys = ball.data.shape_keys.key_blocks
+    assert [k.name for k in keys] == ["Basis", "Bulge", "Muted by the user", "MVC bake 2",
+                                      "MVC bake 3", "MVC bake 4"]
+    assert ball.active_shape_key.name == "Bulge"
+    restored = {(getattr(owner, "name", ""), attribute): value
+                for owner, attribute, value in bake_script().user_state(ball)}
+    assert restored[("Bulge", "mute")] is False
+    assert ("Muted by the user", "mute") not in restored  # muted before: left muted
+    assert restored[("Displace", "show_viewport")] is True
+    assert restored[("MVC Cage", "show_render")] is True
+
+
+def test_the_modifier_is_found_by_type_whatever_its_name(bound_file, tmp_path, capfd):
+    bpy.ops.wm.open_mainfile(filepath=str(bound_file))
+    ball = bpy.data.objects["Ball"]
+    (modifier,) = cage_modifiers(ball)
+    modifier.name = "Body cage"
+    ball.modifiers.new("Subdivision", "SUBSURF")
+    bpy.ops.wm.save_mainfile()
+    npz = tmp_path / "cache.npz"
+    code, out = run("blender", "bake.py", bound_file,
+                    ["--targets", "Ball", "--frames", "5", "5", "--npz", str(npz)], capfd)
+    assert code == 0, out
+    with np.load(npz) as cache:
+        assert cache["Ball"].shape == (1, 162, 3)
+        assert np.abs(cache["Ball"][0] - expected_at("Ball", 5)).max() < TOLERANCE
+    output = tmp_path / "keys.blend"
+    code, out = run("blender", "bake.py", bound_file, ["--targets", "Ball", "--frames", "5", "5",
+                                                        "--shape-keys", "--output", str(output)],
+                    capfd)
+    assert code == 0, out
+    bpy.ops.wm.open_mainfile(filepath=str(output))
+    ball = bpy.data.objects["Ball"]
+    assert not ball.modifiers["Body cage"].show_viewport
+    assert ball.modifiers["Subdivision"].show_viewport  # below: it plays on the bake
+    assert api.cage_modifiers(ball) == [ball.modifiers["Body cage"]]
+
+
+def test_alembic_holds_what_the_render_shows(bound_file, tmp_path, capfd):
+    bpy.ops.wm.open_mainfile(filepath=str(bound_file))
+    ball = bpy.data.objects["Ball"]
+    subdivision = ball.modifiers.new("Subdivision", "SUBSURF")
+    subdivision.levels = subdivision.render_levels = 1
+    bpy.ops.wm.save_mainfile()
+    rendered = live_positions("Ball", (6,))[6]
+    assert len(rendered) > 162
+    abc = tmp_path / "shot.abc"
+    code, out = run("blender", "bake.py", bound_file,
+                    ["--targets", "Ball", "--frames", "6", "6", "--alembic", str(abc)], capfd)
+    assert code == 0, out
+    bpy.ops.wm.open_mainfile(filepath=str(bound_file))
+    before = set(bpy.data.objects)
+    bpy.ops.wm.alembic_import(filepath=str(abc))
+    (imported,) = [obj for obj in bpy.data.objects if obj not in before]
+    bpy.context.scene.frame_set(6)
+    positions = evaluated_positions(imported)
+    assert positions.shape == rendered.shape
+    # The importer may turn the axes; match by sorted coordinates of the same point set.
+    matrix = np.array(imported.matrix_world)[:3, :3]
+    world = positions @ matrix.T
+    assert np.abs(np.sort(world, axis=0) - np.sort(rendered, axis=0)).max() < TOLERANCE
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_an_unwritable_output_folder_is_refused_before_any_work(bound_file, tmp_path, capfd,
+                                                                 mode):
+    # /proc takes no new files, for root too (a chmod'ed folder would not stop root).
+    for option, path in (("--npz", "/proc/cache.npz"), ("--alembic", "/proc/shot.abc")):
+        code, out = run(mode, "bake.py", bound_file,
+                        ["--targets", "Ball", "--frames", "1", "3", option, path], capfd)
+        assert code == 2, out
+        errors = [line for line in out.splitlines() if "error" in line]
+        assert errors == [f"bake.py: error: {option}: cannot write to the folder /proc: "
+                          "Permission denied"] or (len(errors) == 1 and "cannot write to the "
+                                                   "folder /proc" in errors[0]), out
+        assert "baking" not in out and "frame 1" not in out
+    code, out = run(mode, "bake.py", bound_file,
+                    ["--targets", "Ball", "--frames", "1", "3", "--shape-keys", "--output",
+                     "/proc/keys.blend"], capfd)
+    assert code == 2 and "cannot write to the folder /proc" in out and "baking" not in out, out
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_bind_prints_the_warnings_the_panel_shows(scene, tmp_path, capfd, mode):
+    shot = tmp_path / "open.blend"
+    make_scene(shot, open_cage=True)
+    code, out = run(mode, "bind.py", shot, ["--cage", "Cage", "--targets", "Ball", "--allow-open",
+                                            "--output", str(tmp_path / "bound.blend")], capfd)
+    assert code == 0, out
+    warning = [line for line in out.splitlines() if "warning: 'Ball': the cage is open" in line]
+    assert len(warning) == 1 and "its weights miss the mesh by up to" in warning[0], out
+
+    # Far away from the cage: no vertex inside.
+    make_scene(shot)
+    bpy.ops.wm.open_mainfile(filepath=str(shot))
+    bpy.data.objects["Pebble"].location = (10.0, 0.0, 0.0)
+    bpy.ops.wm.save_mainfile()
+    code, out = run(mode, "bind.py", shot, ["--cage", "Cage", "--targets", "Pebble", "--output",
+                                            str(tmp_path / "far.blend")], capfd)
+    assert code == 0, out
+    assert "warning: 'Pebble': no vertex lies inside the cage (162 of 162 outside)" in out, out
+    assert leftovers(tmp_path) == []
+
+
+def test_a_wrong_object_type_is_named_with_its_article(scene, tmp_path, capfd):
+    shot = tmp_path / "shot.blend"
+    make_scene(shot)
+    bpy.ops.wm.open_mainfile(filepath=str(shot))
+    rig = bpy.data.objects.new("Rig", bpy.data.armatures.new("Rig"))
+    bpy.context.scene.collection.objects.link(rig)
+    bpy.ops.wm.save_mainfile()
+    code, out = run("blender", "bind.py", shot, ["--cage", "Rig", "--targets", "Ball"], capfd)
+    assert code == 2 and "the cage 'Rig' is an armature, not a mesh" in out, out
