@@ -300,7 +300,7 @@ def blender_benchmarks(quick: bool) -> None:
           f"(MVC x{md_all / mvc_all:4.1f} faster)")
     print(f"  one cage vertex moved:   MVC {mvc_one * 1e3:6.1f} ms (incremental update)")
 
-    held = target[storage.PROPERTY]["weights"]
+    held = storage.arrays(target[storage.PROPERTY])["weights"]
     weights_bytes = len(held) * 4
     entry = state.targets[target.session_uid]
     cache_bytes = entry.cage_moved.nbytes + entry.offsets.nbytes

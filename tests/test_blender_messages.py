@@ -394,7 +394,7 @@ def _measured_peak(target, cage) -> float:
         _, store_peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
-    stored = memoryview(target[storage.PROPERTY]["weights"])
+    stored = memoryview(storage.arrays(target[storage.PROPERTY])["weights"])
     # The property holds its own copy: both exist while storing.
     assert stored.nbytes == weights.nbytes
     assert not np.shares_memory(np.frombuffer(stored, dtype=np.float32), weights)

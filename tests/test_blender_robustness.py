@@ -251,7 +251,7 @@ def test_bind_prints_progress_in_background(scene, capfd, monkeypatch):
 def test_binding_holds_one_float32_copy_of_the_weights(scene):
     target, cage = sphere_target(), box_cage()
     info = api.bind(target, cage)
-    stored = target[storage.PROPERTY]["weights"]
+    stored = storage.arrays(target[storage.PROPERTY])["weights"]
     assert stored.typecode == "f" and len(stored) == info["target_vertices"] * 8
     view = storage.weights_view(target)  # cage-major: one row per cage vertex
     assert view.dtype == np.float32 and view.shape == (8, info["target_vertices"])
@@ -331,3 +331,47 @@ def test_editing_the_bound_mesh_is_reported(scene, tmp_path):
     assert api.binding_info(bpy.data.objects["Target"])["status"] == ""
     api.bind(bpy.data.objects["Target"], bpy.data.objects["Cage"])
     assert api.binding_info(bpy.data.objects["Target"])["status"] == ""
+
+
+HELD_ONCE_SCRIPT = r"""
+import ctypes, sys
+sys.path.insert(0, {root!r}); sys.path.insert(0, {tests!r})
+import bpy, numpy as np
+import mvc_cage_addon
+mvc_cage_addon.register()
+from mvc_cage_addon import api
+from blender_helpers import mesh_object, reset_scene
+from cages import icosphere
+
+def resident():
+    ctypes.CDLL("libc.so.6").malloc_trim(0)  # freed temporaries back to the system first
+    for line in open("/proc/self/status"):
+        if line.startswith("VmRSS"):
+            return int(line.split()[1]) * 1024
+
+reset_scene()
+points = np.random.default_rng(3).uniform(-0.5, 0.5, (50_000, 3))
+target = mesh_object("Cloud", points)
+cage = mesh_object("Cage", *icosphere(3))
+bpy.context.view_layer.update()
+before = resident()
+info = api.bind(target, cage)
+for x in (0.01, 0.02):  # re-evaluations of the target (the evaluated copy made anew)
+    cage.location.x = x
+    bpy.context.view_layer.update()
+print("HELD", resident() - before, info["memory_bytes"])
+"""
+
+
+def test_the_weights_are_held_once_in_memory(tmp_path):
+    """Resident memory after binding and moving the cage: the weights once (the evaluated copy
+    of the object must not hold a second copy), plus the small per-vertex state."""
+    from conftest import ROOT
+
+    script = HELD_ONCE_SCRIPT.format(root=str(ROOT), tests=str(ROOT / "tests"))
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stdout + done.stderr
+    held, weights = map(int, done.stdout.split("HELD")[1].split())
+    assert weights == 50_000 * 642 * 4
+    assert held < 1.5 * weights, (held / 2**20, weights / 2**20)

@@ -25,6 +25,7 @@ from blender_helpers import (  # noqa: E402
 )
 
 from mvc_cage_addon import api  # noqa: E402
+from mvc_cage_addon.blender import storage  # noqa: E402
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
 
 from cages import character, icosphere  # noqa: E402
@@ -176,7 +177,8 @@ first_update = evaluated(target)      # recomputed from the stored weights
 bpy.context.scene.frame_set({last})
 last = evaluated(target)
 info = api.binding_info(target)
-weights = np.array(target["mvc_cage_binding"]["weights"], dtype=np.float32)
+from mvc_cage_addon.blender import storage
+weights = np.array(storage.arrays(target["mvc_cage_binding"])["weights"], dtype=np.float32)
 np.savez({out!r}, at_save=at_save, first_update=first_update, last=last, weights=weights,
          status=np.array(info["status"]))
 """
@@ -206,7 +208,7 @@ def state_of(target) -> dict:
     data = target.get("mvc_cage_binding")
     return {
         "binding": None if data is None else (
-            np.array(data["weights"], np.float32).tobytes(), list(data["shape"])),
+            np.array(storage.arrays(data)["weights"], np.float32).tobytes(), list(data["shape"])),
         "modifiers": [(m.name, m.type) for m in target.modifiers],
         "cage": target.mvc_cage.cage.name if target.mvc_cage.cage else None,
         "carrier": target.mvc_cage.carrier.name if target.mvc_cage.carrier else None,

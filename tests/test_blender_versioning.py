@@ -77,3 +77,28 @@ def test_a_file_saved_before_the_settings_moved_opens_with_every_setting(scene, 
     _open(again)
     _expect_every_setting()
     assert versioning.update_settings() == 0
+
+
+def test_a_binding_saved_with_its_weights_in_the_object_deforms_unchanged(scene, tmp_path):
+    """Files saved before the weights had a datablock of their own keep them in the object's
+    group: read there, they deform as they did; a rebind moves them out."""
+    from mvc_cage_addon.blender import storage
+
+    _open(SAVED)
+    target, cage = bpy.data.objects["Target"], bpy.data.objects["Cage"]
+    data = target[storage.PROPERTY]
+    assert "weights" in data and storage.ARRAYS_POINTER not in data  # as saved then
+    settings = target.mvc_cage
+    settings.strength, settings.vertex_group, settings.invert_mask = 1.0, "", False
+    bpy.context.view_layer.update()
+    info = api.binding_info(target)
+    assert info["status"] == "" and info["jacobian_bytes"] == 4 * 3 * info["memory_bytes"] // 4
+    before = evaluated_positions(target)
+    cage.location.x += 0.3  # a translation of a closed cage moves every vertex with it
+    bpy.context.view_layer.update()
+    np.testing.assert_allclose(evaluated_positions(target) - before,
+                               np.tile([0.3, 0.0, 0.0], (len(before), 1)), atol=1e-5)
+    api.bind(target, cage)
+    data = target[storage.PROPERTY]
+    assert "weights" not in data and data[storage.ARRAYS_POINTER] is not None
+    np.testing.assert_allclose(evaluated_positions(target), own_positions(target), atol=1e-5)

@@ -103,9 +103,10 @@ def test_format_1_binding_is_flagged_rebind(scene, tmp_path, capfd):
     target, cage = sphere_target(), box_cage()
     api.bind(target, cage)
     data = target[storage.PROPERTY]
-    old = {key: data[key] for key in ("weights", "shape", "triangles", "target_fingerprint",
+    old = {key: data[key] for key in ("shape", "triangles", "target_fingerprint",
                                       "bind_seconds", "residual", "inside", "on_surface",
                                       "outside", "triangle_count")}
+    old["weights"] = storage.arrays(data)["weights"]  # format 1 kept them in the group
     target[storage.PROPERTY] = {"version": 1, "cage_fingerprint": "x", **old}
     path = str(tmp_path / "format1.blend")
     bpy.ops.wm.save_as_mainfile(filepath=path)

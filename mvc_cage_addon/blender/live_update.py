@@ -382,7 +382,7 @@ def binding_info(target) -> dict | None:
         "outside": data.get("outside"),
         "bind_seconds": data.get("bind_seconds"),
         "memory_bytes": shape[0] * shape[1] * 4,
-        "jacobian_bytes": len(data["jacobians"]) * 4 if "jacobians" in data else 0,
+        "jacobian_bytes": storage.jacobian_count(data) * 4,
         "residual": data.get("residual"),
         "beyond_range": data.get("beyond_range", 0),
         "status": (entry.status if entry else "") or _static_status(

@@ -21,6 +21,13 @@ The binding lives in the target object's ID property "mvc_cage_binding" (format 
 - "jacobians" (optional, the "Cache Jacobians" bind setting): float32 (N*V*3), grad lambda_i at
   each bound vertex, point-major ((N, V, 3) flattened), zero rows on the cage surface.
 
+The two large arrays, "weights" and "jacobians", are kept in a datablock of their own (a Text
+named ".mvc_cage arrays <target>", which the depsgraph never evaluates), referenced from the
+group as "arrays": an ID property of the object itself would be copied into the object's
+evaluated copy on every evaluation, holding the weights twice.  Bindings saved before keep them
+in the group and are read there.  A duplicated target shares its original's arrays (they are
+only read) until it is rebound.
+
 A saved file deforms on reopening with no recompute; the weights are read through a zero-copy
 view, so the binding holds them once.  Format 1 (no rest pose, absolute positions) is recognised
 and reported as needing a rebind.
@@ -33,6 +40,10 @@ import numpy as np
 
 PROPERTY = "mvc_cage_binding"
 FORMAT_VERSION = 2
+# The binding's pointer to its arrays datablock, and the datablock's property holding them.
+ARRAYS_POINTER = "arrays"
+ARRAYS = "mvc_cage_arrays"
+LARGE = ("weights", "jacobians")
 
 
 def fingerprint(*arrays: np.ndarray) -> str:
@@ -66,20 +77,36 @@ def weights_view(target) -> np.ndarray | None:
     return None if data is None else view(data)
 
 
+def arrays(data):
+    """The group holding a stored binding's "weights" and "jacobians": the arrays datablock's,
+    or the binding's own group (bindings saved before the arrays had a datablock)."""
+    block = data.get(ARRAYS_POINTER)
+    if block is not None:
+        return block[ARRAYS]
+    return data
+
+
 def view(data) -> np.ndarray:
     """(V,N) float32 view of the weights of a stored binding of the current format version."""
     n, v = data["shape"]
-    return np.frombuffer(memoryview(data["weights"]), dtype=np.float32).reshape(v, n)
+    return np.frombuffer(memoryview(arrays(data)["weights"]), dtype=np.float32).reshape(v, n)
+
+
+def jacobian_count(data) -> int:
+    """The number of float32 values in the binding's cached Jacobians (0 without them)."""
+    held = arrays(data)
+    return len(held["jacobians"]) if "jacobians" in held else 0
 
 
 def jacobians_view(target) -> np.ndarray | None:
     """(N,V,3) float32 view of the gradients cached at bind ("Cache Jacobians"; zero rows for
     vertices on the cage surface), or None when the binding has none.  A new view for each use."""
     data = current(target)
-    if data is None or "jacobians" not in data:
+    if data is None or "jacobians" not in arrays(data):
         return None
     n, v = data["shape"]
-    return np.frombuffer(memoryview(data["jacobians"]), dtype=np.float32).reshape(n, v, 3)
+    return np.frombuffer(memoryview(arrays(data)["jacobians"]),
+                         dtype=np.float32).reshape(n, v, 3)
 
 
 def _rows(data, key: str, dtype) -> np.ndarray:
@@ -114,13 +141,34 @@ def cage_to_target(target) -> np.ndarray | None:
 
 
 def write(target, record: dict) -> None:
-    """Store a binding record (arrays and numbers, see the module docstring) on the target."""
-    target[PROPERTY] = {"version": FORMAT_VERSION, **record}
+    """Store a binding record (arrays and numbers, see the module docstring) on the target; its
+    "weights" and "jacobians" go to a new arrays datablock (a duplicate may share the old one)."""
+    record = dict(record)
+    large = {key: record.pop(key) for key in LARGE if key in record}
+    block = bpy.data.texts.new(f".mvc_cage arrays {target.name}")
+    block[ARRAYS] = large
+    previous = _arrays_block(target)
+    target[PROPERTY] = {"version": FORMAT_VERSION, **record, ARRAYS_POINTER: block}
+    _remove_if_unused(previous)
 
 
 def remove(target) -> bool:
-    """Delete the stored binding; True when there was one."""
+    """Delete the stored binding (and its arrays datablock once no binding uses it); True when
+    there was one."""
     if stored(target) is None:
         return False
+    previous = _arrays_block(target)
     del target[PROPERTY]
+    _remove_if_unused(previous)
     return True
+
+
+def _arrays_block(target):
+    data = stored(target)
+    return None if data is None else data.get(ARRAYS_POINTER)
+
+
+def _remove_if_unused(block) -> None:
+    """Remove an arrays datablock no binding refers to any more (a duplicate's still does)."""
+    if block is not None and block.library is None and block.users == 0:
+        bpy.data.texts.remove(block)
