@@ -7,8 +7,9 @@
     from mvc_cage_addon import api
     info = api.bind(target, cage)       # dict, raises api.BindError with a message
     api.unbind(target)
-    api.binding_info(target)            # dict or None
+    api.binding_info(target)            # dict or None (modifier=...: that modifier's binding)
     api.cage_modifiers(target)          # the MVC Cage modifiers, in stack order
+    api.bind(target, head_cage, modifier=None)  # a second cage: stacked, a modifier of its own
     api.rigidify(cage, rigidity=1.0)    # dict, raises api.RigidifyError with a message
     api.fit_cage(target, shape_key="Smile")  # dict
 """
@@ -17,7 +18,7 @@ from .blender import rigidify as _rigidify
 from .blender.bind_job import BindError
 from .blender.bind_job import bind as _bind
 from .blender.bind_job import unbind as _unbind
-from .blender.live_update import binding_info
+from .blender.live_update import binding_info as _binding_info
 from .core.rigidify import RigidifyError
 
 __all__ = ["bind", "unbind", "binding_info", "cage_modifiers", "BindError", "rigidify",
@@ -26,8 +27,13 @@ __all__ = ["bind", "unbind", "binding_info", "cage_modifiers", "BindError", "rig
 
 
 def bind(target, cage, *, allow_open: bool = False, memory_limit: int | None = None,
-         progress=None, cache_jacobians: bool | None = None) -> dict:
-    """Bind mesh object target to mesh object cage; returns binding_info(target).
+         progress=None, cache_jacobians: bool | None = None, modifier=None) -> dict:
+    """Bind mesh object target to mesh object cage; returns binding_info(target, modifier).
+
+    modifier : the MVC Cage modifier of target to bind (each has a binding of its own: stacked
+    cages, bound to the mesh as it reaches them).  By default: the one already bound to this
+    cage, else (target not bound yet) its first one, else one without a binding, else a new one
+    at the end of the stack; a second cage is stacked over the first, never put in its place.
 
     memory_limit : bytes; by default the add-on preference "Bind Memory Limit" (4096 MiB when
     the add-on has no preferences entry).  progress(done, total) is called after every step
@@ -38,7 +44,7 @@ def bind(target, cage, *, allow_open: bool = False, memory_limit: int | None = N
     settings are unchanged then.
     """
     info = _bind(target, cage, allow_open=allow_open, memory_limit=memory_limit,
-                 progress=progress, cache_jacobians=cache_jacobians)
+                 progress=progress, cache_jacobians=cache_jacobians, modifier=modifier)
     # Only once bound: a refused bind must not change what the panel shows.
     target.mvc_cage.allow_open = allow_open
     if cache_jacobians is not None:  # a rebind from the panel keeps it
@@ -46,9 +52,16 @@ def bind(target, cage, *, allow_open: bool = False, memory_limit: int | None = N
     return info
 
 
-def unbind(target) -> bool:
-    """Remove target's binding; True when there was one."""
-    return _unbind(target)
+def unbind(target, modifier=None) -> bool:
+    """Remove target's bindings (with modifier: that MVC Cage modifier's only) and their
+    modifiers; True when there was one."""
+    return _unbind(target, modifier)
+
+
+def binding_info(target, modifier=None) -> dict | None:
+    """What the panel shows about a binding (a dict), or None when it is not bound: the binding
+    of one of target's MVC Cage modifiers, or by default its first binding."""
+    return _binding_info(target, modifier)
 
 
 def cage_modifiers(target) -> list:

@@ -13,7 +13,7 @@ from ..core.cage import diagnose_cage, prepare_cage
 from ..core.errors import CageError
 from ..core.mvc import evaluate
 from ..core.tolerances import EXTRAPOLATION_RANGE
-from . import distortion, live_update, memory, nodes, registry, rigidify, storage
+from . import distortion, layers, live_update, memory, nodes, registry, rigidify, storage
 from .carrier import ensure_carrier, remove_carrier
 from .diagnostics import faces_of_triangles, index_list
 from .mesh_data import cage_to_target, incoming_vertices, mesh_vertices, read_cage, transform
@@ -48,7 +48,7 @@ class BindJob:
     """
 
     def __init__(self, target, cage, *, allow_open=False, memory_limit=None,
-                 cache_jacobians=None):
+                 cache_jacobians=None, modifier=None):
         if target is None or target.type != "MESH":
             raise BindError("the target must be a mesh object")
         if cage is None:
@@ -60,13 +60,15 @@ class BindJob:
         refuse_library_data(target)
         self.start = time.perf_counter()
         self.target, self.cage = target, cage
+        # None: a new MVC Cage modifier at the end of the stack (stacked cages, layers.py).
+        self.modifier = choose_modifier(target, cage, modifier)
         # Edits made in edit mode live in the edit mesh until flushed: bind what the user sees
         # (the mesh reaching the modifier and the fingerprint of the mesh's own vertices).
         for obj in (target, cage):
             if obj.mode == "EDIT":
                 obj.update_from_editmode()
         # Read first: it evaluates the stack up to the modifier, then restores it.
-        self.points = incoming_vertices(target, nodes.find_modifier(target))
+        self.points = incoming_vertices(target, self.modifier)
         depsgraph = bpy.context.evaluated_depsgraph_get()
         read = read_cage(cage, depsgraph, triangulate=True)
         self.cage_local, self.cage_source, self.cage_topology = (read.local, read.source,
@@ -166,7 +168,14 @@ class BindJob:
                             "nothing was stored: are those vertices very far from the cage?")
         inside, on = self.inside, self.on_surface
         own_points = mesh_vertices(target.data)
+        try:
+            modifier = self.modifier if self.modifier is not None else nodes.add_modifier(target)
+        except Exception as error:
+            raise BindError(f"cannot add the MVC Cage modifier ({type(error).__name__}: "
+                            f"{error}): nothing was stored") from error
+        layer = layers.of_modifier(target, modifier)
         storage.write(target, {
+            layers.MODIFIER_UID: modifier.persistent_uid,
             "weights": self.weights.ravel(),
             "shape": [self.total, len(self.cage_vertices)],
             "triangles": self.triangles.astype(np.int32).ravel(),
@@ -189,28 +198,30 @@ class BindJob:
             "beyond_range": self.beyond_range,
             "target_size": float(np.linalg.norm(np.ptp(self.points, axis=0))),
             **({} if self.jacobians is None else {"jacobians": self.jacobians.ravel()}),
-        })
+        }, layer.key)
         self.weights = self.jacobians = None  # the ID property holds the only copies now
         try:
-            self._attach(target, cage)
+            self._attach(target, cage, layer)
         except Exception as error:  # a stored binding without its modifier would mislead
-            unbind(target)
+            unbind(target, modifier if not layer.primary else None)
             raise BindError(f"bind failed while adding the modifier ({type(error).__name__}: "
                             f"{error}): '{target.name}' is left unbound") from error
         # Handles captured against an earlier rest stand for the points under them now.
         rigidify.rebase_handles(cage)
-        return live_update.binding_info(target)
+        return live_update.binding_info(target, modifier)
 
-    def _attach(self, target, cage) -> None:
+    def _attach(self, target, cage, layer) -> None:
         """The modifier, carrier and session state of the binding just stored."""
-        target.mvc_cage.cage = cage
-        live_update.new_entry(target)  # the rest positions are those just bound
-        carrier = ensure_carrier(target)
+        modifier = layer.modifier
+        live_update.new_entry(target, layer)  # the rest positions are those just bound
+        carrier = ensure_carrier(target, layer)
         # Rest offsets are zero: an empty carrier until the first update fills it.
-        modifier = nodes.ensure_modifier(target)
-        settings = target.mvc_cage
-        nodes.set_strength(modifier, settings.strength)
-        nodes.set_mask(modifier, settings.vertex_group, settings.invert_mask)
+        modifier.node_group = nodes.node_group()
+        if layer.primary:  # its settings are the panel's (target.mvc_cage)
+            target.mvc_cage.cage = cage
+            settings = target.mvc_cage
+            nodes.set_strength(modifier, settings.strength)
+            nodes.set_mask(modifier, settings.vertex_group, settings.invert_mask)
         nodes.set_objects(modifier, cage, carrier)
         nodes.set_bound_count(modifier, self.total)
         # Getting the depsgraph evaluates it, and the add-on's depsgraph handler then deforms
@@ -237,9 +248,30 @@ def _cage_message(cage, depsgraph, source, vertices, triangles, error: CageError
             f"(face indices: {index_list(faces)})")
 
 
+def choose_modifier(target, cage, modifier=None):
+    """The MVC Cage modifier a bind of target to cage goes to (None: a new one, added at the end
+    of the stack): the given one; else the one already bound to this cage; else, for a target
+    with no binding, its first MVC Cage modifier; else one without a binding; else a new one
+    (a second cage is stacked, never silently put in place of the first)."""
+    modifiers = nodes.find_modifiers(target)
+    if modifier is not None:
+        if modifier not in modifiers:
+            raise BindError(f"'{modifier.name}' is not an MVC Cage modifier of '{target.name}'")
+        return modifier
+    for layer in layers.bound(target):
+        if layer.modifier is not None and nodes.get_input(layer.modifier, "Cage") == cage:
+            return layer.modifier
+    if not layers.has_binding(target):
+        return modifiers[0] if modifiers else None
+    return next((layer.modifier for layer in layers.of(target)
+                 if layer.data is None and layer.modifier is not None), None)
+
+
 def bind(target, cage, *, allow_open=False, memory_limit=None, progress=None,
-         cache_jacobians=None) -> dict:
-    """Compute and store the binding of target to cage; returns binding_info(target).
+         cache_jacobians=None, modifier=None) -> dict:
+    """Compute and store the binding of target to cage; returns binding_info(target, modifier).
+
+    modifier: the MVC Cage modifier to bind (choose_modifier picks or adds one by default).
 
     progress(done, total) is called after every step, the last one included, and may return
     False to cancel.  cache_jacobians: also store the coordinates' gradients (default: the
@@ -247,7 +279,7 @@ def bind(target, cage, *, allow_open=False, memory_limit=None, progress=None,
     (also when cancelled); the target is untouched then.
     """
     job = BindJob(target, cage, allow_open=allow_open, memory_limit=memory_limit,
-                  cache_jacobians=cache_jacobians)
+                  cache_jacobians=cache_jacobians, modifier=modifier)
     finished = False
     while not finished:
         finished = job.step()
@@ -257,20 +289,26 @@ def bind(target, cage, *, allow_open=False, memory_limit=None, progress=None,
     return job.finish()
 
 
-def unbind(target) -> bool:
-    """Remove the binding, the modifier and the carrier; True when there was one.
+def unbind(target, modifier=None) -> bool:
+    """Remove a binding, its modifier and its carrier; True when there was one.  By default
+    every binding of the target (each MVC Cage modifier); with modifier, that one's only.
 
     A carrier another object still uses (a duplicate not yet updated) is left to it.  Raises
     BindError for a linked or overridden target.
     """
     refuse_library_data(target)
-    had = storage.remove(target)
-    modifier = nodes.find_modifier(target)
-    if modifier is not None:
-        target.modifiers.remove(modifier)
-    remove_carrier(target)
-    distortion.remove_maps(target.data)  # "the mesh exactly as it was"
-    live_update.drop_entry(target)
-    registry.discard(target)
+    had = False
+    for layer in layers.of(target):
+        if modifier is not None and layer.modifier != modifier:
+            continue
+        remove_carrier(target, layer)
+        had = storage.remove(target, layer.key) or had
+        if layer.modifier is not None:
+            target.modifiers.remove(layer.modifier)
+        live_update.drop_entry(target, layer)
+        if layer.primary:
+            distortion.remove_maps(target.data)  # "the mesh exactly as it was"
+    if not layers.has_binding(target):
+        registry.discard(target)
     target.update_tag()
     return had

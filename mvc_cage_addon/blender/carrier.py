@@ -15,29 +15,43 @@ import numpy as np
 from . import registry
 
 
-def new_carrier(target) -> bpy.types.Object:
-    """A new, empty carrier for target (set as its carrier and claimed by it)."""
-    mesh = bpy.data.meshes.new(f"{target.name} MVC positions")
+def _layer(target, layer):
+    if layer is None:
+        from .layers import Layer
+        from .storage import PROPERTY
+
+        layer = Layer(target, PROPERTY, None)
+    return layer
+
+
+def new_carrier(target, layer=None) -> bpy.types.Object:
+    """A new, empty carrier for target's layer (by default its first binding), set as the
+    layer's carrier and claimed by the target."""
+    layer = _layer(target, layer)
+    name = target.name if layer.primary else f"{target.name} {layer.modifier.name}"
+    mesh = bpy.data.meshes.new(f"{name} MVC positions")
     carrier = bpy.data.objects.new(mesh.name, mesh)
-    target.mvc_cage.carrier = carrier
+    layer.set_carrier(carrier)
     registry.owns(target, carrier)
     return carrier
 
 
-def ensure_carrier(target) -> bpy.types.Object:
-    """The target's own carrier object: created when missing, when it is another's, or when it
+def ensure_carrier(target, layer=None) -> bpy.types.Object:
+    """The layer's own carrier object: created when missing, when it is another's, or when it
     is linked from a library (a linked or overridden target gets a local one)."""
-    carrier = target.mvc_cage.carrier
+    layer = _layer(target, layer)
+    carrier = layer.carrier()
     if (carrier is None or carrier.type != "MESH" or carrier.library is not None
             or not registry.owns(target, carrier)):
-        carrier = new_carrier(target)
+        carrier = new_carrier(target, layer)
     return carrier
 
 
-def remove_carrier(target) -> None:
-    """Drop the target's carrier; it is deleted unless another object still uses it."""
-    carrier = target.mvc_cage.carrier
-    target.mvc_cage.carrier = None
+def remove_carrier(target, layer=None) -> None:
+    """Drop the layer's carrier; it is deleted unless another object still uses it."""
+    layer = _layer(target, layer)
+    carrier = layer.carrier()
+    layer.set_carrier(None)
     if carrier is None or registry.sharing(target, carrier):
         return
     mesh = carrier.data
@@ -46,9 +60,9 @@ def remove_carrier(target) -> None:
         bpy.data.meshes.remove(mesh)
 
 
-def write_positions(target, positions: np.ndarray) -> None:
-    """positions (n,3) float32 into the target's carrier (resized to n points)."""
-    mesh = ensure_carrier(target).data
+def write_positions(target, positions: np.ndarray, layer=None) -> None:
+    """positions (n,3) float32 into the layer's carrier (resized to n points)."""
+    mesh = ensure_carrier(target, layer).data
     if len(mesh.vertices) != len(positions):
         mesh.clear_geometry()
         mesh.vertices.add(len(positions))

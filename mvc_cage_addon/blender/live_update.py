@@ -16,11 +16,11 @@ shape (or passed through) with a status for the panel and one console line.
 import bpy
 import numpy as np
 
-from . import distortion, nodes, registry, state, storage, threads
+from . import distortion, layers, nodes, registry, state, storage, threads
 from .carrier import ensure_carrier, remove_carrier, write_positions
 from .mesh_data import cage_to_target, mesh_vertices, read_cage, transform
 from .messages import bind_warnings
-from .storage import FORMAT_VERSION, fingerprint, stored, view
+from .storage import FORMAT_VERSION, fingerprint, view
 
 # An edit of at most this fraction of the cage's vertices updates incrementally; after this many
 # incremental updates a full one clears the float32 round-off they accumulate.
@@ -41,62 +41,82 @@ def after_load() -> None:
     update_all(context.scene, context.evaluated_depsgraph_get(), structural=True)
 
 
-def new_entry(target) -> state.TargetState:
-    """A fresh session entry for a target whose rest positions are those just bound."""
+def new_entry(target, layer=None) -> state.TargetState:
+    """A fresh session entry for a binding whose rest positions are those just bound (the
+    target's first binding, or a further layer)."""
     registry.add(target)
-    distortion.forget(target)  # maps written for the previous binding describe another rest
-    entry = state.targets[target.session_uid] = state.TargetState()
+    if layer is None or layer.primary:
+        distortion.forget(target)  # maps written for the previous binding describe another rest
+    entry = state.targets[_state_key(target, layer)] = state.TargetState()
     return entry
 
 
-def drop_entry(target) -> None:
-    state.targets.pop(target.session_uid, None)
-    distortion.drop(target)
+def drop_entry(target, layer=None) -> None:
+    state.targets.pop(_state_key(target, layer), None)
+    if layer is None or layer.primary:
+        distortion.drop(target)
 
 
-def _entry(target):
-    """The session state of a bound target (created on first use), or None when unbound.
+def _state_key(target, layer):
+    return target.session_uid if layer is None else layer.state_key
+
+
+def _entry(target, layer=None):
+    """The session state of a binding (created on first use), or None when unbound.
 
     On first use (e.g. after opening a file) the target's rest positions are checked against
     the fingerprint stored at bind.
     """
-    entry = state.targets.get(target.session_uid)
-    if entry is None and stored(target) is not None:
-        entry = state.targets[target.session_uid] = state.TargetState()
-        check_target(target)
+    layer = layer if layer is not None else layers.Layer(target, storage.PROPERTY, None)
+    entry = state.targets.get(layer.state_key)
+    if entry is None and layer.data is not None:
+        entry = state.targets[layer.state_key] = state.TargetState()
+        _check_fingerprint(target, layer, entry)
     return entry
 
 
-def _say(target, entry, line: str) -> None:
-    """One console line per change of a target's state (headless and render runs read these)."""
+def _say(label, entry, line: str) -> None:
+    """One console line per change of a binding's state (headless and render runs read these).
+    label: the target, or a layer (named by its target and modifier)."""
     if line and entry.printed != line:
-        print(f"{PREFIX}: '{target.name}': {line}", flush=True)
+        print(f"{PREFIX}: '{_name(label)}': {line}", flush=True)
     entry.printed = line
 
 
-def _freeze(target, entry, status: str) -> None:
+def _name(label) -> str:
+    return label.label if isinstance(label, layers.Layer) else label.name
+
+
+def _freeze(label, entry, status: str) -> None:
     entry.status = status
-    _say(target, entry, status)
+    _say(label, entry, status)
 
 
-def _note(target, entry, kind: str, message: str | None) -> None:
+def _note(label, entry, kind: str, message: str | None) -> None:
     if message:
         if entry.notes.get(kind) != message:
-            print(f"{PREFIX}: '{target.name}': {message}", flush=True)
+            print(f"{PREFIX}: '{_name(label)}': {message}", flush=True)
         entry.notes[kind] = message
     else:
         entry.notes.pop(kind, None)
 
 
 def check_target(target) -> None:
-    """Warn when the target's own rest positions differ from those bound."""
-    entry, data = state.targets.get(target.session_uid), stored(target)
-    if entry is None or data is None or nodes.find_modifier(target) is None:
+    """Warn when the target's own rest positions differ from those bound (for each binding)."""
+    for layer in layers.bound(target):
+        entry = state.targets.get(layer.state_key)
+        if entry is not None:
+            _check_fingerprint(target, layer, entry)
+
+
+def _check_fingerprint(target, layer, entry) -> None:
+    data = layer.data
+    if data is None or layer.modifier is None:
         return  # (no modifier: it was applied, and the binding ends in update_target)
     if len(target.data.vertices) != data.get("base_vertices", data["shape"][0]):
         return  # the node group passes such a mesh through; update_target reports it
     now = fingerprint(mesh_vertices(target.data).astype(np.float32))
-    _note(target, entry, "edited", None if now == data.get("target_fingerprint") else
+    _note(layer, entry, "edited", None if now == data.get("target_fingerprint") else
           "the mesh was edited since binding: it deforms from its old shape, rebind")
 
 
@@ -113,73 +133,87 @@ def deform(weights_t: np.ndarray, cage: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(out.T)
 
 
-def _end_binding(target, reason: str) -> None:
+def _end_binding(target, layer, reason: str) -> None:
     """The modifier was applied or removed: the binding ends (stored data, carrier, cache)."""
-    storage.remove(target)
-    remove_carrier(target)
-    drop_entry(target)
-    registry.discard(target)
+    remove_carrier(target, layer)
+    storage.remove(target, layer.key)
+    drop_entry(target, layer)
+    if not layers.has_binding(target):
+        registry.discard(target)
     print(f"{PREFIX}: '{target.name}': {reason}: binding removed", flush=True)
 
 
 def _detach_unbound_modifier(target, modifier) -> None:
-    """A modifier without a binding (copied from a bound object) must not follow its carrier."""
+    """A modifier without a binding (copied from a bound object, or duplicated in the stack)
+    must not follow another binding's carrier: it would add the same offsets a second time."""
     if nodes.get_input(modifier, "Positions") is not None:
         nodes.set_objects(modifier, nodes.get_input(modifier, "Cage"), None)
-        print(f"{PREFIX}: '{target.name}': has an MVC Cage modifier but no binding (copied?): "
-              "it passes the mesh through; bind this object", flush=True)
+        print(f"{PREFIX}: '{target.name}': the MVC Cage modifier '{modifier.name}' has no "
+              "binding (copied?): it passes the mesh through; bind it", flush=True)
 
 
-def unbound_modifier_status(target) -> str:
-    """The panel's line for an unbound object carrying an MVC Cage modifier ("" otherwise)."""
-    if target is None or target.type != "MESH" or stored(target) is not None:
+def unbound_modifier_status(target, modifier=None) -> str:
+    """The panel's line for an MVC Cage modifier without a binding ("" otherwise): the given
+    one, or by default any of the target's when the target has no binding at all."""
+    if target is None or target.type != "MESH":
         return ""
-    if nodes.find_modifier(target) is None:
+    if modifier is None:
+        if layers.has_binding(target) or nodes.find_modifier(target) is None:
+            return ""
+        return "has an MVC Cage modifier but no binding: it passes the mesh through; bind it"
+    layer = _layer_of(target, modifier)
+    if layer is None or layer.data is not None:
         return ""
-    return "has an MVC Cage modifier but no binding: it passes the mesh through; bind it"
+    return (f"the MVC Cage modifier '{modifier.name}' has no binding (a copy?): it passes the "
+            "mesh through; bind it")
+
+
+def _layer_of(target, modifier):
+    return next((layer for layer in layers.of(target) if layer.modifier == modifier), None)
 
 
 def release_deleted_cage(target) -> None:
     """A cage in no collection was deleted by the user: drop the add-on's pointers to it, so
     that it is not kept alive (and saved) by the binding; the target freezes (update_target)."""
-    modifier = nodes.find_modifier(target)
-    if modifier is None or storage.current(target) is None:
-        return
-    cage = nodes.get_input(modifier, "Cage")
-    if cage is None or cage.users_collection:
-        return
-    _remember_cage_name(target, cage)  # the name at deletion, for the status
-    nodes.set_objects(modifier, None, nodes.get_input(modifier, "Positions"))
-    if target.mvc_cage.cage == cage:
-        target.mvc_cage.cage = None
+    for layer in layers.bound(target):
+        modifier = layer.modifier
+        if modifier is None or layer.data.get("version") != FORMAT_VERSION:
+            continue
+        cage = nodes.get_input(modifier, "Cage")
+        if cage is None or cage.users_collection:
+            continue
+        _remember_cage_name(target, layer.data, cage)  # the name at deletion, for the status
+        nodes.set_objects(modifier, None, nodes.get_input(modifier, "Positions"))
+        if layer.primary and target.mvc_cage.cage == cage:
+            target.mvc_cage.cage = None
 
 
-def _remember_cage_name(target, cage) -> None:
+def _remember_cage_name(target, data, cage) -> None:
     """Keep the stored cage name current (the cage may have been renamed since binding): the
     status names it once the cage is deleted.  Not on library data: its binding is the
     library's."""
     if target.library is not None or target.override_library is not None:
         return
-    data = storage.current(target)
-    if data is not None and data.get("cage_name") != cage.name:
+    if data.get("version") == FORMAT_VERSION and data.get("cage_name") != cage.name:
         data["cage_name"] = cage.name
 
 
-def _own_carrier(target, modifier, entry) -> None:
-    """Give a duplicate its own carrier, and point the modifier at the target's carrier."""
-    before = target.mvc_cage.carrier
-    carrier = ensure_carrier(target)
+def _own_carrier(target, layer, entry) -> None:
+    """Give a duplicate its own carrier, and point the modifier at the layer's carrier."""
+    modifier = layer.modifier
+    before = layer.carrier()
+    carrier = ensure_carrier(target, layer)
     if carrier != before:
         entry.cage_moved = entry.offsets = None  # a full update into the new carrier
         if before is not None:
             why = ("were linked from a library" if before.library is not None else
                    "were shared with another binding (a duplicate)")
-            print(f"{PREFIX}: '{target.name}': its deformed positions {why}: it has its own now",
-                  flush=True)
+            print(f"{PREFIX}: '{_name(layer)}': its deformed positions {why}: it has its own "
+                  "now", flush=True)
     if nodes.get_input(modifier, "Positions") != carrier:
         nodes.set_objects(modifier, nodes.get_input(modifier, "Cage"), carrier)
     # A modifier copied over from another binding (Copy Modifiers) carries its bound count.
-    if nodes.set_bound_count(modifier, stored(target)["shape"][0]):
+    if nodes.set_bound_count(modifier, layer.data["shape"][0]):
         target.update_tag()
 
 
@@ -194,8 +228,9 @@ def _check_mask(target, modifier, entry) -> None:
           if missing else None)
 
 
-def _static_status(target, data, modifier) -> str:
-    """Why a binding is frozen, for what can be told without evaluating anything ("" if not)."""
+def _static_status(target, data, modifier, primary: bool = True) -> str:
+    """Why a binding is frozen, for what can be told without evaluating anything ("" if not).
+    The Cage field (target.mvc_cage.cage) is the first binding's."""
     version = data.get("version")
     if version != FORMAT_VERSION:
         if version == 1:
@@ -209,7 +244,7 @@ def _static_status(target, data, modifier) -> str:
         return (f"the cage '{data.get('cage_name', '')}' was deleted: frozen at the last shape, "
                 "choose a cage and rebind")
     chosen = target.mvc_cage.cage
-    if chosen != cage:
+    if primary and chosen != cage:
         return (f"the Cage field is {repr(chosen.name) if chosen else 'empty'}, bound to "
                 f"'{cage.name}': frozen, rebind to follow it")
     return ""
@@ -229,80 +264,88 @@ def _incoming_mismatch(target, depsgraph, data) -> bool:
 
 
 def update_target(target, depsgraph) -> None:
-    """Write lambda(rest) @ (cage_now - cage_rest) into the target's carrier if the cage moved."""
-    modifier = nodes.find_modifier(target)
-    data = stored(target)
-    if data is None:
-        if modifier is not None:
-            _detach_unbound_modifier(target, modifier)
-        return
-    entry = _entry(target)
+    """Update each of the target's bindings (layers, in stack order) and pass its unbound MVC
+    Cage modifiers through."""
+    for layer in layers.of(target):
+        if layer.data is None:
+            _detach_unbound_modifier(target, layer.modifier)
+        else:
+            _update_layer(target, layer, depsgraph)
+
+
+def _update_layer(target, layer, depsgraph) -> None:
+    """Write lambda(rest) @ (cage_now - cage_rest) into the layer's carrier if the cage moved."""
+    modifier, data = layer.modifier, layer.data
+    entry = _entry(target, layer)
     if modifier is None:
-        _end_binding(target, "its MVC Cage modifier was applied or removed")
+        _end_binding(target, layer, "its MVC Cage modifier was applied or removed"
+                     if layer.primary else "an MVC Cage modifier was applied or removed")
         return
     if data.get("version") != FORMAT_VERSION:
-        _freeze(target, entry, _static_status(target, data, modifier))
+        _freeze(layer, entry, _static_status(target, data, modifier, layer.primary))
         return
-    _own_carrier(target, modifier, entry)
-    _check_mask(target, modifier, entry)
+    _own_carrier(target, layer, entry)
+    if layer.primary:
+        _check_mask(target, modifier, entry)
     weights_t = view(data)
     v, n = weights_t.shape
     bound_cage = nodes.get_input(modifier, "Cage")
     if bound_cage is not None:
-        _remember_cage_name(target, bound_cage)
-    frozen = _static_status(target, data, modifier)
+        _remember_cage_name(target, data, bound_cage)
+    frozen = _static_status(target, data, modifier, layer.primary)
     if frozen:
-        _freeze(target, entry, frozen)
+        _freeze(layer, entry, frozen)
         return
     cage = nodes.get_input(modifier, "Cage")
     if _incoming_mismatch(target, depsgraph, data):
-        _freeze(target, entry, f"the mesh reaching the modifier no longer has the {n} vertices "
-                               "it was bound with: passed through unchanged, rebind")
+        _freeze(layer, entry, f"the mesh reaching the modifier no longer has the {n} vertices "
+                              "it was bound with: passed through unchanged, rebind")
         return
     try:
         read = read_cage(cage, depsgraph, expected_topology=data["cage_topology"])
         relative = cage_to_target(cage, target, depsgraph)
     except (ReferenceError, RuntimeError) as error:
-        _freeze(target, entry, f"cannot read the cage: {error}")
+        _freeze(layer, entry, f"cannot read the cage: {error}")
         return
     if read.topology != data["cage_topology"]:
-        _freeze(target, entry, f"the cage '{cage.name}' has other vertices or faces than it was "
-                               "bound with (reordered or edited): frozen at the last good shape, "
-                               "rebind")
+        _freeze(layer, entry, f"the cage '{cage.name}' has other vertices or faces than it was "
+                              "bound with (reordered or edited): frozen at the last good shape, "
+                              "rebind")
         return
-    _note(target, entry, "source", None if read.source == "evaluated" else
+    _note(layer, entry, "source", None if read.source == "evaluated" else
           f"the cage '{cage.name}' has modifiers that change its topology: it deforms from its "
           "own mesh, its modifiers and shape keys are not followed")
     rest = np.frombuffer(memoryview(data["rest_cage_in_target"]), np.float64).reshape(-1, 3)
     moved = (transform(relative, read.local) - rest).astype(np.float32)
     last, offsets = entry.cage_moved, entry.offsets
-    carrier = target.mvc_cage.carrier
+    carrier = layer.carrier()
     carrier_ok = len(carrier.data.vertices) == n and offsets is not None
     if last is not None and carrier_ok and not entry.status:
         changed = np.flatnonzero((moved != last).any(axis=1))
         if len(changed) == 0:
-            _distortion(target, entry, rest, moved)  # switched on since the last change
+            _distortion(target, layer, entry, rest, moved)  # switched on since the last change
             return
         if len(changed) <= INCREMENTAL_FRACTION * v and entry.increments < INCREMENTAL_LIMIT:
             offsets += weights_t[changed].T @ (moved[changed] - last[changed])
             entry.increments += 1
             entry.cage_moved = moved
-            write_positions(target, offsets)
-            _distortion(target, entry, rest, moved)
+            write_positions(target, offsets, layer)
+            _distortion(target, layer, entry, rest, moved)
             return
     if entry.status:
         entry.status = ""
-        _say(target, entry, "")
+        _say(layer, entry, "")
     entry.cage_moved = moved
     entry.offsets = deform(weights_t, moved)
     entry.increments = 0
-    write_positions(target, entry.offsets)
-    _distortion(target, entry, rest, moved)
+    write_positions(target, entry.offsets, layer)
+    _distortion(target, layer, entry, rest, moved)
 
 
-def _distortion(target, entry, rest, moved) -> None:
-    """Distortion maps follow the cage when the target has them on (one flag read otherwise)."""
-    if not target.mvc_cage.distortion_maps:
+def _distortion(target, layer, entry, rest, moved) -> None:
+    """Distortion maps follow the cage when the target has them on (one flag read otherwise);
+    they describe the target's first binding."""
+    if not layer.primary or not target.mvc_cage.distortion_maps:
         return
     try:
         distortion.follow(target, rest + moved)
@@ -336,21 +379,24 @@ def update_all(scene, depsgraph, updates=(), structural: bool | None = None) -> 
         try:
             if structural:
                 release_deleted_cage(obj)
-            if obj.data.name in edited and obj.session_uid in state.targets:
+            if obj.data.name in edited:
                 check_target(obj)
             update_target(obj, depsgraph)
         except Exception as error:  # one target's failure must not stop the others' updates
             entry = state.targets.setdefault(obj.session_uid, state.TargetState())
             _freeze(obj, entry, f"update failed ({type(error).__name__}: {error}): frozen at "
                                 "the last good shape, rebind")
-        entry = state.targets.get(obj.session_uid)
-        if rendering and entry is not None and entry.status:
-            print(f"{PREFIX}: render frame {scene.frame_current}, '{obj.name}': "
-                  f"{entry.status}", flush=True)
+        if rendering:
+            for layer in layers.bound(obj):
+                entry = state.targets.get(layer.state_key)
+                if entry is not None and entry.status:
+                    print(f"{PREFIX}: render frame {scene.frame_current}, '{_name(layer)}': "
+                          f"{entry.status}", flush=True)
     # Session state of targets that are gone (deleted, or unbound elsewhere) is not kept.
     alive = {obj.session_uid for obj in targets}
-    for uid in [uid for uid in state.targets if uid not in alive]:
-        del state.targets[uid]
+    for key in [key for key in state.targets
+                if (key[0] if isinstance(key, tuple) else key) not in alive]:
+        del state.targets[key]
 
 
 def before_save() -> None:
@@ -360,19 +406,30 @@ def before_save() -> None:
             release_deleted_cage(obj)
 
 
-def binding_info(target) -> dict | None:
-    """What the panel shows about a binding, or None when the target is not bound."""
+def binding_info(target, modifier=None) -> dict | None:
+    """What the panel shows about a binding, or None when it is not bound: the binding of one
+    of the target's MVC Cage modifiers, or by default its first binding."""
     if target is None or target.type != "MESH":
         return None
-    data = stored(target)
-    if data is None:
+    if modifier is None:
+        found = layers.bound(target)
+        layer = next((each for each in found if each.primary), found[0] if found else None)
+    else:
+        layer = _layer_of(target, modifier)
+    if layer is None or layer.data is None:
         return None
-    entry = _entry(target)
+    data = layer.data
+    entry = _entry(target, layer)
     shape = tuple(data.get("shape", (0, 0)))
     notes = "; ".join(entry.notes.values()) if entry else ""
+    if layer.primary:
+        cage = target.mvc_cage.cage
+    else:
+        cage = nodes.get_input(layer.modifier, "Cage") if layer.modifier is not None else None
     return {
         "version": data.get("version"),
-        "cage": target.mvc_cage.cage.name if target.mvc_cage.cage else None,
+        "modifier": layer.modifier.name if layer.modifier is not None else None,
+        "cage": cage.name if cage else None,
         "cage_source": data.get("cage_source"),
         "target_vertices": shape[0],
         "cage_vertices": shape[1],
@@ -386,6 +443,6 @@ def binding_info(target) -> dict | None:
         "residual": data.get("residual"),
         "beyond_range": data.get("beyond_range", 0),
         "status": (entry.status if entry else "") or _static_status(
-            target, data, nodes.find_modifier(target)) or notes,
+            target, data, layer.modifier, layer.primary) or notes,
         "warnings": bind_warnings(data),
     }

@@ -158,6 +158,13 @@ def socket_identifier(name: str, group=None) -> str:
     return table[name]
 
 
+def add_modifier(target: bpy.types.Object) -> bpy.types.Modifier:
+    """A new MVC Cage modifier at the end of the target's stack."""
+    modifier = target.modifiers.new(MODIFIER_NAME, "NODES")
+    modifier.node_group = node_group()
+    return modifier
+
+
 def ensure_modifier(target: bpy.types.Object) -> bpy.types.Modifier:
     modifier = find_modifier(target)
     if modifier is None:

@@ -25,7 +25,18 @@ OWNER = "mvc_cage_owner"
 
 
 def _wanted(obj) -> bool:
-    return obj.type == "MESH" and (PROPERTY in obj.keys() or nodes.find_modifier(obj) is not None)
+    return obj.type == "MESH" and (any(key.startswith(PROPERTY) for key in obj.keys())
+                                   or nodes.find_modifier(obj) is not None)
+
+
+def _carriers(obj) -> list:
+    """The carriers obj's bindings use (its first binding's, then its further layers')."""
+    found = [obj.mvc_cage.carrier]
+    for key in obj.keys():
+        if key.startswith(PROPERTY + "."):
+            group = obj.get(key)
+            found.append(group.get("carrier") if hasattr(group, "get") else None)
+    return [carrier for carrier in found if carrier is not None]
 
 
 def invalidate() -> None:
@@ -45,9 +56,9 @@ def rebuild() -> None:
         _targets[obj.session_uid] = obj
     # The carrier's named owner claims it first; duplicates saved unfixed get their own later.
     for obj in found:
-        carrier = obj.mvc_cage.carrier
-        if carrier is not None and carrier.get(OWNER) == obj.name:
-            _owners.setdefault(carrier.session_uid, obj.session_uid)
+        for carrier in _carriers(obj):
+            if carrier.get(OWNER) == obj.name:
+                _owners.setdefault(carrier.session_uid, obj.session_uid)
     _built = True
 
 
@@ -102,7 +113,7 @@ def owns(target, carrier) -> bool:
     if owner is not None and owner != uid:
         other = _targets.get(owner)
         try:
-            still_shared = other is not None and other.mvc_cage.carrier == carrier
+            still_shared = other is not None and carrier in _carriers(other)
         except ReferenceError:
             still_shared = False
         if still_shared:
@@ -119,8 +130,7 @@ def sharing(target, carrier) -> list:
     for obj in targets():
         if obj == target:
             continue
-        modifier = nodes.find_modifier(obj)
-        if obj.mvc_cage.carrier == carrier or (
-                modifier is not None and nodes.get_input(modifier, "Positions") == carrier):
+        if carrier in _carriers(obj) or any(nodes.get_input(modifier, "Positions") == carrier
+                                            for modifier in nodes.find_modifiers(obj)):
             others.append(obj)
     return others

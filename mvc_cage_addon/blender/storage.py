@@ -151,31 +151,32 @@ def cage_to_target(target) -> np.ndarray | None:
     return np.frombuffer(memoryview(data["cage_to_target"]), dtype=np.float64).reshape(4, 4).copy()
 
 
-def write(target, record: dict) -> None:
-    """Store a binding record (arrays and numbers, see the module docstring) on the target; its
-    "weights" and "jacobians" go to a new arrays datablock (a duplicate may share the old one)."""
+def write(target, record: dict, key: str = PROPERTY) -> None:
+    """Store a binding record (arrays and numbers, see the module docstring) on the target, as
+    its first binding or (key) a further layer's (layers.py); its "weights" and "jacobians" go
+    to a new arrays datablock (a duplicate may share the old one)."""
     record = dict(record)
-    large = {key: record.pop(key) for key in LARGE if key in record}
+    large = {name: record.pop(name) for name in LARGE if name in record}
     block = bpy.data.texts.new(f".mvc_cage arrays {target.name}")
     block[ARRAYS] = large
-    previous = _arrays_block(target)
-    target[PROPERTY] = {"version": FORMAT_VERSION, **record, ARRAYS_POINTER: block}
+    previous = _arrays_block(target, key)
+    target[key] = {"version": FORMAT_VERSION, **record, ARRAYS_POINTER: block}
     _remove_if_unused(previous)
 
 
-def remove(target) -> bool:
-    """Delete the stored binding (and its arrays datablock once no binding uses it); True when
+def remove(target, key: str = PROPERTY) -> bool:
+    """Delete a stored binding (and its arrays datablock once no binding uses it); True when
     there was one."""
-    if stored(target) is None:
+    if target.type != "MESH" or target.get(key) is None:
         return False
-    previous = _arrays_block(target)
-    del target[PROPERTY]
+    previous = _arrays_block(target, key)
+    del target[key]
     _remove_if_unused(previous)
     return True
 
 
-def _arrays_block(target):
-    data = stored(target)
+def _arrays_block(target, key: str = PROPERTY):
+    data = target.get(key) if target.type == "MESH" else None
     return None if data is None else data.get(ARRAYS_POINTER)
 
 
