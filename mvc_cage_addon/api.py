@@ -21,7 +21,8 @@ from .blender.bind_job import unbind as _unbind
 from .blender.live_update import binding_info as _binding_info
 from .core.rigidify import RigidifyError
 
-__all__ = ["bind", "unbind", "binding_info", "cage_modifiers", "BindError", "rigidify",
+__all__ = ["bind", "unbind", "binding_info", "cage_modifiers", "set_cage_settings", "BindError",
+           "rigidify",
            "fit_cage", "add_handle", "distortion_maps", "fit_cage_frames", "check_writable",
            "RigidifyError"]
 
@@ -70,6 +71,47 @@ def cage_modifiers(target) -> list:
     from .blender import nodes
 
     return nodes.find_modifiers(target) if target.type == "MESH" else []
+
+
+def set_cage_settings(target, modifier=None, *, strength: float | None = None,
+                      vertex_group: str | None = None, invert_mask: bool | None = None,
+                      show_viewport: bool | None = None, show_render: bool | None = None) -> None:
+    """Set a binding's Strength, mask (a vertex group name, "" for none) and Viewport/Render
+    toggles: those of one of target's MVC Cage modifiers, by default its first binding's.  The
+    first binding's are the panel's (target.mvc_cage); a stacked cage's are its modifier's."""
+    from .blender import layers, nodes
+
+    modifiers = nodes.find_modifiers(target)
+    if modifier is None or modifier == layers.primary_owner(target, modifiers):
+        settings = target.mvc_cage
+        for name, value in (("strength", strength), ("vertex_group", vertex_group),
+                            ("invert_mask", invert_mask), ("show_viewport", show_viewport),
+                            ("show_render", show_render)):
+            if value is not None:
+                setattr(settings, name, value)
+        return
+    if modifier not in modifiers:
+        raise BindError(f"'{modifier.name}' is not an MVC Cage modifier of '{target.name}'")
+    if strength is not None:
+        nodes.set_strength(modifier, strength)
+    if vertex_group is not None or invert_mask is not None:
+        identifier = nodes.socket_identifier("Mask", modifier.node_group)
+        group = (vertex_group if vertex_group is not None else
+                 _mask_attribute(modifier, identifier))
+        invert = (invert_mask if invert_mask is not None else
+                  bool(nodes.get_input(modifier, "Invert Mask")))
+        nodes.set_mask(modifier, group, invert)
+    if show_viewport is not None:
+        modifier.show_viewport = show_viewport
+    if show_render is not None:
+        modifier.show_render = show_render
+    target.update_tag()
+
+
+def _mask_attribute(modifier, identifier: str) -> str:
+    from .blender import compat
+
+    return compat.modifier_input_attribute(modifier, identifier)
 
 
 def rigidify(cage, **options) -> dict:

@@ -1,0 +1,304 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
+"""Several cages on one mesh, as Mesh Deform is used: one MVC Cage modifier per cage, each with
+its own binding, strength, mask and toggles, each deforming the mesh as it reaches it.
+
+The acceptance case is the Ju armadillo with its body cage and a head cage over it (masked to
+the head): the mesh is the sum of the two deformations in stack order, after saving and
+reopening, and in its bakes."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from blender_helpers import box_cage, evaluated_positions, mesh_object, own_positions  # noqa: E402
+from test_scripts_batch import run  # noqa: E402
+
+from mvc_cage_addon import api  # noqa: E402
+from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
+
+from cages import DATA, icosphere, read_obj  # noqa: E402
+
+ARMADILLO = DATA / "armadillo"
+
+
+def weights(cage_rest: np.ndarray, triangles: np.ndarray, points: np.ndarray) -> np.ndarray:
+    return mean_value_coordinates(cage_rest, triangles, points, order=0).weights
+
+
+def armadillo_scene():
+    """The armadillo, its body cage (a shape key "Pose": pose 1 of the paper) and a sphere cage
+    around its head; the head's vertices in the vertex group "Head"."""
+    vertices, faces = read_obj(ARMADILLO / "armadilloman.obj")
+    body_rest, body_triangles = read_obj(ARMADILLO / "bounding_mesh.obj")
+    body_pose, _ = read_obj(ARMADILLO / "deformed_fixed_1.obj")
+    target = mesh_object("Armadillo", vertices, faces)
+    body = mesh_object("Body", body_rest, body_triangles)
+    body.shape_key_add(name="Basis")
+    pose = body.shape_key_add(name="Pose")
+    pose.data.foreach_set("co", body_pose.astype(np.float32).ravel())
+    pose.value = 0.0  # bound at rest
+    height = vertices[:, 1]
+    head = np.flatnonzero(height > height.max() - 0.2 * np.ptp(height))
+    centre = vertices[head].mean(axis=0)
+    radius = 1.15 * np.linalg.norm(vertices[head] - centre, axis=1).max()
+    sphere_vertices, sphere_faces = icosphere(2)
+    head_cage = mesh_object("Head", centre + radius * sphere_vertices, sphere_faces)
+    group = target.vertex_groups.new(name="Head")
+    group.add([int(i) for i in head], 1.0, "REPLACE")
+    return target, body, head_cage, head
+
+
+def animate_cages(body, head_cage) -> None:
+    """Frame 1: both cages at rest; frame 3: the body in pose 1, the head cage moved and turned
+    (linear in between)."""
+    key = body.data.shape_keys.key_blocks["Pose"]
+    for frame, value in ((1, 0.0), (3, 1.0)):
+        key.value = value
+        key.keyframe_insert("value", frame=frame)
+        head_cage.location = (0.0, 4.0 * value, 3.0 * value)
+        head_cage.rotation_euler = (0.0, 0.0, 0.3 * value)
+        head_cage.keyframe_insert("location", frame=frame)
+        head_cage.keyframe_insert("rotation_euler", frame=frame)
+    for fcurve in _fcurves(body.data.shape_keys) + _fcurves(head_cage):
+        for point in fcurve.keyframe_points:
+            point.interpolation = "LINEAR"
+
+
+def _fcurves(owner) -> list:
+    from bpy_extras.anim_utils import animdata_get_channelbag_for_assigned_slot
+
+    return list(animdata_get_channelbag_for_assigned_slot(owner.animation_data).fcurves)
+
+
+def pose_cages(frame: int) -> None:
+    bpy.context.scene.frame_set(frame)
+
+
+def expected_stack(target, body, head_cage, head, body_weights, head_weights) -> np.ndarray:
+    """The sum of the two deformations in stack order: the body cage's offsets, then the head
+    cage's (masked to the head) on top."""
+    own = own_positions(target).astype(float)
+    body_rest, _ = read_obj(ARMADILLO / "bounding_mesh.obj")
+    body_now = evaluated_positions(body).astype(float)
+    head_rest = own_positions(head_cage).astype(float)
+    matrix = np.array(head_cage.matrix_world)
+    head_now = head_rest @ matrix[:3, :3].T + matrix[:3, 3]
+    mask = np.zeros(len(own))
+    mask[head] = 1.0
+    return (own + body_weights @ (body_now - body_rest)
+            + mask[:, None] * (head_weights @ (head_now - head_rest)))
+
+
+@pytest.fixture
+def stacked(scene):
+    """The armadillo bound to its body cage, then to the head cage (stacked, masked)."""
+    target, body, head_cage, head = armadillo_scene()
+    body_info = api.bind(target, body)
+    head_info = api.bind(target, head_cage)  # a second cage: a modifier of its own
+    (first, second) = api.cage_modifiers(target)
+    api.set_cage_settings(target, second, vertex_group="Head")
+    assert (body_info["modifier"], head_info["modifier"]) == (first.name, second.name)
+    own = own_positions(target).astype(float)
+    body_rest, body_triangles = read_obj(ARMADILLO / "bounding_mesh.obj")
+    head_triangles = np.array([list(t.vertices) for t in _triangles(head_cage)])
+    body_weights = weights(body_rest, body_triangles, own)
+    # The head cage binds the mesh as it reaches it: the body cage was at rest then.
+    head_weights = weights(own_positions(head_cage).astype(float), head_triangles, own)
+    return target, body, head_cage, head, body_weights, head_weights
+
+
+def _triangles(obj):
+    obj.data.calc_loop_triangles()
+    return obj.data.loop_triangles
+
+
+def size_of(target) -> float:
+    return float(np.linalg.norm(np.ptp(own_positions(target), axis=0)))
+
+
+def test_two_stacked_cages_deform_as_their_sum_in_stack_order(stacked, tmp_path):
+    target, body, head_cage, head, body_weights, head_weights = stacked
+    tolerance = 2e-5 * size_of(target)
+    assert [info["cage"] for info in (api.binding_info(target, m)
+                                      for m in api.cage_modifiers(target))] == ["Body", "Head"]
+    animate_cages(body, head_cage)
+    pose_cages(3)
+    expected = expected_stack(target, body, head_cage, head, *stacked[4:])
+    shown = evaluated_positions(target)
+    assert np.abs(shown - expected).max() < tolerance
+    # Both cages take part: the head moved further than the body cage alone takes it.
+    body_only = own_positions(target) + body_weights @ (
+        evaluated_positions(body) - read_obj(ARMADILLO / "bounding_mesh.obj")[0])
+    assert np.abs(shown[head] - body_only[head]).max() > 1.0
+    others = np.setdiff1d(np.arange(len(shown)), head)
+    assert np.abs(shown[others] - body_only[others]).max() < tolerance  # masked
+
+    # Saved and reopened: the same deformation, recomputed from both stored bindings.
+    path = tmp_path / "stacked.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    target = bpy.data.objects["Armadillo"]
+    body, head_cage = bpy.data.objects["Body"], bpy.data.objects["Head"]
+    assert np.abs(evaluated_positions(target) - expected).max() < tolerance
+    pose_cages(2)
+    expected_half = expected_stack(target, body, head_cage, head, *stacked[4:])
+    assert np.abs(evaluated_positions(target) - expected_half).max() < tolerance
+    assert all(api.binding_info(target, m)["status"] == "" for m in api.cage_modifiers(target))
+
+
+def test_stacked_cages_bake_exactly(stacked, tmp_path, capfd):
+    target, body, head_cage, head, body_weights, head_weights = stacked
+    animate_cages(body, head_cage)
+    path = tmp_path / "stacked.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    live = {}
+    for frame in (1, 2, 3):
+        bpy.context.scene.frame_set(frame)
+        live[frame] = evaluated_positions(target)
+    tolerance = 2e-5 * size_of(target)
+    assert np.abs(live[3] - expected_stack(target, body, head_cage, head,
+                                           body_weights, head_weights)).max() < tolerance
+    npz = tmp_path / "cache.npz"
+    code, out = run("blender", "bake.py", path,
+                    ["--targets", "Armadillo", "--frames", "1", "3", "--npz", str(npz)], capfd)
+    assert code == 0, out
+    with np.load(npz) as cache:
+        for index, frame in enumerate((1, 2, 3)):
+            assert np.abs(cache["Armadillo"][index] - live[frame]).max() < 1e-6 * size_of(
+                bpy.data.objects["Armadillo"]), frame
+    output = tmp_path / "keys.blend"
+    code, out = run("blender", "bake.py", path, ["--targets", "Armadillo", "--frames", "1", "3",
+                                                  "--shape-keys", "--output", str(output)], capfd)
+    assert code == 0, out
+    assert "MVC Cage, MVC Cage.001" in out, out  # both turned off for playback
+    bpy.ops.wm.open_mainfile(filepath=str(output))
+    target = bpy.data.objects["Armadillo"]
+    for modifier in api.cage_modifiers(target):
+        target.modifiers.remove(modifier)  # as if the add-on were absent
+    for frame in (1, 2, 3):
+        bpy.context.scene.frame_set(frame)
+        assert np.abs(evaluated_positions(target) - live[frame]).max() < tolerance, frame
+
+
+# -- each cage on its own: toggles, strength, unbind, apply, copies ----------------------------
+
+def two_boxes(scene_fixture=None):
+    """A sphere in a box cage "Big" and a smaller box cage "Small", bound in that order."""
+    vertices, faces = icosphere(2)
+    target = mesh_object("Ball", 0.5 * vertices, faces)
+    big, small = box_cage("Big", 2.0), box_cage("Small", 1.5)
+    api.bind(target, big)
+    api.bind(target, small)
+    return target, big, small
+
+
+def moved(target) -> np.ndarray:
+    bpy.context.view_layer.update()
+    return evaluated_positions(target) - own_positions(target)
+
+
+def test_each_cage_has_its_own_strength_toggles_and_binding(scene):
+    target, big, small = two_boxes()
+    first, second = api.cage_modifiers(target)
+    big.location.x, small.location.y = 0.5, 0.25
+    np.testing.assert_allclose(moved(target), np.tile([0.5, 0.25, 0.0], (162, 1)), atol=1e-5)
+    api.set_cage_settings(target, second, strength=0.5)
+    np.testing.assert_allclose(moved(target), np.tile([0.5, 0.125, 0.0], (162, 1)), atol=1e-5)
+    api.set_cage_settings(target, first, show_viewport=False)
+    np.testing.assert_allclose(moved(target), np.tile([0.0, 0.125, 0.0], (162, 1)), atol=1e-5)
+    api.set_cage_settings(target, first, show_viewport=True)
+    # Unbinding one leaves the other bound and deforming.
+    assert api.unbind(target, second)
+    assert api.cage_modifiers(target) == [first]
+    np.testing.assert_allclose(moved(target), np.tile([0.5, 0.0, 0.0], (162, 1)), atol=1e-5)
+    assert api.binding_info(target)["cage"] == "Big"
+
+
+def test_binding_a_second_cage_never_replaces_the_first(scene):
+    target, big, small = two_boxes()
+    assert len(api.cage_modifiers(target)) == 2
+    # Binding the same cage again rebinds its own modifier (no third one).
+    api.bind(target, small)
+    assert [api.binding_info(target, m)["cage"] for m in api.cage_modifiers(target)] == [
+        "Big", "Small"]
+
+
+def test_a_duplicated_modifier_is_inactive_until_bound_never_a_double(scene, capfd):
+    target, big, small = two_boxes()
+    api.unbind(target, api.cage_modifiers(target)[1])
+    (first,) = api.cage_modifiers(target)
+    with bpy.context.temp_override(object=target, active_object=target):
+        bpy.ops.object.modifier_copy(modifier=first.name)
+    copy = api.cage_modifiers(target)[1]
+    big.location.x = 0.5
+    np.testing.assert_allclose(moved(target), np.tile([0.5, 0.0, 0.0], (162, 1)), atol=1e-5)
+    assert api.binding_info(target, copy) is None
+    from mvc_cage_addon.blender import live_update
+
+    assert "has no binding" in live_update.unbound_modifier_status(target, copy)
+    assert "bind it" in capfd.readouterr().out
+    # Bound, it is a binding of its own: of the mesh as it reaches it, the cage's pose now.
+    api.bind(target, big, modifier=copy)
+    big.location.x = 0.75
+    np.testing.assert_allclose(moved(target), np.tile([1.0, 0.0, 0.0], (162, 1)), atol=1e-5)
+
+
+def test_applying_one_cage_keeps_the_other(scene, capfd):
+    target, big, small = two_boxes()
+    small.location.y = 0.25
+    bpy.context.view_layer.update()
+    second = api.cage_modifiers(target)[1]
+    with bpy.context.temp_override(object=target, active_object=target):
+        bpy.ops.object.modifier_apply(modifier=second.name)
+    bpy.context.view_layer.update()
+    assert "binding removed" in capfd.readouterr().out
+    assert [m.name for m in api.cage_modifiers(target)] == ["MVC Cage"]
+    # The applied shape is the mesh's own now; the first cage still deforms it.
+    np.testing.assert_allclose(own_positions(target)[:, 1] - 0.5 * icosphere(2)[0][:, 1], 0.25,
+                               atol=1e-5)
+    big.location.x = 0.5
+    np.testing.assert_allclose(moved(target), np.tile([0.5, 0.0, 0.0], (162, 1)), atol=1e-5)
+
+
+def test_a_duplicated_object_has_both_cages_of_its_own(scene):
+    target, big, small = two_boxes()
+    with bpy.context.temp_override(active_object=target, object=target,
+                                   selected_objects=[target], selected_editable_objects=[target]):
+        bpy.ops.object.duplicate()
+    copy = bpy.data.objects["Ball.001"]
+    big.location.x, small.location.y = 0.5, 0.25
+    for obj in (target, copy):
+        np.testing.assert_allclose(moved(obj), np.tile([0.5, 0.25, 0.0], (162, 1)), atol=1e-5)
+    api.set_cage_settings(copy, api.cage_modifiers(copy)[1], strength=0.0)
+    np.testing.assert_allclose(moved(copy), np.tile([0.5, 0.0, 0.0], (162, 1)), atol=1e-5)
+    np.testing.assert_allclose(moved(target), np.tile([0.5, 0.25, 0.0], (162, 1)), atol=1e-5)
+    carriers = {api.binding_info(obj, m)["modifier"]: None for obj in (target, copy)
+                for m in api.cage_modifiers(obj)}
+    assert len(carriers) == 2
+
+
+def test_bind_script_stacks_a_second_cage(scene, tmp_path, capfd):
+    vertices, faces = icosphere(2)
+    mesh_object("Ball", 0.5 * vertices, faces)
+    box_cage("Big", 2.0)
+    box_cage("Small", 1.5)
+    path = tmp_path / "shot.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    for cage in ("Big", "Small"):
+        code, out = run("blender", "bind.py", path, ["--cage", cage, "--targets", "Ball"], capfd)
+        assert code == 0, out
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    target = bpy.data.objects["Ball"]
+    assert [api.binding_info(target, m)["cage"] for m in api.cage_modifiers(target)] == [
+        "Big", "Small"]
+    bpy.data.objects["Small"].location.z = 0.25
+    np.testing.assert_allclose(moved(target), np.tile([0.0, 0.0, 0.25], (162, 1)), atol=1e-5)
+
+
+assert Path(ARMADILLO).is_dir()
