@@ -302,3 +302,48 @@ def test_bind_script_stacks_a_second_cage(scene, tmp_path, capfd):
 
 
 assert Path(ARMADILLO).is_dir()
+
+
+def test_the_panel_and_its_buttons_work_on_the_active_modifier(scene, monkeypatch, capfd):
+    from test_blender_messages import OperatorRun, draw_panel
+
+    from mvc_cage_addon.blender import nodes
+
+    target, big, small = two_boxes()
+    first, second = api.cage_modifiers(target)
+    target.modifiers.active = second
+    labels = draw_panel(target)
+    assert "'MVC Cage': 'Big'" in labels and "'MVC Cage.001': 'Small' (active)" in labels, labels
+    assert "Cage 'Small': 8 vertices" in labels, labels
+    with bpy.context.temp_override(object=target, active_object=target):
+        assert bpy.ops.mvc_cage.unbind() == {"FINISHED"}  # the active one only
+    assert api.cage_modifiers(target) == [first] and api.binding_info(target)["cage"] == "Big"
+    with bpy.context.temp_override(object=target, active_object=target):
+        assert bpy.ops.mvc_cage.add_cage() == {"FINISHED"}
+    added = target.modifiers.active
+    assert api.cage_modifiers(target) == [first, added]
+    assert "has no binding" in " ".join(draw_panel(target))
+    result, error, _ = OperatorRun(monkeypatch, capfd)(target)
+    assert result is None and len(error.strip().splitlines()) == 1
+    assert f"set the Cage of the modifier '{added.name}'" in error, error
+    assert api.binding_info(target, added) is None and api.binding_info(target)["cage"] == "Big"
+    nodes.set_objects(added, small, None)  # what the modifier panel's Cage field does
+    result, error, _ = OperatorRun(monkeypatch, capfd)(target)
+    assert result == {"FINISHED"}, error
+    assert api.binding_info(target, added)["cage"] == "Small"
+    big.location.x, small.location.y = 0.5, 0.25
+    np.testing.assert_allclose(moved(target), np.tile([0.5, 0.25, 0.0], (162, 1)), atol=1e-5)
+
+
+def test_rigidify_knows_a_stacked_cage_and_its_binding(scene):
+    target, big, small = two_boxes()
+    group = small.vertex_groups.new(name="mvc_pin")
+    bottom = [i for i, v in enumerate(small.data.vertices) if v.co.z < 0]
+    group.add(bottom, 1.0, "REPLACE")
+    from mvc_cage_addon.blender import binding
+
+    assert binding.bound_targets(small) == [target] and binding.bound_targets(big) == [target]
+    result = api.rigidify(small, smoothness=1.0, rigidity=0.0)
+    assert result["pins"] == len(bottom)
+    # Nothing moved the pins: the solved cage is the rest cage, and so is the mesh.
+    np.testing.assert_allclose(moved(target), 0.0, atol=1e-5)

@@ -27,6 +27,7 @@ classes = (
     props.MVCCagePreferences,
     bind_operators.MVC_CAGE_OT_bind,
     bind_operators.MVC_CAGE_OT_unbind,
+    bind_operators.MVC_CAGE_OT_add_cage,
     rigidify_operators.MVC_CAGE_OT_rigidify,
     rigidify_operators.MVC_CAGE_OT_add_handle,
     fit_operators.MVC_CAGE_OT_fit_to_shape,

@@ -33,7 +33,7 @@ import numpy as np
 
 from ..core.mvc import mean_value_coordinates
 from ..core.rigidify import RigidifyError
-from . import nodes, registry, storage
+from . import layers, nodes, registry, storage
 from .mesh_data import (
     CageMesh,
     cage_to_target,
@@ -56,9 +56,29 @@ def bound_cage(target):
     return cage if cage is not None else target.mvc_cage.cage
 
 
+def cage_bindings(cage) -> list:
+    """[(target, binding group)] for every binding (in the current format) that follows this
+    cage: a target's first binding or a stacked one (layers.py), in registry order."""
+    found = []
+    for target in registry.targets():
+        if target == cage:
+            continue
+        for layer in layers.bound(target):
+            data = layer.data
+            if data.get("version") != storage.FORMAT_VERSION:
+                continue
+            modifier = layer.modifier
+            followed = nodes.get_input(modifier, "Cage") if modifier is not None else None
+            if followed is None and layer.primary:
+                followed = target.mvc_cage.cage
+            if followed == cage:
+                found.append((target, data))
+    return found
+
+
 def bound_targets(cage) -> list:
-    """The targets bound (in the current format) to this cage."""
-    return [t for t in registry.targets() if t != cage and bound_cage(t) == cage]
+    """The targets with a binding (in the current format) to this cage, each once."""
+    return list(dict.fromkeys(target for target, _ in cage_bindings(cage)))
 
 
 def cage_of(obj):
@@ -83,23 +103,24 @@ def rest_pose(cage):
     Raises RigidifyError for an unbound cage, a cage whose vertex count changed since binding,
     and a cage bound by several targets at different rest poses.
     """
-    targets = bound_targets(cage)
-    if not targets:
+    bindings = cage_bindings(cage)
+    if not bindings:
         raise RigidifyError(f"'{cage.name}' is not the cage of a bound mesh: bind a mesh to it "
                             "first")
-    rest = storage.rest_cage_vertices(targets[0])
-    triangles = storage.cage_triangles(targets[0]).astype(np.int64)
+    first, data = bindings[0]
+    rest = storage.rest_cage_vertices(first, data)
+    triangles = storage.cage_triangles(first, data).astype(np.int64)
     if len(rest) != len(cage.data.vertices):
         raise RigidifyError(f"'{cage.name}' has {len(cage.data.vertices)} vertices, "
-                            f"{len(rest)} when '{targets[0].name}' was bound: rebind")
+                            f"{len(rest)} when '{first.name}' was bound: rebind")
     size = float(np.linalg.norm(np.ptp(rest, axis=0))) or 1.0
-    for other in targets[1:]:
-        other_rest = storage.rest_cage_vertices(other)
+    for other, other_data in bindings[1:]:
+        other_rest = storage.rest_cage_vertices(other, other_data)
         if other_rest.shape != rest.shape or np.abs(other_rest - rest).max() > 1e-6 * size:
-            raise RigidifyError(f"'{cage.name}' is bound by '{targets[0].name}' and "
+            raise RigidifyError(f"'{cage.name}' is bound by '{first.name}' and "
                                 f"'{other.name}' at different rest poses: rebind them at one "
                                 "pose")
-    return rest, triangles, targets
+    return rest, triangles, list(dict.fromkeys(target for target, _ in bindings))
 
 
 def rest_key(rest_rest: np.ndarray) -> str:
@@ -178,9 +199,8 @@ def followed_cage(cage, depsgraph=None) -> CageMesh:
     topology decides between the evaluated and the own mesh, as in the live update)."""
     if depsgraph is None:
         depsgraph = bpy.context.evaluated_depsgraph_get()
-    targets = bound_targets(cage)
-    data = storage.current(targets[0]) if targets else None
-    expected = data.get("cage_topology") if data is not None else None
+    bindings = cage_bindings(cage)
+    expected = bindings[0][1].get("cage_topology") if bindings else None
     return read_cage(cage, depsgraph, expected_topology=expected)
 
 

@@ -6,7 +6,7 @@
 
 import bpy
 
-from . import diagnostics, distortion, live_update, memory, rigidify
+from . import diagnostics, distortion, live_update, memory, nodes, rigidify
 from .operators import bind as bind_operators
 from .operators import common
 from .operators import distortion as distortion_operators
@@ -84,6 +84,47 @@ def _draw_cage_checks(layout, settings, target, context) -> None:
                   icon="ERROR")
 
 
+def _draw_stack(layout, target, active) -> None:
+    """With several MVC Cage modifiers: each one's cage, the active one (the panel's) marked."""
+    modifiers = nodes.find_modifiers(target)
+    if len(modifiers) < 2:
+        return
+    box = layout.box()
+    box.label(text="Cages in the stack (the active modifier's is shown):")
+    for modifier in modifiers:
+        info = live_update.binding_info(target, modifier)
+        cage = info["cage"] if info is not None else None
+        mark = " (active)" if active is not None and active.modifier == modifier else ""
+        box.label(text=f"'{modifier.name}': " + (f"'{cage}'" if cage else "not bound") + mark,
+                  icon="MODIFIER" if info is not None else "ERROR")
+
+
+def _draw_stacked_layer(layout, target, layer) -> None:
+    """A stacked cage's binding: its cage and settings are its modifier's (modifier panel)."""
+    modifier = layer.modifier
+    info = live_update.binding_info(target, modifier)
+    layout.label(text=f"Modifier '{modifier.name}': its Cage, Strength, Mask and toggles are in "
+                      "its modifier panel")
+    row = layout.row(align=True)
+    row.operator(bind_operators.MVC_CAGE_OT_bind.bl_idname, text="Rebind" if info else "Bind")
+    row.operator(bind_operators.MVC_CAGE_OT_unbind.bl_idname)
+    if info is None:
+        unbound = live_update.unbound_modifier_status(target, modifier)
+        if unbound:
+            layout.label(text=unbound, icon="ERROR")
+        return
+    box = layout.box()
+    if info["status"]:
+        box.label(text=info["status"], icon="ERROR")
+    for warning in info["warnings"]:
+        box.label(text=warning, icon="ERROR")
+    box.label(text=f"Cage '{info['cage']}': {info['cage_vertices']} vertices")
+    box.label(text=f"Inside {info['inside']}, on {info['on_surface']}, "
+                   f"outside {info['outside']}")
+    box.label(text=f"Bind {info['bind_seconds']:.2f} s, "
+                   f"{info['memory_bytes'] / 2**20:.1f} MiB")
+
+
 class MVC_CAGE_PT_panel(SidebarPanel, bpy.types.Panel):
     bl_label = "MVC Cage"
 
@@ -91,6 +132,11 @@ class MVC_CAGE_PT_panel(SidebarPanel, bpy.types.Panel):
         layout = self.layout
         target = context.active_object
         settings = target.mvc_cage
+        layer = common.active_layer(target)
+        _draw_stack(layout, target, layer)
+        if layer is not None and not layer.primary and layer.modifier is not None:
+            _draw_stacked_layer(layout, target, layer)
+            return
         info = live_update.binding_info(target)
         layout.prop(settings, "cage")
         layout.prop(settings, "allow_open")
@@ -100,6 +146,8 @@ class MVC_CAGE_PT_panel(SidebarPanel, bpy.types.Panel):
         row = layout.row(align=True)
         row.operator(bind_operators.MVC_CAGE_OT_bind.bl_idname, text="Rebind" if info else "Bind")
         row.operator(bind_operators.MVC_CAGE_OT_unbind.bl_idname)
+        if info is not None:
+            row.operator(bind_operators.MVC_CAGE_OT_add_cage.bl_idname)
         if info is None:
             unbound = live_update.unbound_modifier_status(target)
             if unbound:

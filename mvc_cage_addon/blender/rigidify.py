@@ -620,7 +620,8 @@ def refresh_distortion_maps(cage) -> list:
 
     done = []
     for target in bound_targets(cage):
-        if target.mvc_cage.distortion_maps:
+        # The maps describe the target's first binding (a stacked cage's pose leaves them).
+        if target.mvc_cage.distortion_maps and bound_cage(target) == cage:
             try:
                 distortion.update_maps(target, followed_cage_target_local(target))
             except Exception as error:  # the pose is written: the maps' failure is only noted

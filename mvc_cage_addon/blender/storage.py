@@ -115,9 +115,10 @@ def _rows(data, key: str, dtype) -> np.ndarray:
     return np.frombuffer(memoryview(data[key]), dtype=dtype).reshape(-1, 3).copy()
 
 
-def rest_cage_vertices(target) -> np.ndarray | None:
-    """(V,3) float64: the cage's vertices at bind time in the cage object's local space, or None."""
-    data = current(target)
+def rest_cage_vertices(target, data=None) -> np.ndarray | None:
+    """(V,3) float64: the cage's vertices at bind time in the cage object's local space, or None
+    (of the target's first binding, or of the binding group data: a stacked cage's)."""
+    data = current(target) if data is None else data
     return None if data is None else _rows(data, "rest_cage", np.float64)
 
 
@@ -137,9 +138,10 @@ def bound_positions(target) -> np.ndarray | None:
     return _rows(data, "bound_positions", np.float32).astype(np.float64)
 
 
-def cage_triangles(target) -> np.ndarray | None:
-    """(F,3) int32: the bound cage's triangles (indices into the cage's vertices), or None."""
-    data = current(target)
+def cage_triangles(target, data=None) -> np.ndarray | None:
+    """(F,3) int32: the bound cage's triangles (indices into the cage's vertices), or None (of
+    the target's first binding, or of the binding group data)."""
+    data = current(target) if data is None else data
     return None if data is None else _rows(data, "triangles", np.int32)
 
 

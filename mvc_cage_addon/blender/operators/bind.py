@@ -8,7 +8,7 @@ import time
 
 import bpy
 
-from .. import bind_job, messages, storage
+from .. import bind_job, layers, messages, nodes
 from . import common
 from .job import JobOperator
 
@@ -31,8 +31,19 @@ class MVC_CAGE_OT_bind(JobOperator, bpy.types.Operator):
     def start_job(self, context):
         target = context.active_object
         settings = target.mvc_cage
+        # The active MVC Cage modifier's binding: a stacked one binds the cage set on its
+        # modifier (its Cage input), the first binding the panel's Cage field.
+        layer = common.active_layer(target)
+        cage, modifier = settings.cage, None
+        if layer is not None and layer.modifier is not None:
+            modifier = layer.modifier
+            if not layer.primary:
+                cage = nodes.get_input(modifier, "Cage")
+                if cage is None:
+                    raise bind_job.BindError(f"set the Cage of the modifier '{modifier.name}' "
+                                             "(in its modifier panel), then bind it")
         # No memory_limit: the job takes the add-on preference and names it when it refuses.
-        job = bind_job.BindJob(target, settings.cage, allow_open=settings.allow_open)
+        job = bind_job.BindJob(target, cage, allow_open=settings.allow_open, modifier=modifier)
         self._points_per_step = 256
         self._printed_tenth = -1
         if bpy.app.background:
@@ -90,13 +101,36 @@ class MVC_CAGE_OT_unbind(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return common.active_mesh(context) and storage.stored(context.active_object) is not None
+        return common.active_mesh(context) and layers.has_binding(context.active_object)
 
     def execute(self, context):
+        target = context.active_object
+        layer = common.active_layer(target)
         try:
-            bind_job.unbind(context.active_object)
+            # The active MVC Cage modifier's binding only; the others stay bound.
+            bind_job.unbind(target, layer.modifier if layer is not None else None)
         except bind_job.BindError as error:  # a linked target
             return common.refuse(self, common.one_line(str(error)))
         except Exception as error:
             return common.refuse(self, common.one_line(common.failure_line("unbind", error)))
+        return {"FINISHED"}
+
+
+class MVC_CAGE_OT_add_cage(bpy.types.Operator):
+    """Add an MVC Cage modifier at the end of the stack for another cage (set its Cage in the
+    modifier panel, then Bind): it deforms the mesh as the modifiers above leave it"""
+
+    bl_idname = "mvc_cage.add_cage"
+    bl_label = "Add Cage"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return common.active_mesh(context) and layers.has_binding(context.active_object)
+
+    def execute(self, context):
+        target = context.active_object
+        modifier = nodes.add_modifier(target)
+        target.modifiers.active = modifier
+        self.report({"INFO"}, f"added '{modifier.name}': set its Cage, then Bind")
         return {"FINISHED"}

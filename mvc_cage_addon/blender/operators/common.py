@@ -8,7 +8,7 @@ import traceback
 
 import bpy
 
-from .. import binding
+from .. import binding, layers, nodes
 
 
 def active_mesh(context) -> bool:
@@ -23,6 +23,19 @@ def active_cage(context):
 def active_bound_mesh(context) -> bool:
     obj = context.active_object
     return obj is not None and obj.type == "MESH" and binding.bound_cage(obj) is not None
+
+
+def active_layer(target):
+    """The binding the panel works on (layers.Layer): the active MVC Cage modifier's when the
+    target's active modifier is one, else the first binding's (or the first MVC Cage
+    modifier's), or None for a target without an MVC Cage modifier or binding."""
+    found = layers.of(target)
+    active = target.modifiers.active
+    if active is not None and active.type == "NODES" and nodes.is_ours(active.node_group):
+        layer = next((each for each in found if each.modifier == active), None)
+        if layer is not None:
+            return layer
+    return next((each for each in found if each.primary), found[0] if found else None)
 
 
 def one_line(text: str) -> str:
