@@ -193,9 +193,10 @@ def step_frames(api, targets, frames, out: dict | None = None) -> None:
         scene.frame_set(frame)
         depsgraph = bpy.context.evaluated_depsgraph_get()
         for target in targets:
-            status = (api.binding_info(target) or {}).get("status")
-            if status:
-                raise _cli.Failure(f"frame {frame}: '{target.name}': {status}")
+            for modifier in api.cage_modifiers(target):  # every stacked cage's binding
+                status = (api.binding_info(target, modifier) or {}).get("status")
+                if status:
+                    raise _cli.Failure(f"frame {frame}: '{target.name}': {status}")
             if read:
                 positions = _cli.evaluated_vertices(target, depsgraph)
                 if positions.shape != out[target.name].shape[1:]:

@@ -347,3 +347,56 @@ def test_rigidify_knows_a_stacked_cage_and_its_binding(scene):
     assert result["pins"] == len(bottom)
     # Nothing moved the pins: the solved cage is the rest cage, and so is the mesh.
     np.testing.assert_allclose(moved(target), 0.0, atol=1e-5)
+
+
+def test_a_linked_and_overridden_character_with_two_cages_deforms(scene, tmp_path):
+    from test_blender_workflows import link_and_override
+
+    library = tmp_path / "character.blend"
+    collection = bpy.data.collections.new("Character")
+    bpy.context.scene.collection.children.link(collection)
+    target, big, small = two_boxes()
+    for obj in (target, big, small):
+        bpy.context.scene.collection.objects.unlink(obj)
+        collection.objects.link(obj)
+    bpy.ops.wm.save_as_mainfile(filepath=str(library))
+    bpy.ops.wm.read_homefile(app_template="")
+    for obj in list(bpy.data.objects):
+        bpy.data.objects.remove(obj)
+    override = link_and_override(library)
+    objects = {obj.name.split(".")[0]: obj for obj in override.objects}
+    target, big, small = objects["Ball"], objects["Big"], objects["Small"]
+    for cage in (big, small):
+        cage.override_library.is_system_override = False  # "Make Editable"
+    big.location.x, small.location.y = 0.5, 0.25
+    np.testing.assert_allclose(moved(target), np.tile([0.5, 0.25, 0.0], (162, 1)), atol=1e-5)
+    path = tmp_path / "shot.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    target = next(obj for obj in bpy.data.objects
+                  if obj.name.startswith("Ball") and obj.override_library is not None)
+    np.testing.assert_allclose(moved(target), np.tile([0.5, 0.25, 0.0], (162, 1)), atol=1e-5)
+    assert all(api.binding_info(target, m)["status"] == "" for m in api.cage_modifiers(target))
+
+
+def test_a_frozen_stacked_cage_stops_the_bake_naming_the_frame(scene, tmp_path, capfd):
+    target, big, small = two_boxes()
+    small.data.vertices.add(1)  # its topology is not the bound one any more
+    path = tmp_path / "shot.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    code, out = run("blender", "bake.py", path, ["--targets", "Ball", "--frames", "1", "2",
+                                                  "--npz", str(tmp_path / "x.npz")], capfd)
+    assert code == 1, out
+    assert "frame 1: 'Ball': the cage 'Small' has other vertices or faces" in out, out
+
+
+def test_distortion_maps_describe_the_first_binding_under_a_stacked_cage(scene):
+    target, big, small = two_boxes()
+    big.scale = (2.0, 2.0, 2.0)
+    small.location.y = 0.25
+    bpy.context.view_layer.update()
+    result = api.distortion_maps(target)
+    assert result["vertices"] == 162
+    volume = np.empty(162, np.float32)
+    target.data.attributes["mvc_volume"].data.foreach_get("value", volume)
+    np.testing.assert_allclose(volume, 8.0, rtol=1e-4)  # the body cage's scaling, once
