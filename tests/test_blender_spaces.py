@@ -80,6 +80,26 @@ def test_turning_the_cage_object_with_its_parented_frame_handle_changes_nothing(
             cage.mvc_rigidify.message
 
 
+def test_a_handle_of_an_earlier_version_gets_its_frame_relative_to_the_cage_on_loading(scene, rng):
+    from mvc_cage_addon.blender import versioning
+
+    cage, target = bound_character(rng, count=80, location=(1.0, -2.0, 0.5))
+    rest = own_positions(cage).astype(float)
+    pin(cage, feet(rest))
+    handle = api.add_handle(cage, cage.matrix_world @ Vector((1.5, 0.5, 4.5)))
+    handle.mvc_handle.use_frame = True
+    for name in ("rest_frame", "rest_key", "rest_owner"):  # as an earlier version saved it
+        handle.mvc_handle.property_unset(name)
+    assert versioning.update_settings() == 1
+    handle.parent = cage
+    handle.matrix_parent_inverse = cage.matrix_world.inverted()
+    cage.rotation_euler = (0.0, 0.0, np.pi / 2)
+    bpy.context.view_layer.update()
+    result = api.rigidify(cage)
+    assert displacement(own_positions(cage), rest) <= UNCHANGED * size_of(rest), \
+        result["message"]
+
+
 # ---------------------------------------------------------------------------------------------
 # 2. A rebind at a solved pose
 

@@ -395,9 +395,10 @@ def handle_constraints(cage, objects, depsgraph=None, rest=None, triangles=None,
             target = transform(to_local, world[:3, 3].reshape(1, 3))[0]
             points.append((q, target, weight))
         if settings.use_frame:
-            if settings.rest_key:
+            if settings.is_property_set("rest_frame"):
                 rest_local = np.array(settings.rest_frame, dtype=np.float64).reshape(4, 4)
-            else:  # captured by an earlier version: its world frame, taken as relative to now
+            else:  # made by an earlier version, not loaded from a file (versioning): its world
+                # frame, taken relative to the cage now
                 rest_local = to_local @ np.array(settings.rest_matrix,
                                                  dtype=np.float64).reshape(4, 4)
             change = (to_local @ world)[:3, :3] @ np.linalg.inv(rest_local[:3, :3])

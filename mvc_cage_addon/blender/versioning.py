@@ -9,9 +9,14 @@ Distortion Maps, Colour Map and Sequence in Object.mvc_rigidify; they are Object
 now.  Their old places stay registered, hidden (props.MovedSettings), so that their saved values
 can be read: each value set there is moved and the old place cleared, so a file is brought up
 to date once, and a file saved afterwards holds each setting in one place.
+
+Handles saved before their rest frame was kept relative to the cage (Object.mvc_handle
+.rest_frame) hold it in world space only (rest_matrix): it is taken relative to the cage as the
+file has it on loading, the closest to when the handle was added that the file still knows.
 """
 
 import bpy
+import numpy as np
 
 # The bound mesh's settings that moved from Object.mvc_rigidify to Object.mvc_cage.
 MOVED_TO_MESH_SETTINGS = ("cache_jacobians", "distortion_maps", "distortion_color", "fit_source")
@@ -27,12 +32,25 @@ def update_object(obj) -> list[str]:
     return moved
 
 
+def update_handle(obj) -> bool:
+    """Give a handle saved with only its world rest frame its frame in the cage's space; True
+    when it changed."""
+    handle = obj.mvc_handle
+    if obj.type != "EMPTY" or handle.cage is None or handle.is_property_set("rest_frame") \
+            or not handle.is_property_set("rest_matrix"):
+        return False
+    world = np.array(handle.rest_matrix, dtype=np.float64).reshape(4, 4)
+    cage = np.array(handle.cage.matrix_world, dtype=np.float64)
+    handle.rest_frame = (np.linalg.inv(cage) @ world).ravel()
+    return True
+
+
 def update_settings() -> int:
     """Bring every local object's settings up to date; returns how many objects changed.
 
     Linked objects are left as their library has them (they cannot be written here)."""
     changed = 0
     for obj in bpy.data.objects:
-        if obj.library is None and update_object(obj):
+        if obj.library is None and (bool(update_object(obj)) | update_handle(obj)):
             changed += 1
     return changed
