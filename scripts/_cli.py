@@ -384,5 +384,27 @@ def run(main, script: str) -> None:
     finally:
         if previous is not None:  # None: a handler not set from Python, left as it is
             signal.signal(signal.SIGTERM, previous)
+    exit_process(code)
+
+
+def exit_process(code: int) -> None:
+    """End the process with `code` after flushing.  Once bpy is loaded, the add-on's compat module
+    decides how: some bpy module versions hang in their own shutdown, so those leave with
+    os._exit (see compat.EXIT_HANGS)."""
     sys.stdout.flush()
+    sys.stderr.flush()
+    if "bpy" in sys.modules:
+        _blender_compat().exit_process(code)
     sys.exit(code)
+
+
+def _blender_compat():
+    # Loaded from its file: it needs only bpy, whichever copy of the add-on (checkout or
+    # installed extension) is registered.
+    import importlib.util
+
+    path = ROOT / "mvc_cage_addon" / "blender" / "compat.py"
+    spec = importlib.util.spec_from_file_location("_mvc_cage_compat", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

@@ -40,7 +40,8 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT / "scripts"))
 
-from _cli import Parser, script_argv, writable_file  # noqa: E402
+import _cli  # noqa: E402
+from _cli import Parser, writable_file  # noqa: E402
 
 from mvc_cage_addon.core import cage as cage_module  # noqa: E402
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
@@ -462,4 +463,4 @@ def main(argv):
 
 
 if __name__ == "__main__":
-    main(script_argv())
+    _cli.run(main, __file__)

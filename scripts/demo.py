@@ -26,7 +26,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "scripts"))
 
-from _cli import Parser, at_least, script_argv, writable_folder  # noqa: E402
+import _cli  # noqa: E402
+from _cli import Parser, at_least, writable_folder  # noqa: E402
 
 import mvc_cage_addon  # noqa: E402
 from mvc_cage_addon import api  # noqa: E402
@@ -171,4 +172,4 @@ def main(argv: list[str]) -> None:
 
 
 if __name__ == "__main__":
-    main(script_argv())
+    _cli.run(main, __file__)

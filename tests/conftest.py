@@ -2,6 +2,7 @@
 #
 # SPDX-License-Identifier: GPL-3.0-or-later
 
+import os
 import sys
 from pathlib import Path
 
@@ -12,6 +13,24 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+
+
+def pytest_sessionfinish(session, exitstatus):
+    session.config.mvc_exit_status = int(exitstatus)
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config):
+    """Where the bpy module hangs in its own shutdown (compat.EXIT_HANGS), leave once pytest has
+    reported everything, with pytest's exit status."""
+    if "bpy" not in sys.modules:
+        return
+    from mvc_cage_addon.blender import compat
+
+    if compat.EXIT_HANGS:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(getattr(config, "mvc_exit_status", 1))
 
 
 @pytest.fixture

@@ -10,8 +10,6 @@ wrong (NaN anywhere) stores nothing; what is imprecise (open cage, far vertices)
 
 import os
 import re
-import subprocess
-import sys
 import tracemalloc
 from types import SimpleNamespace
 
@@ -21,6 +19,7 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 from blender_helpers import evaluated_positions, mesh_object, own_positions  # noqa: E402
+from child_process import run_python  # noqa: E402
 
 import mvc_cage_addon.blender as blender_module  # noqa: E402
 from mvc_cage_addon import api  # noqa: E402
@@ -489,8 +488,7 @@ def test_api_bind_uses_the_preference_limit(tmp_path):
     for variable in ("BLENDER_USER_CONFIG", "BLENDER_USER_SCRIPTS", "BLENDER_USER_EXTENSIONS",
                      "BLENDER_USER_DATAFILES"):
         environment[variable] = str(tmp_path / variable.lower())
-    done = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, env=environment,
-                          capture_output=True, text=True, timeout=300)
+    done = run_python(script, cwd=tmp_path, env=environment)
     assert done.returncode == 0, done.stdout + done.stderr
     refused = [line for line in done.stdout.splitlines() if line.startswith("REFUSED:")]
     assert refused, done.stdout

@@ -525,7 +525,7 @@ def test_distortion_maps_follow_cage_edits_and_frames(scene, rng, monkeypatch):
         if frame != 6:  # between keys the interpolation is Bezier, not linear
             assert np.allclose(volume, scale, rtol=1e-5), frame
         current = own_positions(cage).astype(float)
-        assert np.allclose(volume, current[:, 0].ptp() / rest[:, 0].ptp(), rtol=1e-4)
+        assert np.allclose(volume, np.ptp(current[:, 0]) / np.ptp(rest[:, 0]), rtol=1e-4)
     # A bend (not affine): the followed maps are the evaluated ones (all three).
     cage.data.animation_data_clear()
     bent = rest.copy()

@@ -4,8 +4,6 @@
 
 """Bad input gives a clear message and leaves everything intact; bindings survive save/reopen."""
 
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -22,6 +20,7 @@ from blender_helpers import (  # noqa: E402
     own_positions,
     set_vertices,
 )
+from child_process import run_python  # noqa: E402
 from test_blender_binding import POSITION_TOLERANCE, sphere_target  # noqa: E402
 
 from mvc_cage_addon import api  # noqa: E402
@@ -193,8 +192,7 @@ def test_save_and_reopen_in_a_fresh_process(scene, tmp_path):
     bpy.ops.wm.save_as_mainfile(filepath=path)
     out_path = str(tmp_path / "positions.npy")
     script = REOPEN_SCRIPT.format(root=str(ROOT), path=path, out_path=out_path)
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                          timeout=300)
+    done = run_python(script)
     assert done.returncode == 0, done.stdout + done.stderr
     np.testing.assert_allclose(np.load(out_path), expected, atol=1e-6)
 

@@ -6,7 +6,6 @@
 file saved mid-session that reopens with its binding intact."""
 
 import os
-import subprocess
 import sys
 import time
 import tracemalloc
@@ -23,6 +22,7 @@ from blender_helpers import (  # noqa: E402
     mesh_object,
     own_positions,
 )
+from child_process import run_python  # noqa: E402
 
 from mvc_cage_addon import api  # noqa: E402
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
@@ -156,8 +156,7 @@ def test_soak_1000_frames_memory_flat_no_errors_and_exact_at_the_end(scene, tmp_
     out_path = tmp_path / "reopened.npz"
     script = REOPEN.format(root=str(ROOT), path=str(saved), out=str(out_path), last=FRAMES,
                            saved_at=SAVE_AT)
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                          timeout=300)
+    done = run_python(script)
     assert done.returncode == 0, done.stdout + done.stderr
     assert "Traceback" not in done.stderr
     with np.load(out_path) as reopened:

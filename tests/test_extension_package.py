@@ -12,6 +12,8 @@ import pytest
 
 pytest.importorskip("bpy")
 
+from child_process import run_python  # noqa: E402
+
 from conftest import ROOT  # noqa: E402
 
 INSTALL_SCRIPT = r"""
@@ -56,9 +58,8 @@ def test_built_zip_installs_enables_and_binds(tmp_path):
                      "BLENDER_USER_DATAFILES"):
         environment[variable] = str(tmp_path / variable.lower())
     # Run outside the checkout so that `mvc_cage_addon` cannot come from the source tree.
-    done = subprocess.run([sys.executable, "-c", INSTALL_SCRIPT.format(zip=zip_path)],
-                          cwd=tmp_path, env=environment, capture_output=True, text=True,
-                          timeout=300)
+    done = run_python(INSTALL_SCRIPT.format(zip=zip_path), cwd=tmp_path,
+                      env=environment)
     assert done.returncode == 0, done.stdout + done.stderr
     assert "INSTALLED-AND-BOUND" in done.stdout
     installed = list((tmp_path / "blender_user_extensions").rglob("mvc_cage_addon/__init__.py"))

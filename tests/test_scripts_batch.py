@@ -19,6 +19,7 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 from blender_helpers import evaluated_positions, mesh_object, own_positions  # noqa: E402
+from child_process import run_python  # noqa: E402
 
 from mvc_cage_addon import api  # noqa: E402
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
@@ -407,8 +408,7 @@ def test_scripts_use_the_installed_extension(tmp_path):
     npz = tmp_path / "ball.npz"
     script = EXTENSION_SCRIPT.format(zip=zip_path, blend=str(tmp_path / "shot.blend"),
                                      npz=str(npz), scripts=str(SCRIPTS))
-    done = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, env=environment,
-                          capture_output=True, text=True, timeout=300)
+    done = run_python(script, cwd=tmp_path, env=environment)
     assert done.returncode == 0, done.stdout + done.stderr
     assert "EXTENSION-SCRIPTS-OK" in done.stdout
     with np.load(npz) as cache:

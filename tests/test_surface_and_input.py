@@ -129,7 +129,8 @@ def test_core_imports_without_bpy():
             "[1,2,3]], [[0.1, 0.1, 0.1]], order=0).weights.sum())")
     from conftest import ROOT
 
-    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
+                         timeout=120)
     assert out.returncode == 0, out.stderr
     assert abs(float(out.stdout) - 1.0) < 1e-12
 

@@ -6,11 +6,11 @@
 place: the rest of the add-on calls these functions and never tests `bpy.app.version` itself.
 
 - Geometry Nodes modifier inputs: up to Blender 5.0 they are ID properties on the modifier
-  (`modifier[identifier]`, `modifier[identifier + "_use_attribute"]`); from 5.1 a modifier holds
+  (`modifier[identifier]`, `modifier[identifier + "_use_attribute"]`); from 5.2 a modifier holds
   no ID properties ("this type doesn't support IDProperties") and the inputs are RNA properties,
   `modifier.properties.inputs.<identifier>.value` / `.type` / `.attribute_name`.  Both store the
   same data in the .blend: a file saved by 5.2 opens in 5.0 with the values as ID properties, and
-  5.1+ converts the ID properties of older files when it reads them.
+  5.2 converts the ID properties of older files when it reads them (5.1 still has them).
 - Interpreter exit: the bpy 4.5 module never returns from its own `GlobalState` destructor at
   interpreter shutdown, so a script that ends normally hangs after its work is done.
   `exit_process` flushes and leaves with `os._exit` there.
@@ -25,7 +25,7 @@ VERSION: tuple[int, int, int] = tuple(bpy.app.version)
 # True for the bpy module from PyPI, False inside a Blender binary.
 IS_MODULE: bool = bool(getattr(bpy.app, "module", False))
 
-# Blender 5.1 replaced the modifier's ID properties by `NodesModifier.properties`.
+# Blender 5.2 replaced the modifier's ID properties by `NodesModifier.properties`.
 MODIFIER_INPUTS_ARE_RNA: bool = "properties" in bpy.types.NodesModifier.bl_rna.properties
 
 # The bpy module versions whose interpreter shutdown hangs (README, "Supported versions").
@@ -34,7 +34,7 @@ EXIT_HANGS: bool = IS_MODULE and VERSION[:2] in _EXIT_HANGS
 
 
 def _rna_input(modifier, identifier: str):
-    """The RNA item of one group input on a 5.1+ modifier (KeyError when the group lacks it)."""
+    """The RNA item of one group input on a 5.2+ modifier (KeyError when the group lacks it)."""
     interface = modifier.properties
     item = getattr(interface.inputs, identifier, None) if interface is not None else None
     if item is None:
