@@ -280,7 +280,7 @@ def keyed_shape_keys(obj, prefix: str, frames: list[int], positions) -> None:
             block.value = value
             block.keyframe_insert("value", frame=at)
         names.append(block.name)
-    fcurves = {fcurve.data_path: fcurve for fcurve in _channelbag(key).fcurves}
+    fcurves = {fcurve.data_path: fcurve for fcurve in _fcurves(key)}
     for name in names:
         for point in fcurves[f'key_blocks["{name}"].value'].keyframe_points:
             point.interpolation = "CONSTANT"
@@ -288,20 +288,16 @@ def keyed_shape_keys(obj, prefix: str, frames: list[int], positions) -> None:
     obj.data.update()
 
 
-def _channelbag(key):
+def _fcurves(key):
     """The F-curves of a shape-key datablock's assigned action (None without animation)."""
-    from bpy_extras.anim_utils import animdata_get_channelbag_for_assigned_slot
-
-    if key.animation_data is None:
-        return None
-    return animdata_get_channelbag_for_assigned_slot(key.animation_data)
+    return blender_compat().animation_fcurves(key.animation_data)
 
 
 def _remove_fcurve(key, data_path: str) -> None:
-    bag = _channelbag(key)
-    fcurve = bag.fcurves.find(data_path) if bag is not None else None
+    fcurves = _fcurves(key)
+    fcurve = fcurves.find(data_path) if fcurves is not None else None
     if fcurve is not None:
-        bag.fcurves.remove(fcurve)
+        fcurves.remove(fcurve)
 
 
 @contextlib.contextmanager
@@ -394,13 +390,13 @@ def exit_process(code: int) -> None:
     sys.stdout.flush()
     sys.stderr.flush()
     if "bpy" in sys.modules:
-        _blender_compat().exit_process(code)
+        blender_compat().exit_process(code)
     sys.exit(code)
 
 
-def _blender_compat():
-    # Loaded from its file: it needs only bpy, whichever copy of the add-on (checkout or
-    # installed extension) is registered.
+def blender_compat():
+    """The add-on's compat module (every check of the Blender version or build), loaded from its
+    file: it needs only bpy, whichever copy of the add-on (checkout or extension) is registered."""
     import importlib.util
 
     path = ROOT / "mvc_cage_addon" / "blender" / "compat.py"

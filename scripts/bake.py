@@ -180,6 +180,9 @@ def main(argv: list[str]) -> None:
     frames = _cli.frame_range(args.frames)
     file = _cli.open_blend(args.file)
     api = _cli.addon_api()
+    if args.alembic and not _cli.blender_compat().has_alembic_exporter():
+        raise _cli.InputError("this Blender has no Alembic exporter (its build leaves it out): "
+                              "bake with --npz or --shape-keys")
     targets = bound_targets(api, args.targets)
 
     import bpy

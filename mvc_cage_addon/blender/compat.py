@@ -14,6 +14,10 @@ place: the rest of the add-on calls these functions and never tests `bpy.app.ver
 - Interpreter exit: the bpy 4.5 module never returns from its own `GlobalState` destructor at
   interpreter shutdown, so a script that ends normally hangs after its work is done.
   `exit_process` flushes and leaves with `os._exit` there.
+- Animation: from 4.4 an action's F-curves live in the channel bag of the assigned slot
+  (`animation_fcurves`).
+- Optional parts of a build: Debian's Blender 4.3.2 has no Alembic exporter
+  (`has_alembic_exporter`).
 """
 
 import os
@@ -101,6 +105,30 @@ def modifier_input_attribute(modifier, identifier: str) -> str:
     if not modifier.get(identifier + "_use_attribute"):
         return ""
     return modifier.get(identifier + "_attribute_name", "")
+
+
+def animation_fcurves(animation_data):
+    """The F-curves of the action assigned to `animation_data` (None without one): the assigned
+    slot's channel bag from Blender 4.4 (slotted actions; `Action.fcurves` is gone in 5.0), the
+    action's own F-curves before."""
+    if animation_data is None or animation_data.action is None:
+        return None
+    try:
+        from bpy_extras.anim_utils import animdata_get_channelbag_for_assigned_slot
+    except ImportError:  # Blender 4.2, 4.3
+        return animation_data.action.fcurves
+    bag = animdata_get_channelbag_for_assigned_slot(animation_data)
+    return bag.fcurves if bag is not None else None
+
+
+def has_alembic_exporter() -> bool:
+    """Whether this Blender build has the Alembic exporter (a build may leave it out: Debian's
+    Blender 4.3.2 has none)."""
+    try:
+        bpy.ops.wm.alembic_export.get_rna_type()
+    except KeyError:
+        return False
+    return True
 
 
 def exit_process(code: int) -> None:
