@@ -380,13 +380,22 @@ def run(main, script: str) -> None:
     finally:
         if previous is not None:  # None: a handler not set from Python, left as it is
             signal.signal(signal.SIGTERM, previous)
-    exit_process(code)
+    if not run_by_blender():
+        exit_process(code)  # `python scripts/X.py`: this process is the script's
+    sys.stdout.flush()
+    sys.exit(code)  # `blender --python X.py`: Blender ends the process its own way
+
+
+def run_by_blender(argv: list[str] | None = None) -> bool:
+    """Whether the script runs as `blender ... --python X.py -- ARGS`."""
+    argv = sys.argv if argv is None else argv
+    return "--" in argv and "--python" in argv[:argv.index("--")]
 
 
 def exit_process(code: int) -> None:
     """End the process with `code` after flushing.  Once bpy is loaded, the add-on's compat module
-    decides how: some bpy module versions hang in their own shutdown, so those leave with
-    os._exit (see compat.EXIT_HANGS)."""
+    decides how: some bpy module versions hang or crash in their own shutdown, so those leave with
+    os._exit (see compat.UNSAFE_SHUTDOWN)."""
     sys.stdout.flush()
     sys.stderr.flush()
     if "bpy" in sys.modules:

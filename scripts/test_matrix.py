@@ -5,7 +5,7 @@
 """The test suite on every supported Blender, each in its own environment, and a table of results.
 
     bash scripts/dev.sh test-matrix [--only LABEL ...] [--no-binary] [-- PYTEST ARGS]
-    bash scripts/dev.sh blender-binary-root [DIR]
+    bash scripts/dev.sh blender-binary-root [DIR]      (test_matrix.py --make-root --root DIR)
 
 Rows: the bpy module 4.2 LTS, 4.5 LTS and 5.0.1 on Python 3.11, 5.2 LTS on Python 3.13 (numpy
 2.x), and a real Blender binary (Debian trixie's 4.3.2) running the batch scripts as
@@ -224,15 +224,29 @@ def table(rows: list[Row]) -> str:
     return "\n".join(lines)
 
 
+def parser() -> argparse.ArgumentParser:
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import _cli
+
+    p = _cli.Parser(__file__, description="The test suite on every supported Blender, each in "
+                                          "its own environment, and a table of the results.")
+    p.add_argument("--only", nargs="+", metavar="LABEL",
+                   help="rows to run: bpy versions (e.g. 5.2.3) and/or 'binary'")
+    p.add_argument("--no-binary", action="store_true", help="leave out the Blender binary row")
+    p.add_argument("--root", type=Path, default=MATRIX / "trixie",
+                   help="the Debian root (default build/matrix/trixie)")
+    p.add_argument("--make-root", action="store_true",
+                   help="only build the Debian root and print the command running its Blender")
+    p.add_argument("pytest_args", nargs="*", metavar="PYTEST_ARG",
+                   help="after --: passed to every pytest run (e.g. -- -k binding)")
+    return p
+
+
 def main(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="test-matrix", description=__doc__.split("\n")[0])
-    parser.add_argument("--only", nargs="+", metavar="LABEL",
-                        help="rows to run: bpy versions (5.2.3) and/or 'binary'")
-    parser.add_argument("--no-binary", action="store_true", help="leave out the binary row")
-    parser.add_argument("--root", type=Path, default=MATRIX / "trixie",
-                        help="the Debian root (default build/matrix/trixie)")
-    parser.add_argument("pytest_args", nargs="*", help="after --: passed to every pytest")
-    args = parser.parse_args(argv)
+    args = parser().parse_args(argv)
+    if args.make_root:
+        print(blender_wrapper(args.root.resolve()))
+        return 0
     wanted = set(args.only or [v for v, _ in VERSIONS] + ([] if args.no_binary else ["binary"]))
     root = args.root.resolve()
 
@@ -275,8 +289,4 @@ def main(argv: list[str]) -> int:
 
 
 if __name__ == "__main__":
-    if "blender-binary-root" in sys.argv[1:2]:
-        where = Path(sys.argv[2]) if len(sys.argv) > 2 else MATRIX / "trixie"
-        print(blender_wrapper(where.resolve()))
-        sys.exit(0)
     sys.exit(main(sys.argv[1:]))

@@ -3,8 +3,9 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 
 """Fresh Python processes for the tests: a script run as `python -c`, with a time limit, that
-ends through the scripts' exit path (the bpy 4.5 module hangs in its own shutdown, so a child
-that simply ends would never exit there; see compat.EXIT_HANGS)."""
+ends through the scripts' exit path (the bpy 4.5 module hangs in its own shutdown and the 4.2
+module crashes there, so a child that simply ends would never exit, or lose its exit code; see
+compat.UNSAFE_SHUTDOWN)."""
 
 import subprocess
 import sys
@@ -30,14 +31,18 @@ _cli.exit_process(code)
 """
 
 
-def python_command(script: str) -> list[str]:
+def python_command(script: str, python: list[str] | None = None) -> list[str]:
     """`python -c` running `script`, then exiting with its code (1 and the traceback when it
-    raises) without relying on interpreter shutdown."""
-    return [sys.executable, "-c", _WRAPPER.format(script=script, scripts=str(ROOT / "scripts"))]
+    raises) without relying on interpreter shutdown.  `python`: the interpreter's command
+    (default this one)."""
+    return [*(python or [sys.executable]), "-c",
+            _WRAPPER.format(script=script, scripts=str(ROOT / "scripts"))]
 
 
-def run_python(script: str, **options) -> subprocess.CompletedProcess:
+def run_python(script: str, python: list[str] | None = None,
+               **options) -> subprocess.CompletedProcess:
     """Run `script` in a fresh Python (output captured as text, `options` as for
     subprocess.run) within TIMEOUT_SECONDS."""
     options.setdefault("timeout", TIMEOUT_SECONDS)
-    return subprocess.run(python_command(script), capture_output=True, text=True, **options)
+    return subprocess.run(python_command(script, python), capture_output=True, text=True,
+                          **options)

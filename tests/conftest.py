@@ -21,13 +21,13 @@ def pytest_sessionfinish(session, exitstatus):
 
 @pytest.hookimpl(trylast=True)
 def pytest_unconfigure(config):
-    """Where the bpy module hangs in its own shutdown (compat.EXIT_HANGS), leave once pytest has
-    reported everything, with pytest's exit status."""
+    """Where the bpy module hangs or crashes in its own shutdown (compat.UNSAFE_SHUTDOWN), leave
+    once pytest has reported everything, with pytest's exit status."""
     if "bpy" not in sys.modules:
         return
     from mvc_cage_addon.blender import compat
 
-    if compat.EXIT_HANGS:
+    if compat.UNSAFE_SHUTDOWN:
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(getattr(config, "mvc_exit_status", 1))

@@ -12,8 +12,10 @@ place: the rest of the add-on calls these functions and never tests `bpy.app.ver
   same data in the .blend: a file saved by 5.2 opens in 5.0 with the values as ID properties, and
   5.2 converts the ID properties of older files when it reads them (5.1 still has them).
 - Interpreter exit: the bpy 4.5 module never returns from its own `GlobalState` destructor at
-  interpreter shutdown, so a script that ends normally hangs after its work is done.
-  `exit_process` flushes and leaves with `os._exit` there.
+  interpreter shutdown, so a script that ends normally hangs after its work is done; the bpy
+  4.2 module crashes (SIGSEGV) in its shutdown once an add-on is registered, losing the exit
+  code.  `exit_process` flushes and leaves with `os._exit` on the 4.x modules (4.3 and 4.4 not
+  measured: treated the same).
 - Animation: from 4.4 an action's F-curves live in the channel bag of the assigned slot
   (`animation_fcurves`).
 - Optional parts of a build: Debian's Blender 4.3.2 has no Alembic exporter
@@ -26,15 +28,16 @@ import sys
 import bpy
 
 VERSION: tuple[int, int, int] = tuple(bpy.app.version)
-# True for the bpy module from PyPI, False inside a Blender binary.
-IS_MODULE: bool = bool(getattr(bpy.app, "module", False))
+# True for the bpy module from PyPI, False inside a Blender binary (`bpy.app.module` is new in
+# 4.4; before it, the module's binary path is empty).
+IS_MODULE: bool = bool(getattr(bpy.app, "module", not bpy.app.binary_path))
 
 # Blender 5.2 replaced the modifier's ID properties by `NodesModifier.properties`.
 MODIFIER_INPUTS_ARE_RNA: bool = "properties" in bpy.types.NodesModifier.bl_rna.properties
 
-# The bpy module versions whose interpreter shutdown hangs (README, "Supported versions").
-_EXIT_HANGS = ((4, 5),)
-EXIT_HANGS: bool = IS_MODULE and VERSION[:2] in _EXIT_HANGS
+# The bpy module versions whose interpreter shutdown hangs (4.5) or crashes (4.2): README,
+# "Supported versions".
+UNSAFE_SHUTDOWN: bool = IS_MODULE and (4, 2) <= VERSION[:2] <= (4, 5)
 
 
 def _rna_input(modifier, identifier: str):
@@ -133,9 +136,9 @@ def has_alembic_exporter() -> bool:
 
 def exit_process(code: int) -> None:
     """End the process with `code`: flush the output, then `os._exit` where the bpy module's
-    shutdown hangs, `sys.exit` elsewhere (Blender's own exit runs its clean-up)."""
+    shutdown hangs or crashes, `sys.exit` elsewhere (Blender's own exit runs its clean-up)."""
     sys.stdout.flush()
     sys.stderr.flush()
-    if EXIT_HANGS:
+    if UNSAFE_SHUTDOWN:
         os._exit(code)
     sys.exit(code)
