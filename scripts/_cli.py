@@ -280,7 +280,7 @@ def keyed_shape_keys(obj, prefix: str, frames: list[int], positions) -> None:
             block.value = value
             block.keyframe_insert("value", frame=at)
         names.append(block.name)
-    fcurves = {fcurve.data_path: fcurve for fcurve in _channelbag(key).fcurves}
+    fcurves = {fcurve.data_path: fcurve for fcurve in _fcurves(key)}
     for name in names:
         for point in fcurves[f'key_blocks["{name}"].value'].keyframe_points:
             point.interpolation = "CONSTANT"
@@ -288,20 +288,16 @@ def keyed_shape_keys(obj, prefix: str, frames: list[int], positions) -> None:
     obj.data.update()
 
 
-def _channelbag(key):
+def _fcurves(key):
     """The F-curves of a shape-key datablock's assigned action (None without animation)."""
-    from bpy_extras.anim_utils import animdata_get_channelbag_for_assigned_slot
-
-    if key.animation_data is None:
-        return None
-    return animdata_get_channelbag_for_assigned_slot(key.animation_data)
+    return blender_compat().animation_fcurves(key.animation_data)
 
 
 def _remove_fcurve(key, data_path: str) -> None:
-    bag = _channelbag(key)
-    fcurve = bag.fcurves.find(data_path) if bag is not None else None
+    fcurves = _fcurves(key)
+    fcurve = fcurves.find(data_path) if fcurves is not None else None
     if fcurve is not None:
-        bag.fcurves.remove(fcurve)
+        fcurves.remove(fcurve)
 
 
 @contextlib.contextmanager
@@ -384,5 +380,36 @@ def run(main, script: str) -> None:
     finally:
         if previous is not None:  # None: a handler not set from Python, left as it is
             signal.signal(signal.SIGTERM, previous)
+    if not run_by_blender():
+        exit_process(code)  # `python scripts/X.py`: this process is the script's
     sys.stdout.flush()
+    sys.exit(code)  # `blender --python X.py`: Blender ends the process its own way
+
+
+def run_by_blender(argv: list[str] | None = None) -> bool:
+    """Whether the script runs as `blender ... --python X.py -- ARGS`."""
+    argv = sys.argv if argv is None else argv
+    return "--" in argv and "--python" in argv[:argv.index("--")]
+
+
+def exit_process(code: int) -> None:
+    """End the process with `code` after flushing.  Once bpy is loaded, the add-on's compat module
+    decides how: some bpy module versions hang or crash in their own shutdown, so those leave with
+    os._exit (see compat.UNSAFE_SHUTDOWN)."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    if "bpy" in sys.modules:
+        blender_compat().exit_process(code)
     sys.exit(code)
+
+
+def blender_compat():
+    """The add-on's compat module (every check of the Blender version or build), loaded from its
+    file: it needs only bpy, whichever copy of the add-on (checkout or extension) is registered."""
+    import importlib.util
+
+    path = ROOT / "mvc_cage_addon" / "blender" / "compat.py"
+    spec = importlib.util.spec_from_file_location("_mvc_cage_compat", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
