@@ -261,6 +261,9 @@ def main(argv: list[str]) -> None:
     if args.shape_keys and args.output is None:
         _cli.check_output(file, ".blend", "FILE.blend")
     api = _cli.addon_api()
+    if args.alembic and not _cli.blender_compat().has_alembic_exporter():
+        raise _cli.InputError("this Blender has no Alembic exporter (its build leaves it out): "
+                              "bake with --npz or --shape-keys")
     targets = bound_targets(api, args.targets)
 
     import bpy
