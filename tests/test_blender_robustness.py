@@ -367,8 +367,7 @@ def test_the_weights_are_held_once_in_memory(tmp_path):
     from conftest import ROOT
 
     script = HELD_ONCE_SCRIPT.format(root=str(ROOT), tests=str(ROOT / "tests"))
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                          timeout=300)
+    done = run_python(script)
     assert done.returncode == 0, done.stdout + done.stderr
     held, weights = map(int, done.stdout.split("HELD")[1].split())
     assert weights == 50_000 * 642 * 4
