@@ -158,7 +158,7 @@ def test_unbind_operator_failure_is_one_line(scene, monkeypatch, capfd):
     target = sphere()
     api.bind(target, box())
 
-    def refuse(obj):
+    def refuse(obj, modifier=None):
         raise TypeError("cannot modify linked data\nsecond line")
 
     monkeypatch.setattr(bind_job, "unbind", refuse)

@@ -79,7 +79,7 @@ def test_operators_are_undoable(addon):
     from mvc_cage_addon import blender
 
     operators = [cls for cls in blender.classes if issubclass(cls, bpy.types.Operator)]
-    assert len(operators) == 7
+    assert len(operators) == 8  # Add Cage (stacked cages) included
     for operator in operators:
         assert {"REGISTER", "UNDO"} <= operator.bl_options, operator.bl_idname
 
