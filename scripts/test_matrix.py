@@ -79,6 +79,7 @@ def find_python(version: str) -> str | None:
 
 
 def requirements(version: str) -> list[str]:
+    """What a row's environment installs (bpy brings its own numpy)."""
     return [f"bpy=={version}", *TEST_TOOLS]
 
 
@@ -146,9 +147,12 @@ def root_environment(root: Path, version: str) -> list[str]:
     if not (marker.is_file() and marker.read_text() == wanted):
         wheels = MATRIX / "wheels-cp313"
         log(f"downloading wheels for bpy {version} (Python 3.13) into {wheels}")
+        # Every manylinux tag the root's glibc (2.41) runs: pip takes --platform literally.
+        platforms = [f"--platform=manylinux_2_{minor}_x86_64" for minor in range(28, 16, -1)]
+        platforms += ["--platform=manylinux2014_x86_64", "--platform=linux_x86_64"]
         subprocess.run([sys.executable, "-m", "pip", "download", "--quiet", "--only-binary=:all:",
-                        "--python-version", "3.13", "--platform", "manylinux_2_28_x86_64",
-                        "-d", str(wheels), *requirements(version)], check=True)
+                        "--python-version", "3.13", *platforms, "-d", str(wheels),
+                        *requirements(version)], check=True)
         shutil.rmtree(folder, ignore_errors=True)
         script = (f"python3 -m venv {inside} && {inside}/bin/python -m pip install --quiet "
                   f"--no-index --find-links {wheels} " + " ".join(requirements(version)))
@@ -172,6 +176,7 @@ def blender_wrapper(root: Path) -> Path:
 # --- Running and reporting ---------------------------------------------------------------------
 
 def numpy_of(python: list[str]) -> str:
+    """The numpy version of the interpreter run by the command `python`."""
     probe = subprocess.run([*python, "-c", "import numpy, sys; print(numpy.__version__, "
                                            "'%d.%d' % sys.version_info[:2])"],
                            capture_output=True, text=True, timeout=120)
@@ -180,6 +185,8 @@ def numpy_of(python: list[str]) -> str:
 
 def run_pytest(row: Row, python: list[str], tests: list[str], environment: dict,
                pytest_args: list[str]) -> None:
+    """Run pytest on `tests` with the interpreter command `python`, within ROW_TIMEOUT_SECONDS,
+    and fill the row's counts from its JUnit report (a timeout or a crash counts as a failure)."""
     folder = MATRIX / "results"
     folder.mkdir(parents=True, exist_ok=True)
     safe = row.label.replace(" ", "_").replace("(", "").replace(")", "")
@@ -215,6 +222,7 @@ def run_pytest(row: Row, python: list[str], tests: list[str], environment: dict,
 
 
 def table(rows: list[Row]) -> str:
+    """The rows as a Markdown table."""
     lines = ["| Blender | Python | numpy | passed | failed | skipped | time |",
              "|---|---|---|---:|---:|---:|---:|"]
     for row in rows:
@@ -225,6 +233,7 @@ def table(rows: list[Row]) -> str:
 
 
 def parser() -> argparse.ArgumentParser:
+    """The command line (the scripts' one-line usage errors, exit code 2)."""
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     import _cli
 
@@ -235,6 +244,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--no-binary", action="store_true", help="leave out the Blender binary row")
     p.add_argument("--root", type=Path, default=MATRIX / "trixie",
                    help="the Debian root (default build/matrix/trixie)")
+    p.add_argument("--in-root", action="store_true",
+                   help="run the Python 3.13 rows inside the Debian root even when this machine "
+                        "has a Python 3.13 (what a machine without one does)")
     p.add_argument("--make-root", action="store_true",
                    help="only build the Debian root and print the command running its Blender")
     p.add_argument("pytest_args", nargs="*", metavar="PYTEST_ARG",
@@ -243,6 +255,7 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str]) -> int:
+    """Make the environments, run every row, print the table; 0 when every row passed."""
     args = parser().parse_args(argv)
     if args.make_root:
         print(blender_wrapper(args.root.resolve()))
@@ -256,6 +269,8 @@ def main(argv: list[str]) -> int:
         if version not in wanted:
             continue
         python = find_python(python_version)
+        if args.in_root and python_version == "3.13":
+            python = None
         if python is not None:
             pythons[version] = [str(host_environment(version, python))]
         elif python_version == "3.13":
@@ -271,7 +286,9 @@ def main(argv: list[str]) -> int:
         environment["MVC_CAGE_OTHER_PYTHONS"] = os.pathsep.join(
             shlex.join(other) for label, other in pythons.items() if label != version)
         environment.pop("MVC_CAGE_BLENDER", None)
-        run_pytest(row, command, ["tests"], environment, args.pytest_args)
+        # The binary checks have their own row.
+        run_pytest(row, command, ["tests", "--ignore=tests/test_blender_binary.py"], environment,
+                   args.pytest_args)
         rows.append(row)
         log(table([row]).splitlines()[-1])
     if "binary" in wanted:
