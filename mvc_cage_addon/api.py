@@ -8,6 +8,7 @@
     info = api.bind(target, cage)       # dict, raises api.BindError with a message
     api.unbind(target)
     api.binding_info(target)            # dict or None
+    api.cage_modifiers(target)          # the MVC Cage modifiers, in stack order
     api.rigidify(cage, rigidity=1.0)    # dict, raises api.RigidifyError with a message
     api.fit_cage(target, shape_key="Smile")  # dict
 """
@@ -19,8 +20,9 @@ from .blender.bind_job import unbind as _unbind
 from .blender.live_update import binding_info
 from .core.rigidify import RigidifyError
 
-__all__ = ["bind", "unbind", "binding_info", "BindError", "rigidify", "fit_cage", "add_handle",
-           "distortion_maps", "fit_cage_frames", "check_writable", "RigidifyError"]
+__all__ = ["bind", "unbind", "binding_info", "cage_modifiers", "BindError", "rigidify",
+           "fit_cage", "add_handle", "distortion_maps", "fit_cage_frames", "check_writable",
+           "RigidifyError"]
 
 
 def bind(target, cage, *, allow_open: bool = False, memory_limit: int | None = None,
@@ -31,7 +33,7 @@ def bind(target, cage, *, allow_open: bool = False, memory_limit: int | None = N
     the add-on has no preferences entry).  progress(done, total) is called after every step
     (at least once, when all are done) and may return False to cancel.
     cache_jacobians : also store grad lambda at the target's vertices (N x V x 3 float32, for
-    distortion maps without re-evaluation); default: target.mvc_rigidify.cache_jacobians.
+    distortion maps without re-evaluation); default: target.mvc_cage.cache_jacobians.
     Raises BindError with a one-line message (also when cancelled); the target and its
     settings are unchanged then.
     """
@@ -40,13 +42,21 @@ def bind(target, cage, *, allow_open: bool = False, memory_limit: int | None = N
     # Only once bound: a refused bind must not change what the panel shows.
     target.mvc_cage.allow_open = allow_open
     if cache_jacobians is not None:  # a rebind from the panel keeps it
-        target.mvc_rigidify.cache_jacobians = cache_jacobians
+        target.mvc_cage.cache_jacobians = cache_jacobians
     return info
 
 
 def unbind(target) -> bool:
     """Remove target's binding; True when there was one."""
     return _unbind(target)
+
+
+def cage_modifiers(target) -> list:
+    """target's MVC Cage modifiers in stack order, found by their node group whatever their
+    names ([] for an object that has none)."""
+    from .blender import nodes
+
+    return nodes.find_modifiers(target) if target.type == "MESH" else []
 
 
 def rigidify(cage, **options) -> dict:
@@ -75,11 +85,15 @@ def fit_cage(target, *, shape_key: str | None = None, positions=None, source=Non
     """Pose the cage of a bound target so that the deformed target matches a shape.
 
     One of shape_key (a shape key of the target), positions ((N,3) in the target's object
-    space, N its bound vertex count) or source (a mesh object with N vertices, its local
-    positions).  smoothness : weight of the Hessian energy (0: the least-squares fit).  Returns
-    a dict: vertices ((V,3) cage local), misfit (largest, in cage sizes), energy (None when
-    smoothness is 0), message, warnings, regularised, cage (its name).  Written like
-    rigidify's pose (the followed cage becomes it).  Raises RigidifyError.
+    space, N its bound vertex count) or source (a mesh object with N vertices: its evaluated
+    mesh, modifiers and shape keys included, in its object space).  The fit makes the mesh
+    *show* that shape: what the shape keys and modifiers above MVC Cage add now is accounted
+    for, and a fitted shape key that is showing is set to 0 (said in the message).
+    smoothness : weight of the Hessian energy (0: the least-squares fit).  Returns a dict:
+    vertices ((V,3) cage local), misfit (largest distance between the shape and the mesh as
+    the modifier then shows it, in cage sizes), energy (None when smoothness is 0), message,
+    warnings, regularised, cage (its name).  Written like rigidify's pose (the followed cage
+    becomes it).  Raises RigidifyError.
     """
     return _rigidify.fit_to_shape(target, shape_key=shape_key, positions=positions,
                                   source=source, smoothness=smoothness, write=write,
@@ -106,11 +120,13 @@ def check_writable(cage) -> None:
 
 
 def add_handle(cage, location) -> object:
-    """A handle Empty for a bound cage at a world location (3,), placed where the followed
-    (evaluated) cage takes that point; returns the Empty, linked into the cage's first
-    collection this file may change (else the scene's).  Its settings (empty.mvc_handle:
-    use_point, use_frame, weight with 0 = hard) choose the constraint; its world matrix is the
-    target.  Raises RigidifyError."""
+    """A handle Empty for a bound cage at a world location (3,): the Empty appears there and
+    stands for the point of the volume that the followed (evaluated, possibly posed) cage
+    shows there; returns the Empty, linked into the cage's first collection this file may
+    change (else the scene's).  Its settings (empty.mvc_handle: use_point, use_frame, weight
+    with 0 = hard, at most core.rigidify.MAX_SOFT_WEIGHT) choose the constraint; its world
+    matrix is the target, compared with its frame in the cage's space when it was added.
+    Raises RigidifyError."""
     return _rigidify.add_handle(cage, location)
 
 
@@ -119,7 +135,7 @@ def distortion_maps(target, progress=None) -> dict:
     "mvc_volume" (det J f) and "mvc_hessian" (||H f||) on a bound target's mesh for its cage's
     current pose, in bounded-memory chunks.  Returns {"vertices", "on_surface", "stretch_max",
     "volume_min", "hessian_max", "seconds"}.  Raises RigidifyError.  With
-    target.mvc_rigidify.distortion_maps on, rigidify and fit_cage rewrite them."""
+    target.mvc_cage.distortion_maps on, rigidify and fit_cage rewrite them."""
     from .blender.distortion import write_distortion_maps
 
     return write_distortion_maps(target, progress=progress)

@@ -25,6 +25,7 @@ from blender_helpers import (  # noqa: E402
 from child_process import run_python  # noqa: E402
 
 from mvc_cage_addon import api  # noqa: E402
+from mvc_cage_addon.blender import storage  # noqa: E402
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
 
 from cages import character, icosphere  # noqa: E402
@@ -175,7 +176,8 @@ first_update = evaluated(target)      # recomputed from the stored weights
 bpy.context.scene.frame_set({last})
 last = evaluated(target)
 info = api.binding_info(target)
-weights = np.array(target["mvc_cage_binding"]["weights"], dtype=np.float32)
+from mvc_cage_addon.blender import storage
+weights = np.array(storage.arrays(target["mvc_cage_binding"])["weights"], dtype=np.float32)
 np.savez({out!r}, at_save=at_save, first_update=first_update, last=last, weights=weights,
          status=np.array(info["status"]))
 """
@@ -205,7 +207,7 @@ def state_of(target) -> dict:
     data = target.get("mvc_cage_binding")
     return {
         "binding": None if data is None else (
-            np.array(data["weights"], np.float32).tobytes(), list(data["shape"])),
+            np.array(storage.arrays(data)["weights"], np.float32).tobytes(), list(data["shape"])),
         "modifiers": [(m.name, m.type) for m in target.modifiers],
         "cage": target.mvc_cage.cage.name if target.mvc_cage.cage else None,
         "carrier": target.mvc_cage.carrier.name if target.mvc_cage.carrier else None,
@@ -262,6 +264,7 @@ def test_escape_cancels_the_interactive_bind(scene, monkeypatch):
 
     class Driver:  # the operator's own methods on a stand-in for its instance
         STEP_SECONDS = operator_class.STEP_SECONDS
+        CANCELLED_LINE = operator_class.CANCELLED_LINE
         reports = []
 
         def report(self, kind, message):
@@ -269,11 +272,13 @@ def test_escape_cancels_the_interactive_bind(scene, monkeypatch):
 
         _progress_open = False
         _timer = None
+        _job = None
 
-    for name in ("_start", "_progress", "_end", "_fail", "_finish", "modal"):
+    for name in ("_begin", "progress", "_end", "_fail", "_finish", "modal", "start_job",
+                 "step_job", "failure_line", "finish_job"):
         setattr(Driver, name, getattr(operator_class, name))
     driver = Driver()
-    driver._start(bpy.context)
+    driver._begin(bpy.context)
     driver._timer = bpy.context.window_manager.event_timer_add(0.01, window=None)
     driver._points_per_step = 64
     for _ in range(3):
@@ -285,7 +290,7 @@ def test_escape_cancels_the_interactive_bind(scene, monkeypatch):
     # Run to the end the same way, it binds.
     driver = Driver()
     driver.reports = []
-    driver._start(bpy.context)
+    driver._begin(bpy.context)
     driver._timer = bpy.context.window_manager.event_timer_add(0.01, window=None)
     driver._points_per_step = 64
     while (result := driver.modal(bpy.context, _Event("TIMER"))) == {"RUNNING_MODAL"}:
