@@ -400,3 +400,18 @@ def test_distortion_maps_describe_the_first_binding_under_a_stacked_cage(scene):
     volume = np.empty(162, np.float32)
     target.data.attributes["mvc_volume"].data.foreach_get("value", volume)
     np.testing.assert_allclose(volume, 8.0, rtol=1e-4)  # the body cage's scaling, once
+
+
+def test_a_stacked_cage_whose_mask_group_is_gone_says_so(scene, capfd):
+    target, big, small = two_boxes()
+    second = api.cage_modifiers(target)[1]
+    target.vertex_groups.new(name="Face").add(list(range(162)), 1.0, "REPLACE")
+    api.set_cage_settings(target, second, vertex_group="Face")
+    small.location.y = 0.25
+    np.testing.assert_allclose(moved(target), np.tile([0.0, 0.25, 0.0], (162, 1)), atol=1e-5)
+    target.vertex_groups.remove(target.vertex_groups["Face"])
+    small.location.y = 0.5
+    moved(target)
+    status = api.binding_info(target, second)["status"]
+    assert "vertex group 'Face' not found" in status and "deforms nothing" in status, status
+    assert "vertex group 'Face' not found" in capfd.readouterr().out

@@ -274,3 +274,20 @@ def test_a_wrong_object_type_is_named_with_its_article(scene, tmp_path, capfd):
     bpy.ops.wm.save_mainfile()
     code, out = run("blender", "bind.py", shot, ["--cage", "Rig", "--targets", "Ball"], capfd)
     assert code == 2 and "the cage 'Rig' is an armature, not a mesh" in out, out
+
+
+def test_a_toggle_changed_after_a_bake_is_left_as_the_user_set_it(bound_file, tmp_path, capfd):
+    bpy.ops.wm.open_mainfile(filepath=str(bound_file))
+    add_displace_above(bpy.data.objects["Ball"])
+    bpy.ops.wm.save_mainfile()
+    code, out = run("blender", "bake.py", bound_file,
+                    ["--targets", "Ball", "--frames", "2", "2", "--shape-keys"], capfd)
+    assert code == 0, out
+    bpy.ops.wm.open_mainfile(filepath=str(bound_file))
+    ball = bpy.data.objects["Ball"]
+    ball.modifiers["Displace"].show_render = True  # the user's own change since the bake
+    bpy.ops.wm.save_mainfile()
+    restored = {(owner.name, attribute) for owner, attribute, _ in
+                bake_script().user_state(ball) if hasattr(owner, "name")}
+    assert ("Displace", "show_viewport") in restored
+    assert ("Displace", "show_render") not in restored  # not as the bake left it: the user's

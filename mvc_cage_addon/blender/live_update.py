@@ -16,7 +16,7 @@ shape (or passed through) with a status for the panel and one console line.
 import bpy
 import numpy as np
 
-from . import distortion, layers, nodes, registry, state, storage, threads
+from . import compat, distortion, layers, nodes, registry, state, storage, threads
 from .carrier import ensure_carrier, remove_carrier, write_positions
 from .mesh_data import cage_to_target, mesh_vertices, read_cage, transform
 from .messages import bind_warnings
@@ -228,6 +228,17 @@ def _check_mask(target, modifier, entry) -> None:
           if missing else None)
 
 
+def _check_stacked_mask(target, layer, entry) -> None:
+    """A stacked cage's mask is its modifier's own input: a vertex group it names that does not
+    exist reads as 0 in Geometry Nodes (the modifier deforms nothing); say so."""
+    modifier = layer.modifier
+    identifier = nodes.socket_identifier("Mask", modifier.node_group)
+    name = compat.modifier_input_attribute(modifier, identifier)
+    missing = bool(name) and target.vertex_groups.get(name) is None
+    _note(layer, entry, "mask", f"vertex group '{name}' not found: this modifier's mask is 0 "
+                                "everywhere (it deforms nothing)" if missing else None)
+
+
 def _static_status(target, data, modifier, primary: bool = True) -> str:
     """Why a binding is frozen, for what can be told without evaluating anything ("" if not).
     The Cage field (target.mvc_cage.cage) is the first binding's."""
@@ -287,6 +298,8 @@ def _update_layer(target, layer, depsgraph) -> None:
     _own_carrier(target, layer, entry)
     if layer.primary:
         _check_mask(target, modifier, entry)
+    else:
+        _check_stacked_mask(target, layer, entry)
     weights_t = view(data)
     v, n = weights_t.shape
     bound_cage = nodes.get_input(modifier, "Cage")
