@@ -7,30 +7,40 @@
     from mvc_cage_addon import api
     info = api.bind(target, cage)       # dict, raises api.BindError with a message
     api.unbind(target)
-    api.binding_info(target)            # dict or None
+    api.binding_info(target)            # dict or None (modifier=...: that modifier's binding)
+    api.cage_modifiers(target)          # the MVC Cage modifiers, in stack order
+    api.bind(target, head_cage, modifier=None)  # a second cage: stacked, a modifier of its own
     api.rigidify(cage, rigidity=1.0)    # dict, raises api.RigidifyError with a message
     api.fit_cage(target, shape_key="Smile")  # dict
 """
 
 from .blender import cage_pose as _cage_pose
+from .blender import compat as _compat
 from .blender import distortion as _distortion
 from .blender import fit as _fit
 from .blender import handles as _handles
+from .blender import layers as _layers
+from .blender import nodes as _nodes
 from .blender import rigidify as _rigidify
 from .blender.bind_job import BindError
 from .blender.bind_job import bind as _bind
 from .blender.bind_job import unbind as _unbind
-from .blender.live_update import binding_info
+from .blender.live_update import binding_info as _binding_info
 from .core.errors import DistortionError, RigidifyError
 
-__all__ = ["bind", "unbind", "binding_info", "BindError", "rigidify", "fit_cage", "add_handle",
-           "distortion_maps", "fit_cage_frames", "check_writable", "RigidifyError",
-           "DistortionError"]
+__all__ = ["bind", "unbind", "binding_info", "cage_modifiers", "set_cage_settings", "BindError",
+           "rigidify", "fit_cage", "add_handle", "distortion_maps", "fit_cage_frames",
+           "check_writable", "RigidifyError", "DistortionError"]
 
 
 def bind(target, cage, *, allow_open: bool = False, memory_limit: int | None = None,
-         progress=None, cache_jacobians: bool | None = None) -> dict:
-    """Bind mesh object target to mesh object cage; returns binding_info(target).
+         progress=None, cache_jacobians: bool | None = None, modifier=None) -> dict:
+    """Bind mesh object target to mesh object cage; returns binding_info(target, modifier).
+
+    modifier : the MVC Cage modifier of target to bind (each has a binding of its own: stacked
+    cages, bound to the mesh as it reaches them).  By default: the one already bound to this
+    cage, else (target not bound yet) its first one, else one without a binding, else a new one
+    at the end of the stack; a second cage is stacked over the first, never put in its place.
 
     memory_limit : bytes; by default the add-on preference "Bind Memory Limit" (4096 MiB when
     the add-on has no preferences entry).  progress(done, total) is called after every step
@@ -41,7 +51,7 @@ def bind(target, cage, *, allow_open: bool = False, memory_limit: int | None = N
     settings are unchanged then.
     """
     info = _bind(target, cage, allow_open=allow_open, memory_limit=memory_limit,
-                 progress=progress, cache_jacobians=cache_jacobians)
+                 progress=progress, cache_jacobians=cache_jacobians, modifier=modifier)
     # Only once bound: a refused bind must not change what the panel shows.
     target.mvc_cage.allow_open = allow_open
     if cache_jacobians is not None:  # a rebind from the panel keeps it
@@ -49,9 +59,59 @@ def bind(target, cage, *, allow_open: bool = False, memory_limit: int | None = N
     return info
 
 
-def unbind(target) -> bool:
-    """Remove target's binding; True when there was one."""
-    return _unbind(target)
+def unbind(target, modifier=None) -> bool:
+    """Remove target's bindings (with modifier: that MVC Cage modifier's only) and their
+    modifiers; True when there was one."""
+    return _unbind(target, modifier)
+
+
+def binding_info(target, modifier=None) -> dict | None:
+    """What the panel shows about a binding (a dict), or None when it is not bound: the binding
+    of one of target's MVC Cage modifiers, or by default its first binding."""
+    return _binding_info(target, modifier)
+
+
+def cage_modifiers(target) -> list:
+    """target's MVC Cage modifiers in stack order, found by their node group whatever their
+    names ([] for an object that has none)."""
+    return _nodes.find_modifiers(target) if target.type == "MESH" else []
+
+
+def set_cage_settings(target, modifier=None, *, strength: float | None = None,
+                      vertex_group: str | None = None, invert_mask: bool | None = None,
+                      show_viewport: bool | None = None, show_render: bool | None = None) -> None:
+    """Set a binding's Strength, mask (a vertex group name, "" for none) and Viewport/Render
+    toggles: those of one of target's MVC Cage modifiers, by default its first binding's.  The
+    first binding's are the panel's (target.mvc_cage); a stacked cage's are its modifier's."""
+    modifiers = _nodes.find_modifiers(target)
+    if modifier is None or modifier == _layers.primary_owner(target, modifiers):
+        settings = target.mvc_cage
+        for name, value in (("strength", strength), ("vertex_group", vertex_group),
+                            ("invert_mask", invert_mask), ("show_viewport", show_viewport),
+                            ("show_render", show_render)):
+            if value is not None:
+                setattr(settings, name, value)
+        return
+    if modifier not in modifiers:
+        raise BindError(f"'{modifier.name}' is not an MVC Cage modifier of '{target.name}'")
+    if strength is not None:
+        _nodes.set_strength(modifier, strength)
+    if vertex_group is not None or invert_mask is not None:
+        identifier = _nodes.socket_identifier("Mask", modifier.node_group)
+        group = (vertex_group if vertex_group is not None else
+                 _mask_attribute(modifier, identifier))
+        invert = (invert_mask if invert_mask is not None else
+                  bool(_nodes.get_input(modifier, "Invert Mask")))
+        _nodes.set_mask(modifier, group, invert)
+    if show_viewport is not None:
+        modifier.show_viewport = show_viewport
+    if show_render is not None:
+        modifier.show_render = show_render
+    target.update_tag()
+
+
+def _mask_attribute(modifier, identifier: str) -> str:
+    return _compat.modifier_input_attribute(modifier, identifier)
 
 
 def rigidify(cage, **options) -> dict:

@@ -44,7 +44,8 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT / "scripts"))
 
-from _cli import Parser, script_argv, writable_file  # noqa: E402
+import _cli  # noqa: E402
+from _cli import Parser, writable_file  # noqa: E402
 
 from mvc_cage_addon.core import cage as cage_module  # noqa: E402
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
@@ -304,7 +305,7 @@ def blender_benchmarks(quick: bool) -> None:
           f"(MVC x{md_all / mvc_all:4.1f} faster)")
     print(f"  one cage vertex moved:   MVC {mvc_one * 1e3:6.1f} ms (incremental update)")
 
-    held = target[storage.PROPERTY]["weights"]
+    held = storage.arrays(target[storage.PROPERTY])["weights"]
     weights_bytes = len(held) * 4
     entry = state.targets[target.session_uid]
     cache_bytes = entry.cage_moved.nbytes + entry.offsets.nbytes
@@ -606,4 +607,4 @@ def main(argv):
 
 
 if __name__ == "__main__":
-    main(script_argv())
+    _cli.run(main, __file__)

@@ -2,6 +2,7 @@
 #
 # SPDX-License-Identifier: GPL-3.0-or-later
 
+import os
 import sys
 from pathlib import Path
 
@@ -18,8 +19,8 @@ for tier in ("core", "blender"):  # test modules import helpers of their tier's 
 # Whole modules of long tests: the 60-digit reference, the soak, the scripts and the extension in
 # subprocesses, renders.  Single long tests carry @pytest.mark.slow themselves.
 SLOW_MODULES = {"test_mvc_reference", "test_soak", "test_scripts_batch",
-                "test_scripts_rigidify_fit", "test_extension_package", "test_readme_pictures",
-                "test_render"}
+                "test_scripts_rigidify_fit", "test_scripts_bake_exact", "test_extension_package",
+                "test_readme_pictures", "test_render", "test_blender_binary"}
 
 
 def pytest_collection_modifyitems(config, items):
@@ -35,6 +36,24 @@ def pytest_collection_modifyitems(config, items):
         if tier in ("core", "blender"):
             item.add_marker(getattr(pytest.mark, tier))
 
+
+
+def pytest_sessionfinish(session, exitstatus):
+    session.config.mvc_exit_status = int(exitstatus)
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config):
+    """Where the bpy module hangs or crashes in its own shutdown (compat.UNSAFE_SHUTDOWN), leave
+    once pytest has reported everything, with pytest's exit status."""
+    if "bpy" not in sys.modules:
+        return
+    from mvc_cage_addon.blender import compat
+
+    if compat.UNSAFE_SHUTDOWN:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(getattr(config, "mvc_exit_status", 1))
 
 
 @pytest.fixture

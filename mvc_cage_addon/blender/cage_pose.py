@@ -19,6 +19,7 @@ from ..core.rigidify import (
 )
 from . import distortion
 from .binding import (
+    bound_cage,
     bound_targets,
     followed_cage,
     followed_cage_local,
@@ -152,7 +153,8 @@ def refresh_distortion_maps(cage) -> list:
     cached Jacobians when the binding has them); returns their names."""
     done = []
     for target in bound_targets(cage):
-        if target.mvc_cage.distortion_maps:
+        # The maps describe the target's first binding (a stacked cage's pose leaves them).
+        if target.mvc_cage.distortion_maps and bound_cage(target) == cage:
             try:
                 distortion.update_maps(target, followed_cage_target_local(target))
             except Exception as error:  # the pose is written: the maps' failure is only noted

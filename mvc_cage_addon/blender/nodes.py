@@ -128,6 +128,13 @@ def is_ours(group) -> bool:
     return bool(group.get("mvc_cage")) or group.name.startswith(GROUP_NAME)
 
 
+def find_modifiers(target: bpy.types.Object) -> list:
+    """The target's MVC Cage modifiers in stack order (found by their node group, so renaming
+    them is fine)."""
+    return [modifier for modifier in target.modifiers
+            if modifier.type == "NODES" and is_ours(modifier.node_group)]
+
+
 def find_modifier(target: bpy.types.Object):
     """The target's MVC Cage modifier (found by its node group, so renaming it is fine), or None."""
     for modifier in target.modifiers:
@@ -149,6 +156,13 @@ def socket_identifier(name: str, group=None) -> str:
             item.name: item.identifier for item in group.interface.items_tree
             if getattr(item, "in_out", None) == "INPUT"}
     return table[name]
+
+
+def add_modifier(target: bpy.types.Object) -> bpy.types.Modifier:
+    """A new MVC Cage modifier at the end of the target's stack."""
+    modifier = target.modifiers.new(MODIFIER_NAME, "NODES")
+    modifier.node_group = node_group()
+    return modifier
 
 
 def ensure_modifier(target: bpy.types.Object) -> bpy.types.Modifier:

@@ -6,7 +6,7 @@
 
 import bpy
 
-from . import cage_pose, diagnostics, distortion, handles, live_update, memory
+from . import cage_pose, diagnostics, distortion, handles, live_update, memory, nodes
 from .operators import bind as bind_operators
 from .operators import common
 from .operators import distortion as distortion_operators
@@ -56,11 +56,27 @@ def jacobian_lines(target) -> list[str]:
     return lines
 
 
+def _status_box(layout, info: dict):
+    """A box with the binding's status and warnings (error lines), for the lines that follow."""
+    box = layout.box()
+    if info["status"]:
+        box.label(text=info["status"], icon="ERROR")
+    for warning in info["warnings"]:
+        box.label(text=warning, icon="ERROR")
+    return box
+
+
 def _draw_cage_checks(layout, settings, target, context) -> None:
     """Before the bind: whether the chosen cage is closed, oriented and free of zero-area faces."""
     d = diagnostics.cage_diagnostics(settings.cage, target, context.evaluated_depsgraph_get())
     box = layout.box()
     box.label(text=f"Cage: {d['faces']} triangles")
+    if "non_finite" in d:
+        bad = d["non_finite"]
+        box.label(text=f"NaN or infinite coordinates at {len(bad)} "
+                       f"{'vertex' if len(bad) == 1 else 'vertices'}: "
+                       f"{diagnostics.index_list(bad, 4)}", icon="ERROR")
+        return
     if d["faces"] < 4:
         return
     closed = d["closed"]
@@ -78,6 +94,43 @@ def _draw_cage_checks(layout, settings, target, context) -> None:
                   icon="ERROR")
 
 
+def _draw_stack(layout, target, active) -> None:
+    """With several MVC Cage modifiers: each one's cage, the active one (the panel's) marked."""
+    modifiers = nodes.find_modifiers(target)
+    if len(modifiers) < 2:
+        return
+    box = layout.box()
+    box.label(text="Cages in the stack (the active modifier's is shown):")
+    for modifier in modifiers:
+        info = live_update.binding_info(target, modifier)
+        cage = info["cage"] if info is not None else None
+        mark = " (active)" if active is not None and active.modifier == modifier else ""
+        box.label(text=f"'{modifier.name}': " + (f"'{cage}'" if cage else "not bound") + mark,
+                  icon="MODIFIER" if info is not None else "ERROR")
+
+
+def _draw_stacked_layer(layout, target, layer) -> None:
+    """A stacked cage's binding: its cage and settings are its modifier's (modifier panel)."""
+    modifier = layer.modifier
+    info = live_update.binding_info(target, modifier)
+    layout.label(text=f"Modifier '{modifier.name}': its Cage, Strength, Mask and toggles are in "
+                      "its modifier panel")
+    row = layout.row(align=True)
+    row.operator(bind_operators.MVC_CAGE_OT_bind.bl_idname, text="Rebind" if info else "Bind")
+    row.operator(bind_operators.MVC_CAGE_OT_unbind.bl_idname)
+    if info is None:
+        unbound = live_update.unbound_modifier_status(target, modifier)
+        if unbound:
+            layout.label(text=unbound, icon="ERROR")
+        return
+    box = _status_box(layout, info)
+    box.label(text=f"Cage '{info['cage']}': {info['cage_vertices']} vertices")
+    box.label(text=f"Inside {info['inside']}, on {info['on_surface']}, "
+                   f"outside {info['outside']}")
+    box.label(text=f"Bind {info['bind_seconds']:.2f} s, "
+                   f"{info['memory_bytes'] / 2**20:.1f} MiB")
+
+
 class MVC_CAGE_PT_panel(SidebarPanel, bpy.types.Panel):
     bl_label = "MVC Cage"
 
@@ -85,6 +138,11 @@ class MVC_CAGE_PT_panel(SidebarPanel, bpy.types.Panel):
         layout = self.layout
         target = context.active_object
         settings = target.mvc_cage
+        layer = common.active_layer(target)
+        _draw_stack(layout, target, layer)
+        if layer is not None and not layer.primary and layer.modifier is not None:
+            _draw_stacked_layer(layout, target, layer)
+            return
         info = live_update.binding_info(target)
         layout.prop(settings, "cage")
         layout.prop(settings, "allow_open")
@@ -94,6 +152,8 @@ class MVC_CAGE_PT_panel(SidebarPanel, bpy.types.Panel):
         row = layout.row(align=True)
         row.operator(bind_operators.MVC_CAGE_OT_bind.bl_idname, text="Rebind" if info else "Bind")
         row.operator(bind_operators.MVC_CAGE_OT_unbind.bl_idname)
+        if info is not None:
+            row.operator(bind_operators.MVC_CAGE_OT_add_cage.bl_idname)
         if info is None:
             unbound = live_update.unbound_modifier_status(target)
             if unbound:
@@ -101,11 +161,7 @@ class MVC_CAGE_PT_panel(SidebarPanel, bpy.types.Panel):
             if settings.cage is not None and settings.cage.type == "MESH":
                 _draw_cage_checks(layout, settings, target, context)
             return
-        box = layout.box()
-        if info["status"]:
-            box.label(text=info["status"], icon="ERROR")
-        for warning in info["warnings"]:
-            box.label(text=warning, icon="ERROR")
+        box = _status_box(layout, info)
         box.label(text=f"Target {info['target_vertices']} vertices")
         box.label(text=f"Cage {info['cage_vertices']} vertices, {info['cage_triangles']} "
                        "triangles")

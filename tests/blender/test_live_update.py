@@ -388,7 +388,7 @@ def test_unknown_format_version_is_reported(scene):
 def test_binding_holds_one_float32_copy_of_the_weights(scene):
     target, cage = sphere_target(), box_cage()
     info = api.bind(target, cage)
-    stored = target[storage.PROPERTY]["weights"]
+    stored = storage.arrays(target[storage.PROPERTY])["weights"]
     assert stored.typecode == "f" and len(stored) == info["target_vertices"] * 8
     view = storage.weights_view(target)  # cage-major: one row per cage vertex
     assert view.dtype == np.float32 and view.shape == (8, info["target_vertices"])
