@@ -150,7 +150,7 @@ class MVC_CAGE_OT_bind(bpy.types.Operator):
             self.report({"WARNING"}, note)
         if info["status"] and info["status"] not in notes:
             self.report({"WARNING"}, info["status"])
-        for warning in info["warnings"]:
+        for warning in info["warnings"] + info["render_warnings"]:
             self.report({"WARNING"}, warning)
         if info["outside"] and info["inside"]:  # none inside: info["warnings"] said it
             self.report({"WARNING"}, f"{info['outside']} vertices lie outside the cage")

@@ -16,7 +16,7 @@ shape (or passed through) with a status for the panel and one console line.
 import bpy
 import numpy as np
 
-from . import nodes, registry, storage, threads
+from . import nodes, registry, render_traps, storage, threads
 from .carrier import ensure_carrier, remove_carrier, write_positions
 from .mesh_data import cage_to_target, mesh_vertices, read_cage, transform
 from .messages import bind_warnings
@@ -411,4 +411,6 @@ def binding_info(target) -> dict | None:
         "status": (entry["status"] if entry else "") or _static_status(
             target, data, nodes.find_modifier(target)) or notes,
         "warnings": bind_warnings(data),
+        # Not stored: the stack can change after the bind.
+        "render_warnings": render_traps.render_trap_messages(target),
     }

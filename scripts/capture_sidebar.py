@@ -1,0 +1,298 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
+"""Pictures of the add-on's sidebar from a real Blender window on a virtual screen.
+
+    python scripts/capture_sidebar.py --root DIR [--output-dir docs/images] [--scene NAME...]
+        [--display :20] [--context PX] [--raw-dir DIR]
+
+A developer tool (not part of the tests). DIR is a Debian root holding a `blender` binary
+(docs: ../shared/docs/blender-notes.md, "A real Blender binary and its GUI"): this script copies
+the add-on and scripts/sidebar_scenes.py into DIR/tmp/mvc_capture, starts Xvfb on the host (its
+socket is reachable from the root), runs `chroot DIR blender --factory-startup` per scene, opens
+the sidebar's MVC Cage tab with Ctrl+Wheel (xdotool), takes the screen with xwd and writes the
+sidebar (with PX pixels of the viewport to its left) as docs/images/sidebar_NAME.png. Needs root
+(chroot), and on the host xvfb, x11-apps (xwd), netpbm and xdotool.
+
+Scenes (sidebar_scenes.py): bound, cage, handle, two_targets, error, open_cage, subdivision, fit,
+progress. The README shows sidebar_bound, sidebar_cage and sidebar_error.
+"""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import _cli  # noqa: E402
+
+README_SCENES = ["bound", "cage", "error"]
+ALL_SCENES = ["bound", "cage", "handle", "two_targets", "error", "open_cage", "subdivision",
+              "fit", "progress"]
+TAB = "MVC Cage"
+INSIDE = Path("/tmp/mvc_capture")  # the exchange folder as Blender in the root sees it
+
+
+# -- calibration ----------------------------------------------------------------------------------
+# The contexts of sidebar_scenes.CALIBRATION, and the part of the panel's width holding the text
+# measured (the rest holds a second button, or the property's value).
+CALIBRATION_CONTEXTS = {
+    "label": (0.0, 1.0), "icon": (0.0, 1.0), "box": (0.0, 1.0), "operator": (0.0, 1.0),
+    "operator_half": (0.0, 0.5), "split_label": (0.0, 0.42), "checkbox": (0.0, 1.0),
+    "split_checkbox": (0.0, 1.0), "box_split_label": (0.0, 0.42), "row_label_half": (0.0, 0.5),
+}
+
+def parser() -> _cli.Parser:
+    p = _cli.Parser(__file__, description="Capture the sidebar from a real Blender window.")
+    p.add_argument("--root", type=Path, required=True,
+                   help="Debian root whose `blender` runs the window (chroot)")
+    p.add_argument("--output-dir", type=Path, default=_cli.ROOT / "docs" / "images")
+    p.add_argument("--scene", nargs="+", default=README_SCENES, choices=ALL_SCENES + ["all"],
+                   help="scenes to capture (default: the README's three; 'all' for every one)")
+    p.add_argument("--display", default=":20", help="the virtual screen (started if not running)")
+    p.add_argument("--context", type=int, default=0,
+                   help="pixels of the viewport kept left of the sidebar (default 0)")
+    p.add_argument("--raw-dir", type=Path, default=None,
+                   help="also keep the whole screens here (full-size PNGs)")
+    p.add_argument("--calibrate", nargs="*", metavar="CONTEXT",
+                   choices=list(CALIBRATION_CONTEXTS),
+                   help="instead of the scenes: find, per layout context, the widest text the "
+                        "sidebar draws whole (the budgets of tests/ui_width.py)")
+    p.add_argument("--timeout", type=float, default=120.0, help="seconds per scene")
+    return p
+
+
+# -- images ---------------------------------------------------------------------------------------
+
+def read_ppm(data: bytes) -> np.ndarray:
+    """(H,W,3) uint8 from a binary PPM (P6, maxval 255) as xwdtopnm writes it."""
+    fields, position = [], 0
+    while len(fields) < 4:
+        while data[position:position + 1].isspace():
+            position += 1
+        if data[position:position + 1] == b"#":
+            position = data.index(b"\n", position) + 1
+            continue
+        end = position
+        while not data[end:end + 1].isspace():
+            end += 1
+        fields.append(data[position:end])
+        position = end
+    if fields[0] != b"P6" or int(fields[3]) != 255:
+        raise _cli.Failure(f"unexpected image format {fields[0]!r} maxval {fields[3]!r}")
+    width, height = int(fields[1]), int(fields[2])
+    pixels = np.frombuffer(data, np.uint8, width * height * 3, position + 1)
+    return pixels.reshape(height, width, 3)
+
+
+def screenshot(display: str) -> np.ndarray:
+    xwd = subprocess.run(["xwd", "-root", "-silent", "-display", display], check=True,
+                         capture_output=True).stdout
+    ppm = subprocess.run(["xwdtopnm"], input=xwd, check=True, capture_output=True).stdout
+    return read_ppm(ppm)
+
+
+def write_png(pixels: np.ndarray, path: Path, colours: int = 256) -> None:
+    """Quantised to `colours` (small files; UI pictures have few colours), then PNG."""
+    height, width, _ = pixels.shape
+    ppm = f"P6 {width} {height} 255\n".encode() + np.ascontiguousarray(pixels).tobytes()
+    quantised = subprocess.run(["pnmquant", str(colours)], input=ppm, check=True,
+                               capture_output=True).stdout
+    png = subprocess.run(["pnmtopng", "-compression", "9"], input=quantised, check=True,
+                         capture_output=True).stdout
+    path.write_bytes(png)
+
+
+def panels_bottom(pixels: np.ndarray, x: int, top: int, bottom: int) -> int:
+    """The row under the sidebar's last panel: below the panels the sidebar shows the viewport
+    (region overlap). Column x (just inside the panels' left edge) has the panel background
+    from the first panel's header down to the last panel's bottom, gaps between panels aside."""
+    column = pixels[top:bottom, x].astype(int)
+    panel = column[25]  # the first panel's header
+    rows = np.flatnonzero(np.abs(column - panel).sum(axis=1) == 0)
+    return top + int(rows[-1]) + 6 if len(rows) else bottom
+
+
+TEXT_BRIGHTNESS = 140  # text pixels are brighter than this; backgrounds and outlines darker
+
+
+def text_bands(pixels: np.ndarray, left: int, right: int, top: int, bottom: int) -> list:
+    """[(first row, last row, text extent in pixels)] of every band of rows holding text."""
+    bright = pixels[top:bottom, left:right].max(axis=2) > TEXT_BRIGHTNESS
+    has_text = bright.any(axis=1)
+    bands, start = [], None
+    for row, flag in enumerate(list(has_text) + [False]):
+        if flag and start is None:
+            start = row
+        elif not flag and start is not None:
+            columns = np.flatnonzero(bright[start:row].any(axis=0))
+            bands.append((top + start, top + row - 1, int(columns[-1] - columns[0] + 1)))
+            start = None
+    return bands
+
+
+def calibrate(pixels: np.ndarray, state: dict, context: str) -> dict:
+    """The widest row drawn whole and the narrowest cut one, from the drawn text's extents: a
+    whole text is as wide as blf says (give or take a constant for the side bearings and the
+    icon), a cut one is narrower."""
+    x, y, width, height = state["sidebar"]
+    panel_left, panel_right = x + 10, x + width - 30  # inside the panels, left of the tabs
+    low, high = CALIBRATION_CONTEXTS[context]
+    span = panel_right - panel_left
+    left, right = panel_left + int(low * span), panel_left + int(high * span)
+    bands = text_bands(pixels, left, right, y, y + height)
+    rows = state["rows"]
+    bands = bands[-len(rows):]  # the panel's header comes first
+    if len(bands) != len(rows):
+        raise _cli.Failure(f"{context}: {len(bands)} text rows found, {len(rows)} drawn")
+    offsets = [extent - width for (_, _, extent), (_, width) in zip(bands, rows)]
+    offset = int(np.median(offsets[:4]))  # the narrowest rows are drawn whole
+    # Side bearings move a whole text's extent by a pixel or two; a cut loses at least three.
+    whole = [width for (_, width), off in zip(rows, offsets) if off >= offset - 2]
+    cut = [width for (_, width), off in zip(rows, offsets) if off < offset - 2]
+    return {"context": context, "widest_whole": max(whole) if whole else None,
+            "narrowest_cut": min(cut) if cut else None, "offset": offset,
+            "rows": [(width, off) for (_, width), off in zip(rows, offsets)]}
+
+
+# -- Blender in the root --------------------------------------------------------------------------
+
+def xdotool(display: str, *args: str) -> None:
+    subprocess.run(["xdotool", *args], check=True, env={**os.environ, "DISPLAY": display})
+
+
+def start_display(display: str):
+    """Xvfb on display unless one answers there already; returns the process started, or None."""
+    probe = subprocess.run(["xdpyinfo", "-display", display], capture_output=True)
+    if probe.returncode == 0:
+        return None
+    process = subprocess.Popen(["Xvfb", display, "-screen", "0", "1600x1000x24", "+extension",
+                                "GLX", "+render", "-noreset"], stdout=subprocess.DEVNULL,
+                               stderr=subprocess.DEVNULL)
+    for _ in range(50):
+        time.sleep(0.2)
+        if subprocess.run(["xdpyinfo", "-display", display], capture_output=True).returncode == 0:
+            return process
+    process.terminate()
+    raise _cli.Failure(f"Xvfb did not start on {display}")
+
+
+def stage(root: Path) -> Path:
+    """Copy the add-on and the scenes script into the root; returns the host-side folder."""
+    exchange = root / INSIDE.relative_to("/")
+    shutil.rmtree(exchange, ignore_errors=True)
+    exchange.mkdir(parents=True)
+    shutil.copytree(_cli.ROOT / "mvc_cage_addon", exchange / "mvc_cage_addon",
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copy(_cli.ROOT / "scripts" / "sidebar_scenes.py", exchange / "sidebar_scenes.py")
+    proc = root / "proc"
+    if not os.path.ismount(proc):
+        subprocess.run(["mount", "-t", "proc", "proc", str(proc)], check=True)
+    return exchange
+
+
+def read_state(exchange: Path) -> dict:
+    try:
+        return json.loads((exchange / "state.json").read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return {}
+
+
+def wait_for(exchange: Path, condition, timeout: float, what: str, process) -> dict:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        state = read_state(exchange)
+        if state.get("error"):
+            raise _cli.Failure(f"the scene failed in Blender: {state['error']}")
+        if condition(state):
+            return state
+        if process.poll() is not None:
+            raise _cli.Failure(f"Blender exited ({process.returncode}) while waiting for {what}")
+        time.sleep(0.2)
+    raise _cli.Failure(f"timed out waiting for {what}")
+
+
+def capture(args, exchange: Path, scene: str) -> tuple[np.ndarray, dict]:
+    """Run Blender on the scene and write its picture; returns the whole screen and the scene's
+    last state."""
+    for name in ("state.json", "quit"):
+        (exchange / name).unlink(missing_ok=True)
+    log = open(exchange / f"{scene}.log", "w")
+    command = ["chroot", str(args.root), "env", f"DISPLAY={args.display}",
+               "LIBGL_ALWAYS_SOFTWARE=1", "HOME=/root", "blender", "--factory-startup",
+               "--python", str(INSIDE / "sidebar_scenes.py"), "--", "--scene", scene,
+               "--exchange", str(INSIDE), "--addon-parent", str(INSIDE)]
+    process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT)
+    try:
+        state = wait_for(exchange, lambda s: s.get("built"), args.timeout, "the scene", process)
+        x, y, width, height = state["sidebar"]
+        xdotool(args.display, "mousemove", str(x + width // 2), str(y + height // 2))
+        xdotool(args.display, "key", "Escape")  # a splash screen, if any
+        # Over the tabs at the sidebar's right edge (elsewhere the viewport may get the wheel).
+        xdotool(args.display, "mousemove", str(x + width - 12), str(y + 30))
+        for _ in range(12):
+            state = read_state(exchange)
+            if state.get("category") == TAB:
+                break
+            xdotool(args.display, "keydown", "ctrl", "click", "5", "keyup", "ctrl")
+            time.sleep(0.6)
+        else:
+            raise _cli.Failure(f"the sidebar never showed the {TAB} tab")
+        # Off the sidebar: nothing under the pointer is highlighted in the picture.
+        xdotool(args.display, "mousemove", str(max(x - 300, 10)), str(y + height // 2))
+        state = wait_for(exchange, lambda s: s.get("ready"), args.timeout, "the scene's state",
+                         process)
+        time.sleep(1.5)  # the last redraw
+        pixels = screenshot(args.display)
+        if args.raw_dir:
+            args.raw_dir.mkdir(parents=True, exist_ok=True)
+            write_png(pixels, args.raw_dir / f"screen_{scene}.png")
+        left = max(x - args.context, 0)
+        bottom = panels_bottom(pixels, x + 12, y, y + height)
+        path = args.output_dir / f"sidebar_{scene}.png"
+        write_png(pixels[y:bottom, left:x + width], path)
+        print(f"wrote {path} ({path.stat().st_size // 1024} KiB, Blender {state['blender']})",
+              flush=True)
+        return pixels, state
+    finally:
+        (exchange / "quit").write_text("")
+        try:
+            process.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+        log.close()
+
+
+def main(argv: list[str]) -> int:
+    args = parser().parse_args(argv)
+    if not (args.root / "usr" / "bin" / "blender").exists():
+        raise _cli.InputError(f"{args.root} has no usr/bin/blender")
+    scenes = ALL_SCENES if "all" in args.scene else args.scene
+    if args.calibrate is not None:
+        scenes = [f"calibrate_{context}" for context in args.calibrate or CALIBRATION_CONTEXTS]
+    args.output_dir.mkdir(parents=True, exist_ok=True)
+    exchange = stage(args.root)
+    display = start_display(args.display)
+    try:
+        for scene in scenes:
+            pixels, state = capture(args, exchange, scene)
+            if args.calibrate is not None:
+                result = calibrate(pixels, state, scene[len("calibrate_"):])
+                print(json.dumps(result), flush=True)
+    finally:
+        if display is not None:
+            display.terminate()
+            display.wait()
+    return 0
+
+
+if __name__ == "__main__":
+    _cli.run(main, __file__)
