@@ -47,7 +47,11 @@ CALIBRATION_CONTEXTS = {
     "label": (0.0, 1.0), "icon": (0.0, 1.0), "box": (0.0, 1.0), "operator": (0.0, 1.0),
     "operator_half": (0.0, 0.5), "split_label": (0.0, 0.42), "checkbox": (0.0, 1.0),
     "split_checkbox": (0.0, 1.0), "box_split_label": (0.0, 0.42), "row_label_half": (0.0, 0.5),
+    "subpanel_label": (0.0, 1.0), "header": (0.0, 1.0), "subpanel_header": (0.0, 1.0),
 }
+# Bands of text before the rows: the panel's header (and the sub-panel's).
+HEADERS_BEFORE = {"header": 0, "subpanel_label": 2}
+
 
 def parser() -> _cli.Parser:
     p = _cli.Parser(__file__, description="Capture the sidebar from a real Blender window.")
@@ -65,6 +69,9 @@ def parser() -> _cli.Parser:
                    choices=list(CALIBRATION_CONTEXTS),
                    help="instead of the scenes: find, per layout context, the widest text the "
                         "sidebar draws whole (the budgets of tests/ui_width.py)")
+    p.add_argument("--calibration-file", type=Path,
+                   default=_cli.ROOT / "tests" / "data" / "sidebar_calibration.json",
+                   help="where --calibrate writes its results (default: %(default)s)")
     p.add_argument("--timeout", type=float, default=120.0, help="seconds per scene")
     return p
 
@@ -110,13 +117,11 @@ def write_png(pixels: np.ndarray, path: Path, colours: int = 256) -> None:
     path.write_bytes(png)
 
 
-def panels_bottom(pixels: np.ndarray, x: int, top: int, bottom: int) -> int:
-    """The row under the sidebar's last panel: below the panels the sidebar shows the viewport
-    (region overlap). Column x (just inside the panels' left edge) has the panel background
-    from the first panel's header down to the last panel's bottom, gaps between panels aside."""
-    column = pixels[top:bottom, x].astype(int)
-    panel = column[25]  # the first panel's header
-    rows = np.flatnonzero(np.abs(column - panel).sum(axis=1) == 0)
+def panels_bottom(changed: np.ndarray, x: int, top: int, bottom: int) -> int:
+    """The row under the sidebar's last panel. changed : (H,W) bool, the pixels that changed
+    with the viewport's background (below and between the panels the sidebar shows the
+    viewport: region overlap). Column x is just inside the panels' left edge."""
+    rows = np.flatnonzero(~changed[top:bottom, x])
     return top + int(rows[-1]) + 6 if len(rows) else bottom
 
 
@@ -147,9 +152,19 @@ def calibrate(pixels: np.ndarray, state: dict, context: str) -> dict:
     low, high = CALIBRATION_CONTEXTS[context]
     span = panel_right - panel_left
     left, right = panel_left + int(low * span), panel_left + int(high * span)
-    bands = text_bands(pixels, left, right, y, y + height)
+    bottom = state["bottom"]
     rows = state["rows"]
-    bands = bands[-len(rows):]  # the panel's header comes first
+    # The panel's header comes first; the viewport below the panel is not looked at.
+    skip = HEADERS_BEFORE.get(context, 1)
+    if context == "header":
+        # A top-level panel's header does not cut its text: the text runs under the drag grip
+        # at the right. Readable is what ends 3 pixels left of the grip.
+        first, last, _ = text_bands(pixels, left, right, y, bottom)[0]
+        columns = np.flatnonzero((pixels[first:last + 1, left:right].max(axis=2)
+                                  > TEXT_BRIGHTNESS).any(axis=0))
+        gaps = np.flatnonzero(np.diff(columns) > 3)
+        right = left + int(columns[gaps[-1] + 1]) - 3
+    bands = text_bands(pixels, left, right, y, bottom)[skip:skip + len(rows)]
     if len(bands) != len(rows):
         raise _cli.Failure(f"{context}: {len(bands)} text rows found, {len(rows)} drawn")
     offsets = [extent - width for (_, _, extent), (_, width) in zip(bands, rows)]
@@ -159,7 +174,21 @@ def calibrate(pixels: np.ndarray, state: dict, context: str) -> dict:
     cut = [width for (_, width), off in zip(rows, offsets) if off < offset - 2]
     return {"context": context, "widest_whole": max(whole) if whole else None,
             "narrowest_cut": min(cut) if cut else None, "offset": offset,
-            "rows": [(width, off) for (_, width), off in zip(rows, offsets)]}
+            "extent_minus_width": offsets}
+
+
+def write_calibration(args, state: dict, results: dict) -> None:
+    """Keep the contexts measured before (a run may measure a few) and write the file."""
+    path = args.calibration_file
+    old = json.loads(path.read_text()) if path.exists() else {}
+    contexts = {**old.get("contexts", {}), **results}
+    path.write_text(json.dumps({
+        "about": "Widest text (blf.dimensions, UI font at 11 px) that the sidebar draws whole, "
+                 "per layout context, at the default sidebar width; measured by "
+                 "scripts/capture_sidebar.py --calibrate",
+        "blender": state["blender"], "sidebar_width": state["sidebar"][2],
+        "screen": state["window"], "contexts": contexts}, indent=1) + "\n")
+    print(f"wrote {path}", flush=True)
 
 
 # -- Blender in the root --------------------------------------------------------------------------
@@ -222,7 +251,7 @@ def wait_for(exchange: Path, condition, timeout: float, what: str, process) -> d
 def capture(args, exchange: Path, scene: str) -> tuple[np.ndarray, dict]:
     """Run Blender on the scene and write its picture; returns the whole screen and the scene's
     last state."""
-    for name in ("state.json", "quit"):
+    for name in ("state.json", "quit", "recolour"):
         (exchange / name).unlink(missing_ok=True)
     log = open(exchange / f"{scene}.log", "w")
     command = ["chroot", str(args.root), "env", f"DISPLAY={args.display}",
@@ -251,11 +280,18 @@ def capture(args, exchange: Path, scene: str) -> tuple[np.ndarray, dict]:
                          process)
         time.sleep(1.5)  # the last redraw
         pixels = screenshot(args.display)
+        (exchange / "recolour").write_text("")
+        wait_for(exchange, lambda s: s.get("recoloured"), args.timeout, "the new background",
+                 process)
+        time.sleep(1.0)
+        changed = (screenshot(args.display) != pixels).any(axis=2)
+        (exchange / "recolour").unlink()
+        state["bottom"] = panels_bottom(changed, x + 12, y, y + height)
         if args.raw_dir:
             args.raw_dir.mkdir(parents=True, exist_ok=True)
             write_png(pixels, args.raw_dir / f"screen_{scene}.png")
         left = max(x - args.context, 0)
-        bottom = panels_bottom(pixels, x + 12, y, y + height)
+        bottom = state["bottom"]
         path = args.output_dir / f"sidebar_{scene}.png"
         write_png(pixels[y:bottom, left:x + width], path)
         print(f"wrote {path} ({path.stat().st_size // 1024} KiB, Blender {state['blender']})",
@@ -282,11 +318,17 @@ def main(argv: list[str]) -> int:
     exchange = stage(args.root)
     display = start_display(args.display)
     try:
+        results = {}
         for scene in scenes:
             pixels, state = capture(args, exchange, scene)
             if args.calibrate is not None:
-                result = calibrate(pixels, state, scene[len("calibrate_"):])
-                print(json.dumps(result), flush=True)
+                context = scene[len("calibrate_"):]
+                results[context] = calibrate(pixels, state, context)
+                results[context]["texts"] = state["rows"]
+                print(context, {k: results[context][k] for k in
+                                ("widest_whole", "narrowest_cut", "offset")}, flush=True)
+        if results:
+            write_calibration(args, state, results)
     finally:
         if display is not None:
             display.terminate()

@@ -10,8 +10,9 @@
 A timer builds the scene once the window exists, shows the 3D view's sidebar and writes
 DIR/state.json on every tick: the sidebar's rectangle on the screen (x, y from the top left,
 width, height in pixels), its active tab, and "ready" once the scene shows what it is meant to.
-The capture script switches the tab (Ctrl+Wheel over the sidebar: Region.active_panel_category
-is read-only), takes the picture, then writes DIR/quit.
+The capture script switches the tab (Ctrl+Wheel over the sidebar's tabs:
+Region.active_panel_category is read-only), takes the picture, writes DIR/recolour (the viewport's
+background changes: what changed in a second picture is not the panels), then DIR/quit.
 """
 
 import argparse
@@ -237,6 +238,7 @@ CALIBRATION = {
     "label": (190, 262), "icon": (170, 242), "box": (180, 252), "operator": (180, 252),
     "operator_half": (70, 142), "split_label": (50, 122), "checkbox": (170, 242),
     "split_checkbox": (90, 162), "box_split_label": (40, 112), "row_label_half": (70, 142),
+    "subpanel_label": (180, 252), "header": (170, 242), "subpanel_header": (150, 222),
 }
 STEP = 3
 
@@ -291,18 +293,32 @@ def calibration_scene(context: str):
     def build():
         rows = calibration_rows(context)
         RUN.extra["rows"] = rows
-
-        class MVC_CAGE_PT_calibration(bpy.types.Panel):
-            bl_label = "Calibration"
-            bl_space_type = "VIEW_3D"
-            bl_region_type = "UI"
-            bl_category = TAB
-            bl_order = -1
-
-            def draw(self, _context):
-                draw_calibration(self.layout, context, rows)
-
-        bpy.utils.register_class(MVC_CAGE_PT_calibration)
+        space = {"bl_space_type": "VIEW_3D", "bl_region_type": "UI", "bl_category": TAB}
+        if context == "header":  # one closed panel per row: only its header shows
+            for number, (text, _width) in enumerate(rows):
+                bpy.utils.register_class(type(f"MVC_CAGE_PT_calibration_{number}",
+                                              (bpy.types.Panel,),
+                                              {**space, "bl_label": text, "bl_order": number,
+                                               "bl_options": {"DEFAULT_CLOSED"},
+                                               "draw": lambda self, _context: None}))
+            return None, None
+        parent = type("MVC_CAGE_PT_calibration", (bpy.types.Panel,), {
+            **space, "bl_label": "Calibration", "bl_order": -1,
+            "draw": lambda self, _context: (None if context.startswith("subpanel")
+                                            else draw_calibration(self.layout, context, rows))})
+        bpy.utils.register_class(parent)
+        if context == "subpanel_label":
+            bpy.utils.register_class(type("MVC_CAGE_PT_calibration_sub", (bpy.types.Panel,), {
+                **space, "bl_label": "Sub", "bl_parent_id": "MVC_CAGE_PT_calibration",
+                "draw": lambda self, _context: draw_calibration(self.layout, "label", rows)}))
+        elif context == "subpanel_header":
+            for number, (text, _width) in enumerate(rows):
+                bpy.utils.register_class(type(f"MVC_CAGE_PT_calibration_{number}",
+                                              (bpy.types.Panel,),
+                                              {**space, "bl_label": text, "bl_order": number,
+                                               "bl_parent_id": "MVC_CAGE_PT_calibration",
+                                               "bl_options": {"DEFAULT_CLOSED"},
+                                               "draw": lambda self, _context: None}))
         return None, None
 
     return build
@@ -325,6 +341,15 @@ def sidebar():
     return window, area, region
 
 
+def recolour_viewport(window) -> None:
+    """Another viewport background: the capture script tells the sidebar's panels from the
+    viewport seen through the sidebar (region overlap) by what changed between two pictures."""
+    gradients = bpy.context.preferences.themes[0].view_3d.space.gradients
+    gradients.high_gradient = [1.0 - c for c in gradients.high_gradient]
+    for area in window.screen.areas:
+        area.tag_redraw()
+
+
 class Run:
     def __init__(self):
         self.built = False
@@ -332,6 +357,7 @@ class Run:
         self.ready = False
         self.error = ""
         self.extra = {}
+        self.recoloured = False
 
     def build(self):
         prefs = bpy.context.preferences
@@ -356,6 +382,9 @@ class Run:
             on_tab = region.active_panel_category == TAB
             if on_tab and not self.ready:
                 self.ready = self.step is None or self.step()
+            if (ARGS.exchange / "recolour").exists() and not self.recoloured:
+                recolour_viewport(window)
+                self.recoloured = True
         except Exception as error:  # said in the state file: the capture script stops
             import traceback
 
@@ -373,6 +402,7 @@ class Run:
                         region.height],
             "area": [area.x, window.height - area.y - area.height, area.width, area.height],
             "blender": bpy.app.version_string,
+            "recoloured": self.recoloured,
             **self.extra,
         }
         path = ARGS.exchange / "state.json"
