@@ -13,7 +13,6 @@ import re
 import subprocess
 import sys
 import tracemalloc
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -23,7 +22,7 @@ bpy = pytest.importorskip("bpy")
 from blender_helpers import evaluated_positions, mesh_object, own_positions  # noqa: E402
 
 from mvc_cage_addon import api  # noqa: E402
-from mvc_cage_addon.blender import bind_job, panels, storage  # noqa: E402
+from mvc_cage_addon.blender import bind_job, storage  # noqa: E402
 from mvc_cage_addon.blender.operators import job  # noqa: E402
 from mvc_cage_addon.core.tolerances import EXTRAPOLATION_RANGE  # noqa: E402
 
@@ -85,19 +84,10 @@ class OperatorRun:
 
 
 def draw_panel(target) -> list[str]:
-    """The labels the N-panel draws for target (drawn into a recording layout)."""
-    labels = []
+    """The messages the sidebar shows for target (drawn into a recording layout)."""
+    from sidebar_layout import sidebar_messages
 
-    class Layout:
-        def label(self, text="", **_):
-            labels.append(text)
-
-        def __getattr__(self, name):  # row, box, prop, operator, prop_search...
-            return lambda *args, **kwargs: self
-
-    with bpy.context.temp_override(object=target, active_object=target):
-        panels.MVC_CAGE_PT_panel.draw(SimpleNamespace(layout=Layout()), bpy.context)
-    return labels
+    return sidebar_messages(target)
 
 
 # -- item 12: NaN in a target vertex; every failure path of the operator -------------------------

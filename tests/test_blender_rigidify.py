@@ -79,7 +79,7 @@ def test_operators_are_undoable(addon):
     from mvc_cage_addon import blender
 
     operators = [cls for cls in blender.classes if issubclass(cls, bpy.types.Operator)]
-    assert len(operators) == 7
+    assert len(operators) == 8
     for operator in operators:
         assert {"REGISTER", "UNDO"} <= operator.bl_options, operator.bl_idname
 
@@ -427,52 +427,24 @@ def test_keyed_results_and_a_fitted_frame_range_play_back(scene, rng):
     assert np.abs(own_positions(cage) - solved).max() <= 1e-5 * size_of(rest)
 
 
-class _Layout:
-    """Stands in for a panel's UILayout (there is no UI under the bpy module): records labels
-    and checks that every drawn property exists."""
-
-    def __init__(self, lines):
-        self.lines = lines
-
-    def label(self, text="", icon="NONE"):
-        self.lines.append(text)
-
-    def prop(self, data, name, **_):
-        assert hasattr(data, name), name
-
-    def operator(self, idname, **_):
-        self.lines.append(f"[{idname}]")
-        return type("Properties", (), {})()
-
-    def row(self, **_):
-        return self
-
-    column = box = row
-
-
 def test_panels_draw(scene, rng):
-    from mvc_cage_addon.blender import panels
+    from sidebar_layout import draw_sidebar, operators, sidebar_messages
 
     cage, target = bound_character(rng)
     pin(cage, [0, 1, 2])
     api.add_handle(cage, (1.5, 0.5, 2.5))
     api.rigidify(cage)
-    context = type("Context", (), {"active_object": cage, "scene": bpy.context.scene})()
-    assert panels.MVC_CAGE_PT_rigidify.poll(context)
-    lines = []
-    panel = type("Panel", (), {"layout": _Layout(lines)})()
-    panels.MVC_CAGE_PT_rigidify.draw(panel, context)
-    assert "Cage 'Cage': 3 pinned vertices" in lines and "Handles: 1" in lines
+    shown = {panel.cls.bl_label: panel for panel in draw_sidebar(cage)}
+    assert "MVC Rigidify" in shown and "MVC Fit and Distortion" not in shown
+    lines = sidebar_messages(cage)
+    assert "3 vertices" in lines and "Handles: 1" in lines
     assert any(line.startswith("solved") for line in lines)
     target.shape_key_add(name="Basis")
     target.shape_key_add(name="Pose")
-    context.active_object = target
-    assert panels.MVC_CAGE_PT_fit.poll(context)
-    assert not panels.MVC_CAGE_PT_rigidify.poll(context)
-    lines.clear()
-    panels.MVC_CAGE_PT_fit.draw(panel, context)
-    assert "[mvc_cage.fit_to_shape]" in lines and "[mvc_cage.distortion_maps]" in lines
-    assert "[mvc_cage.fit_frames]" in lines
+    shown = {panel.cls.bl_label: panel for panel in draw_sidebar(target)}
+    assert "MVC Fit and Distortion" in shown and "MVC Rigidify" not in shown
+    buttons = operators(shown["MVC Fit and Distortion"].layout)
+    assert {"Fit to Pose", "Distortion Maps", "Fit Frames 1-250"} <= set(buttons)
 
 
 def attribute_values(mesh, name):
@@ -567,13 +539,11 @@ def test_cached_jacobians_are_stored_and_drive_the_maps(scene, rng, tmp_path, mo
     target.mvc_cage.cache_jacobians = True
     size = memory.jacobian_bytes(200, 60)
     assert size == 200 * 60 * 3 * 4
-    lines = panels.jacobian_lines(target)
-    assert f"Cache: 200 x 60 x 3 float32 will take {size / 2**20:.1f} MiB" in lines
-    assert any(line.startswith("(Hessians not cached") for line in lines)
+    assert panels.jacobian_summary(target) == f"Jacobians: {size / 2**20:.1f} MiB at the next bind"
     assert memory.bind_memory(200, 60, 116, 1000, True) > memory.bind_memory(200, 60, 116, 1000)
     api.bind(target, cage)
     assert api.binding_info(target)["jacobian_bytes"] == size
-    assert "Jacobians cached: " in panels.jacobian_lines(target)[0]
+    assert panels.jacobian_summary(target) == f"Jacobians: {size / 2**20:.1f} MiB"
     cached = storage.jacobians_view(target).copy()  # the view dies with the file
     # From the positions as Blender stores them (float32).
     exact = mean_value_coordinates(own_positions(cage).astype(float), triangles,
@@ -598,23 +568,20 @@ def test_cached_jacobians_are_stored_and_drive_the_maps(scene, rng, tmp_path, mo
                        rtol=1e-5)
     # mvc_hessian is not cached: flagged (in the panel too) until computed on request.
     assert "mvc_hessian" in distortion.hessian_status(target)
-    lines = []
-    panel = type("Panel", (), {"layout": _Layout(lines)})()
-    context = type("Context", (), {"active_object": target, "scene": bpy.context.scene})()
-    panels.MVC_CAGE_PT_fit.draw(panel, context)
-    assert distortion.hessian_status(target) in lines
+    from sidebar_layout import sidebar_messages
+
+    assert distortion.hessian_status(target) in sidebar_messages(target)
     monkeypatch.undo()
     info = api.distortion_maps(target)
     assert info["hessian_current"] and distortion.hessian_status(target) == ""
     assert np.abs(attribute_values(target.data, "mvc_hessian")).max() <= 1e-4
     # Switched off: the panel says the next bind drops the cache, and it does.
     target.mvc_cage.cache_jacobians = False
-    assert "(dropped at the next bind)" in panels.jacobian_lines(target)[0]
+    assert panels.jacobian_summary(target).endswith(", dropped at rebind")
     api.bind(target, cage)
     assert storage.jacobians_view(target) is None
     assert api.binding_info(target)["jacobian_bytes"] == 0
-    assert (f"Cache: 200 x 60 x 3 float32 would take {size / 2**20:.1f} MiB at the next bind"
-            in panels.jacobian_lines(target))
+    assert panels.jacobian_summary(target) == ""  # off and empty: nothing to say
     # Passed to api.bind, the setting is kept for rebinds from the panel.
     api.bind(target, cage, cache_jacobians=True)
     assert target.mvc_cage.cache_jacobians and storage.jacobians_view(target) is not None

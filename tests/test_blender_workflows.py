@@ -620,35 +620,11 @@ def test_renders_use_the_render_cage_and_the_viewport_gets_its_own_back(scene, t
     np.testing.assert_allclose(evaluated_positions(target), viewport, atol=1e-5)
 
 
-class Layout:
-    """A stand-in for a panel's layout that records the labels drawn."""
-
-    def __init__(self, labels=None):
-        self.labels = [] if labels is None else labels
-
-    def label(self, text="", icon="NONE"):
-        self.labels.append((text, icon))
-
-    def row(self, align=False):
-        return self
-
-    def box(self):
-        return self
-
-    def prop(self, *args, **kwargs):
-        pass
-
-    prop_search = operator = prop
-
-
 def panel_labels(obj):
-    from mvc_cage_addon.blender.panels import MVC_CAGE_PT_panel
+    """(text, icon) of the messages the sidebar shows with obj active."""
+    from sidebar_layout import sidebar_messages
 
-    layout = Layout()
-    bpy.context.view_layer.objects.active = obj
-    with bpy.context.temp_override(active_object=obj, object=obj):
-        MVC_CAGE_PT_panel.draw(type("Panel", (), {"layout": layout})(), bpy.context)
-    return layout.labels
+    return sidebar_messages(obj, icons=True)
 
 
 def test_the_panel_shows_frozen_states(scene):

@@ -27,13 +27,18 @@ classes = (
     props.MVCCagePreferences,
     bind_operators.MVC_CAGE_OT_bind,
     bind_operators.MVC_CAGE_OT_unbind,
+    bind_operators.MVC_CAGE_OT_select_targets,
     rigidify_operators.MVC_CAGE_OT_rigidify,
     rigidify_operators.MVC_CAGE_OT_add_handle,
     fit_operators.MVC_CAGE_OT_fit_to_shape,
     fit_operators.MVC_CAGE_OT_fit_frames,
     distortion_operators.MVC_CAGE_OT_distortion_maps,
     panels.MVC_CAGE_PT_panel,
+    panels.MVC_CAGE_PT_cage_check,
+    panels.MVC_CAGE_PT_binding,
     panels.MVC_CAGE_PT_rigidify,
+    panels.MVC_CAGE_PT_rigidify_solver,
+    panels.MVC_CAGE_PT_handle,
     panels.MVC_CAGE_PT_fit,
 )
 

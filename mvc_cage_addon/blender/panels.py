@@ -2,16 +2,23 @@
 #
 # SPDX-License-Identifier: GPL-3.0-or-later
 
-"""The N-panel: the "MVC Cage" tab of the 3D view's sidebar (binding, rigidify, fit and maps)."""
+"""The N-panel: the "MVC Cage" tab of the 3D view's sidebar (binding, rigidify, fit and maps).
+
+Every text fits the sidebar at its factory width, as in Blender's own panels: short labels with
+use_property_split, the explanations in the properties' and operators' descriptions (tooltips),
+details in sub-panels, and messages wrapped to the sidebar's width (sidebar_text.draw_message).
+tests/test_sidebar_text.py checks every panel in each state it can be in.
+"""
 
 import bpy
 
-from . import diagnostics, distortion, live_update, memory, rigidify
+from . import diagnostics, distortion, live_update, memory, render_traps, rigidify, state, storage
 from .operators import bind as bind_operators
 from .operators import common
 from .operators import distortion as distortion_operators
 from .operators import fit as fit_operators
 from .operators import rigidify as rigidify_operators
+from .sidebar_text import SPLIT_FACTOR, draw_message
 
 
 class SidebarPanel:
@@ -29,53 +36,78 @@ class SidebarPanel:
         return bool(cls.shown_for(context))
 
 
+def _property_split(layout) -> None:
+    layout.use_property_split = True
+    layout.use_property_decorate = False
+
+
 def _mib(size: int) -> str:
     return f"{size / 2**20:.1f} MiB"
 
 
-def jacobian_lines(target) -> list[str]:
-    """The bind panel's lines about "Cache Jacobians": what the cache takes, or would take at
-    the next bind (target's vertices x the chosen cage's), and that Hessians are not cached."""
+def _is_target(obj) -> bool:
+    """Whether the panel shows obj's controls as a mesh to bind: it is bound, or is no cage of
+    bound meshes (a cage that also has a cage of its own is both)."""
+    return (storage.stored(obj) is not None or obj.mvc_cage.cage is not None
+            or not rigidify.bound_targets(obj))
+
+
+def _active_target(context):
+    obj = context.active_object
+    return obj if common.active_mesh(context) and _is_target(obj) else None
+
+
+def jacobian_summary(target) -> str:
+    """One line about the Jacobian cache: what it holds, or takes at the next bind ("" when it
+    is off and empty)."""
     info = live_update.binding_info(target)
-    cage = target.mvc_cage.cage
-    lines = []
-    cached = info is not None and info["jacobian_bytes"] > 0
+    cached = info["jacobian_bytes"] if info is not None else 0
     wanted = target.mvc_cage.cache_jacobians
     if cached:
-        lines.append(f"Jacobians cached: {_mib(info['jacobian_bytes'])}"
-                     + ("" if wanted else " (dropped at the next bind)"))
-    if cage is not None and cage.type == "MESH":
-        n = info["target_vertices"] if info else len(target.data.vertices)
-        v = len(cage.data.vertices)
-        size = memory.jacobian_bytes(n, v)
-        if not (cached and wanted):
-            verb = "will take" if wanted else "would take"
-            lines.append(f"Cache: {n} x {v} x 3 float32 {verb} {_mib(size)}"
-                         + (" at the next bind" if info else ""))
-        lines.append(f"(Hessians not cached: {_mib(3 * size)}; mvc_hessian on request)")
-    return lines
+        return f"Jacobians: {_mib(cached)}" + ("" if wanted else ", dropped at rebind")
+    cage = target.mvc_cage.cage
+    if not wanted or cage is None or cage.type != "MESH":
+        return ""
+    vertices = info["target_vertices"] if info else len(target.data.vertices)
+    size = memory.jacobian_bytes(vertices, len(cage.data.vertices))
+    return f"Jacobians: {_mib(size)} at the next bind"
 
 
-def _draw_cage_checks(layout, settings, target, context) -> None:
-    """Before the bind: whether the chosen cage is closed, oriented and free of zero-area faces."""
-    d = diagnostics.cage_diagnostics(settings.cage, target, context.evaluated_depsgraph_get())
+def _info_row(layout, name: str, value: str) -> None:
+    """name: value in the property-split columns (name right-aligned in the label column)."""
+    split = layout.split(factor=SPLIT_FACTOR)
+    left = split.row()
+    left.alignment = "RIGHT"
+    left.label(text=name)
+    split.label(text=value)
+
+
+def _draw_job(layout, context, obj, label: str) -> bool:
+    """The progress of a job running on obj, or the last failure of that job; True while it
+    runs."""
+    running = state.jobs.get(obj.session_uid)
+    if running is not None and running.label == label:
+        draw_message(layout, context, f"{label}: {running.percent}% (Esc cancels)", icon="TIME")
+        return True
+    error = state.job_errors.get((obj.session_uid, label))
+    if error:
+        draw_message(layout, context, f"{label} failed: {error}", icon="ERROR")
+    return False
+
+
+def _draw_cage_of(layout, context, cage, targets) -> None:
+    """The active object is the cage of bound meshes: say so, with a button to select them."""
     box = layout.box()
-    box.label(text=f"Cage: {d['faces']} triangles")
-    if d["faces"] < 4:
-        return
-    closed = d["closed"]
-    box.label(text="closed" if closed else
-              f"open: {d['boundary_edges']} boundary, {d['nonmanifold_edges']} non-manifold edges",
-              icon="CHECKMARK" if closed else "ERROR")
-    oriented = d["consistently_oriented"]
-    box.label(text="orientation consistent" if oriented else
-              f"{d['misoriented_edges']} misoriented edges",
-              icon="CHECKMARK" if oriented else "ERROR")
-    if d["degenerate_triangles"]:
-        faces = diagnostics.zero_area_faces(settings.cage, target,
-                                            context.evaluated_depsgraph_get())
-        box.label(text=f"{len(faces)} zero-area faces: {diagnostics.index_list(faces, 4)}",
-                  icon="ERROR")
+    if len(targets) == 1:
+        draw_message(box, context, f"Cage of: {targets[0].name}", icon="MOD_MESHDEFORM",
+                     in_box=True)
+    else:
+        draw_message(box, context, f"Cage of {len(targets)} meshes:", icon="MOD_MESHDEFORM",
+                     in_box=True)
+        for target in targets:
+            draw_message(box, context, target.name, icon="BLANK1", in_box=True)
+    box.operator(bind_operators.MVC_CAGE_OT_select_targets.bl_idname,
+                 icon="RESTRICT_SELECT_OFF")
 
 
 class MVC_CAGE_PT_panel(SidebarPanel, bpy.types.Panel):
@@ -83,44 +115,123 @@ class MVC_CAGE_PT_panel(SidebarPanel, bpy.types.Panel):
 
     def draw(self, context):
         layout = self.layout
+        _property_split(layout)
+        obj = context.active_object
+        targets = rigidify.bound_targets(obj)
+        if targets:
+            _draw_cage_of(layout, context, obj, targets)
+        if _is_target(obj):
+            _draw_target(layout, context, obj)
+
+
+def _draw_target(layout, context, target) -> None:
+    """The controls of a mesh to bind: messages, cage, bind options, Bind, and once bound what
+    the deformation does."""
+    settings = target.mvc_cage
+    info = live_update.binding_info(target)
+    running = _draw_job(layout, context, target, bind_operators.MVC_CAGE_OT_bind.bl_label)
+    if info is not None:
+        for message in ([info["status"]] if info["status"] else []) + info["warnings"]:
+            draw_message(layout, context, message, icon="ERROR")
+    else:
+        unbound = live_update.unbound_modifier_status(target)
+        if unbound:
+            draw_message(layout, context, unbound, icon="ERROR")
+    # Before a bind too: Bind adds MVC Cage at the end of the stack, below them all.
+    for message in render_traps.render_trap_messages(target, context.scene):
+        draw_message(layout, context, message, icon="ERROR")
+    layout.prop(settings, "cage")
+    layout.prop(settings, "allow_open")
+    layout.prop(settings, "cache_jacobians")
+    summary = jacobian_summary(target)
+    if summary:
+        draw_message(layout, context, summary)
+    row = layout.row(align=True)
+    row.enabled = not running
+    row.operator(bind_operators.MVC_CAGE_OT_bind.bl_idname, text="Rebind" if info else "Bind")
+    if info is None:
+        return
+    row.operator(bind_operators.MVC_CAGE_OT_unbind.bl_idname)
+    row = layout.row(align=True)
+    row.use_property_split = False
+    row.prop(settings, "show_viewport", toggle=True, icon="RESTRICT_VIEW_OFF")
+    row.prop(settings, "show_render", toggle=True, icon="RESTRICT_RENDER_OFF")
+    layout.prop(settings, "strength", slider=True)
+    row = layout.row(align=True)
+    row.prop_search(settings, "vertex_group", target, "vertex_groups")
+    row.prop(settings, "invert_mask", text="", icon="ARROW_LEFTRIGHT")
+
+
+class MVC_CAGE_PT_cage_check(SidebarPanel, bpy.types.Panel):
+    """Before the bind: whether the chosen cage is closed, oriented and free of zero-area
+    faces."""
+
+    bl_label = "Cage Check"
+    bl_parent_id = "MVC_CAGE_PT_panel"
+
+    @staticmethod
+    def shown_for(context):
+        target = _active_target(context)
+        cage = target.mvc_cage.cage if target is not None else None
+        return (cage is not None and cage.type == "MESH"
+                and live_update.binding_info(target) is None)
+
+    def draw(self, context):
+        layout = self.layout
+        _property_split(layout)
         target = context.active_object
-        settings = target.mvc_cage
-        info = live_update.binding_info(target)
-        layout.prop(settings, "cage")
-        layout.prop(settings, "allow_open")
-        layout.prop(settings, "cache_jacobians")
-        for line in jacobian_lines(target):
-            layout.label(text=line)
-        row = layout.row(align=True)
-        row.operator(bind_operators.MVC_CAGE_OT_bind.bl_idname, text="Rebind" if info else "Bind")
-        row.operator(bind_operators.MVC_CAGE_OT_unbind.bl_idname)
-        if info is None:
-            unbound = live_update.unbound_modifier_status(target)
-            if unbound:
-                layout.label(text=unbound, icon="ERROR")
-            if settings.cage is not None and settings.cage.type == "MESH":
-                _draw_cage_checks(layout, settings, target, context)
+        cage = target.mvc_cage.cage
+        depsgraph = context.evaluated_depsgraph_get()
+        d = diagnostics.cage_diagnostics(cage, target, depsgraph)
+        _info_row(layout, "Triangles", str(d["faces"]))
+        if d["faces"] < 4:
+            draw_message(layout, context, "Too few faces to enclose a mesh", icon="ERROR")
             return
-        box = layout.box()
-        if info["status"]:
-            box.label(text=info["status"], icon="ERROR")
-        for warning in info["warnings"]:
-            box.label(text=warning, icon="ERROR")
-        box.label(text=f"Target {info['target_vertices']} vertices")
-        box.label(text=f"Cage {info['cage_vertices']} vertices, {info['cage_triangles']} "
-                       "triangles")
-        box.label(text=f"Inside {info['inside']}, on {info['on_surface']}, "
-                       f"outside {info['outside']}")
-        box.label(text=f"Bind {info['bind_seconds']:.2f} s, "
-                       f"{info['memory_bytes'] / 2**20:.1f} MiB")
-        box.label(text=f"Linear precision residual {info['residual']:.1e}")
-        row = layout.row(align=True)
-        row.prop(settings, "show_viewport", toggle=True)
-        row.prop(settings, "show_render", toggle=True)
-        layout.prop(settings, "strength")
-        row = layout.row(align=True)
-        row.prop_search(settings, "vertex_group", target, "vertex_groups")
-        row.prop(settings, "invert_mask", text="", icon="ARROW_LEFTRIGHT")
+        if d["closed"]:
+            layout.label(text="Closed", icon="CHECKMARK")
+        else:
+            draw_message(layout, context, f"Open: {d['boundary_edges']} boundary edges, "
+                                          f"{d['nonmanifold_edges']} non-manifold", icon="ERROR")
+        if d["consistently_oriented"]:
+            layout.label(text="Consistent normals", icon="CHECKMARK")
+        else:
+            draw_message(layout, context, f"{d['misoriented_edges']} misoriented edges",
+                         icon="ERROR")
+        if d["degenerate_triangles"]:
+            faces = diagnostics.zero_area_faces(cage, target, depsgraph)
+            draw_message(layout, context, f"{len(faces)} zero-area faces: "
+                                          f"{diagnostics.index_list(faces, 4)}", icon="ERROR")
+
+
+class MVC_CAGE_PT_binding(SidebarPanel, bpy.types.Panel):
+    """What the bind stored: sizes, where the vertices lie, time, memory and precision."""
+
+    bl_label = "Binding"
+    bl_parent_id = "MVC_CAGE_PT_panel"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    @staticmethod
+    def shown_for(context):
+        target = _active_target(context)
+        return target is not None and live_update.binding_info(target) is not None
+
+    def draw(self, context):
+        layout = self.layout
+        info = live_update.binding_info(context.active_object)
+        column = layout.column(align=True)
+        _info_row(column, "Target", f"{info['target_vertices']} vertices")
+        _info_row(column, "Cage", f"{info['cage_vertices']} vertices")
+        _info_row(column, "Triangles", f"{info['cage_triangles']}")
+        column = layout.column(align=True)
+        _info_row(column, "Inside", f"{info['inside']}")
+        _info_row(column, "On Surface", f"{info['on_surface']}")
+        _info_row(column, "Outside", f"{info['outside']}")
+        column = layout.column(align=True)
+        _info_row(column, "Bind Time", f"{info['bind_seconds']:.2f} s")
+        _info_row(column, "Weights", _mib(info["memory_bytes"]))
+        if info["jacobian_bytes"]:
+            _info_row(column, "Jacobians", _mib(info["jacobian_bytes"]))
+        _info_row(column, "Residual", f"{info['residual']:.1e}")
 
 
 class MVC_CAGE_PT_rigidify(SidebarPanel, bpy.types.Panel):
@@ -129,36 +240,77 @@ class MVC_CAGE_PT_rigidify(SidebarPanel, bpy.types.Panel):
 
     def draw(self, context):
         layout = self.layout
+        _property_split(layout)
         cage = common.active_cage(context)
         settings = cage.mvc_rigidify
-        handles = rigidify.handles(cage)
+        if context.active_object != cage:  # a handle: which cage it drives
+            draw_message(layout, context, f"Cage: {cage.name}", icon="MESH_CUBE")
         pins = rigidify.pinned_vertices(cage, settings.use_selection)
-        layout.label(text=f"Cage '{cage.name}': {len(pins)} pinned vertices")
+        _info_row(layout, "Pins", f"{len(pins)} vertices")
         layout.prop(settings, "use_selection")
+        handles = rigidify.handles(cage)
         box = layout.box()
         box.label(text=f"Handles: {len(handles)}")
         for handle in handles:
             row = box.row(align=True)
+            row.use_property_split = False
             row.label(text=handle.name)
             row.prop(handle.mvc_handle, "use_point", text="", icon="EMPTY_AXIS")
             row.prop(handle.mvc_handle, "use_frame", text="", icon="ORIENTATION_GIMBAL")
             row.prop(handle.mvc_handle, "weight", text="")
-        box.operator(rigidify_operators.MVC_CAGE_OT_add_handle.bl_idname)
+        box.operator(rigidify_operators.MVC_CAGE_OT_add_handle.bl_idname, icon="ADD")
+        layout.prop(settings, "smoothness")
+        layout.prop(settings, "rigidity")
+        layout.prop(settings, "keyframe")
+        row = layout.row(align=True)
+        row.use_property_split = False
+        row.operator(rigidify_operators.MVC_CAGE_OT_rigidify.bl_idname, text="Solve")
+        row.prop(settings, "live", toggle=True)
+        if settings.message:
+            box = layout.box()
+            box.label(text=f"Energy {settings.energy_before:.3g} -> "
+                           f"{settings.energy_after:.3g}")
+            for part in settings.message.split("; "):
+                draw_message(box, context, part, in_box=True)
+
+
+class MVC_CAGE_PT_rigidify_solver(SidebarPanel, bpy.types.Panel):
+    """The solver's samples and iterations."""
+
+    bl_label = "Solver"
+    bl_parent_id = "MVC_CAGE_PT_rigidify"
+    bl_options = {"DEFAULT_CLOSED"}
+    shown_for = staticmethod(common.active_cage)
+
+    def draw(self, context):
+        layout = self.layout
+        _property_split(layout)
+        settings = common.active_cage(context).mvc_rigidify
         column = layout.column(align=True)
         column.prop(settings, "sample_count")
         column.prop(settings, "margin")
-        column.prop(settings, "smoothness")
-        column.prop(settings, "rigidity")
-        column.prop(settings, "iterations")
-        column.prop(settings, "keyframe")
-        row = layout.row(align=True)
-        row.operator(rigidify_operators.MVC_CAGE_OT_rigidify.bl_idname, text="Solve")
-        row.prop(settings, "live", toggle=True)
-        box = layout.box()
-        box.label(text=f"Energy {settings.energy_before:.3g} -> {settings.energy_after:.3g}")
-        if settings.message:
-            for part in settings.message.split("; "):
-                box.label(text=part)
+        column.prop(settings, "seed")
+        layout.prop(settings, "iterations")
+
+
+class MVC_CAGE_PT_handle(SidebarPanel, bpy.types.Panel):
+    """The active handle's constraint."""
+
+    bl_label = "Active Handle"
+    bl_parent_id = "MVC_CAGE_PT_rigidify"
+
+    @staticmethod
+    def shown_for(context):
+        obj = context.active_object
+        return obj is not None and obj.type == "EMPTY" and obj.mvc_handle.cage is not None
+
+    def draw(self, context):
+        layout = self.layout
+        _property_split(layout)
+        settings = context.active_object.mvc_handle
+        layout.prop(settings, "use_point")
+        layout.prop(settings, "use_frame")
+        layout.prop(settings, "weight")
 
 
 class MVC_CAGE_PT_fit(SidebarPanel, bpy.types.Panel):
@@ -166,25 +318,32 @@ class MVC_CAGE_PT_fit(SidebarPanel, bpy.types.Panel):
     shown_for = staticmethod(common.active_bound_mesh)
 
     def draw(self, context):
+        layout = self.layout
+        _property_split(layout)
         target = context.active_object
         settings = target.mvc_cage
-        row = self.layout.row(align=True)
+        row = layout.row(align=True)
+        row.use_property_split = False
         row.operator(distortion_operators.MVC_CAGE_OT_distortion_maps.bl_idname)
-        row.prop(settings, "distortion_maps", text="Keep Updated")
-        self.layout.prop(settings, "distortion_color")
+        row.prop(settings, "distortion_maps", text="Keep Updated", toggle=True)
+        layout.prop(settings, "distortion_color")
         stale = distortion.hessian_status(target)
         if stale:
-            self.layout.label(text=stale, icon="ERROR")
-        box = self.layout.box()
+            draw_message(layout, context, stale, icon="ERROR")
+        box = layout.box()
         box.prop(settings, "fit_source")
+        running = _draw_job(box, context, target, fit_operators.MVC_CAGE_OT_fit_frames.bl_label)
         scene = context.scene
-        box.operator(fit_operators.MVC_CAGE_OT_fit_frames.bl_idname,
+        row = box.row()
+        row.enabled = not running
+        row.operator(fit_operators.MVC_CAGE_OT_fit_frames.bl_idname,
                      text=f"Fit Frames {scene.frame_start}-{scene.frame_end}")
         keys = target.data.shape_keys
-        if keys is None:
-            self.layout.label(text="No shape keys: fit from a script (api.fit_cage)")
+        if keys is None or len(keys.key_blocks) < 2:
+            layout.label(text="No shape keys to fit to", icon="INFO")
             return
+        column = layout.column(align=True)
         for block in keys.key_blocks[1:]:
-            operator = self.layout.operator(fit_operators.MVC_CAGE_OT_fit_to_shape.bl_idname,
-                                            text=f"Fit to '{block.name}'")
+            operator = column.operator(fit_operators.MVC_CAGE_OT_fit_to_shape.bl_idname,
+                                       text=f"Fit to {block.name}", icon="SHAPEKEY_DATA")
             operator.shape_key = block.name

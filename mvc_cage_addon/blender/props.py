@@ -71,23 +71,29 @@ class MVCCageSettings(bpy.types.PropertyGroup):
         name="Positions", type=bpy.types.Object, override=OVERRIDABLE,
         description="Faces-free mesh holding the deformed positions (managed by the add-on)")
     allow_open: bpy.props.BoolProperty(name="Allow Open Cage", default=False, override=OVERRIDABLE,
-                                       description="Bind to a cage with holes (with a warning)")
+                                       description="Bind to a cage with holes (with a warning "
+                                                   "saying how far its weights miss the mesh)")
     strength: bpy.props.FloatProperty(name="Strength", default=1.0, min=0.0, max=1.0,
-                                      update=_update_modifier, override=OVERRIDABLE)
+                                      update=_update_modifier, override=OVERRIDABLE,
+                                      description="How much of the cage's motion the mesh "
+                                                  "follows")
     vertex_group: bpy.props.StringProperty(name="Vertex Group", update=_update_modifier,
                                            override=OVERRIDABLE,
                                            description="Only deform these vertices")
     invert_mask: bpy.props.BoolProperty(name="Invert", update=_update_modifier,
-                                        override=OVERRIDABLE)
+                                        override=OVERRIDABLE,
+                                        description="Deform the vertices outside the group")
     show_viewport: bpy.props.BoolProperty(name="Viewport", default=True, update=_update_modifier,
-                                          override=OVERRIDABLE)
+                                          override=OVERRIDABLE,
+                                          description="Deform in the viewport")
     show_render: bpy.props.BoolProperty(name="Render", default=True, update=_update_modifier,
-                                        override=OVERRIDABLE)
+                                        override=OVERRIDABLE, description="Deform in renders")
     cache_jacobians: bpy.props.BoolProperty(
         name="Cache Jacobians", default=False,
         description="Store the coordinates' gradients at this mesh's vertices with the binding "
-                    "(N x V x 3 float32), so that distortion maps follow the cage without "
-                    "re-evaluating them")
+                    "(N x V x 3 float32, for N vertices and a cage of V), so that distortion "
+                    "maps follow the cage without re-evaluating them. Hessians are not cached "
+                    "(three times as large): mvc_hessian is computed on request")
     distortion_maps: bpy.props.BoolProperty(
         name="Distortion Maps", default=False, update=_distortion_switched,
         description="Rewrite this mesh's attributes mvc_stretch, mvc_volume and mvc_hessian "

@@ -48,6 +48,14 @@ class DistortionState:
     hessian: np.ndarray | None = None
 
 
+@dataclass
+class JobProgress:
+    """A job operator (Bind, Fit Frames) running on an object, for its panel."""
+
+    label: str  # the operator's label
+    percent: int = 0
+
+
 # target.session_uid -> its live-update state
 targets: dict[int, TargetState] = {}
 # target.session_uid -> its distortion maps' state
@@ -58,6 +66,11 @@ solvers: OrderedDict = OrderedDict()
 # cage.session_uid -> the constraint state last solved for in live mode (handle matrices,
 # pinned positions and the solver settings, as bytes)
 live_solved: dict[int, bytes] = {}
+# obj.session_uid -> the job running on it (the panels show its progress)
+jobs: dict[int, JobProgress] = {}
+# (obj.session_uid, operator label) -> the one line of that job's last failure on it, shown by
+# the panels until the job runs again (a report in the status bar is gone in seconds)
+job_errors: dict[tuple[int, str], str] = {}
 
 
 def clear_on_undo() -> None:
@@ -65,6 +78,7 @@ def clear_on_undo() -> None:
     targets.clear()
     distortion.clear()
     live_solved.clear()
+    job_errors.clear()
     registry.invalidate()
 
 

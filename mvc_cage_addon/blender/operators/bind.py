@@ -98,3 +98,29 @@ class MVC_CAGE_OT_unbind(bpy.types.Operator):
         except Exception as error:
             return common.refuse(self, common.one_line(common.failure_line("unbind", error)))
         return {"FINISHED"}
+
+
+class MVC_CAGE_OT_select_targets(bpy.types.Operator):
+    """Select the meshes bound to the active cage and make the first one active"""
+
+    bl_idname = "mvc_cage.select_targets"
+    bl_label = "Select Targets"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return bool(common.targets_of_active(context))
+
+    def execute(self, context):
+        targets = common.targets_of_active(context)
+        view_layer = context.view_layer
+        selectable = [t for t in targets if t.name in view_layer.objects and t.visible_get()]
+        if not selectable:
+            return common.refuse(self, "the meshes bound to this cage are hidden or in another "
+                                       "view layer")
+        for obj in context.selected_objects:
+            obj.select_set(False)
+        for target in selectable:
+            target.select_set(True)
+        view_layer.objects.active = selectable[0]
+        return {"FINISHED"}

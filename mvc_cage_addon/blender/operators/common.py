@@ -20,6 +20,14 @@ def active_cage(context):
     return rigidify.cage_of(context.active_object)
 
 
+def targets_of_active(context) -> list:
+    """The meshes bound to the active object as their cage (none when it is no cage)."""
+    obj = context.active_object
+    if obj is None or obj.type != "MESH":
+        return []
+    return rigidify.bound_targets(obj)
+
+
 def active_bound_mesh(context) -> bool:
     obj = context.active_object
     return obj is not None and obj.type == "MESH" and rigidify.bound_cage(obj) is not None

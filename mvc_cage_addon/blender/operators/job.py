@@ -11,6 +11,7 @@ result) and `cancel()` (nothing written, everything as it was).
 
 import bpy
 
+from .. import state
 from . import common
 
 # Seconds between two timer events of a modal operator: its steps run on these events.
@@ -23,6 +24,13 @@ def progress_begin(window_manager) -> None:
 
 def progress_end(window_manager) -> None:
     window_manager.progress_end()
+
+
+def _redraw_sidebars(context) -> None:
+    screen = getattr(context, "screen", None)
+    for area in screen.areas if screen is not None else ():
+        if area.type == "VIEW_3D":
+            area.tag_redraw()
 
 
 class JobOperator:
@@ -41,17 +49,26 @@ class JobOperator:
     _job = None
     _timer = None
     _progress_open = False
+    _owner = None  # the active object's session_uid when the job started
 
     def _begin(self, context) -> None:
+        owner = context.active_object
+        self._owner = owner.session_uid if owner is not None else None
+        state.job_errors.pop((self._owner, self.bl_label), None)
         self._job = self.start_job(context)
         progress_begin(context.window_manager)
         self._progress_open = True
+        state.jobs[self._owner] = state.JobProgress(self.bl_label)
 
     def progress(self, context) -> int:
-        """Show the job's progress; returns it in percent."""
+        """Show the job's progress (the progress bar, and the panels); returns it in percent."""
         job = self._job
         percent = int(100 * job.done / max(job.total, 1))
         context.window_manager.progress_update(percent)
+        running = state.jobs.get(self._owner)
+        if running is not None and running.percent != percent:
+            running.percent = percent
+            _redraw_sidebars(context)
         return percent
 
     def _end(self, context) -> None:
@@ -62,6 +79,8 @@ class JobOperator:
         if self._progress_open:
             self._progress_open = False
             progress_end(context.window_manager)
+        if state.jobs.pop(self._owner, None) is not None:
+            _redraw_sidebars(context)
 
     def _fail(self, context, error: BaseException) -> set:
         """Every failure path: end the progress bar, cancel the job, report one line."""
@@ -69,7 +88,9 @@ class JobOperator:
         job, self._job = self._job, None
         if job is not None:
             job.cancel()
-        return common.refuse(self, common.one_line(self.failure_line(error)))
+        line = common.one_line(self.failure_line(error))
+        state.job_errors[(self._owner, self.bl_label)] = line
+        return common.refuse(self, line)
 
     def _finish(self, context) -> set:
         self._end(context)
