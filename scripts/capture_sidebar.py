@@ -16,7 +16,8 @@ sidebar (with PX pixels of the viewport to its left) as docs/images/sidebar_NAME
 (chroot), and on the host xvfb, x11-apps (xwd), netpbm and xdotool.
 
 Scenes (sidebar_scenes.py): bound, cage, handle, two_targets, error, open_cage, subdivision, fit,
-progress. The README shows sidebar_bound, sidebar_cage and sidebar_error.
+progress. The README shows sidebar_bound, sidebar_cage, sidebar_error and sidebar_subdivision
+(the default --scene).
 """
 
 import json
@@ -33,7 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import _cli  # noqa: E402
 
-README_SCENES = ["bound", "cage", "error"]
+README_SCENES = ["bound", "cage", "error", "subdivision"]
 ALL_SCENES = ["bound", "cage", "handle", "two_targets", "error", "open_cage", "subdivision",
               "fit", "progress"]
 TAB = "MVC Cage"
@@ -117,12 +118,22 @@ def write_png(pixels: np.ndarray, path: Path, colours: int = 256) -> None:
     path.write_bytes(png)
 
 
-def panels_bottom(changed: np.ndarray, x: int, top: int, bottom: int) -> int:
+def panels_bottom(changed: np.ndarray, x: int, top: int, bottom: int, gap: int = 16) -> int:
     """The row under the sidebar's last panel. changed : (H,W) bool, the pixels that changed
     with the viewport's background (below and between the panels the sidebar shows the
-    viewport: region overlap). Column x is just inside the panels' left edge."""
-    rows = np.flatnonzero(~changed[top:bottom, x])
-    return top + int(rows[-1]) + 6 if len(rows) else bottom
+    viewport: region overlap). Column x is just inside the panels' left edge; panels are a few
+    rows apart, so `gap` changed rows in a row end them (the viewport's grid lines, unchanged,
+    show further down)."""
+    column = changed[top:bottom, x]
+    last, run = None, 0
+    for row, was_changed in enumerate(column):
+        if not was_changed:
+            last, run = row, 0
+        elif last is not None:
+            run += 1
+            if run >= gap:
+                break
+    return top + last + 6 if last is not None else bottom
 
 
 TEXT_BRIGHTNESS = 140  # text pixels are brighter than this; backgrounds and outlines darker
@@ -248,6 +259,25 @@ def wait_for(exchange: Path, condition, timeout: float, what: str, process) -> d
     raise _cli.Failure(f"timed out waiting for {what}")
 
 
+def fresh_state(exchange: Path, process, timeout: float) -> dict:
+    """The scene's state written after this call (Blender writes it every 0.2 s)."""
+    now = time.time()
+    return wait_for(exchange, lambda s: s.get("time", 0) > now + 0.1, timeout,
+                    "a new state", process)
+
+
+def open_tab(args, exchange: Path, process, x: int, y: int) -> None:
+    """Ctrl+Wheel over the sidebar's tabs (at x, y: elsewhere the viewport may take the wheel)
+    until the MVC Cage tab shows, one step at a time."""
+    xdotool(args.display, "mousemove", str(x), str(y))
+    for _ in range(12):
+        if fresh_state(exchange, process, args.timeout).get("category") == TAB:
+            return
+        xdotool(args.display, "keydown", "ctrl", "click", "5", "keyup", "ctrl")
+        time.sleep(0.3)
+    raise _cli.Failure(f"the sidebar never showed the {TAB} tab")
+
+
 def capture(args, exchange: Path, scene: str) -> tuple[np.ndarray, dict]:
     """Run Blender on the scene and write its picture; returns the whole screen and the scene's
     last state."""
@@ -264,32 +294,30 @@ def capture(args, exchange: Path, scene: str) -> tuple[np.ndarray, dict]:
         x, y, width, height = state["sidebar"]
         xdotool(args.display, "mousemove", str(x + width // 2), str(y + height // 2))
         xdotool(args.display, "key", "Escape")  # a splash screen, if any
-        # Over the tabs at the sidebar's right edge (elsewhere the viewport may get the wheel).
-        xdotool(args.display, "mousemove", str(x + width - 12), str(y + 30))
-        for _ in range(12):
-            state = read_state(exchange)
-            if state.get("category") == TAB:
-                break
-            xdotool(args.display, "keydown", "ctrl", "click", "5", "keyup", "ctrl")
-            time.sleep(0.6)
-        else:
-            raise _cli.Failure(f"the sidebar never showed the {TAB} tab")
+        open_tab(args, exchange, process, x + width - 12, y + 30)
         # Off the sidebar: nothing under the pointer is highlighted in the picture.
         xdotool(args.display, "mousemove", str(max(x - 300, 10)), str(y + height // 2))
         state = wait_for(exchange, lambda s: s.get("ready"), args.timeout, "the scene's state",
                          process)
         time.sleep(1.5)  # the last redraw
         pixels = screenshot(args.display)
+        if fresh_state(exchange, process, args.timeout).get("category") != TAB:
+            raise _cli.Failure(f"the sidebar left the {TAB} tab before the picture")
         (exchange / "recolour").write_text("")
         wait_for(exchange, lambda s: s.get("recoloured"), args.timeout, "the new background",
                  process)
-        time.sleep(1.0)
-        changed = (screenshot(args.display) != pixels).any(axis=2)
+        for _ in range(30):  # software OpenGL redraws slowly: until the viewport changed
+            time.sleep(0.5)
+            recoloured = screenshot(args.display)
+            changed = (recoloured != pixels).any(axis=2)
+            if changed[y:y + height, x - 40].mean() > 0.5:  # the viewport left of the sidebar
+                break
         (exchange / "recolour").unlink()
         state["bottom"] = panels_bottom(changed, x + 12, y, y + height)
         if args.raw_dir:
             args.raw_dir.mkdir(parents=True, exist_ok=True)
             write_png(pixels, args.raw_dir / f"screen_{scene}.png")
+            write_png(recoloured, args.raw_dir / f"screen_{scene}_recoloured.png")
         left = max(x - args.context, 0)
         bottom = state["bottom"]
         path = args.output_dir / f"sidebar_{scene}.png"

@@ -201,8 +201,9 @@ def scene_fit():
     key = target.shape_key_add(name="Smile")
     for index, point in enumerate(key.data):
         point.co.z += 0.1 * max(0.0, target.data.vertices[index].co.x)
-    target.mvc_rigidify.distortion_maps = True
-    target.mvc_rigidify.distortion_color = "STRETCH"
+    target.mvc_cage.distortion_maps = True
+    target.mvc_cage.distortion_color = "STRETCH"
+    target.mvc_cage.fit_source = cage
     pose_cage(cage)
     return target, None
 
@@ -224,7 +225,14 @@ def scene_progress():
                 bpy.ops.mvc_cage.bind("INVOKE_DEFAULT")
             started["time"] = time.monotonic()
             return False
-        return time.monotonic() - started["time"] > 2.0
+        from mvc_cage_addon.blender import state
+
+        # A quarter done (and the panel redrawn since), or give up waiting after a minute.
+        running = state.jobs.get(target.session_uid)
+        if running is not None and running.percent >= 25:
+            started.setdefault("quarter", time.monotonic())
+        return (time.monotonic() - started.get("quarter", time.monotonic()) > 0.5
+                or time.monotonic() - started["time"] > 60)
 
     return target, step
 
@@ -402,6 +410,7 @@ class Run:
                         region.height],
             "area": [area.x, window.height - area.y - area.height, area.width, area.height],
             "blender": bpy.app.version_string,
+            "time": time.time(),
             "recoloured": self.recoloured,
             **self.extra,
         }

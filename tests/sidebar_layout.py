@@ -8,11 +8,12 @@ with the width each text gets in the sidebar at its factory width.
 RecordingLayout takes the UILayout calls the panels make and checks them as Blender would
 (the property exists on the data, the operator is registered); after the draw, `texts()`
 gives every text the sidebar would show, with the pixels it takes (blf) and the pixels it gets.
-How wide an item is follows Blender's panel layout (interface_layout.cc): a column gives its
-width to each item, a box less its margins, a row shares its width in proportion to the items'
-estimates (10 units for an item with text, 1 for an icon alone; in panels the estimate does not
-depend on the text), a split gives `factor` to its first column, and with use_property_split
-a property's label takes SPLIT_FACTOR of its row and everything else in the row shares the rest.
+How wide an item is follows Blender's panel layout (interface_layout.cc) as seen in a Blender
+window: a column gives its width to each item, a box less its margins; a row gives each item
+that is an icon alone its unit (20 pixels) and shares the rest in proportion to the other
+items' estimates (10 units for an item with text: in panels the estimate does not depend on
+the text); a split gives `factor` to its first column; with use_property_split a property's
+label takes SPLIT_FACTOR of its row and everything else in the row shares the rest.
 The paddings are mvc_cage_addon.blender.sidebar_text's, measured in a Blender window.
 """
 
@@ -252,11 +253,15 @@ def _layout_texts(layout: RecordingLayout, width: float, out: list) -> None:
         children = children[:index] + [value_item] + children[index + 1:]
         width = value_width
         decorate = False
+    # An icon alone keeps its unit (seen in a Blender window: a label, two icon toggles and a
+    # number field in a row; the label and the field shared what the icons left).
+    fixed = [isinstance(child, Item) and child.estimate == ICON_ESTIMATE for child in children]
     estimates = [_layout_estimate(child) for child in children]
-    total = sum(estimates) or 1
     gaps = 0 if layout.align else ROW_GAP * (len(children) - 1)
-    for child, estimate in zip(children, estimates):
-        _node_texts(child, (width - gaps) * estimate / total, decorate, out)
+    shared = width - gaps - sum(e for e, f in zip(estimates, fixed) if f)
+    total = sum(e for e, f in zip(estimates, fixed) if not f) or 1
+    for child, estimate, is_fixed in zip(children, estimates, fixed):
+        _node_texts(child, estimate if is_fixed else shared * estimate / total, decorate, out)
 
 
 def _node_texts(node, width: float, decorate: bool, out: list) -> None:

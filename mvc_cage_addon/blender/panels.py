@@ -190,8 +190,10 @@ class MVC_CAGE_PT_cage_check(SidebarPanel, bpy.types.Panel):
         if d["closed"]:
             layout.label(text="Closed", icon="CHECKMARK")
         else:
-            draw_message(layout, context, f"Open: {d['boundary_edges']} boundary edges, "
-                                          f"{d['nonmanifold_edges']} non-manifold", icon="ERROR")
+            counts = [f"{d['boundary_edges']} boundary edges" if d["boundary_edges"] else "",
+                      f"{d['nonmanifold_edges']} non-manifold" if d["nonmanifold_edges"] else ""]
+            draw_message(layout, context, "Open: " + ", ".join(c for c in counts if c),
+                         icon="ERROR")
         if d["consistently_oriented"]:
             layout.label(text="Consistent normals", icon="CHECKMARK")
         else:
@@ -257,7 +259,6 @@ class MVC_CAGE_PT_rigidify(SidebarPanel, bpy.types.Panel):
             row.label(text=handle.name)
             row.prop(handle.mvc_handle, "use_point", text="", icon="EMPTY_AXIS")
             row.prop(handle.mvc_handle, "use_frame", text="", icon="ORIENTATION_GIMBAL")
-            row.prop(handle.mvc_handle, "weight", text="")
         box.operator(rigidify_operators.MVC_CAGE_OT_add_handle.bl_idname, icon="ADD")
         layout.prop(settings, "smoothness")
         layout.prop(settings, "rigidity")
