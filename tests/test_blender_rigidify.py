@@ -21,8 +21,8 @@ from blender_helpers import (  # noqa: E402
 )
 
 from mvc_cage_addon import api  # noqa: E402
+from mvc_cage_addon.blender import binding, state  # noqa: E402
 from mvc_cage_addon.blender import rigidify as glue  # noqa: E402
-from mvc_cage_addon.blender import state  # noqa: E402
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
 
 from cages import character, icosphere  # noqa: E402
@@ -165,7 +165,7 @@ def test_handles_drive_the_cage(scene, rng):
 
 
 def cage_triangles(cage):
-    return glue.rest_pose(cage)[1]
+    return binding.rest_pose(cage)[1]
 
 
 def test_bad_input_leaves_the_cage_unchanged(scene, rng):
@@ -498,7 +498,7 @@ def test_distortion_maps_follow_cage_edits_and_frames(scene, rng, monkeypatch):
         if frame != 6:  # between keys the interpolation is Bezier, not linear
             assert np.allclose(volume, scale, rtol=1e-5), frame
         current = own_positions(cage).astype(float)
-        assert np.allclose(volume, current[:, 0].ptp() / rest[:, 0].ptp(), rtol=1e-4)
+        assert np.allclose(volume, np.ptp(current[:, 0]) / np.ptp(rest[:, 0]), rtol=1e-4)
     # A bend (not affine): the followed maps are the evaluated ones (all three).
     cage.data.animation_data_clear()
     bent = rest.copy()
@@ -524,7 +524,7 @@ def test_distortion_maps_follow_cage_edits_and_frames(scene, rng, monkeypatch):
 
 
 def bound_cage_of(target):
-    return glue.bound_cage(target)
+    return binding.bound_cage(target)
 
 
 def test_cached_jacobians_are_stored_and_drive_the_maps(scene, rng, tmp_path, monkeypatch):

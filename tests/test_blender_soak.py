@@ -6,7 +6,6 @@
 file saved mid-session that reopens with its binding intact."""
 
 import os
-import subprocess
 import sys
 import time
 import tracemalloc
@@ -23,8 +22,10 @@ from blender_helpers import (  # noqa: E402
     mesh_object,
     own_positions,
 )
+from child_process import run_python  # noqa: E402
 
 from mvc_cage_addon import api  # noqa: E402
+from mvc_cage_addon.blender import storage  # noqa: E402
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
 
 from cages import character, icosphere  # noqa: E402
@@ -156,8 +157,7 @@ def test_soak_1000_frames_memory_flat_no_errors_and_exact_at_the_end(scene, tmp_
     out_path = tmp_path / "reopened.npz"
     script = REOPEN.format(root=str(ROOT), path=str(saved), out=str(out_path), last=FRAMES,
                            saved_at=SAVE_AT)
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                          timeout=300)
+    done = run_python(script)
     assert done.returncode == 0, done.stdout + done.stderr
     assert "Traceback" not in done.stderr
     with np.load(out_path) as reopened:
@@ -176,7 +176,8 @@ first_update = evaluated(target)      # recomputed from the stored weights
 bpy.context.scene.frame_set({last})
 last = evaluated(target)
 info = api.binding_info(target)
-weights = np.array(target["mvc_cage_binding"]["weights"], dtype=np.float32)
+from mvc_cage_addon.blender import storage
+weights = np.array(storage.arrays(target["mvc_cage_binding"])["weights"], dtype=np.float32)
 np.savez({out!r}, at_save=at_save, first_update=first_update, last=last, weights=weights,
          status=np.array(info["status"]))
 """
@@ -206,7 +207,7 @@ def state_of(target) -> dict:
     data = target.get("mvc_cage_binding")
     return {
         "binding": None if data is None else (
-            np.array(data["weights"], np.float32).tobytes(), list(data["shape"])),
+            np.array(storage.arrays(data)["weights"], np.float32).tobytes(), list(data["shape"])),
         "modifiers": [(m.name, m.type) for m in target.modifiers],
         "cage": target.mvc_cage.cage.name if target.mvc_cage.cage else None,
         "carrier": target.mvc_cage.carrier.name if target.mvc_cage.carrier else None,

@@ -12,7 +12,17 @@ tests/test_sidebar_text.py checks every panel in each state it can be in.
 
 import bpy
 
-from . import diagnostics, distortion, live_update, memory, render_traps, rigidify, state, storage
+from . import (
+    binding,
+    diagnostics,
+    distortion,
+    live_update,
+    memory,
+    render_traps,
+    rigidify,
+    state,
+    storage,
+)
 from .operators import bind as bind_operators
 from .operators import common
 from .operators import distortion as distortion_operators
@@ -49,7 +59,7 @@ def _is_target(obj) -> bool:
     """Whether the panel shows obj's controls as a mesh to bind: it is bound, or is no cage of
     bound meshes (a cage that also has a cage of its own is both)."""
     return (storage.stored(obj) is not None or obj.mvc_cage.cage is not None
-            or not rigidify.bound_targets(obj))
+            or not binding.bound_targets(obj))
 
 
 def _active_target(context):
@@ -117,7 +127,7 @@ class MVC_CAGE_PT_panel(SidebarPanel, bpy.types.Panel):
         layout = self.layout
         _property_split(layout)
         obj = context.active_object
-        targets = rigidify.bound_targets(obj)
+        targets = binding.bound_targets(obj)
         if targets:
             _draw_cage_of(layout, context, obj, targets)
         if _is_target(obj):
@@ -184,6 +194,12 @@ class MVC_CAGE_PT_cage_check(SidebarPanel, bpy.types.Panel):
         depsgraph = context.evaluated_depsgraph_get()
         d = diagnostics.cage_diagnostics(cage, target, depsgraph)
         _info_row(layout, "Triangles", str(d["faces"]))
+        if "non_finite" in d:
+            bad = d["non_finite"]
+            draw_message(layout, context, f"NaN or infinite coordinates at {len(bad)} "
+                                          f"{'vertex' if len(bad) == 1 else 'vertices'}: "
+                                          f"{diagnostics.index_list(bad, 4)}", icon="ERROR")
+            return
         if d["faces"] < 4:
             draw_message(layout, context, "Too few faces to enclose a mesh", icon="ERROR")
             return

@@ -8,7 +8,7 @@ import bpy
 from mathutils import Vector
 
 from ...core.rigidify import RigidifyError
-from .. import rigidify
+from .. import binding, rigidify
 from . import common
 
 
@@ -61,7 +61,7 @@ class MVC_CAGE_OT_add_handle(bpy.types.Operator):
                 chosen = rigidify.pinned_vertices(cage, use_selection=True)
                 if len(chosen) == 0:
                     return common.refuse(self, "no cage vertex is selected")
-                centre = rigidify.cage_positions(cage)[chosen].mean(axis=0)
+                centre = binding.followed_cage_local(cage)[chosen].mean(axis=0)
                 location = cage.matrix_world @ Vector(centre.tolist())
             empty = rigidify.add_handle(cage, location)
         except RigidifyError as error:
