@@ -15,9 +15,9 @@ the sidebar's MVC Cage tab with Ctrl+Wheel (xdotool), takes the screen with xwd 
 sidebar (with PX pixels of the viewport to its left) as docs/images/sidebar_NAME.png. Needs root
 (chroot), and on the host xvfb, x11-apps (xwd), netpbm and xdotool.
 
-Scenes (sidebar_scenes.py): bound, cage, handle, two_targets, error, open_cage, subdivision, fit,
-progress. The README shows sidebar_bound, sidebar_cage, sidebar_error and sidebar_subdivision
-(the default --scene).
+Scenes (sidebar_scenes.py): bound, cage, handle, two_targets, error, open_cage, bind_error,
+subdivision, fit, progress. The README shows sidebar_bound, sidebar_cage, sidebar_error and
+sidebar_subdivision (the default --scene).
 """
 
 import json
@@ -35,8 +35,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _cli  # noqa: E402
 
 README_SCENES = ["bound", "cage", "error", "subdivision"]
-ALL_SCENES = ["bound", "cage", "handle", "two_targets", "error", "open_cage", "subdivision",
-              "fit", "progress"]
+ALL_SCENES = ["bound", "cage", "handle", "two_targets", "error", "open_cage", "bind_error",
+              "subdivision", "fit", "progress"]
 TAB = "MVC Cage"
 INSIDE = Path("/tmp/mvc_capture")  # the exchange folder as Blender in the root sees it
 
@@ -58,7 +58,8 @@ def parser() -> _cli.Parser:
     p = _cli.Parser(__file__, description="Capture the sidebar from a real Blender window.")
     p.add_argument("--root", type=Path, required=True,
                    help="Debian root whose `blender` runs the window (chroot)")
-    p.add_argument("--output-dir", type=Path, default=_cli.ROOT / "docs" / "images")
+    p.add_argument("--output-dir", type=Path, default=_cli.ROOT / "docs" / "images",
+                   help="folder the pictures are written to (default: docs/images)")
     p.add_argument("--scene", nargs="+", default=README_SCENES, choices=ALL_SCENES + ["all"],
                    help="scenes to capture (default: the README's three; 'all' for every one)")
     p.add_argument("--display", default=":20", help="the virtual screen (started if not running)")

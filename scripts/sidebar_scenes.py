@@ -184,6 +184,25 @@ def scene_open_cage():
     return target, None
 
 
+def scene_bind_error():
+    """Bind pressed with a cage that has a hole: refused, and the panel says why."""
+    target, step = scene_open_cage()
+    tried = {}
+
+    def press():
+        if not tried:
+            window = bpy.context.window_manager.windows[0]
+            area = next(a for a in window.screen.areas if a.type == "VIEW_3D")
+            region = next(r for r in area.regions if r.type == "WINDOW")
+            with bpy.context.temp_override(window=window, area=area, region=region,
+                                           active_object=target, object=target):
+                bpy.ops.mvc_cage.bind("INVOKE_DEFAULT")
+            tried["done"] = True
+        return True
+
+    return target, press
+
+
 def scene_subdivision():
     """The common order "add Subdivision, then bind": viewport level 1, render level 2."""
     target = suzanne()

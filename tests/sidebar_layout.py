@@ -56,6 +56,21 @@ class Item:
     split_value: bool = False  # a checkbox in the value column of a property split
 
 
+_FUNCTIONS = bpy.types.UILayout.bl_rna.functions
+_ICONS = set(_FUNCTIONS["label"].parameters["icon"].enum_items.keys())
+_ATTRIBUTES = {prop.identifier for prop in bpy.types.UILayout.bl_rna.properties}
+_ALIGNMENTS = set(bpy.types.UILayout.bl_rna.properties["alignment"].enum_items.keys())
+
+
+def _check_call(function: str, keywords: dict) -> None:
+    """As Blender checks a UILayout call: known keyword arguments, known icons."""
+    parameters = _FUNCTIONS[function].parameters
+    unknown = set(keywords) - set(parameters.keys())
+    assert not unknown, f"UILayout.{function} has no parameter {sorted(unknown)}"
+    icon = keywords.get("icon")
+    assert icon is None or icon in _ICONS, f"unknown icon {icon!r}"
+
+
 def _operator_label(idname: str) -> str:
     module, name = idname.split(".")
     operator = getattr(getattr(bpy.ops, module), name)
@@ -90,6 +105,12 @@ class RecordingLayout:
     scale_x: float = 1.0
     scale_y: float = 1.0
 
+    def __setattr__(self, name, value):
+        # The recorder's own fields, or UILayout's properties (a typo would raise in Blender).
+        assert name in ("kind", "align", "factor", "children") or name in _ATTRIBUTES, name
+        assert name != "alignment" or value in _ALIGNMENTS, value
+        object.__setattr__(self, name, value)
+
     # -- sub-layouts --------------------------------------------------------------------------
     def _sub(self, kind, align=False, factor=0.0):
         sub = RecordingLayout(kind=kind, align=align, factor=factor,
@@ -98,11 +119,13 @@ class RecordingLayout:
         self.children.append(sub)
         return sub
 
-    def row(self, align=False, heading="", **_):
+    def row(self, align=False, heading="", **keywords):
+        _check_call("row", keywords)
         assert not heading, "headings are not modelled"
         return self._sub("row", align)
 
-    def column(self, align=False, heading="", **_):
+    def column(self, align=False, heading="", **keywords):
+        _check_call("column", keywords)
         assert not heading, "headings are not modelled"
         return self._sub("column", align)
 
@@ -113,21 +136,25 @@ class RecordingLayout:
         return self._sub("split", align, factor)
 
     # -- items --------------------------------------------------------------------------------
-    def label(self, text="", icon="NONE", **_):
+    def label(self, text="", icon="NONE", **keywords):
+        _check_call("label", {**keywords, "icon": icon})
         assert isinstance(text, str)
         self.children.append(Item("label", text, icon, estimate=_estimate(text, icon)))
 
-    def separator(self, factor=1.0, **_):
+    def separator(self, factor=1.0, **keywords):
+        _check_call("separator", keywords)
         self.children.append(Item("separator", estimate=0))
 
-    def operator(self, idname, text=None, icon="NONE", **_):
+    def operator(self, idname, text=None, icon="NONE", **keywords):
+        _check_call("operator", {**keywords, "icon": icon})
         label = _operator_label(idname) if text is None else text
         self.children.append(Item("operator", label, icon, button=True,
                                   estimate=_estimate(label, icon)))
         return OperatorProperties(idname)
 
     def prop(self, data, name, text=None, icon="NONE", toggle=None, expand=False, slider=False,
-             icon_only=False, **_):
+             icon_only=False, **keywords):
+        _check_call("prop", {**keywords, "icon": icon})
         rna = data.bl_rna.properties.get(name)
         assert rna is not None, f"{data.bl_rna.identifier} has no property {name}"
         label = rna.name if text is None else text
@@ -152,7 +179,9 @@ class RecordingLayout:
                 item.split_label, item.text = label, ""
         self.children.append(item)
 
-    def prop_search(self, data, name, search_data, search_name, text=None, icon="NONE", **_):
+    def prop_search(self, data, name, search_data, search_name, text=None, icon="NONE",
+                    **keywords):
+        _check_call("prop_search", {**keywords, "icon": icon})
         rna = data.bl_rna.properties.get(name)
         assert rna is not None, f"{data.bl_rna.identifier} has no property {name}"
         assert search_data.bl_rna.properties.get(search_name) is not None, search_name

@@ -25,6 +25,7 @@ from blender_helpers import (  # noqa: E402
 from child_process import run_python  # noqa: E402
 
 from mvc_cage_addon import api  # noqa: E402
+from mvc_cage_addon.blender import state as session  # noqa: E402
 from mvc_cage_addon.blender import storage  # noqa: E402
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
 
@@ -265,6 +266,7 @@ def test_escape_cancels_the_interactive_bind(scene, monkeypatch):
     class Driver:  # the operator's own methods on a stand-in for its instance
         STEP_SECONDS = operator_class.STEP_SECONDS
         CANCELLED_LINE = operator_class.CANCELLED_LINE
+        bl_label = operator_class.bl_label
         reports = []
 
         def report(self, kind, message):
@@ -273,6 +275,7 @@ def test_escape_cancels_the_interactive_bind(scene, monkeypatch):
         _progress_open = False
         _timer = None
         _job = None
+        _owner = None
 
     for name in ("_begin", "progress", "_end", "_fail", "_finish", "modal", "start_job",
                  "step_job", "failure_line", "finish_job"):
@@ -284,8 +287,12 @@ def test_escape_cancels_the_interactive_bind(scene, monkeypatch):
     for _ in range(3):
         assert driver.modal(bpy.context, _Event("TIMER")) == {"RUNNING_MODAL"}
     assert driver._job.done == 3 * 64
+    # What the panel shows while it runs: the bind's progress on this target.
+    running = session.jobs[target.session_uid]
+    assert running.label == "Bind" and running.percent == int(100 * 192 / driver._job.total)
     assert driver.modal(bpy.context, _Event("ESC")) == {"CANCELLED"}
     assert driver.reports == [({"WARNING"}, "bind cancelled")]
+    assert session.jobs == {} and session.job_errors == {}  # Esc is no failure
     assert state_of(target) == before and data_counts() == counts
     # Run to the end the same way, it binds.
     driver = Driver()
