@@ -67,8 +67,10 @@ def main(argv: list[str]) -> None:
             line += (f"; {outside} {'vertex' if outside == 1 else 'vertices'} outside the cage "
                      "(they extrapolate)")
         print(line, flush=True)
-        # What the panel shows under the binding: its status, then the bind's warnings.
-        for warning in ([info["status"]] if info.get("status") else []) + info["warnings"]:
+        # What the panel shows: the binding's status, the bind's warnings, then the modifiers
+        # that make renders pass the mesh through (the Subdivision trap).
+        for warning in (([info["status"]] if info.get("status") else []) + info["warnings"]
+                        + info.get("render_warnings", [])):
             print(f"  warning: '{target.name}': {warning}", flush=True)
     _cli.save_blend(output)
 

@@ -196,7 +196,10 @@ def scene_bind_error():
             region = next(r for r in area.regions if r.type == "WINDOW")
             with bpy.context.temp_override(window=window, area=area, region=region,
                                            active_object=target, object=target):
-                bpy.ops.mvc_cage.bind("INVOKE_DEFAULT")
+                try:
+                    bpy.ops.mvc_cage.bind("INVOKE_DEFAULT")
+                except RuntimeError:  # the refusal, as a script sees it: the panel is the point
+                    pass
             tried["done"] = True
         return True
 

@@ -258,6 +258,24 @@ def test_help_and_usage_errors(scene, tmp_path, capfd, mode):
     assert leftovers(tmp_path) == [] and not (tmp_path / "x.npz").exists()
 
 
+def test_bind_warns_of_a_subdivision_that_renders_undeformed(scene, tmp_path, capfd):
+    """A farm binds then renders: the Subdivision trap is said when binding."""
+    shot = tmp_path / "shot.blend"
+    make_scene(shot)
+    subdivision = bpy.data.objects["Ball"].modifiers.new("Subdivision", "SUBSURF")
+    subdivision.levels, subdivision.render_levels = 1, 2
+    bpy.ops.wm.save_mainfile()
+    code, out = run("subprocess", "bind.py", shot, ["--cage", "Cage", "--targets", "Ball",
+                                                    "Pebble", "--output",
+                                                    str(tmp_path / "out.blend")], capfd)
+    assert code == 0, out
+    warnings = [line for line in out.splitlines() if "above MVC Cage" in line]
+    assert warnings == ["  warning: 'Ball': 'Subdivision' above MVC Cage: level 1 in the "
+                        "viewport, level 2 in renders, so renders pass the mesh through "
+                        "undeformed; move 'Subdivision' below MVC Cage, or give it the same "
+                        "level in both"], out
+
+
 @pytest.mark.parametrize("mode", MODES)
 def test_failures_exit_1_and_leave_outputs_as_they_were(scene, tmp_path, capfd, mode):
     # A bind that cannot be done (an open cage): exit 1, nothing saved.
