@@ -27,6 +27,7 @@ classes = (
     props.MVCCagePreferences,
     bind_operators.MVC_CAGE_OT_bind,
     bind_operators.MVC_CAGE_OT_unbind,
+    bind_operators.MVC_CAGE_OT_add_cage,
     bind_operators.MVC_CAGE_OT_select_targets,
     rigidify_operators.MVC_CAGE_OT_rigidify,
     rigidify_operators.MVC_CAGE_OT_add_handle,

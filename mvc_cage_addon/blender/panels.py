@@ -18,6 +18,7 @@ from . import (
     distortion,
     live_update,
     memory,
+    nodes,
     render_traps,
     rigidify,
     state,
@@ -63,8 +64,15 @@ def _is_target(obj) -> bool:
 
 
 def _active_target(context):
+    """The active mesh when the panel shows it as a mesh to bind with its first binding (not a
+    stacked cage's modifier: that one is drawn by the panel itself)."""
     obj = context.active_object
-    return obj if common.active_mesh(context) and _is_target(obj) else None
+    if not common.active_mesh(context) or not _is_target(obj):
+        return None
+    layer = common.active_layer(obj)
+    if layer is not None and not layer.primary and layer.modifier is not None:
+        return None
+    return obj
 
 
 def jacobian_summary(target) -> str:
@@ -120,6 +128,56 @@ def _draw_cage_of(layout, context, cage, targets) -> None:
                  icon="RESTRICT_SELECT_OFF")
 
 
+def _draw_stack(layout, context, target, active) -> None:
+    """With several MVC Cage modifiers: each one's cage, the active one's (the panel's)
+    marked."""
+    modifiers = nodes.find_modifiers(target)
+    if len(modifiers) < 2:
+        return
+    box = layout.box()
+    box.label(text="Cages in the stack:")
+    for modifier in modifiers:
+        info = live_update.binding_info(target, modifier)
+        cage = info["cage"] if info is not None else None
+        mark = " (active)" if active is not None and active.modifier == modifier else ""
+        draw_message(box, context, f"{modifier.name}: {cage if cage else 'not bound'}{mark}",
+                     icon="MODIFIER" if info is not None else "ERROR", in_box=True)
+
+
+def _draw_stacked_layer(layout, context, target, layer) -> None:
+    """A stacked cage's binding: its cage and settings are its modifier's (modifier panel)."""
+    modifier = layer.modifier
+    info = live_update.binding_info(target, modifier)
+    draw_message(layout, context, f"'{modifier.name}': its Cage, Strength, Mask and toggles "
+                                  "are in its modifier panel", icon="INFO")
+    running = _draw_job(layout, context, target, bind_operators.MVC_CAGE_OT_bind.bl_label)
+    if info is None:
+        unbound = live_update.unbound_modifier_status(target, modifier)
+        messages = ([unbound] if unbound else []) + render_traps.render_trap_messages(
+            target, modifier, context.scene)
+    else:
+        messages = ([info["status"]] if info["status"] else []) + info["warnings"] + info[
+            "render_warnings"]
+    for message in messages:
+        draw_message(layout, context, message, icon="ERROR")
+    row = layout.row(align=True)
+    row.enabled = not running
+    row.operator(bind_operators.MVC_CAGE_OT_bind.bl_idname, text="Rebind" if info else "Bind")
+    row.operator(bind_operators.MVC_CAGE_OT_unbind.bl_idname)
+    if info is None:
+        return
+    column = layout.column(align=True)
+    _info_row(column, "Cage", f"{info['cage']}")
+    _info_row(column, "Vertices", f"{info['cage_vertices']}")
+    column = layout.column(align=True)
+    _info_row(column, "Inside", f"{info['inside']}")
+    _info_row(column, "On Surface", f"{info['on_surface']}")
+    _info_row(column, "Outside", f"{info['outside']}")
+    column = layout.column(align=True)
+    _info_row(column, "Bind Time", f"{info['bind_seconds']:.2f} s")
+    _info_row(column, "Weights", _mib(info["memory_bytes"]))
+
+
 class MVC_CAGE_PT_panel(SidebarPanel, bpy.types.Panel):
     bl_label = "MVC Cage"
 
@@ -136,19 +194,24 @@ class MVC_CAGE_PT_panel(SidebarPanel, bpy.types.Panel):
 
 def _draw_target(layout, context, target) -> None:
     """The controls of a mesh to bind: messages, cage, bind options, Bind, and once bound what
-    the deformation does."""
+    the deformation does (for its first binding; a stacked cage's modifier has its own)."""
+    layer = common.active_layer(target)
+    _draw_stack(layout, context, target, layer)
+    if layer is not None and not layer.primary and layer.modifier is not None:
+        _draw_stacked_layer(layout, context, target, layer)
+        return
     settings = target.mvc_cage
     info = live_update.binding_info(target)
     running = _draw_job(layout, context, target, bind_operators.MVC_CAGE_OT_bind.bl_label)
     if info is not None:
-        for message in ([info["status"]] if info["status"] else []) + info["warnings"]:
-            draw_message(layout, context, message, icon="ERROR")
+        messages = ([info["status"]] if info["status"] else []) + info["warnings"] + info[
+            "render_warnings"]
     else:
         unbound = live_update.unbound_modifier_status(target)
-        if unbound:
-            draw_message(layout, context, unbound, icon="ERROR")
-    # Before a bind too: Bind adds MVC Cage at the end of the stack, below them all.
-    for message in render_traps.render_trap_messages(target, context.scene):
+        # Before a bind too: Bind adds MVC Cage at the end of the stack, below them all.
+        messages = ([unbound] if unbound else []) + render_traps.render_trap_messages(
+            target, None, context.scene)
+    for message in messages:
         draw_message(layout, context, message, icon="ERROR")
     layout.prop(settings, "cage")
     layout.prop(settings, "allow_open")
@@ -170,6 +233,7 @@ def _draw_target(layout, context, target) -> None:
     row = layout.row(align=True)
     row.prop_search(settings, "vertex_group", target, "vertex_groups")
     row.prop(settings, "invert_mask", text="", icon="ARROW_LEFTRIGHT")
+    layout.operator(bind_operators.MVC_CAGE_OT_add_cage.bl_idname, icon="ADD")
 
 
 class MVC_CAGE_PT_cage_check(SidebarPanel, bpy.types.Panel):

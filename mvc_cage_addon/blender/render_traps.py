@@ -67,15 +67,15 @@ class Trap:
                 f"Cage, or {self.same}")
 
 
-def modifiers_above(target) -> list:
-    """The target's modifiers evaluated before MVC Cage's; all of them before a bind (Bind
-    adds the modifier at the end of the stack)."""
-    ours = nodes.find_modifier(target)
+def modifiers_above(target, modifier=None) -> list:
+    """The target's modifiers evaluated before the MVC Cage modifier given (default: its
+    first one); all of them when it has none yet (Bind adds it at the end of the stack)."""
+    ours = modifier if modifier is not None else nodes.find_modifier(target)
     above = []
-    for modifier in target.modifiers:
-        if modifier == ours:
+    for each in target.modifiers:
+        if each == ours:
             break
-        above.append(modifier)
+        above.append(each)
     return above
 
 
@@ -130,18 +130,19 @@ def _trap(modifier, scene) -> Trap | None:
                 f"{what} {render}{render_note}", f"give it the same {what} in both")
 
 
-def render_traps(target, scene=None) -> list[Trap]:
-    """The modifiers above target's MVC Cage (all of them before a bind) whose render vertex
+def render_traps(target, modifier=None, scene=None) -> list[Trap]:
+    """The modifiers above target's MVC Cage modifier (modifier_above's) whose render vertex
     count differs, or may differ, from the viewport's; scene (default: the context's) for its
-    Simplify limits."""
+    Simplify limits.  An MVC Cage modifier above it is no trap (it keeps the count)."""
     if target is None or target.type != "MESH":
         return []
     if scene is None:
         scene = getattr(bpy.context, "scene", None)
-    traps = [_trap(modifier, scene) for modifier in modifiers_above(target)]
+    traps = [_trap(each, scene) for each in modifiers_above(target, modifier)
+             if not (each.type == "NODES" and nodes.is_ours(each.node_group))]
     return [trap for trap in traps if trap is not None]
 
 
-def render_trap_messages(target, scene=None) -> list[str]:
+def render_trap_messages(target, modifier=None, scene=None) -> list[str]:
     """render_traps' one-line messages."""
-    return [trap.message() for trap in render_traps(target, scene)]
+    return [trap.message() for trap in render_traps(target, modifier, scene)]
