@@ -313,8 +313,10 @@ def test_the_panel_and_its_buttons_work_on_the_active_modifier(scene, monkeypatc
     first, second = api.cage_modifiers(target)
     target.modifiers.active = second
     labels = draw_panel(target)
-    assert "'MVC Cage': 'Big'" in labels and "'MVC Cage.001': 'Small' (active)" in labels, labels
-    assert "Cage 'Small': 8 vertices" in labels, labels
+    assert "MVC Cage: Big" in labels and "MVC Cage.001: Small (active)" in labels, labels
+    # The active modifier's binding, in the label and value columns.
+    assert labels[labels.index("Cage", labels.index("MVC Cage.001: Small (active)")) + 1] == \
+        "Small", labels
     with bpy.context.temp_override(object=target, active_object=target):
         assert bpy.ops.mvc_cage.unbind() == {"FINISHED"}  # the active one only
     assert api.cage_modifiers(target) == [first] and api.binding_info(target)["cage"] == "Big"

@@ -249,6 +249,28 @@ def test_a_cage_that_is_bound_itself_keeps_its_target_controls(scene):
     assert {"Select Targets", "Rebind", "Unbind"} <= set(all_operators(cage))
 
 
+@pytest.mark.parametrize("bound", [True, False])
+def test_stacked_cages_in_lines_that_fit(scene, bound):
+    target, big = bound_ball()
+    small = box_cage("Small", 1.5)
+    with bpy.context.temp_override(object=target, active_object=target):
+        assert bpy.ops.mvc_cage.add_cage() == {"FINISHED"}
+    added = target.modifiers.active
+    if bound:
+        from mvc_cage_addon.blender import nodes
+
+        nodes.set_objects(added, small, None)  # what the modifier panel's Cage field does
+        with bpy.context.temp_override(object=target, active_object=target):
+            assert bpy.ops.mvc_cage.bind() == {"FINISHED"}
+    assert_all_fit(target)
+    shown = all_messages(target)
+    assert f"{added.name}: {'Small' if bound else 'not bound'} (active)" in shown, shown
+    assert panel_names(target) == ["MVC Cage", "MVC Fit and Distortion"]  # its own details
+    target.modifiers.active = target.modifiers[0]
+    assert_all_fit(target)
+    assert "Add Cage" in all_operators(target)
+
+
 def rigged():
     target, cage = bound_ball()
     group = cage.vertex_groups.new(name=rigidify.PIN_GROUP)
