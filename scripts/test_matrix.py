@@ -28,6 +28,7 @@ import subprocess
 import sys
 import time
 import xml.etree.ElementTree as ElementTree
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -247,6 +248,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--in-root", action="store_true",
                    help="run the Python 3.13 rows inside the Debian root even when this machine "
                         "has a Python 3.13 (what a machine without one does)")
+    p.add_argument("--jobs", type=int, default=1, metavar="N",
+                   help="rows run at once (default 1: each row's time is then its own)")
     p.add_argument("--make-root", action="store_true",
                    help="only build the Debian root and print the command running its Blender")
     p.add_argument("pytest_args", nargs="*", metavar="PYTEST_ARG",
@@ -279,8 +282,8 @@ def main(argv: list[str]) -> int:
         else:
             raise SystemExit(f"test-matrix: Python {python_version} is needed for bpy {version}")
 
-    rows = []
-    for version, command in pythons.items():
+    def bpy_row(version: str) -> Row:
+        command = pythons[version]
         row = Row(f"bpy {version}", python=dict(VERSIONS)[version], numpy=numpy_of(command))
         environment = dict(os.environ)
         environment["MVC_CAGE_OTHER_PYTHONS"] = os.pathsep.join(
@@ -289,9 +292,10 @@ def main(argv: list[str]) -> int:
         # The binary checks have their own row.
         run_pytest(row, command, ["tests", "--ignore=tests/test_blender_binary.py"], environment,
                    args.pytest_args)
-        rows.append(row)
         log(table([row]).splitlines()[-1])
-    if "binary" in wanted:
+        return row
+
+    def binary_row() -> Row:
         wrapper = blender_wrapper(root)
         version = subprocess.run([str(wrapper), "--version"], capture_output=True, text=True,
                                  timeout=120).stdout.split()
@@ -300,7 +304,14 @@ def main(argv: list[str]) -> int:
         environment = dict(os.environ, MVC_CAGE_BLENDER=str(wrapper))
         run_pytest(row, [sys.executable], ["tests/test_blender_binary.py"], environment,
                    args.pytest_args)
-        rows.append(row)
+        log(table([row]).splitlines()[-1])
+        return row
+
+    tasks = [lambda version=version: bpy_row(version) for version in pythons]
+    if "binary" in wanted:
+        tasks.append(binary_row)
+    with ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
+        rows = list(pool.map(lambda task: task(), tasks))
     print(table(rows), flush=True)
     return 0 if rows and all(row.failed == 0 and row.passed > 0 for row in rows) else 1
 
