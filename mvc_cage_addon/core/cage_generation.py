@@ -1,0 +1,427 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
+"""Generate a cage around points: closed, 2-manifold, outward, without self-intersection, with
+every point inside at least a margin from its surface, about a given vertex count, optionally
+mirror-symmetric (numpy only).
+
+The pipeline, in units of the points' bounding box:
+1. sample points: the mesh's vertices, plus points on its large triangles, merged into
+   representatives on a fine lattice (a representative stands for the points within delta of it,
+   so clearing margin + delta around it clears margin around each of them: memory is bounded
+   for a million-vertex sculpt);
+2. a voxel solid holding every representative's ball of radius margin + delta, closed and
+   filled (open meshes, loose parts, holes: cage_voxels), and its boundary faces;
+3. enclosing decimation to the vertex budget (cage_decimation): the coarse surface stays outside
+   the voxel surface;
+4. the check of every representative against the result (inside, and the clearance), with a
+   repair that pushes the offending triangles out should round-off have let one through;
+5. tightening: each vertex moves inwards along its normal as far as the clearance, the swept
+   volume (no representative may cross) and the absence of self-intersections allow.
+With a symmetry axis, steps 2-3 build the half at coordinate >= 0 with a cap on the plane; the
+cap is dropped and the half mirrored (exact: the mirror negates one coordinate), and step 5
+moves mirrored vertices together.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .cage_decimation import HullDecimation
+from .cage_voxels import VoxelGrid, boundary_mesh, closing, fill_outside, make_well_composed, \
+    occupancy
+from .errors import CageError, ComputationCancelled
+from .inside import points_inside
+from .triangle_tests import enclosed_volume, intersecting_pairs, surface_distances
+
+__all__ = ["CageGenerationError", "GeneratedCage", "generate_cage", "default_margin",
+           "AXES"]
+
+AXES = {"X": 0, "Y": 1, "Z": 2}
+
+#: Default margin as a fraction of the points' bounding-box diagonal.
+DEFAULT_MARGIN_FRACTION = 0.01
+#: Voxels along the longest side of the bounding box.
+DEFAULT_RESOLUTION = 48
+#: A representative stands for the points within this fraction of the margin of it.
+_REPRESENTATIVE_FRACTION = 0.2
+#: The request fails when the decimation stops above this many times the vertex budget.
+_BUDGET_TOLERANCE = 1.25
+
+
+class CageGenerationError(CageError):
+    """The cage asked for cannot be made (one line saying what was reached)."""
+
+
+@dataclass
+class GeneratedCage:
+    """A generated cage, in the frame of the points given.
+
+    vertices (V,3) float64, triangles (F,3) int64 outward; margin: the clearance guaranteed
+    around every point (absolute); seconds: the time taken; stages: seconds per stage.
+    """
+
+    vertices: np.ndarray
+    triangles: np.ndarray
+    margin: float
+    seconds: float
+    stages: dict
+
+
+def default_margin(points: np.ndarray) -> float:
+    """The default margin: DEFAULT_MARGIN_FRACTION of the bounding-box diagonal of points."""
+    points = np.asarray(points, dtype=np.float64)
+    return DEFAULT_MARGIN_FRACTION * float(np.linalg.norm(np.ptp(points, axis=0)))
+
+
+class _Progress:
+    """Stages' fractions mapped to one overall fraction; the callback may return False."""
+
+    WEIGHTS = {"sample": 0.05, "voxels": 0.15, "decimate": 0.5, "check": 0.05, "tighten": 0.25}
+
+    def __init__(self, callback):
+        self.callback = callback
+        self.done = 0.0
+        self.stage = None
+
+    def begin(self, stage: str) -> None:
+        if self.stage is not None:
+            self.done += self.WEIGHTS[self.stage]
+        self.stage = stage
+        self.report(0, 1)
+
+    def report(self, done, total) -> bool:
+        if self.callback is None:
+            return True
+        fraction = self.done + self.WEIGHTS[self.stage] * min(done / max(total, 1), 1.0)
+        if self.callback(min(fraction, 1.0), self.stage) is False:
+            raise ComputationCancelled("cage generation cancelled")
+        return True
+
+
+def _surface_samples(points: np.ndarray, triangles: np.ndarray | None, spacing: float):
+    """Points on the triangles whose longest edge exceeds spacing, at most spacing apart."""
+    if triangles is None or len(triangles) == 0:
+        return np.zeros((0, 3))
+    triangles = np.asarray(triangles, dtype=np.int64)
+    corners = points[triangles]
+    longest = np.max([np.linalg.norm(corners[:, (j + 1) % 3] - corners[:, j], axis=1)
+                      for j in range(3)], axis=0)
+    divisions = np.ceil(longest / spacing).astype(np.int64)
+    samples = []
+    for n in np.unique(divisions[divisions > 1]):
+        if n > 4096:
+            raise CageGenerationError(f"a triangle is {n} voxels long: the mesh is too large "
+                                      "for its smallest detail")
+        i, j = np.nonzero(np.tri(n + 1, dtype=bool))  # i + ... barycentric lattice
+        u, v = (i - j) / n, j / n
+        w = 1 - u - v
+        chosen = corners[divisions == n]
+        for start in range(0, len(chosen), max(1, 1_000_000 // len(u))):
+            c = chosen[start:start + max(1, 1_000_000 // len(u))]
+            samples.append((w[None, :, None] * c[:, None, 0] + u[None, :, None] * c[:, None, 1]
+                            + v[None, :, None] * c[:, None, 2]).reshape(-1, 3))
+    return np.concatenate(samples) if samples else np.zeros((0, 3))
+
+
+def _representatives(points: np.ndarray, cell: float) -> np.ndarray:
+    """The centres of the lattice cells (of side cell) holding points (M,3), in chunks."""
+    keys = []
+    for start in range(0, len(points), 1 << 20):
+        key = np.floor(points[start:start + (1 << 20)] / cell).astype(np.int64)
+        keys.append(np.unique(key, axis=0))
+    keys = np.unique(np.concatenate(keys), axis=0) if keys else np.zeros((0, 3), np.int64)
+    return (keys + 0.5) * cell
+
+
+def _clearance_failures(vertices, triangles, representatives, margin) -> np.ndarray:
+    """Indices of representatives outside the cage or nearer than margin to its surface."""
+    inside = points_inside(vertices, triangles, representatives)
+    near = surface_distances(vertices, triangles, representatives, below=margin) < margin
+    return np.flatnonzero(~inside | near)
+
+
+def _vertex_normals(vertices, triangles) -> np.ndarray:
+    cross = np.cross(vertices[triangles[:, 1]] - vertices[triangles[:, 0]],
+                     vertices[triangles[:, 2]] - vertices[triangles[:, 0]])
+    normals = np.zeros_like(vertices)
+    for k in range(3):
+        np.add.at(normals, triangles[:, k], cross)
+    return normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
+
+
+def _mirror_half(vertices, triangles, axis):
+    """The closed mesh of a half (coordinate >= 0, capped by triangles on the plane) and its
+    mirror image, joined along the plane; also each vertex's mirror index."""
+    on_plane = vertices[:, axis] == 0.0
+    cap = on_plane[triangles].all(axis=1)
+    kept = triangles[~cap]
+    used = np.unique(kept)
+    remap = np.full(len(vertices), -1)
+    remap[used] = np.arange(len(used))
+    half = vertices[used]
+    kept = remap[kept]
+    plane = half[:, axis] == 0.0
+    off = np.flatnonzero(~plane)
+    mirror_index = np.arange(len(half))
+    mirror_index[off] = len(half) + np.arange(len(off))
+    mirrored = half[off].copy()
+    mirrored[:, axis] = -mirrored[:, axis]
+    all_vertices = np.concatenate([half, mirrored])
+    mirror_of = np.concatenate([mirror_index, off])
+    mirrored_faces = mirror_index[kept][:, ::-1]  # a reflection reverses the orientation
+    return all_vertices, np.concatenate([kept, mirrored_faces]), mirror_of
+
+
+class _Tightener:
+    """Moves cage vertices inwards one at a time (mirrored pairs together) while every
+    representative stays inside at the clearance and no triangle crosses another."""
+
+    def __init__(self, vertices, triangles, representatives, margin, mirror_of, axis):
+        self.vertices = vertices.copy()
+        self.triangles = triangles
+        self.representatives = representatives
+        self.margin = margin
+        self.mirror_of = mirror_of
+        self.axis = axis
+        self.vertex_faces = [[] for _ in range(len(vertices))]
+        for f, face in enumerate(triangles.tolist()):
+            for v in face:
+                self.vertex_faces[v].append(f)
+        self.neighbours = [set() for _ in range(len(vertices))]
+        for face in triangles.tolist():
+            for j in range(3):
+                self.neighbours[face[j]].update((face[(j + 1) % 3], face[(j + 2) % 3]))
+
+    def _allowed(self, moves: dict) -> bool:
+        vertices = self.vertices.copy()
+        for v, position in moves.items():
+            vertices[v] = position
+        faces = sorted({f for v in moves for f in self.vertex_faces[v]})
+        old = self.vertices[self.triangles[faces]]
+        new = vertices[self.triangles[faces]]
+        old_cross = np.cross(old[:, 1] - old[:, 0], old[:, 2] - old[:, 0])
+        new_cross = np.cross(new[:, 1] - new[:, 0], new[:, 2] - new[:, 0])
+        new_area = np.linalg.norm(new_cross, axis=1)
+        cosine = (old_cross * new_cross).sum(axis=1) / np.maximum(
+            np.linalg.norm(old_cross, axis=1) * new_area, 1e-300)
+        if (cosine < 0.3).any() or (new_area < 1e-8).any():
+            return False
+        low = np.minimum(old.min(axis=(0, 1)), new.min(axis=(0, 1))) - self.margin
+        high = np.maximum(old.max(axis=(0, 1)), new.max(axis=(0, 1))) + self.margin
+        reps = self.representatives
+        near = reps[((reps >= low) & (reps <= high)).all(axis=1)]
+        # The volume swept by each triangle: the tetrahedron of its old and new moved corner.
+        tetrahedra = []
+        for f in faces:
+            face = self.triangles[f]
+            moved = [j for j in range(3) if face[j] in moves]
+            if len(moved) != 1:
+                return False  # two moved corners (a vertex and its mirror) sweep no tetrahedron
+            j = moved[0]
+            tetrahedra.append([self.vertices[face[j]], vertices[face[j]],
+                               vertices[face[(j + 1) % 3]], vertices[face[(j + 2) % 3]]])
+        tetrahedra = np.array(tetrahedra)
+        others = np.delete(self.vertices, list(moves), axis=0)
+        for sample in (near, others):
+            if len(sample) and _in_tetrahedra(sample, tetrahedra).any():
+                return False
+        if len(near) and (surface_distances(vertices, self.triangles[faces], near,
+                                            below=self.margin) < self.margin).any():
+            return False
+        candidates = np.zeros(len(self.triangles), dtype=bool)
+        candidates[faces] = True
+        return len(intersecting_pairs(vertices, self.triangles, candidates)) == 0
+
+    def run(self, passes: int, progress: _Progress, deadline: float) -> None:
+        order = [v for v in range(len(self.vertices)) if v <= self.mirror_of[v]]
+        for sweep in range(passes):
+            normals = _vertex_normals(self.vertices, self.triangles)
+            moved = 0
+            for number, v in enumerate(order):
+                if time.perf_counter() > deadline:
+                    return
+                mirror = int(self.mirror_of[v])
+                if mirror != v and mirror in self.neighbours[v]:
+                    continue
+                direction = -normals[v]
+                if mirror == v and self.axis is not None:
+                    direction = direction.copy()
+                    direction[self.axis] = 0.0
+                gap = (np.sqrt(((self.representatives - self.vertices[v]) ** 2).sum(axis=1).min())
+                       - self.margin)
+                for fraction in (1.0, 0.5, 0.25):
+                    step = fraction * gap
+                    if step <= 1e-4:
+                        break
+                    position = self.vertices[v] + step * direction
+                    moves = {v: position}
+                    if mirror != v:
+                        mirrored = position.copy()
+                        mirrored[self.axis] = -mirrored[self.axis]
+                        moves[mirror] = mirrored
+                    if self._allowed(moves):
+                        for w, p in moves.items():
+                            self.vertices[w] = p
+                        moved += 1
+                        break
+                progress.report(sweep * len(order) + number, passes * len(order))
+            if moved == 0:
+                return
+
+
+def _in_tetrahedra(points: np.ndarray, tetrahedra: np.ndarray) -> np.ndarray:
+    """(P,) bool: points (P,3) strictly inside any of tetrahedra (T,4,3)."""
+    inside = np.zeros(len(points), dtype=bool)
+    for tet in tetrahedra:
+        edges = (tet[1:] - tet[0]).T  # columns: the three edges from corner 0
+        if abs(np.linalg.det(edges)) < 1e-18:
+            continue
+        coordinates = np.linalg.solve(edges, (points - tet[0]).T).T
+        # Strictly inside: the tetrahedron's own corners (the cage's vertices) are not.
+        inside |= ((coordinates > 1e-9).all(axis=1) & (coordinates.sum(axis=1) < 1 - 1e-9))
+    return inside
+
+
+def generate_cage(points, triangles=None, *, vertex_count: int = 150, margin: float | None = None,
+                  symmetry: str | None = None, resolution: int = DEFAULT_RESOLUTION,
+                  progress=None, tighten_seconds: float = 10.0) -> GeneratedCage:
+    """A cage around points (N,3) float (triangles (F,3) int: the mesh's faces, sampled where
+    they are large; optional).
+
+    vertex_count : about this many vertices (the decimation stops at or just below it);
+    margin : the clearance from every point to the surface (absolute; default
+    default_margin(points)); symmetry : None, "X", "Y" or "Z": mirror-symmetric across the plane
+    where that coordinate is 0 (the points need not be symmetric: their mirror image is enclosed
+    too); resolution : voxels along the longest side.  progress(fraction, stage) may return False
+    to cancel (ComputationCancelled).  Raises CageGenerationError (a CageError) when the request
+    cannot be met.  Deterministic.
+    """
+    start = time.perf_counter()
+    stages = {}
+    tracker = _Progress(progress)
+    tracker.begin("sample")
+    points = np.asarray(points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3 or len(points) == 0:
+        raise CageGenerationError("no vertices to enclose")
+    if not np.isfinite(points).all():
+        raise CageGenerationError("the mesh has vertices with NaN or infinite coordinates")
+    if vertex_count < 4:
+        raise CageGenerationError(f"a cage needs at least 4 vertices, {vertex_count} asked for")
+    axis = None if symmetry is None else AXES[symmetry.upper()]
+    low, high = points.min(axis=0), points.max(axis=0)
+    centre = 0.5 * (low + high)
+    if axis is not None:  # the mirror plane is coordinate 0 of the frame given: keep it there
+        centre[axis] = 0.0
+        reach = max(abs(low[axis]), abs(high[axis]))
+        low[axis], high[axis] = -reach, reach
+    scale = float((high - low).max())
+    if not scale > 0:
+        raise CageGenerationError("the mesh has no extent (all vertices at one point)")
+    margin = default_margin(points) if margin is None else float(margin)
+    if not margin > 0 or not np.isfinite(margin):
+        raise CageGenerationError(f"the margin must be positive, got {margin}")
+    unit_margin = margin / scale
+    spacing = 1.0 / resolution
+    local = (points - centre) / scale
+    samples = _surface_samples(local, triangles, 0.5 * spacing)
+    if axis is not None:
+        flipped = np.concatenate([local, samples])
+        flipped[:, axis] = -flipped[:, axis]
+        samples = np.concatenate([samples, flipped])
+    cell = 2 * min(_REPRESENTATIVE_FRACTION * unit_margin, 0.25 * spacing) / np.sqrt(3)
+    representatives = _representatives(np.concatenate([local, samples]), cell)
+    delta = 0.5 * np.sqrt(3) * cell
+    clearance = unit_margin + delta  # around a representative: margin around its points
+    stages["sample"] = time.perf_counter() - start
+
+    tracker.begin("voxels")
+    radius = clearance + 0.5 * np.sqrt(3) * spacing
+    grid_low = representatives.min(axis=0) - radius - 4 * spacing
+    grid_high = representatives.max(axis=0) + radius + 4 * spacing
+    closing_steps = 2
+    grid_low -= closing_steps * spacing
+    grid_high += closing_steps * spacing
+    if axis is not None:
+        grid_low[axis] = 0.0
+    shape = np.ceil((grid_high - grid_low) / spacing).astype(int)
+    grid = VoxelGrid(grid_low, spacing, shape)
+    used = representatives if axis is None else representatives[
+        representatives[:, axis] >= -radius]
+    solid = occupancy(grid, used, radius, progress=tracker.report)
+    solid = closing(solid, closing_steps, mirror_axis=axis)
+    solid = fill_outside(solid, mirror_axis=axis)
+    solid = make_well_composed(solid)
+    vertices, faces = boundary_mesh(grid, solid)
+    stages["voxels"] = time.perf_counter() - start - sum(stages.values())
+
+    tracker.begin("decimate")
+    decimation = HullDecimation(vertices, faces, half_space_axis=axis)
+    reached = decimation.collapse_to(vertex_count, progress=tracker.report)
+    if reached > _BUDGET_TOLERANCE * vertex_count:
+        raise CageGenerationError(
+            f"cannot enclose the mesh at a margin of {margin:.4g} with about {vertex_count} "
+            f"vertices: the fewest reached was {reached} (ask for more vertices or a smaller "
+            "margin)")
+    vertices, faces = decimation.mesh()
+    mirror_of = np.arange(len(vertices))
+    if axis is not None:
+        vertices, faces, mirror_of = _mirror_half(vertices, faces, axis)
+    stages["decimate"] = time.perf_counter() - start - sum(stages.values())
+
+    tracker.begin("check")
+    vertices = _enclose(vertices, faces, representatives, clearance, mirror_of, axis)
+    stages["check"] = time.perf_counter() - start - sum(stages.values())
+
+    stages["volume_before_tighten"] = enclosed_volume(vertices, faces) * scale ** 3
+    tracker.begin("tighten")
+    tightener = _Tightener(vertices, faces, representatives, clearance, mirror_of, axis)
+    tightener.run(passes=6, progress=tracker, deadline=time.perf_counter() + tighten_seconds)
+    vertices = tightener.vertices
+    stages["tighten"] = time.perf_counter() - start - sum(stages.values())
+    tracker.report(1, 1)
+
+    if enclosed_volume(vertices, faces) <= 0:
+        raise CageGenerationError("the generated cage came out inside out (a bug)")
+    return GeneratedCage(vertices=vertices * scale + centre, triangles=faces, margin=margin,
+                         seconds=time.perf_counter() - start, stages=stages)
+
+
+def _enclose(vertices, faces, representatives, clearance, mirror_of, axis, rounds: int = 8):
+    """vertices with the triangles near any representative that fails the clearance pushed out
+    (rarely needed: the decimation keeps the surface outside).  Raises CageGenerationError when
+    a few rounds do not clear every representative or the push makes the surface cross itself."""
+    vertices = vertices.copy()
+    for _ in range(rounds):
+        failing = _clearance_failures(vertices, faces, representatives, clearance)
+        if len(failing) == 0:
+            return vertices
+        normals = _vertex_normals(vertices, faces)
+        push = np.zeros(len(vertices))
+        corners = vertices[faces]
+        for rep in representatives[failing]:
+            distance = surface_distances(vertices, faces, rep[None, :])[0]
+            # The triangles nearest to it: push their corners out by what is missing.
+            centroid_distance = np.linalg.norm(corners.mean(axis=1) - rep, axis=1)
+            nearest = faces[np.argsort(centroid_distance)[:3]].ravel()
+            inside = points_inside(vertices, faces, rep[None, :])[0]
+            missing = clearance + (-distance if inside else distance) + 0.1 * clearance
+            push[nearest] = np.maximum(push[nearest], missing)
+        push = np.maximum(push, push[mirror_of])
+        direction = normals.copy()
+        if axis is not None:
+            mirrored = direction[mirror_of].copy()
+            mirrored[:, axis] = -mirrored[:, axis]
+            direction = 0.5 * (direction + mirrored)
+            direction[mirror_of == np.arange(len(vertices)), axis] = 0.0
+        vertices = vertices + push[:, None] * direction
+        if len(intersecting_pairs(vertices, faces)):
+            break
+    count = len(_clearance_failures(vertices, faces, representatives, clearance))
+    raise CageGenerationError(f"could not enclose every vertex at the margin: {count} sample "
+                              "points stay outside or too near (try a smaller margin or more "
+                              "vertices)")

@@ -1,0 +1,157 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
+"""Triangle-mesh measurements the cage generator needs: triangle-pair intersections,
+point-to-surface distances and enclosed volumes (numpy only, bounded memory).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .geometry import closest_point_on_triangle
+
+__all__ = ["segments_cross_triangles", "intersecting_pairs", "surface_distances",
+           "enclosed_volume"]
+
+# Pairs of triangles tested per chunk (each pair costs a few hundred bytes of temporaries).
+_PAIRS_PER_CHUNK = 200_000
+
+
+def segments_cross_triangles(start: np.ndarray, end: np.ndarray, a: np.ndarray, b: np.ndarray,
+                             c: np.ndarray, tolerance: float = 1e-12) -> np.ndarray:
+    """Whether each segment start-end crosses (or touches) its triangle abc.
+
+    All arguments (K,3) float64, one segment per triangle.  Returns (K,) bool.  A segment in the
+    triangle's plane counts as not crossing (the edge-against-triangle tests of the other
+    triangle of a pair catch coplanar overlaps only partly: see intersecting_pairs).
+    """
+    direction = end - start
+    edge1 = b - a
+    edge2 = c - a
+    p = np.cross(direction, edge2)
+    determinant = np.einsum("ij,ij->i", edge1, p)
+    scale = (np.linalg.norm(edge1, axis=1) * np.linalg.norm(edge2, axis=1)
+             * np.linalg.norm(direction, axis=1))
+    usable = np.abs(determinant) > 1e-12 * np.maximum(scale, 1e-300)
+    inverse = np.where(usable, 1.0 / np.where(usable, determinant, 1.0), 0.0)
+    s = start - a
+    u = np.einsum("ij,ij->i", s, p) * inverse
+    q = np.cross(s, edge1)
+    v = np.einsum("ij,ij->i", direction, q) * inverse
+    t = np.einsum("ij,ij->i", edge2, q) * inverse
+    return (usable & (u >= -tolerance) & (v >= -tolerance) & (u + v <= 1 + tolerance)
+            & (t >= -tolerance) & (t <= 1 + tolerance))
+
+
+def _pairs_intersect(vertices: np.ndarray, first: np.ndarray, second: np.ndarray) -> np.ndarray:
+    """For triangle index rows first (K,3) and second (K,3): whether each pair intersects away
+    from the vertices they share.  Pairs sharing an edge are never flagged (a fold there shows
+    as a flipped normal instead); pairs sharing one vertex test only the edges opposite it."""
+    shared = (first[:, :, None] == second[:, None, :])
+    shared_count = shared.any(axis=2).sum(axis=1)
+    result = np.zeros(len(first), dtype=bool)
+    # Disjoint pairs: any of the six edges against the other triangle.
+    disjoint = np.flatnonzero(shared_count == 0)
+    if len(disjoint):
+        f, s = first[disjoint], second[disjoint]
+        hit = np.zeros(len(disjoint), dtype=bool)
+        for (mine, other) in ((f, s), (s, f)):
+            a, b, c = (vertices[other[:, k]] for k in range(3))
+            for j in range(3):
+                hit |= segments_cross_triangles(vertices[mine[:, j]], vertices[mine[:, (j + 1) % 3]],
+                                                a, b, c)
+        result[disjoint] = hit
+    # One shared vertex: the edge opposite it in each triangle against the other one.  The
+    # tolerance is negative so that the shared vertex itself does not count.
+    single = np.flatnonzero(shared_count == 1)
+    if len(single):
+        f, s = first[single], second[single]
+        position_in_first = shared[single].any(axis=2).argmax(axis=1)
+        position_in_second = shared[single].any(axis=1).argmax(axis=1)
+        rows = np.arange(len(single))
+        hit = np.zeros(len(single), dtype=bool)
+        for (mine, other, corner) in ((f, s, position_in_first), (s, f, position_in_second)):
+            a, b, c = (vertices[other[:, k]] for k in range(3))
+            start = vertices[mine[rows, (corner + 1) % 3]]
+            end = vertices[mine[rows, (corner + 2) % 3]]
+            hit |= segments_cross_triangles(start, end, a, b, c, tolerance=-1e-12)
+        result[single] = hit
+    return result
+
+
+def intersecting_pairs(vertices: np.ndarray, triangles: np.ndarray,
+                       candidates: np.ndarray | None = None) -> np.ndarray:
+    """Pairs of triangles of a mesh that intersect each other (self-intersections).
+
+    vertices : (V,3) float64; triangles : (F,3) int.  candidates : (F,) bool, test only pairs
+    with at least one candidate triangle (default all).  Returns (K,2) int64 triangle indices,
+    i < j.  Pairs are culled by their bounding boxes first, in chunks.
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    triangles = np.asarray(triangles, dtype=np.int64)
+    corners = vertices[triangles]
+    low, high = corners.min(axis=1), corners.max(axis=1)
+    count = len(triangles)
+    rows = np.arange(count) if candidates is None else np.flatnonzero(candidates)
+    found = []
+    per_chunk = max(1, _PAIRS_PER_CHUNK // max(count, 1))
+    for start in range(0, len(rows), per_chunk):
+        mine = rows[start:start + per_chunk]
+        overlap = ((low[mine, None, :] <= high[None, :, :])
+                   & (high[mine, None, :] >= low[None, :, :])).all(axis=2)
+        i, j = np.nonzero(overlap)
+        i = mine[i]
+        keep = i != j
+        i, j = i[keep], j[keep]
+        if len(i) == 0:
+            continue
+        hit = _pairs_intersect(vertices, triangles[i], triangles[j])
+        found.append(np.stack([np.minimum(i[hit], j[hit]), np.maximum(i[hit], j[hit])], axis=1))
+    if not found:
+        return np.zeros((0, 2), dtype=np.int64)
+    return np.unique(np.concatenate(found), axis=0)
+
+
+def surface_distances(vertices: np.ndarray, triangles: np.ndarray, points: np.ndarray,
+                      below: float | None = None, max_pairs: int = 2_000_000) -> np.ndarray:
+    """Distance from each point to the nearest triangle (unsigned), in chunks of points.
+
+    vertices : (V,3); triangles : (F,3); points : (N,3).  below : when given, distances at or
+    above it are only known to be >= below (returned as below): a triangle whose plane is at
+    least that far is skipped, which makes the test of a clearance cheap.  Returns (N,) float64.
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    triangles = np.asarray(triangles, dtype=np.int64)
+    points = np.asarray(points, dtype=np.float64)
+    a, b, c = (vertices[triangles[:, k]] for k in range(3))
+    normals = np.cross(b - a, c - a)
+    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
+    offsets = np.einsum("ij,ij->i", normals, a)
+    result = np.full(len(points), np.inf if below is None else float(below))
+    chunk = max(1, max_pairs // max(len(triangles), 1))
+    for start in range(0, len(points), chunk):
+        x = points[start:start + chunk]
+        if below is None:
+            i, j = np.indices((len(x), len(triangles))).reshape(2, -1)
+        else:
+            height = np.abs(x @ normals.T - offsets)
+            i, j = np.nonzero(height < below)
+        if len(i) == 0:
+            continue
+        distance, _ = closest_point_on_triangle(x[i], a[j], b[j], c[j])
+        nearest = result[start:start + chunk]
+        np.minimum.at(nearest, i, distance)
+    return result
+
+
+def enclosed_volume(vertices: np.ndarray, triangles: np.ndarray) -> float:
+    """Signed volume enclosed by a closed triangle mesh (positive when outward oriented), by the
+    divergence theorem about the vertices' centre.  vertices (V,3), triangles (F,3)."""
+    vertices = np.asarray(vertices, dtype=np.float64)
+    if len(triangles) == 0:
+        return 0.0
+    centre = vertices.mean(axis=0)
+    a, b, c = (vertices[np.asarray(triangles)[:, k]] - centre for k in range(3))
+    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
