@@ -10,6 +10,7 @@
     api.binding_info(target)            # dict or None
     api.rigidify(cage, rigidity=1.0)    # dict, raises api.RigidifyError with a message
     api.fit_cage(target, shape_key="Smile")  # dict
+    report = api.generate_cage([body], vertex_count=150)  # dict, report["cage"] the new object
 """
 
 from .blender import rigidify as _rigidify
@@ -17,10 +18,12 @@ from .blender.bind_job import BindError
 from .blender.bind_job import bind as _bind
 from .blender.bind_job import unbind as _unbind
 from .blender.live_update import binding_info
+from .core.cage_generation import CageGenerationError
 from .core.rigidify import RigidifyError
 
 __all__ = ["bind", "unbind", "binding_info", "BindError", "rigidify", "fit_cage", "add_handle",
-           "distortion_maps", "fit_cage_frames", "check_writable", "RigidifyError"]
+           "distortion_maps", "fit_cage_frames", "check_writable", "RigidifyError",
+           "generate_cage", "CageGenerationError"]
 
 
 def bind(target, cage, *, allow_open: bool = False, memory_limit: int | None = None,
@@ -123,3 +126,23 @@ def distortion_maps(target, progress=None) -> dict:
     from .blender.distortion import write_distortion_maps
 
     return write_distortion_maps(target, progress=progress)
+
+
+def generate_cage(objects, *, vertex_count: int = 150, margin: float | None = None,
+                  symmetry: str | None = None, bind: bool = False, progress=None) -> dict:
+    """Generate a closed, outward, self-intersection-free cage around mesh objects, every vertex
+    of their evaluated meshes inside it at least margin (world units; default half a percent of
+    their bounding-box diagonal) from its surface, with about vertex_count vertices, optionally
+    mirror-symmetric across the first object's "X", "Y" or "Z" plane.
+
+    The cage is a new object "<first object's name>_cage" drawn as wire, at the first object's
+    location and rotation.  bind=True binds every object to it.  progress(fraction, stage) may
+    return False to cancel.  Returns a dict: cage, vertices, triangles, margin, min_distance,
+    max_distance (mesh vertices to the cage surface), volume_ratio (cage / meshes), seconds,
+    stages, message (and binds with bind=True).  Raises CageGenerationError with one line
+    (ComputationCancelled when cancelled); nothing is added to the file then.
+    """
+    from .blender.generate_cage import generate
+
+    return generate(objects, vertex_count=vertex_count, margin=margin, symmetry=symmetry,
+                    bind=bind, progress=progress)

@@ -10,7 +10,17 @@ import traceback
 import bpy
 from bpy.app.handlers import persistent
 
-from . import bind_job, diagnostics, live_update, memory, nodes, rigidify_ops, storage, ui
+from . import (
+    bind_job,
+    diagnostics,
+    generate_cage_ops,
+    live_update,
+    memory,
+    nodes,
+    rigidify_ops,
+    storage,
+    ui,
+)
 
 
 def _active_mesh(context) -> bool:
@@ -248,6 +258,7 @@ class MVC_CAGE_PT_panel(ui.SidebarPanel, bpy.types.Panel):
         row = layout.row(align=True)
         row.operator(MVC_CAGE_OT_bind.bl_idname, text="Rebind" if info else "Bind")
         row.operator(MVC_CAGE_OT_unbind.bl_idname)
+        generate_cage_ops.draw_generate(layout, context)
         if info is None:
             unbound = live_update.unbound_modifier_status(target)
             if unbound:
@@ -350,9 +361,11 @@ def register():
         if function not in handlers:
             handlers.append(function)
     rigidify_ops.register()
+    generate_cage_ops.register()
 
 
 def unregister():
+    generate_cage_ops.unregister()
     rigidify_ops.unregister()
     for handlers, function in _HANDLERS:
         if function in handlers:

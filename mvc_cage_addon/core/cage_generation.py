@@ -32,8 +32,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from .cage_decimation import HullDecimation
-from .cage_voxels import VoxelGrid, boundary_mesh, closing, fill_outside, make_well_composed, \
-    occupancy
+from .cage_voxels import (
+    VoxelGrid,
+    boundary_mesh,
+    closing,
+    fill_outside,
+    make_well_composed,
+    occupancy,
+)
 from .errors import CageError, ComputationCancelled
 from .inside import points_inside
 from .triangle_tests import enclosed_volume, intersecting_pairs, surface_distances
@@ -44,9 +50,13 @@ __all__ = ["CageGenerationError", "GeneratedCage", "generate_cage", "default_mar
 AXES = {"X": 0, "Y": 1, "Z": 2}
 
 #: Default margin as a fraction of the points' bounding-box diagonal.
-DEFAULT_MARGIN_FRACTION = 0.01
-#: Voxels along the longest side of the bounding box.
-DEFAULT_RESOLUTION = 48
+DEFAULT_MARGIN_FRACTION = 0.005
+
+
+def default_resolution(vertex_count: int) -> int:
+    """Voxels along the longest side for a cage of vertex_count vertices: finer grids only
+    cost time when the budget cannot follow their detail."""
+    return int(np.clip(round(3.4 * np.sqrt(vertex_count)), 24, 48))
 #: A representative stands for the points within this fraction of the margin of it.
 _REPRESENTATIVE_FRACTION = 0.2
 #: The request fails when the decimation stops above this many times the vertex budget.
@@ -184,7 +194,12 @@ class _Tightener:
     def __init__(self, vertices, triangles, representatives, margin, mirror_of, axis):
         self.vertices = vertices.copy()
         self.triangles = triangles
-        self.representatives = representatives
+        # Sorted along x: a box query is a slice, then a filter.
+        self.representatives = representatives[np.argsort(representatives[:, 0], kind="stable")]
+        self.sorted_x = self.representatives[:, 0].copy()
+        # A lower bound of each representative's distance to the surface.
+        self.lower = surface_distances(self.vertices, triangles, self.representatives,
+                                       below=0.05)
         self.margin = margin
         self.mirror_of = mirror_of
         self.axis = axis
@@ -197,7 +212,10 @@ class _Tightener:
             for j in range(3):
                 self.neighbours[face[j]].update((face[(j + 1) % 3], face[(j + 2) % 3]))
 
-    def _allowed(self, moves: dict) -> bool:
+    def _allowed(self, moves: dict, step: float) -> bool:
+        """Whether moving the vertices in moves ({index: position}, each by step) keeps every
+        representative inside at the clearance and the surface free of self-intersections;
+        when it does, the representatives' distance bounds are updated for the move."""
         vertices = self.vertices.copy()
         for v, position in moves.items():
             vertices[v] = position
@@ -211,10 +229,6 @@ class _Tightener:
             np.linalg.norm(old_cross, axis=1) * new_area, 1e-300)
         if (cosine < 0.3).any() or (new_area < 1e-8).any():
             return False
-        low = np.minimum(old.min(axis=(0, 1)), new.min(axis=(0, 1))) - self.margin
-        high = np.maximum(old.max(axis=(0, 1)), new.max(axis=(0, 1))) + self.margin
-        reps = self.representatives
-        near = reps[((reps >= low) & (reps <= high)).all(axis=1)]
         # The volume swept by each triangle: the tetrahedron of its old and new moved corner.
         tetrahedra = []
         for f in faces:
@@ -227,24 +241,60 @@ class _Tightener:
                                vertices[face[(j + 1) % 3]], vertices[face[(j + 2) % 3]]])
         tetrahedra = np.array(tetrahedra)
         others = np.delete(self.vertices, list(moves), axis=0)
-        for sample in (near, others):
-            if len(sample) and _in_tetrahedra(sample, tetrahedra).any():
-                return False
-        if len(near) and (surface_distances(vertices, self.triangles[faces], near,
-                                            below=self.margin) < self.margin).any():
+        if _in_tetrahedra(others, tetrahedra).any():
             return False
+        # Every point of the new triangles and of the swept volume lies within step of the old
+        # triangles: only representatives whose distance bound is below step + margin can be
+        # affected (the bound is kept at or below each one's distance to the surface).
+        low = np.minimum(old.min(axis=(0, 1)), new.min(axis=(0, 1))) - self.margin
+        high = np.maximum(old.max(axis=(0, 1)), new.max(axis=(0, 1))) + self.margin
         candidates = np.zeros(len(self.triangles), dtype=bool)
         candidates[faces] = True
-        return len(intersecting_pairs(vertices, self.triangles, candidates)) == 0
+        if len(intersecting_pairs(vertices, self.triangles, candidates)):
+            return False
+        relevant = np.flatnonzero(self.lower <= step + self.margin)
+        relevant = relevant[((self.representatives[relevant] >= low)
+                             & (self.representatives[relevant] <= high)).all(axis=1)]
+        near = self.representatives[relevant]
+        distance = None
+        if len(near):
+            if _in_tetrahedra(near, tetrahedra).any():
+                return False
+            # Capped: a distance known only to be above the cap is still a valid lower bound.
+            distance = surface_distances(vertices, self.triangles[faces], near,
+                                         below=2 * (step + self.margin))
+            if (distance < self.margin).any():
+                return False
+        first, last = np.searchsorted(self.sorted_x, [low[0], high[0]])
+        box = first + np.flatnonzero(((self.representatives[first:last, 1:] >= low[1:])
+                                      & (self.representatives[first:last, 1:] <= high[1:]))
+                                     .all(axis=1))
+        self.lower[box] -= step
+        if distance is not None:
+            self.lower[relevant] = np.minimum(self.lower[relevant] + step, distance)
+        return True
 
-    def run(self, passes: int, progress: _Progress, deadline: float) -> None:
+    def _gaps(self) -> np.ndarray:
+        """(V,) distance from each cage vertex to its nearest representative, less the margin."""
+        nearest = np.full(len(self.vertices), np.inf)
+        reps = self.representatives
+        for start in range(0, len(reps), 65536):
+            chunk = reps[start:start + 65536]
+            squared = ((self.vertices ** 2).sum(axis=1)[:, None] - 2 * self.vertices @ chunk.T
+                       + (chunk ** 2).sum(axis=1)[None, :])
+            nearest = np.minimum(nearest, squared.min(axis=1))
+        return np.sqrt(np.maximum(nearest, 0.0)) - self.margin
+
+    def run(self, passes: int, progress: _Progress) -> None:
         order = [v for v in range(len(self.vertices)) if v <= self.mirror_of[v]]
+        active = set(order)
         for sweep in range(passes):
             normals = _vertex_normals(self.vertices, self.triangles)
-            moved = 0
+            gaps = self._gaps()
+            moved = set()
             for number, v in enumerate(order):
-                if time.perf_counter() > deadline:
-                    return
+                if v not in active:
+                    continue  # it could not move, and nothing around it has moved since
                 mirror = int(self.mirror_of[v])
                 if mirror != v and mirror in self.neighbours[v]:
                     continue
@@ -252,9 +302,8 @@ class _Tightener:
                 if mirror == v and self.axis is not None:
                     direction = direction.copy()
                     direction[self.axis] = 0.0
-                gap = (np.sqrt(((self.representatives - self.vertices[v]) ** 2).sum(axis=1).min())
-                       - self.margin)
-                for fraction in (1.0, 0.5, 0.25):
+                gap = gaps[v]
+                for fraction in (1.0, 0.5, 0.25, 0.125):
                     step = fraction * gap
                     if step <= 1e-4:
                         break
@@ -264,32 +313,49 @@ class _Tightener:
                         mirrored = position.copy()
                         mirrored[self.axis] = -mirrored[self.axis]
                         moves[mirror] = mirrored
-                    if self._allowed(moves):
+                    if self._allowed(moves, step):
                         for w, p in moves.items():
                             self.vertices[w] = p
-                        moved += 1
+                        moved.update(moves)
                         break
                 progress.report(sweep * len(order) + number, passes * len(order))
-            if moved == 0:
+            if not moved:
                 return
+            active = set()
+            for w in moved:
+                active.add(w)
+                active.update(self.neighbours[w])
+            active = {min(w, int(self.mirror_of[w])) for w in active}
 
 
 def _in_tetrahedra(points: np.ndarray, tetrahedra: np.ndarray) -> np.ndarray:
     """(P,) bool: points (P,3) strictly inside any of tetrahedra (T,4,3)."""
     inside = np.zeros(len(points), dtype=bool)
-    for tet in tetrahedra:
-        edges = (tet[1:] - tet[0]).T  # columns: the three edges from corner 0
-        if abs(np.linalg.det(edges)) < 1e-18:
+    e1, e2, e3 = (tetrahedra[:, k] - tetrahedra[:, 0] for k in (1, 2, 3))
+    # The inverse of the matrix with columns e1, e2, e3 has rows (e2 x e3, e3 x e1, e1 x e2) / det
+    # (written out: LAPACK's per-call overhead dominates for 3 x 3 matrices).
+    rows = np.stack([np.cross(e2, e3), np.cross(e3, e1), np.cross(e1, e2)], axis=1)
+    determinant = np.einsum("ti,ti->t", e1, rows[:, 0])
+    usable = np.abs(determinant) > 1e-18
+    if not usable.any():
+        return inside
+    inverse = rows[usable] / determinant[usable, None, None]
+    origin = tetrahedra[usable, 0]
+    low, high = tetrahedra[usable].min(axis=1), tetrahedra[usable].max(axis=1)
+    near = np.flatnonzero(((points > low.min(axis=0)) & (points < high.max(axis=0))).all(axis=1))
+    for t in range(len(inverse)):
+        box = near[((points[near] > low[t]) & (points[near] < high[t])).all(axis=1)]
+        if len(box) == 0:
             continue
-        coordinates = np.linalg.solve(edges, (points - tet[0]).T).T
+        coordinates = (points[box] - origin[t]) @ inverse[t].T
         # Strictly inside: the tetrahedron's own corners (the cage's vertices) are not.
-        inside |= ((coordinates > 1e-9).all(axis=1) & (coordinates.sum(axis=1) < 1 - 1e-9))
+        inside[box] |= ((coordinates > 1e-9).all(axis=1) & (coordinates.sum(axis=1) < 1 - 1e-9))
     return inside
 
 
 def generate_cage(points, triangles=None, *, vertex_count: int = 150, margin: float | None = None,
-                  symmetry: str | None = None, resolution: int = DEFAULT_RESOLUTION,
-                  progress=None, tighten_seconds: float = 10.0) -> GeneratedCage:
+                  symmetry: str | None = None, resolution: int | None = None,
+                  progress=None) -> GeneratedCage:
     """A cage around points (N,3) float (triangles (F,3) int: the mesh's faces, sampled where
     they are large; optional).
 
@@ -297,9 +363,9 @@ def generate_cage(points, triangles=None, *, vertex_count: int = 150, margin: fl
     margin : the clearance from every point to the surface (absolute; default
     default_margin(points)); symmetry : None, "X", "Y" or "Z": mirror-symmetric across the plane
     where that coordinate is 0 (the points need not be symmetric: their mirror image is enclosed
-    too); resolution : voxels along the longest side.  progress(fraction, stage) may return False
-    to cancel (ComputationCancelled).  Raises CageGenerationError (a CageError) when the request
-    cannot be met.  Deterministic.
+    too); resolution : voxels along the longest side (default default_resolution).
+    progress(fraction, stage) may return False to cancel (ComputationCancelled).  Raises
+    CageGenerationError (a CageError) when the request cannot be met.  Deterministic.
     """
     start = time.perf_counter()
     stages = {}
@@ -326,6 +392,7 @@ def generate_cage(points, triangles=None, *, vertex_count: int = 150, margin: fl
     if not margin > 0 or not np.isfinite(margin):
         raise CageGenerationError(f"the margin must be positive, got {margin}")
     unit_margin = margin / scale
+    resolution = default_resolution(vertex_count) if resolution is None else int(resolution)
     spacing = 1.0 / resolution
     local = (points - centre) / scale
     samples = _surface_samples(local, triangles, 0.5 * spacing)
@@ -377,10 +444,9 @@ def generate_cage(points, triangles=None, *, vertex_count: int = 150, margin: fl
     vertices = _enclose(vertices, faces, representatives, clearance, mirror_of, axis)
     stages["check"] = time.perf_counter() - start - sum(stages.values())
 
-    stages["volume_before_tighten"] = enclosed_volume(vertices, faces) * scale ** 3
     tracker.begin("tighten")
     tightener = _Tightener(vertices, faces, representatives, clearance, mirror_of, axis)
-    tightener.run(passes=6, progress=tracker, deadline=time.perf_counter() + tighten_seconds)
+    tightener.run(passes=10, progress=tracker)
     vertices = tightener.vertices
     stages["tighten"] = time.perf_counter() - start - sum(stages.values())
     tracker.report(1, 1)

@@ -60,8 +60,8 @@ def _pairs_intersect(vertices: np.ndarray, first: np.ndarray, second: np.ndarray
         for (mine, other) in ((f, s), (s, f)):
             a, b, c = (vertices[other[:, k]] for k in range(3))
             for j in range(3):
-                hit |= segments_cross_triangles(vertices[mine[:, j]], vertices[mine[:, (j + 1) % 3]],
-                                                a, b, c)
+                hit |= segments_cross_triangles(vertices[mine[:, j]],
+                                                vertices[mine[:, (j + 1) % 3]], a, b, c)
         result[disjoint] = hit
     # One shared vertex: the edge opposite it in each triangle against the other one.  The
     # tolerance is negative so that the shared vertex itself does not count.
