@@ -4,7 +4,7 @@
 
 """Benchmarks, each against a baseline measured in the same run.
 
-    python scripts/benchmark.py [--quick] [--only core|blender|rigidify] [--log [FILE]]
+    python scripts/benchmark.py [--quick] [--only core|blender|rigidify|generate] [--log [FILE]]
     blender -b --python scripts/benchmark.py -- [same options]
 
 core:    ns per (point, triangle) pair for orders 0, 1, 2 and the peak memory of temporaries,
@@ -18,6 +18,8 @@ blender: bind time against Blender's Mesh Deform at precision 5 (median of inter
          binding holds.
 rigidify: precompute and one solve, re-solve, one rigidity iteration and fit to shape for the
          Ju armadillo cage and a 642-vertex icosphere, beside the bind time of the same cage.
+generate: Generate Cage on the Ju armadillo and horse at their hand-made cages' vertex counts:
+         time, cage-to-mesh volume ratio against the hand-made cage's, vertices inside.
 --log:   append the run's output to docs/benchmarks.md (or FILE) with the date, the CPU model,
          the core count and the command.
 """
@@ -385,6 +387,39 @@ def rigidify_benchmarks(quick: bool) -> None:
                   f"solver {fit_cached:.3f} s, again (cached Lambda^t Lambda) {fit_again:.3f} s")
 
 
+def generation_benchmarks(quick: bool) -> None:
+    """Generate Cage (core.cage_generation) on the Ju models at their hand-made cages' vertex
+    counts: time, cage-to-mesh volume ratio against the hand-made cage's, vertices inside (the
+    bind's inside test), the smallest distance to the cage against the margin."""
+    from mvc_cage_addon.core.cage_generation import generate_cage
+    from mvc_cage_addon.core.inside import points_inside
+    from mvc_cage_addon.core.triangle_tests import enclosed_volume, surface_distances
+
+    print("\nGenerate Cage (default margin: 0.5% of the bounding-box diagonal)")
+    print(f"{'model':10} {'vertices':>8} {'cage V':>6} {'seconds':>8} {'ratio':>6} "
+          f"{'hand':>5} {'vs hand':>7} {'inside':>13} {'min dist/margin':>15}")
+    models = [("armadillo", "armadilloman.obj", "bounding_mesh.obj"),
+              ("horse", "horse.obj", "bounding_meshb.obj")]
+    for name, mesh_file, cage_file in models:
+        points, triangles = read_obj(DATA / name / mesh_file)
+        hand_v, hand_f = read_obj(DATA / name / cage_file)
+        if quick:
+            points, triangles = points, triangles[:0]  # vertices only: a smoke run
+        start = time.perf_counter()
+        result = generate_cage(points, triangles, vertex_count=len(hand_v))
+        seconds = time.perf_counter() - start
+        mesh_volume = abs(enclosed_volume(*read_obj(DATA / name / mesh_file)))
+        ratio = enclosed_volume(result.vertices, result.triangles) / mesh_volume
+        hand = abs(enclosed_volume(hand_v, hand_f)) / mesh_volume
+        inside = points_inside(result.vertices, result.triangles, points)
+        nearest = surface_distances(result.vertices, result.triangles, points).min()
+        print(f"{name:10} {len(points):8d} {len(result.vertices):6d} {seconds:8.2f} "
+              f"{ratio:6.2f} {hand:5.2f} {ratio / hand:7.2f} "
+              f"{f'{inside.sum()}/{len(points)}':>13} {nearest / result.margin:15.2f}")
+        stages = ", ".join(f"{stage} {value:.2f}" for stage, value in result.stages.items())
+        print(f"{'':10} stages (s): {stages}")
+
+
 LOG = ROOT / "docs" / "benchmarks.md"
 
 
@@ -437,7 +472,7 @@ def append_log(path: Path, argv: list[str], output: str) -> None:
 def parser() -> argparse.ArgumentParser:
     parser = Parser(__file__, description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="smaller problems (a smoke run)")
-    parser.add_argument("--only", choices=["core", "blender", "rigidify"],
+    parser.add_argument("--only", choices=["core", "blender", "rigidify", "generate"],
                         help="run one part only (default: all)")
     parser.add_argument("--log", nargs="?", const=LOG, type=Path, metavar="FILE",
                         help=f"append the output to FILE (default {LOG.relative_to(ROOT)})")
@@ -457,6 +492,8 @@ def main(argv):
             blender_benchmarks(args.quick)
         if args.only in (None, "rigidify"):
             rigidify_benchmarks(args.quick)
+        if args.only in (None, "generate"):
+            generation_benchmarks(args.quick)
     if args.log:
         append_log(args.log, _without_log(argv), tee.getvalue())
 

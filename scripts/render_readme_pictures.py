@@ -15,6 +15,8 @@ Pictures (NAME.png):
                     (api.distortion_maps: the ratio of the largest to the smallest singular value
                     of the map's Jacobian, from the exact MVC gradients): 1 where the cage's
                     motion is locally a rotation and a scale
+  generated         the armadillo and the horse in the cages Generate Cage makes for them at the
+                    hand-made cages' vertex counts (110 and 51), default margin
   rigidify          the armadillo with its cage's feet pinned (dark) and hands raised (red): the
                     hands' vertices moved alone, then the rest of the cage rigidified (rendered
                     when mvc_cage_addon.core.rigidify exists)
@@ -67,8 +69,8 @@ def parser() -> _cli.Parser:
     p.add_argument("--size", type=int, nargs=2, default=(800, 450), metavar=("W", "H"),
                    help="width, and the largest height (each picture is as high as it needs)")
     p.add_argument("--only", nargs="+", metavar="NAME",
-                   choices=["horse", "armadillo", "distortion", "rigidify"],
-                   help="render only these pictures (default: all four)")
+                   choices=["horse", "armadillo", "distortion", "rigidify", "generated"],
+                   help="render only these pictures (default: all five)")
     return p
 
 
@@ -368,6 +370,41 @@ def picture_rigidify(api, data, output, size) -> None:
     render(output / "rigidify.png")
 
 
+def picture_generated(api, data, output, size) -> None:
+    """Both models in their generated cages (core.cage_generation), scaled to one height."""
+    from mvc_cage_addon.core.cage_generation import generate_cage
+
+    reset()
+    setup_render(size)
+    bounds, offset_x = [], 0.0
+    for model in ("armadillo", "horse"):
+        points, faces, cage, cage_faces, _ = load(data, model)
+        result = generate_cage(points, faces, vertex_count=len(cage))
+        scale = 1.0 / np.ptp(points[:, 2])
+        low = points.min(axis=0) * scale
+        shift = np.array([offset_x - low[0], 0.0, -low[2]])
+        target = mesh_object(model, points * scale + shift, faces, MESH_COLOUR)
+        smooth(target)
+        cage_obj = mesh_object(f"{model} cage", result.vertices * scale + shift,
+                               result.triangles, CAGE_COLOUR)
+        wires(cage_obj, 0.004)
+        text = 0.07
+        drawn = result.vertices * scale + shift
+        centre_x = (drawn[:, 0].min() + drawn[:, 0].max()) / 2
+        label(f"{model}: {len(result.vertices)} vertices", [centre_x, drawn[:, 1].min(),
+                                                           drawn[:, 2].min() - 1.6 * text], text)
+        bounds += [drawn.min(axis=0) - [0, 0, 2.2 * text], drawn.max(axis=0)]
+        offset_x = drawn[:, 0].max() + GAP
+        print(f"{model}: {len(result.vertices)} cage vertices in {result.seconds:.1f} s",
+              flush=True)
+    import bpy
+
+    bpy.context.view_layer.update()
+    bounds = np.array(bounds)
+    frame_camera(bounds.min(axis=0), bounds.max(axis=0), size)
+    render(output / "generated.png")
+
+
 def main(argv: list[str]) -> None:
     args = parser().parse_args(argv)
     if not args.data.is_dir():
@@ -376,7 +413,7 @@ def main(argv: list[str]) -> None:
     output.mkdir(parents=True, exist_ok=True)
     api = _cli.addon_api()
     size = tuple(args.size)
-    wanted = args.only or ["horse", "armadillo", "distortion", "rigidify"]
+    wanted = args.only or ["horse", "armadillo", "distortion", "rigidify", "generated"]
     for model in ("horse", "armadillo"):
         if model in wanted:
             picture_model(api, args.data, model, output, size)
@@ -384,6 +421,8 @@ def main(argv: list[str]) -> None:
         picture_distortion(api, args.data, output, size)
     if "rigidify" in wanted:
         picture_rigidify(api, args.data, output, size)
+    if "generated" in wanted:
+        picture_generated(api, args.data, output, size)
 
 
 if __name__ == "__main__":

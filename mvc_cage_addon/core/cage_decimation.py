@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .triangle_tests import intersecting_pairs
+from .triangle_tests import cross, intersecting_pairs
 
 __all__ = ["HullDecimation"]
 
@@ -32,7 +32,7 @@ _MIN_NORMAL_COSINE = 0.2
 # this are penalised: a cage of slivers is hard to pose.
 _QUALITY_FLOOR = 0.25
 # Of the allowed collapses, each round considers the cheapest this fraction.
-_ROUND_FRACTION = 0.3
+_ROUND_FRACTION = 0.5
 # Edges evaluated per batch (the temporaries are about 7 KB per edge).
 _EDGES_PER_BATCH = 2048
 # Rounds an edge whose collapse made the surface cross itself stays blocked.
@@ -95,25 +95,45 @@ class HullDecimation:
         valid = face_index >= 0
         kept = valid & ~np.concatenate([shared_in_a, np.zeros_like(shared_in_b)], axis=1)
         ok = shared_in_a.sum(axis=1) == 2
-        # The link condition: a and b share exactly the two opposite vertices.
-        na = np.where((fa_vertices == a_col) | (fa_vertices == b_col), -1,
-                      fa_vertices).reshape(len(edges), -1)
-        nb = np.where((fb_vertices == a_col) | (fb_vertices == b_col), -1,
-                      fb_vertices).reshape(len(edges), -1)
-        later = np.triu(np.ones((na.shape[1], na.shape[1]), dtype=bool), 1)
-        first = ~((na[:, :, None] == na[:, None, :]) & later.T[None]).any(axis=2)
-        common = ((na[:, :, None] == nb[:, None, :]).any(axis=2) & first & (na >= 0)).sum(axis=1)
+        # The link condition: a and b share exactly the two opposite vertices.  c is a common
+        # neighbour when (b, c) is an edge too (looked up among the sorted edge keys).
+        count = len(self.positions)
+        both = np.concatenate([edges, edges[:, ::-1]])
+        both = both[np.argsort(both[:, 0], kind="stable")]
+        degree = np.bincount(both[:, 0], minlength=count)
+        first_slot = np.concatenate([[0], np.cumsum(degree)[:-1]])
+        slot = np.arange(len(both)) - first_slot[both[:, 0]]
+        neighbours = np.full((count, int(degree.max())), -1, dtype=np.int64)
+        neighbours[both[:, 0], slot] = both[:, 1]
+        keys = edges[:, 0] * count + edges[:, 1]  # sorted: edges came from np.unique
+        around_a = neighbours[a_index]
+        probe = (np.minimum(around_a, b_index[:, None]) * count
+                 + np.maximum(around_a, b_index[:, None]))
+        found = np.searchsorted(keys, probe).clip(max=len(keys) - 1)
+        common = ((keys[found] == probe) & (around_a >= 0) & (around_a != b_index[:, None])
+                  ).sum(axis=1)
         ok &= common == 2
         ok &= valence[a_index] + valence[b_index] > 6  # not the last tetrahedron
         union_vertices = np.concatenate([fa_vertices, fb_vertices], axis=1).reshape(len(edges),
                                                                                    -1)
         costs = np.full(len(edges), np.inf)
         targets = np.zeros((len(edges), 3))
+        # Pack each row's faces to the left and batch rows of similar width: padding to the
+        # largest valence of the mesh would multiply the work.
+        order = np.argsort(~valid, axis=1, kind="stable")
+        packed_index = np.take_along_axis(face_index, order, axis=1)
+        packed_valid = np.take_along_axis(valid, order, axis=1)
+        packed_kept = np.take_along_axis(kept, order, axis=1)
+        widths = packed_valid.sum(axis=1)
         rows = np.flatnonzero(ok)
+        rows = rows[np.argsort(widths[rows], kind="stable")]
         for start in range(0, len(rows), _EDGES_PER_BATCH):
             part = rows[start:start + _EDGES_PER_BATCH]
+            w = int(widths[part].max())
             costs[part], targets[part] = self._costs(a_index[part], b_index[part],
-                                                     face_index[part], valid[part], kept[part])
+                                                     packed_index[part, :w],
+                                                     packed_valid[part, :w],
+                                                     packed_kept[part, :w])
         return costs, targets, face_index, union_vertices
 
     def _costs(self, a_index, b_index, face_index, valid, kept):
@@ -121,9 +141,10 @@ class HullDecimation:
         centre = 0.5 * (self.positions[a_index] + self.positions[b_index])
         face_vertices = self.faces[np.where(valid, face_index, 0)]  # (k, width, 3)
         corners = self.positions[face_vertices] - centre[:, None, None, :]
-        cross = np.cross(corners[:, :, 1] - corners[:, :, 0], corners[:, :, 2] - corners[:, :, 0])
-        double_area = np.linalg.norm(cross, axis=2)
-        normals = cross / np.maximum(double_area, 1e-300)[:, :, None]
+        face_cross = cross(corners[:, :, 1] - corners[:, :, 0],
+                           corners[:, :, 2] - corners[:, :, 0])
+        double_area = np.linalg.norm(face_cross, axis=2)
+        normals = face_cross / np.maximum(double_area, 1e-300)[:, :, None]
         offsets = np.einsum("kwj,kwj->kw", normals, corners[:, :, 0])
         weights = np.where(valid, double_area, 0.0)
 
@@ -171,7 +192,7 @@ class HullDecimation:
                                corners[:, None, :, :, :])  # (k, 4, width, 3, 3)
         edge_vectors = [new_corners[..., (j + 1) % 3, :] - new_corners[..., j, :]
                         for j in range(3)]
-        new_cross = np.cross(edge_vectors[0], -edge_vectors[2])
+        new_cross = cross(edge_vectors[0], -edge_vectors[2])
         new_double_area = np.linalg.norm(new_cross, axis=-1)
         cosine = np.einsum("kcwi,kwi->kcw", new_cross, normals) / np.maximum(new_double_area,
                                                                               1e-300)
@@ -180,9 +201,9 @@ class HullDecimation:
                            | (new_double_area < 1e-10 * self.size ** 2))).any(axis=2)
         feasible &= ~flipped
         old_volume = np.einsum("kwi,kwi->kw", corners[:, :, 0],
-                               np.cross(corners[:, :, 1], corners[:, :, 2]))
+                               cross(corners[:, :, 1], corners[:, :, 2]))
         new_volume = np.einsum("kcwi,kcwi->kcw", new_corners[..., 0, :],
-                               np.cross(new_corners[..., 1, :], new_corners[..., 2, :]))
+                               cross(new_corners[..., 1, :], new_corners[..., 2, :]))
         added = (np.where(live, new_volume, 0.0).sum(axis=2)
                  - np.where(valid, old_volume, 0.0).sum(axis=1)[:, None]) / 6.0
         edge_squares = sum((e * e).sum(axis=-1) for e in edge_vectors)

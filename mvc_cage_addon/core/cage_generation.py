@@ -42,7 +42,7 @@ from .cage_voxels import (
 )
 from .errors import CageError, ComputationCancelled
 from .inside import points_inside
-from .triangle_tests import enclosed_volume, intersecting_pairs, surface_distances
+from .triangle_tests import cross, enclosed_volume, intersecting_pairs, surface_distances
 
 __all__ = ["CageGenerationError", "GeneratedCage", "generate_cage", "default_margin",
            "AXES"]
@@ -156,11 +156,11 @@ def _clearance_failures(vertices, triangles, representatives, margin) -> np.ndar
 
 
 def _vertex_normals(vertices, triangles) -> np.ndarray:
-    cross = np.cross(vertices[triangles[:, 1]] - vertices[triangles[:, 0]],
-                     vertices[triangles[:, 2]] - vertices[triangles[:, 0]])
+    face_cross = cross(vertices[triangles[:, 1]] - vertices[triangles[:, 0]],
+                          vertices[triangles[:, 2]] - vertices[triangles[:, 0]])
     normals = np.zeros_like(vertices)
     for k in range(3):
-        np.add.at(normals, triangles[:, k], cross)
+        np.add.at(normals, triangles[:, k], face_cross)
     return normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
 
 
@@ -222,8 +222,8 @@ class _Tightener:
         faces = sorted({f for v in moves for f in self.vertex_faces[v]})
         old = self.vertices[self.triangles[faces]]
         new = vertices[self.triangles[faces]]
-        old_cross = np.cross(old[:, 1] - old[:, 0], old[:, 2] - old[:, 0])
-        new_cross = np.cross(new[:, 1] - new[:, 0], new[:, 2] - new[:, 0])
+        old_cross = cross(old[:, 1] - old[:, 0], old[:, 2] - old[:, 0])
+        new_cross = cross(new[:, 1] - new[:, 0], new[:, 2] - new[:, 0])
         new_area = np.linalg.norm(new_cross, axis=1)
         cosine = (old_cross * new_cross).sum(axis=1) / np.maximum(
             np.linalg.norm(old_cross, axis=1) * new_area, 1e-300)
@@ -334,7 +334,7 @@ def _in_tetrahedra(points: np.ndarray, tetrahedra: np.ndarray) -> np.ndarray:
     e1, e2, e3 = (tetrahedra[:, k] - tetrahedra[:, 0] for k in (1, 2, 3))
     # The inverse of the matrix with columns e1, e2, e3 has rows (e2 x e3, e3 x e1, e1 x e2) / det
     # (written out: LAPACK's per-call overhead dominates for 3 x 3 matrices).
-    rows = np.stack([np.cross(e2, e3), np.cross(e3, e1), np.cross(e1, e2)], axis=1)
+    rows = np.stack([cross(e2, e3), cross(e3, e1), cross(e1, e2)], axis=1)
     determinant = np.einsum("ti,ti->t", e1, rows[:, 0])
     usable = np.abs(determinant) > 1e-18
     if not usable.any():

@@ -13,10 +13,18 @@ import numpy as np
 from .geometry import closest_point_on_triangle
 
 __all__ = ["segments_cross_triangles", "intersecting_pairs", "surface_distances",
-           "enclosed_volume"]
+           "enclosed_volume", "cross"]
 
 # Pairs of triangles tested per chunk (each pair costs a few hundred bytes of temporaries).
 _PAIRS_PER_CHUNK = 200_000
+
+
+def cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Cross products of (..., 3) arrays (np.cross's axis handling costs more than the product
+    for the small arrays of the cage generator's inner loops)."""
+    u0, u1, u2 = u[..., 0], u[..., 1], u[..., 2]
+    v0, v1, v2 = v[..., 0], v[..., 1], v[..., 2]
+    return np.stack([u1 * v2 - u2 * v1, u2 * v0 - u0 * v2, u0 * v1 - u1 * v0], axis=-1)
 
 
 def segments_cross_triangles(start: np.ndarray, end: np.ndarray, a: np.ndarray, b: np.ndarray,
@@ -30,7 +38,7 @@ def segments_cross_triangles(start: np.ndarray, end: np.ndarray, a: np.ndarray, 
     direction = end - start
     edge1 = b - a
     edge2 = c - a
-    p = np.cross(direction, edge2)
+    p = cross(direction, edge2)
     determinant = np.einsum("ij,ij->i", edge1, p)
     scale = (np.linalg.norm(edge1, axis=1) * np.linalg.norm(edge2, axis=1)
              * np.linalg.norm(direction, axis=1))
@@ -38,7 +46,7 @@ def segments_cross_triangles(start: np.ndarray, end: np.ndarray, a: np.ndarray, 
     inverse = np.where(usable, 1.0 / np.where(usable, determinant, 1.0), 0.0)
     s = start - a
     u = np.einsum("ij,ij->i", s, p) * inverse
-    q = np.cross(s, edge1)
+    q = cross(s, edge1)
     v = np.einsum("ij,ij->i", direction, q) * inverse
     t = np.einsum("ij,ij->i", edge2, q) * inverse
     return (usable & (u >= -tolerance) & (v >= -tolerance) & (u + v <= 1 + tolerance)
@@ -126,7 +134,7 @@ def surface_distances(vertices: np.ndarray, triangles: np.ndarray, points: np.nd
     triangles = np.asarray(triangles, dtype=np.int64)
     points = np.asarray(points, dtype=np.float64)
     a, b, c = (vertices[triangles[:, k]] for k in range(3))
-    normals = np.cross(b - a, c - a)
+    normals = cross(b - a, c - a)
     normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
     offsets = np.einsum("ij,ij->i", normals, a)
     result = np.full(len(points), np.inf if below is None else float(below))
