@@ -54,6 +54,12 @@ class HullDecimation:
         self.axis = half_space_axis
         self.size = float(np.ptp(self.positions, axis=0).max()) if len(self.positions) else 1.0
         self.blocked: dict[tuple[int, int], int] = {}
+        # Edge costs of the last round (keys a * V + b, sorted) and the vertices whose
+        # neighbourhood changed since.
+        self.cache_keys = np.zeros(0, dtype=np.int64)
+        self.cache_costs = np.zeros(0)
+        self.cache_targets = np.zeros((0, 3))
+        self.dirty = np.zeros(len(self.positions), dtype=bool)
         self.round = 0
 
     def final_count(self) -> int:
@@ -125,7 +131,15 @@ class HullDecimation:
         packed_valid = np.take_along_axis(valid, order, axis=1)
         packed_kept = np.take_along_axis(kept, order, axis=1)
         widths = packed_valid.sum(axis=1)
-        rows = np.flatnonzero(ok)
+        # Costs of edges whose neighbourhood no collapse touched since are kept from before.
+        keys = a_index * len(self.positions) + b_index
+        known = np.zeros(len(edges), dtype=bool)
+        if len(self.cache_keys):
+            found = np.searchsorted(self.cache_keys, keys).clip(max=len(self.cache_keys) - 1)
+            known = (self.cache_keys[found] == keys) & ~self.dirty[a_index] & ~self.dirty[b_index]
+            costs[known] = self.cache_costs[found[known]]
+            targets[known] = self.cache_targets[found[known]]
+        rows = np.flatnonzero(ok & ~known)
         rows = rows[np.argsort(widths[rows], kind="stable")]
         for start in range(0, len(rows), _EDGES_PER_BATCH):
             part = rows[start:start + _EDGES_PER_BATCH]
@@ -134,6 +148,9 @@ class HullDecimation:
                                                      packed_index[part, :w],
                                                      packed_valid[part, :w],
                                                      packed_kept[part, :w])
+        costs[~ok] = np.inf
+        self.cache_keys, self.cache_costs, self.cache_targets = keys, costs.copy(), targets.copy()
+        self.dirty[:] = False
         return costs, targets, face_index, union_vertices
 
     def _costs(self, a_index, b_index, face_index, valid, kept):
@@ -276,6 +293,9 @@ class HullDecimation:
                 self.blocked[a, b] = self.round + _BLOCKED_ROUNDS
             self.faces, self.positions = saved_faces.copy(), saved_positions.copy()
             self._apply(edges[chosen[active]], targets[chosen[active]])
+        for e in chosen[active].tolist():  # their neighbourhoods' costs must be recomputed
+            ring = union_vertices[e]
+            self.dirty[ring[ring >= 0]] = True
         return int(active.sum())
 
     def _apply(self, edges: np.ndarray, targets: np.ndarray) -> None:

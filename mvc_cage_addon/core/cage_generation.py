@@ -41,6 +41,7 @@ from .cage_voxels import (
     occupancy,
 )
 from .errors import CageError, ComputationCancelled
+from .geometry import closest_point_on_triangle
 from .inside import points_inside
 from .triangle_tests import cross, enclosed_volume, intersecting_pairs, surface_distances
 
@@ -252,9 +253,7 @@ class _Tightener:
         candidates[faces] = True
         if len(intersecting_pairs(vertices, self.triangles, candidates)):
             return False
-        relevant = np.flatnonzero(self.lower <= step + self.margin)
-        relevant = relevant[((self.representatives[relevant] >= low)
-                             & (self.representatives[relevant] <= high)).all(axis=1)]
+        relevant = self._near(low, high, step + self.margin, indices=True)
         near = self.representatives[relevant]
         distance = None
         if len(near):
@@ -273,6 +272,54 @@ class _Tightener:
         if distance is not None:
             self.lower[relevant] = np.minimum(self.lower[relevant] + step, distance)
         return True
+
+    def _near(self, low, high, bound: float, indices: bool = False):
+        """The representatives in the box low-high whose distance bound is at most bound (their
+        positions (K,3), or their indices)."""
+        first, last = np.searchsorted(self.sorted_x, [low[0], high[0]])
+        part = self.representatives[first:last]
+        keep = first + np.flatnonzero((self.lower[first:last] <= bound)
+                                      & (part[:, 1] >= low[1]) & (part[:, 1] <= high[1])
+                                      & (part[:, 2] >= low[2]) & (part[:, 2] <= high[2]))
+        return keep if indices else self.representatives[keep]
+
+    def _estimated_step(self, v: int, direction: np.ndarray, limit: float) -> float:
+        """How far v may move along direction, to first order: a representative at distance d
+        from the triangles around v, whose nearest point has barycentric weight w on v, comes
+        nearer by at most w times the step (at most limit, v's distance to the nearest
+        representative less the margin)."""
+        if limit <= 0:
+            return 0.0
+        faces = self.triangles[self.vertex_faces[v]]
+        corners = self.vertices[faces]
+        low = corners.min(axis=(0, 1)) - limit - self.margin
+        high = corners.max(axis=(0, 1)) + limit + self.margin
+        near = self._near(low, high, limit + self.margin)
+        if len(near) == 0:
+            return limit
+        best = np.full(len(near), np.inf)
+        weight = np.zeros(len(near))
+        reach = limit + self.margin
+        for face, (a, b, c) in zip(faces, corners):
+            normal = cross(b - a, c - a)
+            normal /= max(np.linalg.norm(normal), 1e-300)
+            # Only those nearer than reach to the triangle's plane and box can limit the step.
+            close = np.flatnonzero((np.abs((near - a) @ normal) < reach)
+                                   & ((near >= np.minimum(np.minimum(a, b), c) - reach)
+                                      & (near <= np.maximum(np.maximum(a, b), c) + reach))
+                                   .all(axis=1))
+            count = len(close)
+            if count == 0:
+                continue
+            distance, bary = closest_point_on_triangle(near[close],
+                                                       np.broadcast_to(a, (count, 3)),
+                                                       np.broadcast_to(b, (count, 3)),
+                                                       np.broadcast_to(c, (count, 3)))
+            closer = distance < best[close]
+            best[close[closer]] = distance[closer]
+            weight[close[closer]] = bary[closer, list(face).index(v)]
+        allowed = (best - self.margin) / np.maximum(weight, 1e-3)
+        return float(min(limit, 0.9 * allowed.min()))
 
     def _gaps(self) -> np.ndarray:
         """(V,) distance from each cage vertex to its nearest representative, less the margin."""
@@ -302,11 +349,10 @@ class _Tightener:
                 if mirror == v and self.axis is not None:
                     direction = direction.copy()
                     direction[self.axis] = 0.0
-                gap = gaps[v]
-                for fraction in (1.0, 0.5, 0.25, 0.125):
-                    step = fraction * gap
-                    if step <= 1e-4:
-                        break
+                first = self._estimated_step(v, direction, gaps[v])
+                for step in (first, first / 3):
+                    if step <= 0.25 * self.margin:
+                        break  # not worth the checks: a fraction of the margin
                     position = self.vertices[v] + step * direction
                     moves = {v: position}
                     if mirror != v:
