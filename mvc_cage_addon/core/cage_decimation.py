@@ -32,7 +32,7 @@ _MIN_NORMAL_COSINE = 0.2
 # this are penalised: a cage of slivers is hard to pose.
 _QUALITY_FLOOR = 0.25
 # Of the allowed collapses, each round considers the cheapest this fraction.
-_ROUND_FRACTION = 0.5
+_ROUND_FRACTION = 0.3
 # Edges evaluated per batch (the temporaries are about 7 KB per edge).
 _EDGES_PER_BATCH = 2048
 # Rounds an edge whose collapse made the surface cross itself stays blocked.

@@ -103,15 +103,31 @@ def intersecting_pairs(vertices: np.ndarray, triangles: np.ndarray,
     low, high = corners.min(axis=1), corners.max(axis=1)
     count = len(triangles)
     rows = np.arange(count) if candidates is None else np.flatnonzero(candidates)
+    if count == 0 or len(rows) == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    # Sweep along x: the partners of a triangle are those whose lowest x lies within the widest
+    # triangle's width below its own range; their boxes are then compared in full.
+    order = np.argsort(low[:, 0], kind="stable")
+    sorted_low = low[order, 0]
+    widest = float((high[:, 0] - low[:, 0]).max())
+    first = np.searchsorted(sorted_low, low[rows, 0] - widest, side="left")
+    last = np.searchsorted(sorted_low, high[rows, 0], side="right")
+    counts = last - first
     found = []
-    per_chunk = max(1, _PAIRS_PER_CHUNK // max(count, 1))
-    for start in range(0, len(rows), per_chunk):
-        mine = rows[start:start + per_chunk]
-        overlap = ((low[mine, None, :] <= high[None, :, :])
-                   & (high[mine, None, :] >= low[None, :, :])).all(axis=2)
-        i, j = np.nonzero(overlap)
-        i = mine[i]
-        keep = i != j
+    chunk_start = 0
+    while chunk_start < len(rows):
+        # As many rows as keep the pairs of one chunk under _PAIRS_PER_CHUNK.
+        total = np.cumsum(counts[chunk_start:])
+        chunk_end = chunk_start + max(1, int(np.searchsorted(total, _PAIRS_PER_CHUNK)))
+        part = slice(chunk_start, chunk_end)
+        chunk_start = chunk_end
+        n = counts[part]
+        if n.sum() == 0:
+            continue
+        i = np.repeat(rows[part], n)
+        offsets = np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n) + np.repeat(first[part], n)
+        j = order[offsets]
+        keep = (i != j) & ((low[i] <= high[j]) & (high[i] >= low[j])).all(axis=1)
         i, j = i[keep], j[keep]
         if len(i) == 0:
             continue
