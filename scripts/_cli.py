@@ -95,6 +95,20 @@ def at_least(minimum: int):
     return parse
 
 
+def non_negative(text: str) -> float:
+    """An argparse type: a finite number of at least 0 (the panel's minimum for the weights)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value >= 0 or value == float("inf"):  # NaN compares false
+        raise argparse.ArgumentTypeError(f"must be a finite number of at least 0, got {text}")
+    return value
+
+
+non_negative.__name__ = "number >= 0"
+
+
 def writable_folder(parser: argparse.ArgumentParser, option: str, path: Path) -> Path:
     """path resolved, created when missing and checked writable (a test file is written and
     removed); a usage error naming option otherwise."""
@@ -189,7 +203,9 @@ def mesh_objects(names: list[str], role: str) -> list:
         if obj is None:
             raise InputError(f"no object named '{name}' ({role}) in {bpy.data.filepath}")
         if obj.type != "MESH":
-            raise InputError(f"the {role} '{name}' is a {obj.type.lower()}, not a mesh")
+            kind = obj.type.lower().replace("_", " ")
+            article = "an" if kind[0] in "aeiou" else "a"
+            raise InputError(f"the {role} '{name}' is {article} {kind}, not a mesh")
         found.append(obj)
     return found
 
@@ -209,13 +225,22 @@ def evaluated_vertices(obj, depsgraph):
 
 
 def check_output(path: Path | None, suffix: str, option: str) -> None:
-    """InputError unless path (when given) ends in suffix and its folder exists."""
+    """InputError unless path (when given) ends in suffix and its folder exists and takes a new
+    file (checked before any work: the output is written beside it, then moved over it)."""
     if path is None:
         return
     if path.suffix != suffix:
         raise InputError(f"{option} must end in {suffix}: {path}")
-    if not path.resolve().parent.is_dir():
-        raise InputError(f"no such folder: {path.resolve().parent}")
+    folder = path.resolve().parent
+    if not folder.is_dir():
+        raise InputError(f"no such folder: {folder}")
+    try:
+        # os.access says yes to root on read-only mounts: write for real.
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".write-test-"):
+            pass
+    except OSError as error:
+        raise InputError(f"{option}: cannot write to the folder {folder}: "
+                         f"{error.strerror or error}") from None
 
 
 def frame_range(pair: list[int] | None) -> list[int] | None:
@@ -280,7 +305,7 @@ def keyed_shape_keys(obj, prefix: str, frames: list[int], positions) -> None:
             block.value = value
             block.keyframe_insert("value", frame=at)
         names.append(block.name)
-    fcurves = {fcurve.data_path: fcurve for fcurve in _channelbag(key).fcurves}
+    fcurves = {fcurve.data_path: fcurve for fcurve in _fcurves(key)}
     for name in names:
         for point in fcurves[f'key_blocks["{name}"].value'].keyframe_points:
             point.interpolation = "CONSTANT"
@@ -288,20 +313,16 @@ def keyed_shape_keys(obj, prefix: str, frames: list[int], positions) -> None:
     obj.data.update()
 
 
-def _channelbag(key):
+def _fcurves(key):
     """The F-curves of a shape-key datablock's assigned action (None without animation)."""
-    from bpy_extras.anim_utils import animdata_get_channelbag_for_assigned_slot
-
-    if key.animation_data is None:
-        return None
-    return animdata_get_channelbag_for_assigned_slot(key.animation_data)
+    return blender_compat().animation_fcurves(key.animation_data)
 
 
 def _remove_fcurve(key, data_path: str) -> None:
-    bag = _channelbag(key)
-    fcurve = bag.fcurves.find(data_path) if bag is not None else None
+    fcurves = _fcurves(key)
+    fcurve = fcurves.find(data_path) if fcurves is not None else None
     if fcurve is not None:
-        bag.fcurves.remove(fcurve)
+        fcurves.remove(fcurve)
 
 
 @contextlib.contextmanager
@@ -384,5 +405,36 @@ def run(main, script: str) -> None:
     finally:
         if previous is not None:  # None: a handler not set from Python, left as it is
             signal.signal(signal.SIGTERM, previous)
+    if not run_by_blender():
+        exit_process(code)  # `python scripts/X.py`: this process is the script's
     sys.stdout.flush()
+    sys.exit(code)  # `blender --python X.py`: Blender ends the process its own way
+
+
+def run_by_blender(argv: list[str] | None = None) -> bool:
+    """Whether the script runs as `blender ... --python X.py -- ARGS`."""
+    argv = sys.argv if argv is None else argv
+    return "--" in argv and "--python" in argv[:argv.index("--")]
+
+
+def exit_process(code: int) -> None:
+    """End the process with `code` after flushing.  Once bpy is loaded, the add-on's compat module
+    decides how: some bpy module versions hang or crash in their own shutdown, so those leave with
+    os._exit (see compat.UNSAFE_SHUTDOWN)."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    if "bpy" in sys.modules:
+        blender_compat().exit_process(code)
     sys.exit(code)
+
+
+def blender_compat():
+    """The add-on's compat module (every check of the Blender version or build), loaded from its
+    file: it needs only bpy, whichever copy of the add-on (checkout or extension) is registered."""
+    import importlib.util
+
+    path = ROOT / "mvc_cage_addon" / "blender" / "compat.py"
+    spec = importlib.util.spec_from_file_location("_mvc_cage_compat", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

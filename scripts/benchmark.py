@@ -42,7 +42,8 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT / "scripts"))
 
-from _cli import Parser, script_argv, writable_file  # noqa: E402
+import _cli  # noqa: E402
+from _cli import Parser, writable_file  # noqa: E402
 
 from mvc_cage_addon.core import cage as cage_module  # noqa: E402
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
@@ -210,7 +211,7 @@ def blender_benchmarks(quick: bool) -> None:
     from blender_helpers import evaluated_positions, mesh_object, reset_scene, set_vertices
 
     from mvc_cage_addon import api
-    from mvc_cage_addon.blender import live_update, storage
+    from mvc_cage_addon.blender import state, storage
 
     def mesh_deform_bind(target, cage, precision):
         modifier = target.modifiers.new("MeshDeform", "MESH_DEFORM")
@@ -302,10 +303,10 @@ def blender_benchmarks(quick: bool) -> None:
           f"(MVC x{md_all / mvc_all:4.1f} faster)")
     print(f"  one cage vertex moved:   MVC {mvc_one * 1e3:6.1f} ms (incremental update)")
 
-    held = target[storage.PROPERTY]["weights"]
+    held = storage.arrays(target[storage.PROPERTY])["weights"]
     weights_bytes = len(held) * 4
-    entry = live_update._cache[target.session_uid]
-    cache_bytes = entry["cage"].nbytes + entry["deformed"].nbytes
+    entry = state.targets[target.session_uid]
+    cache_bytes = entry.cage_moved.nbytes + entry.offsets.nbytes
     carrier_bytes = len(target.mvc_cage.carrier.data.vertices) * 12
     total = weights_bytes + cache_bytes + carrier_bytes
     print(f"  memory held: weights {weights_bytes / 2**20:.1f} MiB + cache "
@@ -501,4 +502,4 @@ def main(argv):
 
 
 if __name__ == "__main__":
-    main(script_argv())
+    _cli.run(main, __file__)

@@ -4,8 +4,6 @@
 
 """Bad input gives a clear message and leaves everything intact; bindings survive save/reopen."""
 
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -22,10 +20,11 @@ from blender_helpers import (  # noqa: E402
     own_positions,
     set_vertices,
 )
+from child_process import run_python  # noqa: E402
 from test_blender_binding import POSITION_TOLERANCE, sphere_target  # noqa: E402
 
 from mvc_cage_addon import api  # noqa: E402
-from mvc_cage_addon.blender import bind_job, live_update, storage  # noqa: E402
+from mvc_cage_addon.blender import bind_job, state, storage  # noqa: E402
 from mvc_cage_addon.blender.diagnostics import cage_diagnostics  # noqa: E402
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
 
@@ -168,7 +167,7 @@ def test_unknown_format_version_is_reported(scene):
     target, cage = sphere_target(), box_cage()
     api.bind(target, cage)
     target[storage.PROPERTY]["version"] = 999
-    live_update.clear_cache()
+    state.clear_on_load()
     cage.location = (1, 0, 0)
     bpy.context.view_layer.update()
     assert "unknown format version 999" in api.binding_info(target)["status"]
@@ -193,8 +192,7 @@ def test_save_and_reopen_in_a_fresh_process(scene, tmp_path):
     bpy.ops.wm.save_as_mainfile(filepath=path)
     out_path = str(tmp_path / "positions.npy")
     script = REOPEN_SCRIPT.format(root=str(ROOT), path=path, out_path=out_path)
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                          timeout=300)
+    done = run_python(script)
     assert done.returncode == 0, done.stdout + done.stderr
     np.testing.assert_allclose(np.load(out_path), expected, atol=1e-6)
 
@@ -251,16 +249,16 @@ def test_bind_prints_progress_in_background(scene, capfd, monkeypatch):
 def test_binding_holds_one_float32_copy_of_the_weights(scene):
     target, cage = sphere_target(), box_cage()
     info = api.bind(target, cage)
-    stored = target[storage.PROPERTY]["weights"]
+    stored = storage.arrays(target[storage.PROPERTY])["weights"]
     assert stored.typecode == "f" and len(stored) == info["target_vertices"] * 8
     view = storage.weights_view(target)  # cage-major: one row per cage vertex
     assert view.dtype == np.float32 and view.shape == (8, info["target_vertices"])
     assert np.shares_memory(view, np.frombuffer(memoryview(stored), dtype=np.float32))
-    assert all("weights" not in entry for entry in live_update._cache.values())
+    assert all(not hasattr(entry, "weights") for entry in state.targets.values())
     # The session cache holds the last cage and deformed positions only: (V + N) x 3 floats.
-    entry = live_update._cache[target.session_uid]
-    assert entry["cage"].shape == (8, 3)
-    assert entry["deformed"].shape == (len(target.data.vertices), 3)
+    entry = state.targets[target.session_uid]
+    assert entry.cage_moved.shape == (8, 3)
+    assert entry.offsets.shape == (len(target.data.vertices), 3)
 
 
 def test_cage_diagnostics_shown_before_binding(scene):
@@ -296,7 +294,7 @@ def test_undo_handler_drops_session_state(scene):
     """Undo restores ID data (binding, carrier) but not the session cache; the undo_post handler
     must drop it so that the next update rewrites the carrier.  (The undo operator itself needs
     a window: bpy.ops.ed.undo.poll() fails under the bpy module, so it is simulated here.)"""
-    import mvc_cage_addon.blender as glue
+    from mvc_cage_addon.blender import handlers
 
     target, cage = sphere_target(), box_cage()
     api.bind(target, cage)
@@ -308,7 +306,7 @@ def test_undo_handler_drops_session_state(scene):
     carrier.data.vertices.foreach_set("co", np.zeros(3 * len(carrier.data.vertices), np.float32))
     carrier.data.update()
     for handler in bpy.app.handlers.undo_post:
-        if handler.__name__ == glue._on_undo.__name__:
+        if handler.__name__ == handlers.on_undo.__name__:
             handler(bpy.context.scene)
     bpy.context.view_layer.update()
     np.testing.assert_allclose(evaluated_positions(target), good, atol=1e-6)
@@ -331,3 +329,47 @@ def test_editing_the_bound_mesh_is_reported(scene, tmp_path):
     assert api.binding_info(bpy.data.objects["Target"])["status"] == ""
     api.bind(bpy.data.objects["Target"], bpy.data.objects["Cage"])
     assert api.binding_info(bpy.data.objects["Target"])["status"] == ""
+
+
+HELD_ONCE_SCRIPT = r"""
+import ctypes, sys
+sys.path.insert(0, {root!r}); sys.path.insert(0, {tests!r})
+import bpy, numpy as np
+import mvc_cage_addon
+mvc_cage_addon.register()
+from mvc_cage_addon import api
+from blender_helpers import mesh_object, reset_scene
+from cages import icosphere
+
+def resident():
+    ctypes.CDLL("libc.so.6").malloc_trim(0)  # freed temporaries back to the system first
+    for line in open("/proc/self/status"):
+        if line.startswith("VmRSS"):
+            return int(line.split()[1]) * 1024
+
+reset_scene()
+points = np.random.default_rng(3).uniform(-0.5, 0.5, (50_000, 3))
+target = mesh_object("Cloud", points)
+cage = mesh_object("Cage", *icosphere(3))
+bpy.context.view_layer.update()
+before = resident()
+info = api.bind(target, cage)
+for x in (0.01, 0.02):  # re-evaluations of the target (the evaluated copy made anew)
+    cage.location.x = x
+    bpy.context.view_layer.update()
+print("HELD", resident() - before, info["memory_bytes"])
+"""
+
+
+def test_the_weights_are_held_once_in_memory(tmp_path):
+    """Resident memory after binding and moving the cage: the weights once (the evaluated copy
+    of the object must not hold a second copy), plus the small per-vertex state."""
+    from conftest import ROOT
+
+    script = HELD_ONCE_SCRIPT.format(root=str(ROOT), tests=str(ROOT / "tests"))
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stdout + done.stderr
+    held, weights = map(int, done.stdout.split("HELD")[1].split())
+    assert weights == 50_000 * 642 * 4
+    assert held < 1.5 * weights, (held / 2**20, weights / 2**20)

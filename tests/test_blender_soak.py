@@ -6,7 +6,6 @@
 file saved mid-session that reopens with its binding intact."""
 
 import os
-import subprocess
 import sys
 import time
 import tracemalloc
@@ -23,8 +22,10 @@ from blender_helpers import (  # noqa: E402
     mesh_object,
     own_positions,
 )
+from child_process import run_python  # noqa: E402
 
 from mvc_cage_addon import api  # noqa: E402
+from mvc_cage_addon.blender import storage  # noqa: E402
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
 
 from cages import character, icosphere  # noqa: E402
@@ -156,8 +157,7 @@ def test_soak_1000_frames_memory_flat_no_errors_and_exact_at_the_end(scene, tmp_
     out_path = tmp_path / "reopened.npz"
     script = REOPEN.format(root=str(ROOT), path=str(saved), out=str(out_path), last=FRAMES,
                            saved_at=SAVE_AT)
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                          timeout=300)
+    done = run_python(script)
     assert done.returncode == 0, done.stdout + done.stderr
     assert "Traceback" not in done.stderr
     with np.load(out_path) as reopened:
@@ -176,7 +176,8 @@ first_update = evaluated(target)      # recomputed from the stored weights
 bpy.context.scene.frame_set({last})
 last = evaluated(target)
 info = api.binding_info(target)
-weights = np.array(target["mvc_cage_binding"]["weights"], dtype=np.float32)
+from mvc_cage_addon.blender import storage
+weights = np.array(storage.arrays(target["mvc_cage_binding"])["weights"], dtype=np.float32)
 np.savez({out!r}, at_save=at_save, first_update=first_update, last=last, weights=weights,
          status=np.array(info["status"]))
 """
@@ -206,7 +207,7 @@ def state_of(target) -> dict:
     data = target.get("mvc_cage_binding")
     return {
         "binding": None if data is None else (
-            np.array(data["weights"], np.float32).tobytes(), list(data["shape"])),
+            np.array(storage.arrays(data)["weights"], np.float32).tobytes(), list(data["shape"])),
         "modifiers": [(m.name, m.type) for m in target.modifiers],
         "cage": target.mvc_cage.cage.name if target.mvc_cage.cage else None,
         "carrier": target.mvc_cage.carrier.name if target.mvc_cage.carrier else None,
@@ -263,6 +264,7 @@ def test_escape_cancels_the_interactive_bind(scene, monkeypatch):
 
     class Driver:  # the operator's own methods on a stand-in for its instance
         STEP_SECONDS = operator_class.STEP_SECONDS
+        CANCELLED_LINE = operator_class.CANCELLED_LINE
         reports = []
 
         def report(self, kind, message):
@@ -270,11 +272,13 @@ def test_escape_cancels_the_interactive_bind(scene, monkeypatch):
 
         _progress_open = False
         _timer = None
+        _job = None
 
-    for name in ("_start", "_progress", "_end", "_fail", "_finish", "modal"):
+    for name in ("_begin", "progress", "_end", "_fail", "_finish", "modal", "start_job",
+                 "step_job", "failure_line", "finish_job"):
         setattr(Driver, name, getattr(operator_class, name))
     driver = Driver()
-    driver._start(bpy.context)
+    driver._begin(bpy.context)
     driver._timer = bpy.context.window_manager.event_timer_add(0.01, window=None)
     driver._points_per_step = 64
     for _ in range(3):
@@ -286,7 +290,7 @@ def test_escape_cancels_the_interactive_bind(scene, monkeypatch):
     # Run to the end the same way, it binds.
     driver = Driver()
     driver.reports = []
-    driver._start(bpy.context)
+    driver._begin(bpy.context)
     driver._timer = bpy.context.window_manager.event_timer_add(0.01, window=None)
     driver._points_per_step = 64
     while (result := driver.modal(bpy.context, _Event("TIMER"))) == {"RUNNING_MODAL"}:

@@ -13,7 +13,7 @@ from ..core.cage import diagnose_cage, prepare_cage
 from ..core.errors import CageError
 from ..core.mvc import evaluate
 from ..core.tolerances import EXTRAPOLATION_RANGE
-from . import live_update, memory, nodes, registry, storage
+from . import distortion, live_update, memory, nodes, registry, rigidify, storage
 from .carrier import ensure_carrier, remove_carrier
 from .diagnostics import faces_of_triangles, index_list
 from .mesh_data import cage_to_target, incoming_vertices, mesh_vertices, read_cage, transform
@@ -81,6 +81,10 @@ class BindJob:
                               "followed")
         if len(self.triangles) == 0:
             raise BindError(f"the cage '{cage.name}' has no faces")
+        bad = np.flatnonzero(~np.isfinite(self.cage_vertices).all(axis=1))
+        if len(bad):
+            raise BindError(f"the cage '{cage.name}' has NaN or infinite coordinates at "
+                            f"{_vertices(bad)}")
         try:
             self.topology = prepare_cage(self.cage_vertices, self.triangles, allow_open=allow_open)
         except CageError as error:
@@ -94,9 +98,8 @@ class BindJob:
             raise BindError(f"the target '{target.name}' has NaN or infinite coordinates at "
                             f"{_vertices(bad)}")
         n, v = len(self.points), len(self.cage_vertices)
-        if cache_jacobians is None:  # the target's bind setting (rigidify_ops)
-            cache_jacobians = getattr(getattr(target, "mvc_rigidify", None), "cache_jacobians",
-                                      False)
+        if cache_jacobians is None:  # the target's bind setting
+            cache_jacobians = target.mvc_cage.cache_jacobians
         self.order = 1 if cache_jacobians else 0
         self.chunk = max(64, STEP_BYTES // (8 * v * (4 if cache_jacobians else 1)))
         needed = memory.bind_memory(n, v, len(self.triangles), self.chunk, cache_jacobians)
@@ -150,6 +153,10 @@ class BindJob:
         self.done += count
         return self.done >= self.total
 
+    def cancel(self) -> None:
+        """Stop before finish(): nothing was stored, the target is as it was."""
+        self.weights = self.jacobians = None
+
     def finish(self) -> dict:
         """Store the binding on the target, add the modifier and deform; returns binding_info."""
         target, cage = self.target, self.cage
@@ -166,6 +173,7 @@ class BindJob:
             "rest_cage": self.cage_local.astype(np.float64).ravel(),
             "rest_cage_in_target": self.cage_vertices.astype(np.float64).ravel(),
             "cage_to_target": self.cage_to_target.astype(np.float64).ravel(),
+            "bound_positions": self.points.astype(np.float32).ravel(),
             "cage_topology": self.cage_topology,
             "cage_source": self.cage_source,
             "cage_name": cage.name,
@@ -189,6 +197,8 @@ class BindJob:
             unbind(target)
             raise BindError(f"bind failed while adding the modifier ({type(error).__name__}: "
                             f"{error}): '{target.name}' is left unbound") from error
+        # Handles captured against an earlier rest stand for the points under them now.
+        rigidify.rebase_handles(cage)
         return live_update.binding_info(target)
 
     def _attach(self, target, cage) -> None:
@@ -233,7 +243,7 @@ def bind(target, cage, *, allow_open=False, memory_limit=None, progress=None,
 
     progress(done, total) is called after every step, the last one included, and may return
     False to cancel.  cache_jacobians: also store the coordinates' gradients (default: the
-    target's setting mvc_rigidify.cache_jacobians).  Raises BindError with a user-facing message
+    target's setting mvc_cage.cache_jacobians).  Raises BindError with a user-facing message
     (also when cancelled); the target is untouched then.
     """
     job = BindJob(target, cage, allow_open=allow_open, memory_limit=memory_limit,
@@ -259,6 +269,7 @@ def unbind(target) -> bool:
     if modifier is not None:
         target.modifiers.remove(modifier)
     remove_carrier(target)
+    distortion.remove_maps(target.data)  # "the mesh exactly as it was"
     live_update.drop_entry(target)
     registry.discard(target)
     target.update_tag()

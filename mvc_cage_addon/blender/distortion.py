@@ -18,7 +18,7 @@ take stretch and volume from it (chunks of CACHED_CHUNK points, no evaluation) a
 "mvc_hessian" as last computed on request (write_distortion_maps), flagged in hessian_status.
 
 They are written as FLOAT point attributes of the target's mesh, which the MVC Cage modifier
-passes on to shaders (Attribute node), and, with a colour map chosen (target.mvc_rigidify
+passes on to shaders (Attribute node), and, with a colour map chosen (target.mvc_cage
 .distortion_color), as the colour attribute COLOR_ATTRIBUTE (active, for the viewport's solid
 shading with colour "Attribute", color_type 'VERTEX').  Vertices on the cage surface have no
 derivatives: 0 is written there and counted in the result.
@@ -31,8 +31,8 @@ import numpy as np
 
 from ..core.mvc import mean_value_coordinates
 from ..core.rigidify import RigidifyError
-from . import storage
-from .mesh_data import cage_to_target, mesh_vertices, transform
+from . import state, storage
+from .binding import bound_positions_target_local, followed_cage_target_local
 
 NAMES = ("mvc_stretch", "mvc_volume", "mvc_hessian")
 COLOR_ATTRIBUTE = "mvc_distortion_color"
@@ -44,25 +44,16 @@ CHUNK = 1024
 # a point (10 MB for V = 110).
 CACHED_CHUNK = 4096
 
-# Per session: target.session_uid -> {"pose": (V,3) cage (target space) of the last refresh,
-# "hessian": (V,3) cage of the last mvc_hessian written, or None}.
-_written: dict[int, dict] = {}
-
-
-def clear_cache() -> None:
-    _written.clear()
-
-
 def drop(target) -> None:
     """The target is unbound: its maps' state is not kept."""
-    _written.pop(target.session_uid, None)
+    state.distortion.pop(target.session_uid, None)
 
 
 def forget(target) -> None:
     """The next follow() writes the target's maps whatever its pose (settings changed)."""
-    state = _written.get(target.session_uid)
-    if state is not None:
-        state["pose"] = None
+    written = state.distortion.get(target.session_uid)
+    if written is not None:
+        written.pose = None
 
 
 def _stretch_volume(jacobians: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -133,11 +124,12 @@ def _read_attribute(mesh, name: str) -> np.ndarray | None:
 
 
 def _bound_points(target, data) -> np.ndarray:
-    points = mesh_vertices(target.data)
-    if len(points) != data["shape"][0]:
-        raise RigidifyError(f"'{target.name}' has {len(points)} vertices, {data['shape'][0]} "
-                            "when bound: rebind")
-    return points
+    """(N,3) the positions the target was bound at (those the cached Jacobians belong to), not
+    its own vertices: a modifier or shape key above MVC Cage moves them."""
+    if len(target.data.vertices) != data["shape"][0]:
+        raise RigidifyError(f"'{target.name}' has {len(target.data.vertices)} vertices, "
+                            f"{data['shape'][0]} when bound: rebind")
+    return bound_positions_target_local(target)
 
 
 def update_maps(target, cage_now: np.ndarray, *, evaluate: bool = False,
@@ -161,14 +153,14 @@ def update_maps(target, cage_now: np.ndarray, *, evaluate: bool = False,
                             f"'{target.name}' was bound: rebind")
     gradients = None if evaluate else storage.jacobians_view(target)
     mesh = target.data
-    state = _written.setdefault(target.session_uid, {"pose": None, "hessian": None})
+    written = state.distortion.setdefault(target.session_uid, state.DistortionState())
     if gradients is None:
         points = _bound_points(target, data)
         triangles = storage.cage_triangles(target).astype(np.int64)
         stretch, volume, hessian, surface = distortion(rest_cage, triangles, cage_now, points,
                                                        progress=progress)
         _float_attribute(mesh, NAMES[2], hessian)
-        state["hessian"] = np.array(cage_now)
+        written.hessian = np.array(cage_now)
     else:
         if len(mesh.vertices) != len(gradients):
             raise RigidifyError(f"'{target.name}' has {len(mesh.vertices)} vertices, "
@@ -177,9 +169,9 @@ def update_maps(target, cage_now: np.ndarray, *, evaluate: bool = False,
         hessian = _read_attribute(mesh, NAMES[2])
     _float_attribute(mesh, NAMES[0], stretch)
     _float_attribute(mesh, NAMES[1], volume)
-    state["pose"] = np.array(cage_now)
+    written.pose = np.array(cage_now)
     size = float(np.linalg.norm(np.ptp(rest_cage, axis=0))) or 1.0
-    kind = target.mvc_rigidify.distortion_color
+    kind = target.mvc_cage.distortion_color
     if kind != "NONE":
         values = {"STRETCH": stretch, "VOLUME": volume, "HESSIAN": hessian}[kind]
         if values is None:
@@ -207,10 +199,10 @@ def _same_pose(a, b) -> bool:
 def follow(target, cage_now: np.ndarray) -> bool:
     """The live update's hook after target's cage moved: refresh its maps when they are
     switched on and not already of this pose.  True when written."""
-    if not target.mvc_rigidify.distortion_maps:
+    if not target.mvc_cage.distortion_maps:
         return False
-    state = _written.get(target.session_uid)
-    if state is not None and _same_pose(state["pose"], cage_now):
+    written = state.distortion.get(target.session_uid)
+    if written is not None and _same_pose(written.pose, cage_now):
         return False
     update_maps(target, cage_now)
     return True
@@ -218,26 +210,14 @@ def follow(target, cage_now: np.ndarray) -> bool:
 
 def hessian_status(target) -> str:
     """"" when the target's mvc_hessian is of its maps' current pose, else why it is not."""
-    state = _written.get(target.session_uid)
-    if state is None or state["pose"] is None:
+    written = state.distortion.get(target.session_uid)
+    if written is None or written.pose is None:
         return ""
-    if state["hessian"] is None:
+    if written.hessian is None:
         return "mvc_hessian is not of this pose: press Distortion Maps (not cached)"
-    if not _same_pose(state["pose"], state["hessian"]):
+    if not _same_pose(written.pose, written.hessian):
         return "mvc_hessian is of an earlier pose: press Distortion Maps (not cached)"
     return ""
-
-
-def current_cage(target) -> np.ndarray:
-    """(V,3) float64 the target's cage now as the target follows it (rigidify.cage_positions),
-    in the target's object space."""
-    from .rigidify import bound_cage, cage_positions
-
-    cage = bound_cage(target)
-    if cage is None:
-        raise RigidifyError(f"the cage of '{target.name}' was deleted")
-    depsgraph = bpy.context.evaluated_depsgraph_get()
-    return transform(cage_to_target(cage, target, depsgraph), cage_positions(cage, depsgraph))
 
 
 def write_distortion_maps(target, progress=None) -> dict:
@@ -245,7 +225,7 @@ def write_distortion_maps(target, progress=None) -> dict:
     write them on its mesh; see update_maps for the result."""
     if storage.current(target) is None:
         raise RigidifyError(f"'{target.name}' is not bound (in the current format): bind it")
-    return update_maps(target, current_cage(target), evaluate=True, progress=progress)
+    return update_maps(target, followed_cage_target_local(target), evaluate=True, progress=progress)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -292,6 +272,15 @@ def write_colors(mesh, rgba: np.ndarray) -> None:
     attribute.data.foreach_set("color", rgba.ravel())
     mesh.color_attributes.active_color = attribute
     mesh.color_attributes.render_color_index = mesh.color_attributes.active_color_index
+
+
+def remove_maps(mesh) -> None:
+    """Remove every attribute the maps wrote (NAMES and the colour attribute) from a mesh."""
+    for name in NAMES:
+        attribute = mesh.attributes.get(name)
+        if attribute is not None:
+            mesh.attributes.remove(attribute)
+    remove_colors(mesh)
 
 
 def remove_colors(mesh) -> None:

@@ -2,37 +2,18 @@
 #
 # SPDX-License-Identifier: GPL-3.0-or-later
 
-"""The Generate Cage operator, its panel settings and the panel rows that draw them."""
-
-from __future__ import annotations
+"""Generate Cage: a cage around the selected meshes, in a worker thread (numpy releases the
+interpreter lock) with a progress bar and Esc to cancel, then the optional bind."""
 
 import threading
-import traceback
 
 import bpy
 
-from ..core.errors import ComputationCancelled
-from . import generate_cage, ui
-
-_SYMMETRY_ITEMS = (
-    ("NONE", "None", "No symmetry"),
-    ("X", "X", "Mirror-symmetric across the active object's YZ plane"),
-    ("Y", "Y", "Mirror-symmetric across the active object's XZ plane"),
-    ("Z", "Z", "Mirror-symmetric across the active object's XY plane"),
-)
-
-
-class MVCGenerateSettings(bpy.types.PropertyGroup):
-    vertex_count: bpy.props.IntProperty(
-        name="Vertices", default=150, min=4, soft_max=1000,
-        description="About this many cage vertices (100-300 suit posing by hand)")
-    margin: bpy.props.FloatProperty(
-        name="Margin", default=0.0, min=0.0, subtype="DISTANCE", precision=4,
-        description="Least distance from every vertex to the cage surface (0: half a percent "
-                    "of the meshes' size)")
-    symmetry: bpy.props.EnumProperty(name="Symmetry", items=_SYMMETRY_ITEMS, default="NONE")
-    bind: bpy.props.BoolProperty(name="Bind after Generating", default=True,
-                                 description="Bind the selected meshes to the new cage")
+from ...core.errors import ComputationCancelled
+from .. import generate_cage
+from ..props import SYMMETRY_ITEMS
+from . import common
+from .job import TIMER_SECONDS
 
 
 def _selected_meshes(context) -> list:
@@ -42,10 +23,6 @@ def _selected_meshes(context) -> list:
     if active is not None and active.type == "MESH":
         selected = [active] + [obj for obj in selected if obj != active]
     return selected
-
-
-def _one_line(text: str) -> str:
-    return "; ".join(line.strip() for line in str(text).strip().splitlines() if line.strip())
 
 
 class MVC_CAGE_OT_generate_cage(bpy.types.Operator):
@@ -59,7 +36,7 @@ class MVC_CAGE_OT_generate_cage(bpy.types.Operator):
     vertex_count: bpy.props.IntProperty(name="Vertices", default=150, min=4)
     margin: bpy.props.FloatProperty(name="Margin", default=0.0, min=0.0, subtype="DISTANCE",
                                     description="0: half a percent of the meshes' size")
-    symmetry: bpy.props.EnumProperty(name="Symmetry", items=_SYMMETRY_ITEMS, default="NONE")
+    symmetry: bpy.props.EnumProperty(name="Symmetry", items=SYMMETRY_ITEMS, default="NONE")
     bind: bpy.props.BoolProperty(name="Bind after Generating", default=True)
 
     _job = None
@@ -84,7 +61,9 @@ class MVC_CAGE_OT_generate_cage(bpy.types.Operator):
         self._progress_open = True
 
     def _end(self, context):
-        ui.remove_timer(self, context)
+        if self._timer is not None:
+            context.window_manager.event_timer_remove(self._timer)
+            self._timer = None
         if self._progress_open:
             self._progress_open = False
             context.window_manager.progress_end()
@@ -95,12 +74,10 @@ class MVC_CAGE_OT_generate_cage(bpy.types.Operator):
         if isinstance(error, ComputationCancelled):
             self.report({"WARNING"}, "cage generation cancelled")
         elif isinstance(error, generate_cage.CageGenerationError):
-            self.report({"ERROR"}, _one_line(str(error)))
+            self.report({"ERROR"}, common.one_line(str(error)))
         else:  # a bug: still one line in the report (the traceback with --debug-python)
-            if bpy.app.debug_python:
-                traceback.print_exception(error)
-            self.report({"ERROR"}, _one_line(f"cage generation failed: "
-                                             f"{type(error).__name__}: {error}"))
+            self.report({"ERROR"}, common.one_line(
+                common.failure_line("cage generation", error)))
         return {"CANCELLED"}
 
     def _finish(self, context):
@@ -149,7 +126,10 @@ class MVC_CAGE_OT_generate_cage(bpy.types.Operator):
             self._thread = threading.Thread(target=self._job.run, name="mvc-generate-cage",
                                             daemon=True)
             self._thread.start()
-            return ui.run_modal(self, context)
+            window_manager = context.window_manager
+            self._timer = window_manager.event_timer_add(TIMER_SECONDS, window=context.window)
+            window_manager.modal_handler_add(self)
+            return {"RUNNING_MODAL"}
         except Exception as error:
             return self._fail(context, error)
 
@@ -170,35 +150,3 @@ class MVC_CAGE_OT_generate_cage(bpy.types.Operator):
             return self._finish(context)
         except Exception as error:
             return self._fail(context, error)
-
-
-def draw_generate(layout, context) -> None:
-    """The Generate Cage rows of the MVC Cage panel."""
-    settings = context.scene.mvc_generate
-    box = layout.box()
-    row = box.row(align=True)
-    row.prop(settings, "vertex_count")
-    row.prop(settings, "margin")
-    row = box.row(align=True)
-    row.prop(settings, "symmetry", expand=True)
-    box.prop(settings, "bind")
-    operator = box.operator(MVC_CAGE_OT_generate_cage.bl_idname, icon="MESH_ICOSPHERE")
-    operator.vertex_count = settings.vertex_count
-    operator.margin = settings.margin
-    operator.symmetry = settings.symmetry
-    operator.bind = settings.bind
-
-
-classes = (MVCGenerateSettings, MVC_CAGE_OT_generate_cage)
-
-
-def register() -> None:
-    for cls in classes:
-        bpy.utils.register_class(cls)
-    bpy.types.Scene.mvc_generate = bpy.props.PointerProperty(type=MVCGenerateSettings)
-
-
-def unregister() -> None:
-    del bpy.types.Scene.mvc_generate
-    for cls in reversed(classes):
-        bpy.utils.unregister_class(cls)
