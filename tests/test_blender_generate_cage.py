@@ -41,9 +41,11 @@ def cage_world(cage):
     return vertices, triangles
 
 
-def transformed_sphere(name="Body"):
-    points, triangles = uv_sphere(rings=10, segments=12)
-    body = mesh_object(name, points, triangles)
+def transformed_suzanne(name="Body"):
+    """Suzanne (open: holes at the eyes, loose eye parts), parented, rotated, scaled."""
+    bpy.ops.mesh.primitive_monkey_add(size=2.0)
+    body = bpy.context.active_object
+    body.name = name
     parent = bpy.data.objects.new("Rig", None)
     bpy.context.scene.collection.objects.link(parent)
     parent.matrix_world = Matrix.Translation((1.0, -2.0, 0.5)) @ Matrix.Rotation(0.4, 4, "Z")
@@ -55,14 +57,14 @@ def transformed_sphere(name="Body"):
     return body
 
 
-def test_api_cage_around_a_transformed_parented_mesh_binds_every_vertex(scene):
-    body = transformed_sphere()
-    report = api.generate_cage([body], vertex_count=40, margin=0.05, bind=True)
+def test_api_cage_around_suzanne_transformed_and_parented_binds_every_vertex(scene):
+    body = transformed_suzanne()
+    report = api.generate_cage([body], vertex_count=60, margin=0.05, bind=True)
     cage = report["cage"]
     assert cage.name == "Body_cage" and cage.display_type == "WIRE"
     vertices, triangles = cage_world(cage)
     points = world_vertices(body)
-    distances = assert_valid_cage(vertices, triangles, points, 0.05, 40)
+    distances = assert_valid_cage(vertices, triangles, points, 0.05, 60)
     # The report's figures are what the user can measure.
     assert report["vertices"] == len(cage.data.vertices)
     assert report["min_distance"] == pytest.approx(distances.min(), rel=1e-4)

@@ -38,7 +38,7 @@ classes = (
     panels.MVC_CAGE_PT_panel,
     panels.MVC_CAGE_PT_rigidify,
     panels.MVC_CAGE_PT_fit,
-    generate_operators.MVC_CAGE_PT_generate,
+    panels.MVC_CAGE_PT_generate,
 )
 
 
