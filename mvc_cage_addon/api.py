@@ -12,12 +12,14 @@
     api.bind(target, head_cage, modifier=None)  # a second cage: stacked, a modifier of its own
     api.rigidify(cage, rigidity=1.0)    # dict, raises api.RigidifyError with a message
     api.fit_cage(target, shape_key="Smile")  # dict
+    report = api.generate_cage([body], vertex_count=150)  # dict, report["cage"] the new object
 """
 
 from .blender import cage_pose as _cage_pose
 from .blender import compat as _compat
 from .blender import distortion as _distortion
 from .blender import fit as _fit
+from .blender import generate_cage as _generate_cage
 from .blender import handles as _handles
 from .blender import layers as _layers
 from .blender import nodes as _nodes
@@ -26,11 +28,13 @@ from .blender.bind_job import BindError
 from .blender.bind_job import bind as _bind
 from .blender.bind_job import unbind as _unbind
 from .blender.live_update import binding_info as _binding_info
+from .core.cage_generation import CageGenerationError
 from .core.errors import DistortionError, RigidifyError
 
 __all__ = ["bind", "unbind", "binding_info", "cage_modifiers", "set_cage_settings", "BindError",
            "rigidify", "fit_cage", "add_handle", "distortion_maps", "fit_cage_frames",
-           "check_writable", "RigidifyError", "DistortionError"]
+           "check_writable", "RigidifyError", "DistortionError", "generate_cage",
+           "CageGenerationError"]
 
 
 def bind(target, cage, *, allow_open: bool = False, memory_limit: int | None = None,
@@ -195,3 +199,21 @@ def distortion_maps(target, progress=None) -> dict:
     "volume_min", "hessian_max", "seconds"}.  Raises DistortionError (also when progress returns
     False).  With target.mvc_cage.distortion_maps on, rigidify and fit_cage rewrite them."""
     return _distortion.write_distortion_maps(target, progress=progress)
+
+
+def generate_cage(objects, *, vertex_count: int = 150, margin: float | None = None,
+                  symmetry: str | None = None, bind: bool = False, progress=None) -> dict:
+    """Generate a closed, outward, self-intersection-free cage around mesh objects, every vertex
+    of their evaluated meshes inside it at least margin (world units; default half a percent of
+    their bounding-box diagonal) from its surface, with about vertex_count vertices, optionally
+    mirror-symmetric across the first object's "X", "Y" or "Z" plane.
+
+    The cage is a new object "<first object's name>_cage" drawn as wire, at the first object's
+    location and rotation.  bind=True binds every object to it.  progress(fraction, stage) may
+    return False to cancel.  Returns a dict: cage, vertices, triangles, margin, min_distance,
+    max_distance (mesh vertices to the cage surface), volume_ratio (cage / meshes), seconds,
+    stages, message (and binds with bind=True).  Raises CageGenerationError with one line
+    (ComputationCancelled when cancelled); nothing is added to the file then.
+    """
+    return _generate_cage.generate(objects, vertex_count=vertex_count, margin=margin,
+                                   symmetry=symmetry, bind=bind, progress=progress)

@@ -64,6 +64,14 @@ class LiveSolve:
     settings: tuple
 
 
+@dataclass
+class JobProgress:
+    """A job operator (Bind, Fit Frames) running on an object, for its panel."""
+
+    label: str  # the operator's label
+    percent: int = 0
+
+
 # target.session_uid -> its live-update state
 targets: dict[int, TargetState] = {}
 # target.session_uid -> its distortion maps' state
@@ -77,6 +85,11 @@ live_solved: dict[int, LiveSolve] = {}
 # kept by the Live setting's update and the depsgraph's new objects, so that an update does not
 # scan every object of the file
 live_cages: dict | None = None
+# obj.session_uid -> the job running on it (the panels show its progress)
+jobs: dict[int, JobProgress] = {}
+# (obj.session_uid, operator label) -> the one line of that job's last failure on it, shown by
+# the panels until the job runs again (a report in the status bar is gone in seconds)
+job_errors: dict[tuple[int, str], str] = {}
 
 
 def clear_on_undo() -> None:
@@ -86,6 +99,7 @@ def clear_on_undo() -> None:
     targets.clear()
     distortion.clear()
     live_solved.clear()
+    job_errors.clear()
     registry.invalidate()
 
 

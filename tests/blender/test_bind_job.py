@@ -11,7 +11,6 @@ wrong (NaN anywhere) stores nothing; what is imprecise (open cage, far vertices)
 import os
 import re
 import tracemalloc
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -34,7 +33,6 @@ from mvc_cage_addon import (  # noqa: E402
 )
 from mvc_cage_addon.blender import (  # noqa: E402
     bind_job,
-    panels,
     storage,
 )
 from mvc_cage_addon.blender.operators import (  # noqa: E402
@@ -105,19 +103,10 @@ class OperatorRun:
 
 
 def draw_panel(target) -> list[str]:
-    """The labels the N-panel draws for target (drawn into a recording layout)."""
-    labels = []
+    """The messages the sidebar shows for target (drawn into a recording layout)."""
+    from sidebar_layout import sidebar_messages
 
-    class Layout:
-        def label(self, text="", **_):
-            labels.append(text)
-
-        def __getattr__(self, name):  # row, box, prop, operator, prop_search...
-            return lambda *args, **kwargs: self
-
-    with bpy.context.temp_override(object=target, active_object=target):
-        panels.MVC_CAGE_PT_panel.draw(SimpleNamespace(layout=Layout()), bpy.context)
-    return labels
+    return sidebar_messages(target)
 
 
 # -- item 12: NaN in a target vertex; every failure path of the operator -------------------------
