@@ -310,6 +310,39 @@ def test_applying_one_cage_keeps_the_other(scene, capfd):
     np.testing.assert_allclose(moved(target), np.tile([0.5, 0.0, 0.0], (162, 1)), atol=1e-5)
 
 
+def test_applying_the_first_of_two_posed_cages_is_no_edit_for_the_other(scene, tmp_path, capfd):
+    """Apply writes the posed shape into the mesh; the cage below keeps deforming it with no
+    "edited since binding", the saved file bakes, and a real edit afterwards is still flagged."""
+    target, big, small = two_boxes()
+    big.location.x = 0.25  # posed
+    small.location.y = 0.125
+    bpy.context.view_layer.update()
+    shown_before = evaluated_positions(target).copy()
+    first, second = api.cage_modifiers(target)
+    with bpy.context.temp_override(object=target, active_object=target):
+        bpy.ops.object.modifier_apply(modifier=first.name)
+    bpy.context.view_layer.update()
+    out = capfd.readouterr().out
+    assert "binding removed" in out and "edited" not in out, out
+    np.testing.assert_allclose(evaluated_positions(target), shown_before, atol=1e-5)
+    assert api.binding_info(target, second)["status"] == ""
+    small.location.y = 0.25  # the remaining cage still deforms the applied shape (0.25 in all)
+    np.testing.assert_allclose(moved(target), np.tile([0.0, 0.25, 0.0], (162, 1)), atol=1e-5)
+    path = tmp_path / "applied.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    code, out = run("blender", "bake.py", path, ["--targets", "Ball", "--frames", "1", "2",
+                                                  "--npz", str(tmp_path / "applied.npz")], capfd)
+    assert code == 0 and "edited" not in out, out
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    target = bpy.data.objects["Ball"]
+    second = api.cage_modifiers(target)[0]
+    assert api.binding_info(target, second)["status"] == ""  # reopened: no edit either
+    target.data.vertices[0].co.x += 0.01  # an edit is still one
+    target.data.update()
+    bpy.context.view_layer.update()
+    assert "edited since binding" in api.binding_info(target, second)["status"]
+
+
 def test_a_duplicated_object_has_both_cages_of_its_own(scene):
     target, big, small = two_boxes()
     with bpy.context.temp_override(active_object=target, object=target,

@@ -109,6 +109,31 @@ def check_target(target) -> None:
             _check_fingerprint(target, layer, entry)
 
 
+def end_applied(target) -> None:
+    """End the bindings whose MVC Cage modifier was applied or removed (before the fingerprint
+    check of this update).  Applying one writes its result into the mesh: for the other
+    bindings that is no edit (they deform the mesh as it reaches them, the applied result
+    included), so their fingerprints are taken again, unless they were flagged as edited."""
+    gone = [layer for layer in layers.bound(target) if layer.modifier is None]
+    if not gone:
+        return
+    for layer in gone:
+        _end_binding(target, layer, "its MVC Cage modifier was applied or removed"
+                     if layer.primary else "an MVC Cage modifier was applied or removed")
+    if target.library is not None or target.override_library is not None:
+        return  # the library's binding is not ours to change
+    now = None
+    for layer in layers.bound(target):
+        entry = state.targets.get(layer.state_key)
+        data = layer.data
+        if (entry is None or "edited" in entry.notes or layer.modifier is None
+                or len(target.data.vertices) != data.get("base_vertices", data["shape"][0])):
+            continue  # (no session state: the fingerprint check decides, as on opening)
+        if now is None:
+            now = fingerprint(mesh_vertices(target.data).astype(np.float32))
+        data["target_fingerprint"] = now
+
+
 def _check_fingerprint(target, layer, entry) -> None:
     data = layer.data
     if data is None or layer.modifier is None:
@@ -407,6 +432,7 @@ def update_all(scene, depsgraph, updates=(), structural: bool | None = None) -> 
         try:
             if structural:
                 release_deleted_cage(obj)
+            end_applied(obj)
             if obj.data.name in edited:
                 check_target(obj)
             update_target(obj, depsgraph)
