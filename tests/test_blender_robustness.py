@@ -150,6 +150,33 @@ def test_cage_deleted_renamed_or_edited_freezes_without_errors(scene):
     assert "deleted" in api.binding_info(target)["status"]
 
 
+@pytest.mark.parametrize("bad_value", [np.nan, np.inf])
+def test_a_cage_vertex_turning_non_finite_freezes_the_target_and_names_it(scene, capfd,
+                                                                          bad_value):
+    """A rig or driver glitch making a bound cage vertex NaN or infinite: the target stays at
+    its last good shape (never NaN), the panel status and the console name the vertex; once
+    the vertex is finite again the target follows the cage."""
+    target, cage = sphere_target(), box_cage()
+    api.bind(target, cage)
+    cage_rest = own_positions(cage).astype(float)
+    set_vertices(cage, cage_rest + [0.25, 0.0, 0.0])
+    bpy.context.view_layer.update()
+    good = evaluated_positions(target).copy()
+    glitch = cage_rest.copy()
+    glitch[3] = bad_value
+    set_vertices(cage, glitch)
+    bpy.context.view_layer.update()
+    np.testing.assert_allclose(evaluated_positions(target), good, atol=1e-6)
+    status = api.binding_info(target)["status"]
+    assert "'Cage' has NaN or infinite coordinates at vertex 3" in status, status
+    assert "NaN or infinite coordinates at vertex 3" in capfd.readouterr().out
+    set_vertices(cage, cage_rest + [0.0, 0.5, 0.0])
+    bpy.context.view_layer.update()
+    np.testing.assert_allclose(evaluated_positions(target), own_positions(target) + [0, 0.5, 0],
+                               atol=1e-5)
+    assert api.binding_info(target)["status"] == ""
+
+
 def test_target_vertex_count_change_freezes(scene):
     target, cage = sphere_target(), box_cage()
     api.bind(target, cage)

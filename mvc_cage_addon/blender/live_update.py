@@ -18,6 +18,7 @@ import numpy as np
 
 from . import compat, compensation, distortion, layers, nodes, registry, state, storage, threads
 from .carrier import ensure_carrier, remove_carrier, write_positions
+from .diagnostics import index_list
 from .mesh_data import cage_to_target, mesh_vertices, read_cage, transform
 from .messages import bind_warnings
 from .storage import FORMAT_VERSION, fingerprint, view
@@ -355,6 +356,11 @@ def _update_layer(target, layer, depsgraph, share=None) -> None:
                               "bound with (reordered or edited): frozen at the last good shape, "
                               "rebind")
         return
+    bad = _non_finite(read.local, relative)
+    if bad:
+        _freeze(layer, entry, f"the cage '{cage.name}' has NaN or infinite coordinates at {bad}: "
+                              "frozen at the last good shape")
+        return
     _note(layer, entry, "source", None if read.source == "evaluated" else
           f"the cage '{cage.name}' has modifiers that change its topology: it deforms from its "
           "own mesh, its modifiers and shape keys are not followed")
@@ -393,6 +399,20 @@ def _update_layer(target, layer, depsgraph, share=None) -> None:
     entry.increments = 0
     write_positions(target, entry.offsets, layer)
     _distortion(target, layer, entry, rest, moved)
+
+
+def _non_finite(cage_local: np.ndarray, cage_to_target_matrix: np.ndarray) -> str:
+    """Which part of the cage as read is NaN or infinite ("" when all is finite): a rig or
+    driver glitch must freeze the target, not turn every vertex of it NaN.
+    cage_local: (V,3) float64; cage_to_target_matrix: (4,4)."""
+    if not np.isfinite(cage_to_target_matrix).all():
+        return "its object transform (or the target's)"
+    bad = np.flatnonzero(~np.isfinite(cage_local).all(axis=1))
+    if len(bad) == 0:
+        return ""
+    if len(bad) == 1:
+        return f"vertex {int(bad[0])}"
+    return f"{len(bad)} vertices: {index_list(bad)}"
 
 
 def _distortion(target, layer, entry, rest, moved) -> None:
