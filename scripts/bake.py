@@ -26,7 +26,8 @@
 
 MVC Cage modifiers are found by their node group, whatever their names.
 Every frame is checked first: a frame whose binding reports a problem (a frozen or edited
-binding) stops the bake with exit code 1, naming the frame. Outputs are written whole or not at
+binding, a cage vertex NaN or infinite) or whose positions are not finite stops the bake with
+exit code 1, naming the frame. Outputs are written whole or not at
 all; their folders are checked writable before any work. Exit codes: 0 baked, 2 usage or input
 error, 1 failure.
 """
@@ -185,6 +186,7 @@ def step_frames(api, targets, frames, out: dict | None = None) -> None:
     """Set each frame in turn, check every target's binding, and (with out) write the evaluated
     positions into out[name] : (frames, vertices, 3) float32."""
     import bpy
+    import numpy as np
 
     scene = bpy.context.scene
     read = out is not None
@@ -197,8 +199,15 @@ def step_frames(api, targets, frames, out: dict | None = None) -> None:
                 status = (api.binding_info(target, modifier) or {}).get("status")
                 if status:
                     raise _cli.Failure(f"frame {frame}: '{target.name}': {status}")
+            positions = _cli.evaluated_vertices(target, depsgraph)
+            # Whatever made them (a modifier above, a frozen binding's carrier), non-finite
+            # positions are never written.
+            bad = np.flatnonzero(~np.isfinite(positions).all(axis=1))
+            if len(bad):
+                raise _cli.Failure(
+                    f"frame {frame}: '{target.name}': {len(bad)} of its {len(positions)} "
+                    f"vertices are NaN or infinite (first {int(bad[0])}): nothing was written")
             if read:
-                positions = _cli.evaluated_vertices(target, depsgraph)
                 if positions.shape != out[target.name].shape[1:]:
                     raise _cli.Failure(
                         f"frame {frame}: '{target.name}' evaluates to {len(positions)} "

@@ -291,3 +291,56 @@ def test_a_toggle_changed_after_a_bake_is_left_as_the_user_set_it(bound_file, tm
                 bake_script().user_state(ball) if hasattr(owner, "name")}
     assert ("Displace", "show_viewport") in restored
     assert ("Displace", "show_render") not in restored  # not as the bake left it: the user's
+
+
+def add_keyed_shape_key(obj, name: str, positions: np.ndarray, keys) -> None:
+    """A shape key holding `positions` (object space), its value keyed at (frame, value)."""
+    if obj.data.shape_keys is None:
+        obj.shape_key_add(name="Basis")
+    key = obj.shape_key_add(name=name)
+    key.data.foreach_set("co", positions.astype(np.float32).ravel())
+    for frame, value in keys:
+        key.value = value
+        key.keyframe_insert("value", frame=frame)
+
+
+@pytest.mark.parametrize("option", ["--npz", "--shape-keys"])
+def test_a_frame_with_a_nan_cage_vertex_stops_the_bake_before_writing(bound_file, tmp_path,
+                                                                      capfd, option):
+    """A cage shape key with a NaN vertex (a broken corrective) keyed on at frame 3: exit 1
+    naming the frame and the vertex, and no output."""
+    bpy.ops.wm.open_mainfile(filepath=str(bound_file))
+    cage = bpy.data.objects["Cage"]
+    broken = own_positions(cage).astype(float)
+    broken[3] = np.nan
+    add_keyed_shape_key(cage, "Broken", broken, ((1, 0.0), (2, 0.0), (3, 1.0)))
+    bpy.context.scene.frame_set(1)
+    path = tmp_path / "broken.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    output = tmp_path / ("cache.npz" if option == "--npz" else "keys.blend")
+    extra = [str(output)] if option == "--npz" else ["--output", str(output)]
+    code, out = run("blender", "bake.py", path,
+                    ["--targets", "Ball", "--frames", "1", "3", option, *extra], capfd)
+    assert code == 1, out
+    assert ("error: frame 3: 'Ball': the cage 'Cage' has NaN or infinite coordinates at "
+            "vertex 3") in out, out
+    assert not output.exists()
+
+
+def test_non_finite_positions_stop_the_bake_whatever_made_them(bound_file, tmp_path, capfd):
+    """A modifier above MVC Cage making the mesh NaN at frame 2: the binding is fine, the
+    positions are not; exit 1 naming the frame, nothing written."""
+    bpy.ops.wm.open_mainfile(filepath=str(bound_file))
+    ball = bpy.data.objects["Ball"]
+    displace = add_displace_above(ball, 0.0)
+    for frame, strength in ((1, 0.0), (2, float("nan"))):
+        displace.strength = strength
+        displace.keyframe_insert("strength", frame=frame)
+    path = tmp_path / "nan_above.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    output = tmp_path / "cache.npz"
+    code, out = run("blender", "bake.py", path,
+                    ["--targets", "Ball", "--frames", "1", "3", "--npz", str(output)], capfd)
+    assert code == 1, out
+    assert "error: frame 2: 'Ball': " in out and "are NaN or infinite" in out, out
+    assert not output.exists()
