@@ -203,50 +203,6 @@ def moved(target) -> np.ndarray:
     return evaluated_positions(target) - own_positions(target)
 
 
-def world_positions(obj) -> np.ndarray:
-    bpy.context.view_layer.update()
-    matrix = np.array(obj.matrix_world)
-    return evaluated_positions(obj).astype(float) @ matrix[:3, :3].T + matrix[:3, 3]
-
-
-def test_moving_the_target_under_stacked_cages_keeps_the_mesh_on_them(scene):
-    """The target object's own motion is compensated once, as with one cage: moved, turned or a
-    linked duplicate placed elsewhere, its mesh stays on the cages; a cage's motion still
-    carries over."""
-    target, big, small = two_boxes()
-    at_rest_world = world_positions(target)
-    target.location = (1.0, -0.5, 0.25)
-    target.rotation_euler = (0.2, 0.0, 0.7)
-    np.testing.assert_allclose(world_positions(target), at_rest_world, atol=1e-5)
-    duplicate = target.copy()  # a linked duplicate (Alt+D) placed 3 units away
-    duplicate.location = (3.0, 0.0, 0.0)
-    bpy.context.scene.collection.objects.link(duplicate)
-    np.testing.assert_allclose(world_positions(duplicate), at_rest_world, atol=1e-5)
-    small.location.y = 0.25  # the second cage's motion is carried over, in world
-    np.testing.assert_allclose(world_positions(target) - at_rest_world,
-                               np.tile([0.0, 0.25, 0.0], (162, 1)), atol=1e-5)
-
-
-def test_masks_that_partition_the_mesh_keep_it_on_the_cages_when_the_target_moves(scene):
-    target, big, small = two_boxes()
-    upper = [i for i, v in enumerate(target.data.vertices) if v.co.z > 0.0]
-    lower = target.vertex_groups.new(name="Lower")
-    lower.add([i for i in range(162) if i not in upper], 1.0, "REPLACE")
-    top = target.vertex_groups.new(name="Upper")
-    top.add(upper, 1.0, "REPLACE")
-    first, second = api.cage_modifiers(target)
-    api.set_cage_settings(target, first, vertex_group="Lower")
-    api.set_cage_settings(target, second, vertex_group="Upper")
-    at_rest_world = world_positions(target)
-    target.location = (0.5, 0.0, 0.0)
-    np.testing.assert_allclose(world_positions(target), at_rest_world, atol=1e-5)
-    small.location.x = 0.25  # only the upper half follows the small cage
-    shift = world_positions(target) - at_rest_world
-    np.testing.assert_allclose(shift[upper], np.tile([0.25, 0.0, 0.0], (len(upper), 1)),
-                               atol=1e-5)
-    np.testing.assert_allclose(shift[np.setdiff1d(np.arange(162), upper)], 0.0, atol=1e-5)
-
-
 def test_each_cage_has_its_own_strength_toggles_and_binding(scene):
     target, big, small = two_boxes()
     first, second = api.cage_modifiers(target)

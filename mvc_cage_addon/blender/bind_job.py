@@ -13,17 +13,7 @@ from ..core.cage import diagnose_cage, prepare_cage
 from ..core.errors import CageError
 from ..core.mvc import evaluate
 from ..core.tolerances import EXTRAPOLATION_RANGE
-from . import (
-    compensation,
-    distortion,
-    layers,
-    live_update,
-    memory,
-    nodes,
-    registry,
-    rigidify,
-    storage,
-)
+from . import distortion, layers, live_update, memory, nodes, registry, rigidify, storage
 from .carrier import ensure_carrier, remove_carrier
 from .diagnostics import faces_of_triangles, index_list
 from .mesh_data import cage_to_target, incoming_vertices, mesh_vertices, read_cage, transform
@@ -84,8 +74,6 @@ class BindJob:
         self.cage_local, self.cage_source, self.cage_topology = (read.local, read.source,
                                                                  read.topology)
         self.cage_to_target = cage_to_target(cage, target, depsgraph)
-        # The frame the rest positions are in (stacked bindings share its motion's compensation).
-        self.target_matrix = compensation.target_matrix(target, depsgraph)
         self.cage_vertices = transform(self.cage_to_target, read.local)
         self.triangles = read.triangles
         self.notes = []
@@ -194,7 +182,6 @@ class BindJob:
             "rest_cage": self.cage_local.astype(np.float64).ravel(),
             "rest_cage_in_target": self.cage_vertices.astype(np.float64).ravel(),
             "cage_to_target": self.cage_to_target.astype(np.float64).ravel(),
-            compensation.TARGET_MATRIX: self.target_matrix.ravel(),
             "bound_positions": self.points.astype(np.float32).ravel(),
             "cage_topology": self.cage_topology,
             "cage_source": self.cage_source,

@@ -16,7 +16,7 @@ shape (or passed through) with a status for the panel and one console line.
 import bpy
 import numpy as np
 
-from . import compat, compensation, distortion, layers, nodes, registry, state, storage, threads
+from . import compat, distortion, layers, nodes, registry, state, storage, threads
 from .carrier import ensure_carrier, remove_carrier, write_positions
 from .diagnostics import index_list
 from .mesh_data import cage_to_target, mesh_vertices, read_cage, transform
@@ -303,20 +303,15 @@ def _incoming_mismatch(target, depsgraph, data) -> bool:
 def update_target(target, depsgraph) -> None:
     """Update each of the target's bindings (layers, in stack order) and pass its unbound MVC
     Cage modifiers through."""
-    bound = layers.bound(target)
-    # Stacked bindings share the compensation of the target object's own motion.
-    shares = compensation.shares(target, bound, depsgraph) if len(bound) > 1 else {}
     for layer in layers.of(target):
         if layer.data is None:
             _detach_unbound_modifier(target, layer.modifier)
         else:
-            _update_layer(target, layer, depsgraph, shares.get(layer.key))
+            _update_layer(target, layer, depsgraph)
 
 
-def _update_layer(target, layer, depsgraph, share=None) -> None:
-    """Write lambda(rest) @ (cage_now - cage_rest) into the layer's carrier if the cage moved.
-    share: (N,) the fraction of the target's own motion this binding compensates (None: all of
-    it, see compensation.py)."""
+def _update_layer(target, layer, depsgraph) -> None:
+    """Write lambda(rest) @ (cage_now - cage_rest) into the layer's carrier if the cage moved."""
     modifier, data = layer.modifier, layer.data
     entry = _entry(target, layer)
     if modifier is None:
@@ -366,21 +361,15 @@ def _update_layer(target, layer, depsgraph, share=None) -> None:
           "own mesh, its modifiers and shape keys are not followed")
     rest = np.frombuffer(memoryview(data["rest_cage_in_target"]), np.float64).reshape(-1, 3)
     moved = (transform(relative, read.local) - rest).astype(np.float32)
-    target_part = split = None
-    if share is not None:
-        motion = compensation.target_motion(target, data, depsgraph)
-        target_part = (transform(motion, rest) - rest).astype(np.float32)
-        split = motion.tobytes() + share.tobytes()
     last, offsets = entry.cage_moved, entry.offsets
     carrier = layer.carrier()
     carrier_ok = len(carrier.data.vertices) == n and offsets is not None
-    if last is not None and carrier_ok and not entry.status and split == entry.split:
+    if last is not None and carrier_ok and not entry.status:
         changed = np.flatnonzero((moved != last).any(axis=1))
         if len(changed) == 0:
             _distortion(target, layer, entry, rest, moved)  # switched on since the last change
             return
-        if (split is None and len(changed) <= INCREMENTAL_FRACTION * v
-                and entry.increments < INCREMENTAL_LIMIT):
+        if len(changed) <= INCREMENTAL_FRACTION * v and entry.increments < INCREMENTAL_LIMIT:
             offsets += weights_t[changed].T @ (moved[changed] - last[changed])
             entry.increments += 1
             entry.cage_moved = moved
@@ -392,10 +381,6 @@ def _update_layer(target, layer, depsgraph, share=None) -> None:
         _say(layer, entry, "")
     entry.cage_moved = moved
     entry.offsets = deform(weights_t, moved)
-    if split is not None:  # the bindings above compensate the rest of the target's motion
-        entry.offsets -= ((1.0 - share)[:, None] * deform(weights_t, target_part)).astype(
-            np.float32)
-    entry.split = split
     entry.increments = 0
     write_positions(target, entry.offsets, layer)
     _distortion(target, layer, entry, rest, moved)

@@ -36,8 +36,6 @@ class TargetState:
     notes: dict[str, str] = field(default_factory=dict)
     # the last line printed about it (one console line per change of state)
     printed: str = ""
-    # what the last full update split off the target's own motion (compensation.py), or None
-    split: bytes | None = None
 
 
 @dataclass
