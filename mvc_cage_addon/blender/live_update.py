@@ -16,7 +16,7 @@ shape (or passed through) with a status for the panel and one console line.
 import bpy
 import numpy as np
 
-from . import compat, distortion, layers, nodes, registry, state, storage, threads
+from . import compat, distortion, layers, nodes, registry, render_traps, state, storage, threads
 from .carrier import ensure_carrier, remove_carrier, write_positions
 from .diagnostics import index_list
 from .mesh_data import cage_to_target, mesh_vertices, read_cage, transform
@@ -504,4 +504,6 @@ def binding_info(target, modifier=None) -> dict | None:
         "status": (entry.status if entry else "") or _static_status(
             target, data, layer.modifier, layer.primary) or notes,
         "warnings": bind_warnings(data),
+        # Not stored: the stack can change after the bind.
+        "render_warnings": render_traps.render_trap_messages(target, layer.modifier),
     }

@@ -71,23 +71,29 @@ class MVCCageSettings(bpy.types.PropertyGroup):
         name="Positions", type=bpy.types.Object, override=OVERRIDABLE,
         description="Faces-free mesh holding the deformed positions (managed by the add-on)")
     allow_open: bpy.props.BoolProperty(name="Allow Open Cage", default=False, override=OVERRIDABLE,
-                                       description="Bind to a cage with holes (with a warning)")
+                                       description="Bind to a cage with holes (with a warning "
+                                                   "saying how far its weights miss the mesh)")
     strength: bpy.props.FloatProperty(name="Strength", default=1.0, min=0.0, max=1.0,
-                                      update=_update_modifier, override=OVERRIDABLE)
+                                      update=_update_modifier, override=OVERRIDABLE,
+                                      description="How much of the cage's motion the mesh "
+                                                  "follows")
     vertex_group: bpy.props.StringProperty(name="Vertex Group", update=_update_modifier,
                                            override=OVERRIDABLE,
                                            description="Only deform these vertices")
     invert_mask: bpy.props.BoolProperty(name="Invert", update=_update_modifier,
-                                        override=OVERRIDABLE)
+                                        override=OVERRIDABLE,
+                                        description="Deform the vertices outside the group")
     show_viewport: bpy.props.BoolProperty(name="Viewport", default=True, update=_update_modifier,
-                                          override=OVERRIDABLE)
+                                          override=OVERRIDABLE,
+                                          description="Deform in the viewport")
     show_render: bpy.props.BoolProperty(name="Render", default=True, update=_update_modifier,
-                                        override=OVERRIDABLE)
+                                        override=OVERRIDABLE, description="Deform in renders")
     cache_jacobians: bpy.props.BoolProperty(
         name="Cache Jacobians", default=False,
         description="Store the coordinates' gradients at this mesh's vertices with the binding "
-                    "(N x V x 3 float32), so that distortion maps follow the cage without "
-                    "re-evaluating them")
+                    "(N x V x 3 float32, for N vertices and a cage of V), so that distortion "
+                    "maps follow the cage without re-evaluating them. Hessians are not cached "
+                    "(three times as large): mvc_hessian is computed on request")
     distortion_maps: bpy.props.BoolProperty(
         name="Distortion Maps", default=False, update=_distortion_switched,
         description="Rewrite this mesh's attributes mvc_stretch, mvc_volume and mvc_hessian "
@@ -187,9 +193,33 @@ class MVCCagePreferences(bpy.types.AddonPreferences):
         self.layout.prop(self, "memory_limit_mib")
 
 
+SYMMETRY_ITEMS = (
+    ("NONE", "None", "No symmetry"),
+    ("X", "X", "Mirror-symmetric across the active object's YZ plane"),
+    ("Y", "Y", "Mirror-symmetric across the active object's XZ plane"),
+    ("Z", "Z", "Mirror-symmetric across the active object's XY plane"),
+)
+
+
+class MVCGenerateSettings(bpy.types.PropertyGroup):
+    """The Generate Cage box's settings (Scene.mvc_generate), passed to the operator."""
+
+    vertex_count: bpy.props.IntProperty(
+        name="Vertices", default=150, min=4, soft_max=1000,
+        description="About this many cage vertices (100-300 suit posing by hand)")
+    margin: bpy.props.FloatProperty(
+        name="Margin", default=0.0, min=0.0, subtype="DISTANCE", precision=4,
+        description="Least distance from every vertex to the cage surface (0: half a percent "
+                    "of the meshes' size)")
+    symmetry: bpy.props.EnumProperty(name="Symmetry", items=SYMMETRY_ITEMS, default="NONE")
+    bind: bpy.props.BoolProperty(name="Bind after Generating", default=True,
+                                 description="Bind the selected meshes to the new cage")
+
+
 # (owner type, attribute, group): the pointers registered once the groups are.
 POINTERS = (
     (bpy.types.Object, "mvc_cage", MVCCageSettings, OVERRIDABLE),
     (bpy.types.Object, "mvc_rigidify", MVCRigidifySettings, set()),
     (bpy.types.Object, "mvc_handle", MVCHandleSettings, set()),
+    (bpy.types.Scene, "mvc_generate", MVCGenerateSettings, set()),
 )
