@@ -299,6 +299,40 @@ def test_applying_the_first_of_two_posed_cages_is_no_edit_for_the_other(scene, t
     assert "edited since binding" in api.binding_info(target, second)["status"]
 
 
+OVERLAP = "the deformations add up, so motion shared by the cages, or of the target object, "
+
+
+def test_stacked_cages_without_masks_are_told_their_motions_add_up(scene):
+    """Unmasked stacked cages add up (as Mesh Deform's do): a target moved by +1 puts the mesh
+    at -1 in world with two still cages.  The bind report, binding_info and the panel say so for
+    each cage without a mask, and stop once the masks are set."""
+    vertices, faces = icosphere(2)
+    target = mesh_object("Ball", 0.5 * vertices, faces)
+    big, small = box_cage("Big", 2.0), box_cage("Small", 1.5)
+    assert not any(OVERLAP in w for w in api.bind(target, big)["warnings"])  # alone: fine
+    report = api.bind(target, small)["warnings"]
+    assert any(w.startswith("no mask, stacked with 'MVC Cage': ") and OVERLAP in w
+               for w in report), report
+    first, second = api.cage_modifiers(target)
+    assert any(OVERLAP in w for w in api.binding_info(target, first)["warnings"])
+    world_before = evaluated_positions(target) + target.location  # (identity rotation, scale)
+    target.location.x = 1.0
+    bpy.context.view_layer.update()
+    shift = evaluated_positions(target) + np.array(target.location) - world_before
+    np.testing.assert_allclose(shift, np.tile([-1.0, 0.0, 0.0], (162, 1)), atol=1e-5)
+    upper = [v.index for v in target.data.vertices if v.co.z > 0.0]
+    target.vertex_groups.new(name="Upper").add(upper, 1.0, "REPLACE")
+    api.set_cage_settings(target, second, vertex_group="Upper")
+    assert not any(OVERLAP in w for w in api.binding_info(target, second)["warnings"])
+    assert any(OVERLAP in w for w in api.binding_info(target, first)["warnings"])  # still none
+    target.vertex_groups.new(name="Lower").add(
+        [i for i in range(162) if i not in upper], 1.0, "REPLACE")
+    api.set_cage_settings(target, first, vertex_group="Lower")
+    bpy.context.view_layer.update()
+    assert not any(OVERLAP in w for m in (first, second)
+                   for w in api.binding_info(target, m)["warnings"])
+
+
 def test_a_duplicated_object_has_both_cages_of_its_own(scene):
     target, big, small = two_boxes()
     with bpy.context.temp_override(active_object=target, object=target,
@@ -326,6 +360,8 @@ def test_bind_script_stacks_a_second_cage(scene, tmp_path, capfd):
     for cage in ("Big", "Small"):
         code, out = run("blender", "bind.py", path, ["--cage", cage, "--targets", "Ball"], capfd)
         assert code == 0, out
+        # The second, unmasked like the first, is told its deformation adds to the first's.
+        assert ("no mask, stacked with 'MVC Cage'" in out) == (cage == "Small"), out
     bpy.ops.wm.open_mainfile(filepath=str(path))
     target = bpy.data.objects["Ball"]
     assert [api.binding_info(target, m)["cage"] for m in api.cage_modifiers(target)] == [
@@ -347,6 +383,7 @@ def test_the_panel_and_its_buttons_work_on_the_active_modifier(scene, monkeypatc
     target.modifiers.active = second
     labels = draw_panel(target)
     assert "MVC Cage: Big" in labels and "MVC Cage.001: Small (active)" in labels, labels
+    assert "no mask, stacked with 'MVC Cage'" in " ".join(labels), labels  # both unmasked
     # The active modifier's binding, in the label and value columns.
     assert labels[labels.index("Cage", labels.index("MVC Cage.001: Small (active)")) + 1] == \
         "Small", labels

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from . import nodes
+from . import compat, nodes
 from .storage import PROPERTY
 
 EXTRA_PREFIX = PROPERTY + "."
@@ -143,3 +143,27 @@ def of_modifier(target, modifier) -> Layer:
 def has_binding(target) -> bool:
     return target.type == "MESH" and any(
         key == PROPERTY or key.startswith(EXTRA_PREFIX) for key in target.keys())
+
+
+def mask_name(layer) -> str:
+    """The vertex group the layer's modifier is masked by ("" for none), as its node group
+    reads it (the first binding's is the panel's Vertex Group, copied into its modifier)."""
+    modifier = layer.modifier
+    return compat.modifier_input_attribute(
+        modifier, nodes.socket_identifier("Mask", modifier.node_group))
+
+
+def overlap_warnings(target, layer) -> list[str]:
+    """A binding with no mask stacked with another one: the two deformations add up over the
+    mesh, as with Mesh Deform, so a motion common to the cages (a rig's root) or the target's
+    own motion is counted once per cage.  One line, or none."""
+    if layer.modifier is None or layer.modifier.node_group is None or mask_name(layer):
+        return []
+    others = [other for other in bound(target)
+              if other.key != layer.key and other.modifier is not None]
+    if not others:
+        return []
+    names = ", ".join(f"'{other.modifier.name}'" for other in others)
+    return [f"no mask, stacked with {names}: the deformations add up, so motion shared by the "
+            "cages, or of the target object, counts once per cage; give each cage a mask (a "
+            "vertex group)"]

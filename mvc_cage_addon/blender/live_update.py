@@ -503,7 +503,7 @@ def binding_info(target, modifier=None) -> dict | None:
         "beyond_range": data.get("beyond_range", 0),
         "status": (entry.status if entry else "") or _static_status(
             target, data, layer.modifier, layer.primary) or notes,
-        "warnings": bind_warnings(data),
+        "warnings": bind_warnings(data) + layers.overlap_warnings(target, layer),
         # Not stored: the stack can change after the bind.
         "render_warnings": render_traps.render_trap_messages(target, layer.modifier),
     }
