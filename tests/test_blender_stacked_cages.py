@@ -333,6 +333,38 @@ def test_stacked_cages_without_masks_are_told_their_motions_add_up(scene):
                    for w in api.binding_info(target, m)["warnings"])
 
 
+def test_add_cage_before_its_bind_leaves_the_first_binding_alone(scene, tmp_path, capfd):
+    """Add Cage puts an unbound MVC Cage modifier below: it passes the mesh through (marking it),
+    which is no word about the first binding: that keeps deforming with no "no longer has the N
+    vertices" and the file bakes; a real vertex count change is still told."""
+    vertices, faces = icosphere(2)
+    target = mesh_object("Ball", 0.5 * vertices, faces)
+    big = box_cage("Big", 2.0)
+    api.bind(target, big)
+    big.location.x = 0.25
+    bpy.context.view_layer.update()
+    bpy.context.view_layer.objects.active = target
+    with bpy.context.temp_override(object=target, active_object=target):
+        assert bpy.ops.mvc_cage.add_cage() == {"FINISHED"}
+    bpy.context.view_layer.update()
+    first, added = api.cage_modifiers(target)
+    assert api.binding_info(target, first)["status"] == ""
+    assert "no longer has" not in capfd.readouterr().out
+    np.testing.assert_allclose(moved(target), np.tile([0.25, 0.0, 0.0], (162, 1)), atol=1e-5)
+    path = tmp_path / "added.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    code, out = run("blender", "bake.py", path, ["--targets", "Ball", "--frames", "1", "2",
+                                                  "--npz", str(tmp_path / "added.npz")], capfd)
+    assert code == 0 and "no longer has" not in out, out
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    target = bpy.data.objects["Ball"]
+    target.data.vertices.add(1)
+    target.data.update()
+    bpy.context.view_layer.update()
+    status = api.binding_info(target, api.cage_modifiers(target)[0])["status"]
+    assert "no longer has the 162 vertices" in status, status
+
+
 def test_a_duplicated_object_has_both_cages_of_its_own(scene):
     target, big, small = two_boxes()
     with bpy.context.temp_override(active_object=target, object=target,

@@ -287,7 +287,7 @@ def _static_status(target, data, modifier, primary: bool = True) -> str:
     return ""
 
 
-def _incoming_mismatch(target, depsgraph, data) -> bool:
+def _incoming_mismatch(target, depsgraph, data, modifier) -> bool:
     """Whether the node group passed the mesh through (its vertex count is not the bound one)."""
     if target.data.is_editmode:
         # In edit mode the evaluated mesh wraps the edit mesh and shows no attributes: count
@@ -297,7 +297,20 @@ def _incoming_mismatch(target, depsgraph, data) -> bool:
         count = len(bmesh.from_edit_mesh(target.data).verts)
         return count != data.get("base_vertices", data["shape"][0])
     mesh = target.evaluated_get(depsgraph).data
-    return mesh is not None and mesh.attributes.get(nodes.COUNT_MISMATCH) is not None
+    if mesh is None or mesh.attributes.get(nodes.COUNT_MISMATCH) is None:
+        return False
+    # Some MVC Cage modifier of the stack passed the mesh through (the mark is the stack's, not
+    # this modifier's): an unbound one added below (Add Cage) marks it too.  When nothing above
+    # this modifier can change the vertex count, the mesh's own count is the incoming one.
+    rendering = depsgraph.mode == "RENDER"
+    for above in target.modifiers:
+        if above == modifier:
+            return len(target.data.vertices) != data.get("base_vertices", data["shape"][0])
+        enabled = above.show_render if rendering else above.show_viewport
+        if enabled and above.type not in render_traps.COUNT_KEEPING and not (
+                above.type == "NODES" and nodes.is_ours(above.node_group)):
+            return True  # (a generative modifier above: the mark may well be this one's)
+    return True
 
 
 def update_target(target, depsgraph) -> None:
@@ -336,7 +349,7 @@ def _update_layer(target, layer, depsgraph) -> None:
         _freeze(layer, entry, frozen)
         return
     cage = nodes.get_input(modifier, "Cage")
-    if _incoming_mismatch(target, depsgraph, data):
+    if _incoming_mismatch(target, depsgraph, data, modifier):
         _freeze(layer, entry, f"the mesh reaching the modifier no longer has the {n} vertices "
                               "it was bound with: passed through unchanged, rebind")
         return
