@@ -441,6 +441,63 @@ def test_apply_ends_the_binding(scene, capfd):
     np.testing.assert_allclose(evaluated_positions(target), deformed, atol=1e-6)
 
 
+def weight_blocks() -> dict[str, int]:
+    """The weights the file holds: each arrays datablock's name and its weight count."""
+    return {text.name: len(text["mvc_cage_arrays"]["weights"]) for text in bpy.data.texts
+            if text.get("mvc_cage_arrays") is not None}
+
+
+@pytest.mark.parametrize("how", ["unbind", "apply", "remove_modifier", "delete_object"])
+def test_the_weights_leave_the_file_when_the_binding_ends(scene, tmp_path, how):
+    target, cage = sphere_target(), box_cage()
+    other = sphere_target("Other")
+    api.bind(target, cage)
+    api.bind(other, cage)
+    assert weight_blocks() == {".mvc_cage arrays Target": 162 * 8,
+                               ".mvc_cage arrays Other": 162 * 8}
+    stretch_right(cage)
+    kept = evaluated_positions(other)
+    modifier = api.cage_modifiers(target)[0]
+    if how == "unbind":
+        api.unbind(target)
+    elif how == "apply":
+        select_only(target)
+        bpy.ops.object.modifier_apply(modifier=modifier.name)
+    elif how == "remove_modifier":
+        target.modifiers.remove(modifier)
+    else:
+        select_only(target)
+        bpy.ops.object.delete()
+    update()
+    path = str(tmp_path / "ended.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    # Only the other binding's weights are in the file, and it still deforms.
+    assert weight_blocks() == {".mvc_cage arrays Other": 162 * 8}
+    np.testing.assert_allclose(evaluated_positions(bpy.data.objects["Other"]), kept,
+                               atol=POSITION_TOLERANCE)
+
+
+def test_weights_shared_with_a_duplicate_stay_until_its_binding_ends_too(scene, tmp_path):
+    target, cage = sphere_target(), box_cage()
+    api.bind(target, cage)
+    copy = duplicate(target, "copy")
+    update()
+    stretch_right(cage)
+    deformed = evaluated_positions(copy)
+    api.unbind(target)
+    update()
+    name = copy.name
+    path = str(tmp_path / "shared.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    assert weight_blocks() == {".mvc_cage arrays Target": 162 * 8}  # the copy's, shared
+    copy = bpy.data.objects[name]
+    np.testing.assert_allclose(evaluated_positions(copy), deformed, atol=POSITION_TOLERANCE)
+    api.unbind(copy)
+    assert weight_blocks() == {}
+
+
 # -- item 15: a registry of bound targets --------------------------------------------------------
 
 class NoObjects:

@@ -35,6 +35,7 @@ def after_load() -> None:
     carriers may not match its bindings any more (a library override reloads the library's
     binding, a library changed): evaluate now rather than show them until the next edit.
     """
+    storage.remove_orphan_arrays()
     context = bpy.context
     if context.scene is None or context.view_layer is None or not registry.targets():
         return
@@ -413,10 +414,12 @@ def update_all(scene, depsgraph, updates=(), structural: bool | None = None) -> 
 
 
 def before_save() -> None:
-    """Release the cages deleted since the last update, so that the file does not keep them."""
+    """Release the cages deleted since the last update, and the weights of deleted targets, so
+    that the file does not keep them."""
     for obj in registry.targets():
         if obj.library is None:
             release_deleted_cage(obj)
+    storage.remove_orphan_arrays()
 
 
 def binding_info(target, modifier=None) -> dict | None:

@@ -28,7 +28,8 @@ named ".mvc_cage arrays <target>", which the depsgraph never evaluates), referen
 group as "arrays": an ID property of the object itself would be copied into the object's
 evaluated copy on every evaluation, holding the weights twice.  Bindings saved before keep them
 in the group and are read there.  A duplicated target shares its original's arrays (they are
-only read) until it is rebound.
+only read) until it is rebound.  The datablock is removed when no binding refers to it any more
+(unbind, Apply or removal of the modifier, rebind; a deleted object's on the next save or load).
 
 A saved file deforms on reopening with no recompute; the weights are read through a zero-copy
 view, so the binding holds them once.  Format 1 (no rest pose, absolute positions) is recognised
@@ -183,6 +184,25 @@ def _arrays_block(target, key: str = PROPERTY):
 
 
 def _remove_if_unused(block) -> None:
-    """Remove an arrays datablock no binding refers to any more (a duplicate's still does)."""
-    if block is not None and block.library is None and block.users == 0:
+    """Remove an arrays datablock no binding refers to any more (a duplicate's still does).
+
+    Its user count cannot tell: Blender gives every Text an extra user of its own (so that a
+    text is kept without an editor showing it), so it has one user with no binding left.  The
+    objects referring to it are counted instead."""
+    if block is not None and block.library is None and not bpy.data.user_map(
+            subset=[block]).get(block):
         bpy.data.texts.remove(block)
+
+
+def remove_orphan_arrays() -> int:
+    """Remove the arrays datablocks no object refers to (their bound object was deleted, or a
+    file saved before their removal on unbind); returns how many.  Run on save and load."""
+    blocks = [text for text in bpy.data.texts
+              if text.library is None and text.get(ARRAYS) is not None]
+    if not blocks:
+        return 0
+    used = bpy.data.user_map(subset=blocks)
+    orphans = [block for block in blocks if not used.get(block)]
+    for block in orphans:
+        bpy.data.texts.remove(block)
+    return len(orphans)
