@@ -214,6 +214,59 @@ def test_strength_and_mask(scene):
     np.testing.assert_allclose(moved[~is_top], [[1.0, 0, 0]] * (~is_top).sum(), atol=1e-5)
 
 
+def key_setting(target, name: str, keys) -> None:
+    """Key the panel setting target.mvc_cage.<name> at (frame, value) pairs, as I over the field
+    does, linear in between."""
+    for frame, value in keys:
+        setattr(target.mvc_cage, name, value)
+        target.keyframe_insert(f"mvc_cage.{name}", frame=frame)
+    from mvc_cage_addon.blender.compat import animation_fcurves
+
+    for fcurve in animation_fcurves(target.animation_data):
+        for point in fcurve.keyframe_points:
+            point.interpolation = "LINEAR"
+
+
+def test_keyed_strength_and_toggles_reach_the_mesh_at_every_frame(scene):
+    target, cage = sphere_target(), box_cage()
+    api.bind(target, cage)
+    rest = own_positions(target).astype(float)
+    cage.location = (1.0, 0.0, 0.0)
+    # What I over the panel's fields keys: Strength 0 at frame 1 to 1 at frame 5, and the
+    # Viewport toggle off until frame 3.
+    key_setting(target, "strength", ((1, 0.0), (5, 1.0)))
+    key_setting(target, "show_viewport", ((1, False), (3, True)))
+    scene_ = bpy.context.scene
+    for frame, strength, shown in ((1, 0.0, False), (3, 0.5, True), (4, 0.75, True),
+                                   (2, 0.25, False), (5, 1.0, True)):
+        scene_.frame_set(frame)
+        assert target.mvc_cage.strength == pytest.approx(strength), frame
+        moved = strength if shown else 0.0
+        np.testing.assert_allclose(evaluated_positions(target), rest + [moved, 0, 0],
+                                   atol=POSITION_TOLERANCE, err_msg=f"frame {frame}")
+
+
+def test_a_driven_strength_follows_its_control(scene):
+    target, cage = sphere_target(), box_cage()
+    api.bind(target, cage)
+    rest = own_positions(target).astype(float)
+    cage.location = (1.0, 0.0, 0.0)
+    control = bpy.data.objects.new("Control", None)
+    bpy.context.scene.collection.objects.link(control)
+    control["amount"] = 0.0
+    driver = target.driver_add("mvc_cage.strength").driver
+    driver.type = "AVERAGE"
+    variable = driver.variables.new()
+    variable.targets[0].id, variable.targets[0].data_path = control, '["amount"]'
+    bpy.context.scene.frame_set(1)
+    for amount in (0.3, 0.8):  # the control changes with no frame change (a rig posed)
+        control["amount"] = amount
+        control.update_tag()
+        bpy.context.view_layer.update()
+        np.testing.assert_allclose(evaluated_positions(target), rest + [amount, 0, 0],
+                                   atol=POSITION_TOLERANCE, err_msg=f"amount {amount}")
+
+
 def test_several_targets_share_a_cage_and_several_cages(scene):
     cage_a, cage_b = box_cage("CageA"), box_cage("CageB", size=3.0)
     first, second = sphere_target("First"), sphere_target("Second", radius=0.4)

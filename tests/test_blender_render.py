@@ -9,7 +9,14 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from blender_helpers import add_camera, box_cage, image_pixels, workbench_render  # noqa: E402
+from blender_helpers import (  # noqa: E402
+    add_camera,
+    box_cage,
+    evaluated_positions,
+    image_pixels,
+    own_positions,
+    workbench_render,
+)
 from test_blender_binding import sphere_target  # noqa: E402
 
 from mvc_cage_addon import api  # noqa: E402
@@ -72,3 +79,31 @@ def test_animation_render_with_a_cage_hidden_from_renders(scene, tmp_path):
     assert silhouette_columns(still) == first
     # One unit to the right at frame 3: the whole silhouette shifts right.
     assert last[0] - first[0] > 10 and last[1] - first[1] > 10
+
+
+def test_animation_render_follows_a_keyed_strength(scene, tmp_path):
+    """The panel's Strength keyed 0 at frame 1 to 1 at frame 3, rendered from frame 1: each
+    rendered frame at its own strength (not the viewport frame's)."""
+    from test_blender_binding import key_setting
+
+    target, cage = sphere_target(), box_cage()
+    cage.hide_render = True
+    api.bind(target, cage)
+    add_camera((0.0, -5.0, 0.0))
+    rest = silhouette_columns(render(tmp_path / "rest.png"))
+    cage.location.x = 1.0
+    bpy.context.view_layer.update()
+    full = silhouette_columns(render(tmp_path / "full.png"))
+    key_setting(target, "strength", ((1, 0.0), (3, 1.0)))
+    scene_ = bpy.context.scene
+    scene_.frame_set(1)
+    scene_.frame_start, scene_.frame_end = 1, 3
+    scene_.render.filepath = str(tmp_path / "frame_####")
+    bpy.ops.render.render(animation=True)
+    first, middle, last = (silhouette_columns(image_pixels(tmp_path / f"frame_{frame:04d}.png",
+                                                           160, 120)) for frame in (1, 2, 3))
+    assert first == rest and last == full
+    assert abs(middle[0] - (rest[0] + full[0]) / 2) <= 1  # half way at strength 0.5
+    # The viewport (frame 1, strength 0) gets its own value back.
+    bpy.context.view_layer.update()
+    np.testing.assert_allclose(own_positions(target), evaluated_positions(target), atol=1e-5)

@@ -155,6 +155,26 @@ def test_bake_npz_matches_the_evaluated_meshes(bound_file, tmp_path, capfd, mode
     assert np.abs(arrays["Ball"][-1] - arrays["Ball"][0]).max() > 0.1
 
 
+def test_bake_npz_follows_a_keyed_strength(bound_file, tmp_path, capfd):
+    from test_blender_binding import key_setting
+
+    bpy.ops.wm.open_mainfile(filepath=str(bound_file))
+    key_setting(bpy.data.objects["Ball"], "strength", ((1, 0.0), (9, 1.0)))
+    bpy.ops.wm.save_mainfile()
+    npz = tmp_path / "cache.npz"
+    code, out = run("blender", "bake.py", bound_file,
+                    ["--targets", "Ball", "--frames", "3", "7", "--npz", str(npz)], capfd)
+    assert code == 0, out
+    with np.load(npz) as cache:
+        baked = cache["Ball"]
+    bpy.ops.wm.open_mainfile(filepath=str(bound_file))
+    rest = own_positions(bpy.data.objects["Ball"]).astype(float)
+    for index, frame in enumerate(range(3, 8)):
+        strength = (frame - 1) / 8
+        expected = rest + strength * (expected_at("Ball", frame) - rest)
+        assert np.abs(baked[index] - expected).max() < TOLERANCE, frame
+
+
 def test_bake_npz_leaves_out_later_modifiers_and_restores_them(bound_file, tmp_path, capfd):
     bpy.ops.wm.open_mainfile(filepath=str(bound_file))
     ball = bpy.data.objects["Ball"]

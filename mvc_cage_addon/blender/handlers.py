@@ -4,7 +4,8 @@
 
 """The add-on's only application handlers, each running its steps in the order stated.
 
-- depsgraph update and frame change: first the live cages are solved (rigidify), and their
+- depsgraph update and frame change: first the keyed and driven panel settings are copied into
+  the modifiers (animated_settings), then the live cages are solved (rigidify), and their
   writes evaluated, then the bound targets follow their cages (live_update), so that targets
   show the cage solved in the same update;
 - load: first the settings of older files are brought up to date (versioning), then the session
@@ -16,7 +17,7 @@
 import bpy
 from bpy.app.handlers import persistent
 
-from . import live_update, rigidify, state, versioning
+from . import animated_settings, live_update, rigidify, state, versioning
 
 _solving_live = False
 
@@ -37,12 +38,14 @@ def _solve_live(depsgraph) -> None:
 
 @persistent
 def on_depsgraph_update(scene, depsgraph):
+    animated_settings.on_depsgraph_update(depsgraph)
     _solve_live(depsgraph)
     live_update.update_all(scene, depsgraph, depsgraph.updates)
 
 
 @persistent
 def on_frame_change(scene, depsgraph):
+    animated_settings.on_frame_change(depsgraph)
     _solve_live(depsgraph)
     live_update.update_all(scene, depsgraph)
 
@@ -51,6 +54,7 @@ def on_frame_change(scene, depsgraph):
 def on_load(_):
     versioning.update_settings()
     state.clear_on_load()
+    animated_settings.forget()
     live_update.after_load()
 
 
@@ -58,6 +62,7 @@ def on_load(_):
 def on_undo(_scene, _=None):
     # Undo restores ID data (including the stored binding) but not the session state.
     state.clear_on_undo()
+    animated_settings.forget()
 
 
 @persistent

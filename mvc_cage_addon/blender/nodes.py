@@ -207,5 +207,6 @@ def set_bound_count(modifier: bpy.types.Modifier, count: int) -> bool:
     return _set(modifier, "Bound Count", int(count))
 
 
-def set_strength(modifier: bpy.types.Modifier, strength: float) -> None:
-    _set(modifier, "Strength", float(strength))
+def set_strength(modifier: bpy.types.Modifier, strength: float) -> bool:
+    """Set the Strength input; True when it changed."""
+    return _set(modifier, "Strength", float(strength))

@@ -12,7 +12,7 @@ settings moved out of mvc_rigidify are brought up to date by versioning.py.
 
 import bpy
 
-from . import distortion, memory, nodes
+from . import animated_settings, distortion, memory, nodes
 
 # Library overrides of a bound character may change these (a local carrier, a posed cage).
 OVERRIDABLE = {"LIBRARY_OVERRIDABLE"}
@@ -23,14 +23,13 @@ def _is_cage_candidate(settings, obj) -> bool:
 
 
 def _update_modifier(settings, context) -> None:
+    # (Keyed and driven values do not run this: animated_settings.py copies those.)
     target = settings.id_data
-    modifier = nodes.find_modifier(target)
+    modifier = animated_settings.settings_modifier(target)
     if modifier is None:
         return
-    nodes.set_strength(modifier, settings.strength)
+    animated_settings.write(modifier, settings)
     nodes.set_mask(modifier, settings.vertex_group, settings.invert_mask)
-    modifier.show_viewport = settings.show_viewport
-    modifier.show_render = settings.show_render
     target.update_tag()
 
 
