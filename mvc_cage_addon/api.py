@@ -145,7 +145,8 @@ def fit_cage(target, *, shape_key: str | None = None, positions=None, source=Non
     space, N its bound vertex count) or source (a mesh object with N vertices: its evaluated
     mesh, modifiers and shape keys included, in its object space).  The fit makes the mesh
     *show* that shape: what the shape keys and modifiers above MVC Cage add now is accounted
-    for, and a fitted shape key that is showing is set to 0 (said in the message).
+    for, so is what stacked cages below add (said in the message), and a fitted shape key that
+    is showing is set to 0 (said in the message).
     smoothness : weight of the Hessian energy (0: the least-squares fit).  Returns a dict:
     vertices ((V,3) cage local), misfit (largest distance between the shape and the mesh as
     the modifier then shows it, in cage sizes), energy (None when smoothness is 0), message,

@@ -351,6 +351,22 @@ def test_rigidify_knows_a_stacked_cage_and_its_binding(scene):
     np.testing.assert_allclose(moved(target), 0.0, atol=1e-5)
 
 
+@pytest.mark.parametrize("write", [True, False])
+def test_fit_under_a_posed_stacked_cage_makes_the_mesh_show_the_shape(scene, write):
+    target, big, small = two_boxes()
+    small.location.y = 0.25  # the stacked cage below, posed: it adds 0.25 along y
+    own = own_positions(target).astype(float)
+    shape = own * [1.0, 1.0, 1.1]
+    result = api.fit_cage(target, positions=shape, write=write)
+    size = np.linalg.norm(np.ptp(own_positions(big), axis=0))
+    if write:
+        bpy.context.view_layer.update()
+        shown = evaluated_positions(target)
+        assert np.abs(shown - shape).max() < 1e-5  # what the viewport shows is the shape
+    assert result["misfit"] < 1e-5 / size  # and so says the reported misfit
+    assert "'MVC Cage.001'" in result["message"] and "add their deformation" in result["message"]
+
+
 def test_a_linked_and_overridden_character_with_two_cages_deforms(scene, tmp_path):
     from test_blender_workflows import link_and_override
 

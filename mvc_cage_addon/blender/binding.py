@@ -163,6 +163,32 @@ def shown_positions_target_local(target) -> np.ndarray:
     return incoming_vertices(target, below[0] if below else None)
 
 
+def stacked_below(target) -> list:
+    """The MVC Cage modifiers below the target's first one that are on in the viewport: the
+    stacked cages whose offsets add to what the first leaves (layers.py)."""
+    return [modifier for modifier in nodes.find_modifiers(target)[1:] if modifier.show_viewport]
+
+
+def stacked_offsets_target_local(target, stacked: list) -> np.ndarray | None:
+    """(N,3) float64: what the stacked MVC Cage modifiers (stacked_below) and any modifiers
+    between them add now to the mesh the first one leaves, target local; None when they change
+    its vertex count.  A stacked cage adds offsets of its own cage only, whatever reaches it:
+    the same for any pose of the first cage."""
+    modifiers = list(target.modifiers)
+    after = modifiers[modifiers.index(stacked[-1]) + 1:]
+    after_all = incoming_vertices(target, after[0] if after else None)
+    after_first = shown_positions_target_local(target)
+    return after_all - after_first if after_all.shape == after_first.shape else None
+
+
+def stacked_shown_positions_target_local(target, stacked: list) -> np.ndarray:
+    """(N,3) float64: the target's mesh as the last of the stacked MVC Cage modifiers leaves it
+    (the modifiers below that switched off for one evaluation), target local."""
+    modifiers = list(target.modifiers)
+    after = modifiers[modifiers.index(stacked[-1]) + 1:]
+    return incoming_vertices(target, after[0] if after else None)
+
+
 def deformed_positions_target_local(target, incoming_target_local: np.ndarray,
                                     cage_target_local: np.ndarray) -> np.ndarray:
     """(N,3) what the modifier makes of incoming positions (N,3) with the cage at

@@ -49,6 +49,9 @@ from .binding import (
     rest_key,
     rest_pose,
     shown_positions_target_local,
+    stacked_below,
+    stacked_offsets_target_local,
+    stacked_shown_positions_target_local,
     target_local_to_cage_local,
     world_to_cage_local,
 )
@@ -552,8 +555,12 @@ def fit_to_shape(target, *, shape_key: str | None = None, positions=None, source
         _check_keyable(cage, keyframe)
     if hidden_key is not None:
         hidden_key[0].value = 0.0  # read the incoming mesh without it (restored below)
+    stacked = stacked_below(target)
+    later = None
     try:
         incoming = incoming_positions_target_local(target)
+        if stacked:
+            later = stacked_offsets_target_local(target, stacked)
     finally:
         if hidden_key is not None and not write:
             hidden_key[0].value = hidden_key[1]
@@ -563,8 +570,18 @@ def fit_to_shape(target, *, shape_key: str | None = None, positions=None, source
     if hidden_key is not None and write:
         notes.append(f"shape key '{shape_key}' set to 0 (it was {hidden_key[1]:g}): the cage "
                      "now shows it")
-    # What the fit must make lambda @ cage: the shape less what the incoming mesh adds now.
+    # What the fit must make lambda @ cage: the shape less what the incoming mesh adds now, and
+    # less what stacked cages below add (their offsets do not depend on this cage).
     goal = wanted - (incoming - bound_positions_target_local(target))
+    names = ", ".join(f"'{modifier.name}'" for modifier in stacked)
+    if later is not None:
+        goal -= later
+        notes.append(f"the stacked cage modifiers below ({names}) add their deformation: fitted "
+                     "and measured with it")
+    elif stacked:
+        notes.append(f"the stacked cage modifiers below ({names}) change the vertex count: "
+                     "measured where the first MVC Cage modifier leaves the mesh, the mesh as "
+                     "shown differs by what they add")
     rest_in_target = storage.rest_cage_in_target(target)
     triangles = storage.cage_triangles(target).astype(np.int64)
     try:
@@ -589,9 +606,12 @@ def fit_to_shape(target, *, shape_key: str | None = None, positions=None, source
             key_cage(cage)
         refresh_distortion_maps(cage)
         bpy.context.view_layer.update()
-        shown = shown_positions_target_local(target)
+        shown = (stacked_shown_positions_target_local(target, stacked) if later is not None
+                 else shown_positions_target_local(target))
     else:
         shown = deformed_positions_target_local(target, incoming, result.vertices)
+        if later is not None:
+            shown += later
     size = float(np.linalg.norm(np.ptp(rest_in_target, axis=0))) or 1.0
     misfit = float(np.sqrt(((shown - wanted) ** 2).sum(axis=1)).max()) / size
     message = "; ".join([f"fitted {len(vertices)} cage vertices to {n_bound} targets: largest "
