@@ -365,6 +365,11 @@ def test_fit_under_a_posed_stacked_cage_makes_the_mesh_show_the_shape(scene, wri
         assert np.abs(shown - shape).max() < 1e-5  # what the viewport shows is the shape
     assert result["misfit"] < 1e-5 / size  # and so says the reported misfit
     assert "'MVC Cage.001'" in result["message"] and "add their deformation" in result["message"]
+    # An unbound MVC Cage modifier below adds nothing: not named.
+    with bpy.context.temp_override(object=target, active_object=target):
+        bpy.ops.mvc_cage.add_cage()
+    assert api.cage_modifiers(target)[-1].name == "MVC Cage.002"
+    assert "'MVC Cage.002'" not in api.fit_cage(target, positions=shape, write=False)["message"]
 
 
 def test_a_linked_and_overridden_character_with_two_cages_deforms(scene, tmp_path):

@@ -164,9 +164,11 @@ def shown_positions_target_local(target) -> np.ndarray:
 
 
 def stacked_below(target) -> list:
-    """The MVC Cage modifiers below the target's first one that are on in the viewport: the
-    stacked cages whose offsets add to what the first leaves (layers.py)."""
-    return [modifier for modifier in nodes.find_modifiers(target)[1:] if modifier.show_viewport]
+    """The bound MVC Cage modifiers below the target's first one that are on in the viewport:
+    the stacked cages whose offsets add to what the first leaves (layers.py)."""
+    bound = [layer.modifier for layer in layers.bound(target) if layer.modifier is not None]
+    return [modifier for modifier in nodes.find_modifiers(target)[1:]
+            if modifier.show_viewport and modifier in bound]
 
 
 def stacked_offsets_target_local(target, stacked: list) -> np.ndarray | None:
