@@ -140,3 +140,16 @@ def sphere_target(name="Target", radius=0.6, subdivisions=2):
 
     vertices, faces = icosphere(subdivisions)
     return mesh_object(name, radius * vertices, faces)
+
+
+def key_setting(target, name: str, keys) -> None:
+    """Key the panel setting target.mvc_cage.<name> at (frame, value) pairs, as I over the field
+    does, linear in between."""
+    for frame, value in keys:
+        setattr(target.mvc_cage, name, value)
+        target.keyframe_insert(f"mvc_cage.{name}", frame=frame)
+    from mvc_cage_addon.blender.compat import animation_fcurves
+
+    for fcurve in animation_fcurves(target.animation_data):
+        for point in fcurve.keyframe_points:
+            point.interpolation = "LINEAR"
