@@ -100,7 +100,9 @@ def test_operators_are_undoable(addon):
     from mvc_cage_addon import blender
 
     operators = [cls for cls in blender.classes if issubclass(cls, bpy.types.Operator)]
-    assert len(operators) == 9  # Add Cage (stacked cages) and Select Targets included
+    # Every operator the add-on registers (bpy.ops.mvc_cage.*) is in the classes tuple.
+    assert {op.bl_idname for op in operators} == {f"mvc_cage.{name}"
+                                                  for name in dir(bpy.ops.mvc_cage)}
     for operator in operators:
         assert {"REGISTER", "UNDO"} <= operator.bl_options, operator.bl_idname
 
