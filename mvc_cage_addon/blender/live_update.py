@@ -29,6 +29,7 @@ from . import (
     threads,
 )
 from .carrier import ensure_carrier, remove_carrier, write_positions
+from .diagnostics import index_list
 from .mesh_data import cage_to_target, mesh_vertices, read_cage, transform
 from .messages import bind_warnings
 from .storage import FORMAT_VERSION, fingerprint, view
@@ -118,6 +119,31 @@ def check_target(target) -> None:
         entry = state.targets.get(layer.state_key)
         if entry is not None:
             _check_fingerprint(target, layer, entry)
+
+
+def end_applied(target) -> None:
+    """End the bindings whose MVC Cage modifier was applied or removed (before the fingerprint
+    check of this update).  Applying one writes its result into the mesh: for the other
+    bindings that is no edit (they deform the mesh as it reaches them, the applied result
+    included), so their fingerprints are taken again, unless they were flagged as edited."""
+    gone = [layer for layer in layers.bound(target) if layer.modifier is None]
+    if not gone:
+        return
+    for layer in gone:
+        _end_binding(target, layer, "its MVC Cage modifier was applied or removed"
+                     if layer.primary else "an MVC Cage modifier was applied or removed")
+    if target.library is not None or target.override_library is not None:
+        return  # the library's binding is not ours to change
+    now = None
+    for layer in layers.bound(target):
+        entry = state.targets.get(layer.state_key)
+        data = layer.data
+        if (entry is None or "edited" in entry.notes or layer.modifier is None
+                or len(target.data.vertices) != data.get("base_vertices", data["shape"][0])):
+            continue  # (no session state: the fingerprint check decides, as on opening)
+        if now is None:
+            now = fingerprint(mesh_vertices(target.data).astype(np.float32))
+        data["target_fingerprint"] = now
 
 
 def _check_fingerprint(target, layer, entry) -> None:
@@ -272,7 +298,7 @@ def _static_status(target, data, modifier, primary: bool = True) -> str:
     return ""
 
 
-def _incoming_mismatch(target, depsgraph, data) -> bool:
+def _incoming_mismatch(target, depsgraph, data, modifier) -> bool:
     """Whether the node group passed the mesh through (its vertex count is not the bound one)."""
     if target.data.is_editmode:
         # In edit mode the evaluated mesh wraps the edit mesh and shows no attributes: count
@@ -282,7 +308,20 @@ def _incoming_mismatch(target, depsgraph, data) -> bool:
         count = len(bmesh.from_edit_mesh(target.data).verts)
         return count != data.get("base_vertices", data["shape"][0])
     mesh = target.evaluated_get(depsgraph).data
-    return mesh is not None and mesh.attributes.get(nodes.COUNT_MISMATCH) is not None
+    if mesh is None or mesh.attributes.get(nodes.COUNT_MISMATCH) is None:
+        return False
+    # Some MVC Cage modifier of the stack passed the mesh through (the mark is the stack's, not
+    # this modifier's): an unbound one added below (Add Cage) marks it too.  When nothing above
+    # this modifier can change the vertex count, the mesh's own count is the incoming one.
+    rendering = depsgraph.mode == "RENDER"
+    for above in target.modifiers:
+        if above == modifier:
+            return len(target.data.vertices) != data.get("base_vertices", data["shape"][0])
+        enabled = above.show_render if rendering else above.show_viewport
+        if enabled and above.type not in render_traps.COUNT_KEEPING and not (
+                above.type == "NODES" and nodes.is_ours(above.node_group)):
+            return True  # (a generative modifier above: the mark may well be this one's)
+    return True
 
 
 def update_target(target, depsgraph) -> None:
@@ -321,7 +360,7 @@ def _update_layer(target, layer, depsgraph) -> None:
         _freeze(layer, entry, frozen)
         return
     cage = nodes.get_input(modifier, "Cage")
-    if _incoming_mismatch(target, depsgraph, data):
+    if _incoming_mismatch(target, depsgraph, data, modifier):
         _freeze(layer, entry, f"the mesh reaching the modifier no longer has the {n} vertices "
                               "it was bound with: passed through unchanged, rebind")
         return
@@ -335,6 +374,11 @@ def _update_layer(target, layer, depsgraph) -> None:
         _freeze(layer, entry, f"the cage '{cage.name}' has other vertices or faces than it was "
                               "bound with (reordered or edited): frozen at the last good shape, "
                               "rebind")
+        return
+    bad = _non_finite(read.local, relative)
+    if bad:
+        _freeze(layer, entry, f"the cage '{cage.name}' has NaN or infinite coordinates at {bad}: "
+                              "frozen at the last good shape")
         return
     _note(layer, entry, "source", None if read.source == "evaluated" else
           f"the cage '{cage.name}' has modifiers that change its topology: it deforms from its "
@@ -364,6 +408,20 @@ def _update_layer(target, layer, depsgraph) -> None:
     entry.increments = 0
     write_positions(target, entry.offsets, layer)
     _distortion(target, layer, entry, rest, moved)
+
+
+def _non_finite(cage_local: np.ndarray, cage_to_target_matrix: np.ndarray) -> str:
+    """Which part of the cage as read is NaN or infinite ("" when all is finite): a rig or
+    driver glitch must freeze the target, not turn every vertex of it NaN.
+    cage_local: (V,3) float64; cage_to_target_matrix: (4,4)."""
+    if not np.isfinite(cage_to_target_matrix).all():
+        return "its object transform (or the target's)"
+    bad = np.flatnonzero(~np.isfinite(cage_local).all(axis=1))
+    if len(bad) == 0:
+        return ""
+    if len(bad) == 1:
+        return f"vertex {int(bad[0])}"
+    return f"{len(bad)} vertices: {index_list(bad)}"
 
 
 def _distortion(target, layer, entry, rest, moved) -> None:
@@ -407,6 +465,7 @@ def update_all(scene, depsgraph, updates=None, structural: bool | None = None) -
         try:
             if structural:
                 release_deleted_cage(obj)
+            end_applied(obj)
             primary = state.targets.get(obj.session_uid)
             if obj.data.name in edited:
                 if primary is not None and primary.own_mesh_write:
@@ -480,7 +539,7 @@ def binding_info(target, modifier=None) -> dict | None:
         "beyond_range": data.get("beyond_range", 0),
         "status": (entry.status if entry else "") or _static_status(
             target, data, layer.modifier, layer.primary) or notes,
-        "warnings": bind_warnings(data),
+        "warnings": bind_warnings(data) + layers.overlap_warnings(target, layer),
         # Not stored: the stack can change after the bind.
         "render_warnings": render_traps.render_trap_messages(target, layer.modifier),
     }
