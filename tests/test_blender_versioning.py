@@ -15,9 +15,13 @@ bpy = pytest.importorskip("bpy")
 from blender_helpers import evaluated_positions, own_positions  # noqa: E402
 
 from mvc_cage_addon import api  # noqa: E402
-from mvc_cage_addon.blender import versioning  # noqa: E402
+from mvc_cage_addon.blender import compat, versioning  # noqa: E402
 
 SAVED = Path(__file__).resolve().parent / "data" / "settings_v0" / "settings_v0.blend"
+# The saved file comes from Blender 5.0, whose .blend header Blender reads from 4.5 on.
+needs_5_files = pytest.mark.skipif(not compat.READS_BLEND_FILES_OF_5,
+                                   reason="settings_v0.blend was saved by Blender 5.0, which "
+                                          "Blender before 4.5 cannot read")
 
 
 def _open(path) -> None:
@@ -54,6 +58,7 @@ def _expect_every_setting() -> None:
                        for name in versioning.MOVED_TO_MESH_SETTINGS), obj.name
 
 
+@needs_5_files
 def test_a_file_saved_before_the_settings_moved_opens_with_every_setting(scene, tmp_path):
     _open(SAVED)
     _expect_every_setting()
@@ -79,6 +84,7 @@ def test_a_file_saved_before_the_settings_moved_opens_with_every_setting(scene, 
     assert versioning.update_settings() == 0
 
 
+@needs_5_files
 def test_a_binding_saved_with_its_weights_in_the_object_deforms_unchanged(scene, tmp_path):
     """Files saved before the weights had a datablock of their own keep them in the object's
     group: read there, they deform as they did; a rebind moves them out."""

@@ -136,7 +136,8 @@ def test_a_file_saved_here_deforms_the_same_in_another_version(scene, tmp_path, 
     result = json.loads(line[len("RESULT "):])
     reader = tuple(result["version"])
     if "unreadable" in result:
-        # Blender itself: releases before 4.5 cannot read the .blend header of 5.0 and later.
+        # Blender itself: releases before 4.5 cannot read the .blend header of 5.0 and later
+        # (compat.READS_BLEND_FILES_OF_5 there).
         assert reader < (4, 5) and compat.VERSION >= (5, 0), result["unreadable"]
         assert "not a blend file" in result["unreadable"]
         return

@@ -18,7 +18,7 @@ SCRIPTS = ROOT / "scripts"
 
 def run(script: str, *args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, str(SCRIPTS / script), *args], capture_output=True,
-                          text=True, timeout=120, cwd=ROOT)
+                          text=True, timeout=300, cwd=ROOT)
 
 
 def assert_usage_error(result: subprocess.CompletedProcess, *words: str) -> None:

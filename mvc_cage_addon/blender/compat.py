@@ -18,6 +18,7 @@ place: the rest of the add-on calls these functions and never tests `bpy.app.ver
   measured: treated the same).
 - Animation: from 4.4 an action's F-curves live in the channel bag of the assigned slot
   (`animation_fcurves`).
+- Files: Blender before 4.5 cannot read a .blend saved by 5.0 or later (`READS_BLEND_FILES_OF_5`).
 - Optional parts of a build: Debian's Blender 4.3.2 has no Alembic exporter
   (`has_alembic_exporter`).
 """
@@ -34,6 +35,10 @@ IS_MODULE: bool = bool(getattr(bpy.app, "module", not bpy.app.binary_path))
 
 # Blender 5.2 replaced the modifier's ID properties by `NodesModifier.properties`.
 MODIFIER_INPUTS_ARE_RNA: bool = "properties" in bpy.types.NodesModifier.bl_rna.properties
+
+# Blender 5.0 writes a new .blend file header, which Blender reads from 4.5 on: 4.2 says "not a
+# blend file" (Blender's own limit: a file for 4.2 users must be saved by 4.5 or earlier).
+READS_BLEND_FILES_OF_5: bool = VERSION >= (4, 5)
 
 # The bpy module versions whose interpreter shutdown hangs (4.5) or crashes (4.2): README,
 # "Supported versions".
