@@ -15,6 +15,30 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
 
+# Checks that need more than this interpreter, collected only when the test matrix provides it
+# (bash scripts/dev.sh test-matrix): the default run then has nothing to skip.
+# - test_blender_binary.py: a Blender binary, named by MVC_CAGE_BLENDER;
+# - the cross-version file tests: other versions' interpreters, in MVC_CAGE_OTHER_PYTHONS.
+NEEDS_MATRIX = {"test_blender_binary.py": "MVC_CAGE_BLENDER"}
+CROSS_VERSION_TEST = "test_a_file_saved_here_deforms_the_same_in_another_version"
+
+
+def pytest_ignore_collect(collection_path, config):
+    variable = NEEDS_MATRIX.get(collection_path.name)
+    if variable is not None and not os.environ.get(variable):
+        return True
+    return None
+
+
+def pytest_collection_modifyitems(config, items):
+    if os.environ.get("MVC_CAGE_OTHER_PYTHONS"):
+        return
+    deselected = [item for item in items if item.originalname == CROSS_VERSION_TEST]
+    if deselected:
+        config.hook.pytest_deselected(items=deselected)
+        items[:] = [item for item in items if item.originalname != CROSS_VERSION_TEST]
+
+
 def pytest_sessionfinish(session, exitstatus):
     session.config.mvc_exit_status = int(exitstatus)
 

@@ -5,10 +5,10 @@
 """The batch scripts in a real Blender binary, as a farm runs them:
 `blender -b FILE --python scripts/X.py -- ARGS`, their exit codes and their one-line errors.
 
-Runs when MVC_CAGE_BLENDER names the command of a Blender binary (the test matrix sets it to
-build/matrix/blender, Debian trixie's Blender 4.3.2); the pytest process itself needs only
-numpy.  The expected positions come from the core (mean value coordinates of the rest pose) and
-from the add-on's api inside the same Blender."""
+Collected only when MVC_CAGE_BLENDER names the command of a Blender binary (conftest.py; the
+test matrix sets it to build/matrix/blender, Debian trixie's Blender 4.3.2); the pytest process
+itself needs only numpy.  The expected positions come from the core (mean value coordinates of
+the rest pose) and from the add-on's api inside the same Blender."""
 
 import json
 import os

@@ -4,7 +4,8 @@
 
 """What differs between Blender versions (blender/compat.py), seen from the running one, and
 files saved by this version opened by the others (the test matrix names their interpreters in
-MVC_CAGE_OTHER_PYTHONS, separated by os.pathsep; each is a command line)."""
+MVC_CAGE_OTHER_PYTHONS, separated by os.pathsep; each is a command line; without it conftest.py
+leaves that test out)."""
 
 import json
 import os
