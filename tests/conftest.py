@@ -23,10 +23,32 @@ SLOW_MODULES = {"test_mvc_reference", "test_soak", "test_scripts_batch",
                 "test_readme_pictures", "test_render", "test_blender_binary"}
 
 
+
+# Checks that need more than this interpreter, collected only when the test matrix provides it
+# (bash scripts/dev.sh test-matrix): the default run then has nothing to skip.
+# - test_blender_binary.py: a Blender binary, named by MVC_CAGE_BLENDER;
+# - the cross-version file tests: other versions' interpreters, in MVC_CAGE_OTHER_PYTHONS.
+NEEDS_MATRIX = {"test_blender_binary.py": "MVC_CAGE_BLENDER"}
+CROSS_VERSION_TEST = "test_a_file_saved_here_deforms_the_same_in_another_version"
+
+
+def pytest_ignore_collect(collection_path, config):
+    variable = NEEDS_MATRIX.get(collection_path.name)
+    if variable is not None and not os.environ.get(variable):
+        return True
+    return None
+
+
 def pytest_collection_modifyitems(config, items):
     """Mark every test with its tier: "core" (tests/core, numpy only) or "blender"
     (tests/blender, the bpy module), unless it is "slow" (then it is in neither quick tier:
-    `pytest -m core` stays under a minute)."""
+    `pytest -m core` stays under a minute).  Without the matrix's other interpreters, the
+    cross-version file test is deselected, not skipped."""
+    if not os.environ.get("MVC_CAGE_OTHER_PYTHONS"):
+        deselected = [item for item in items if item.originalname == CROSS_VERSION_TEST]
+        if deselected:
+            config.hook.pytest_deselected(items=deselected)
+            items[:] = [item for item in items if item.originalname != CROSS_VERSION_TEST]
     for item in items:
         if Path(str(item.fspath)).stem in SLOW_MODULES:
             item.add_marker(pytest.mark.slow)
@@ -35,7 +57,6 @@ def pytest_collection_modifyitems(config, items):
         tier = Path(str(item.fspath)).parent.name
         if tier in ("core", "blender"):
             item.add_marker(getattr(pytest.mark, tier))
-
 
 
 def pytest_sessionfinish(session, exitstatus):
