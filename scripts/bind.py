@@ -69,6 +69,8 @@ def main(argv: list[str]) -> None:
         print(line, flush=True)
         # What the panel shows: the binding's status, the bind's warnings, then the modifiers
         # that make renders pass the mesh through (the Subdivision trap).
+        for note in info.get("notes", []):
+            print(f"  note: '{target.name}': {note}", flush=True)
         for warning in (([info["status"]] if info.get("status") else []) + info["warnings"]
                         + info.get("render_warnings", [])):
             print(f"  warning: '{target.name}': {warning}", flush=True)

@@ -25,6 +25,7 @@ from test_blender_binding import POSITION_TOLERANCE, sphere_target  # noqa: E402
 from test_blender_render import render, silhouette_columns  # noqa: E402
 
 from mvc_cage_addon import api  # noqa: E402
+from mvc_cage_addon.blender import nodes  # noqa: E402
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
 
 from cages import icosphere  # noqa: E402
@@ -230,6 +231,7 @@ def test_subdivision_before_binds_the_subdivided_mesh(scene, capfd):
     target, cage = sphere_target(subdivisions=1), box_cage()
     subdivision = target.modifiers.new("Subdivision", "SUBSURF")
     subdivision.levels = 1
+    nodes.add_modifier(target)  # MVC Cage below it, where the user put it (Bind would go above)
     update()
     incoming = evaluated_positions(target)
     info = api.bind(target, cage)
@@ -308,6 +310,7 @@ def test_render_frames_that_cannot_be_deformed_are_reported(scene, tmp_path, cap
     cage.hide_render = True
     subdivision = target.modifiers.new("Subdivision", "SUBSURF")
     subdivision.levels, subdivision.render_levels = 1, 2
+    nodes.add_modifier(target)  # MVC Cage below it, where the user put it (Bind would go above)
     api.bind(target, cage)
     capfd.readouterr()
     camera_on_y()

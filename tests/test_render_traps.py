@@ -7,6 +7,7 @@
 panel and the bind report say."""
 
 import bpy
+import numpy as np
 import pytest
 from blender_helpers import (
     BOX_QUADS,
@@ -18,7 +19,8 @@ from blender_helpers import (
 )
 
 from mvc_cage_addon import api
-from mvc_cage_addon.blender import render_traps
+from mvc_cage_addon.blender import nodes, render_traps
+from mvc_cage_addon.blender.mesh_data import mesh_vertices
 
 
 def evaluated_counts(obj) -> tuple[int, int]:
@@ -156,6 +158,9 @@ CASES = [
 def test_the_check_flags_exactly_the_stacks_whose_render_count_differs(scene, set_up):
     target = cube()
     set_up(target)
+    # Last, a modifier that changes nothing: Bind would go at the end of this stack, below
+    # everything measured (not above a Subdivision that ends it).
+    target.modifiers.new("Displace", "DISPLACE").strength = 0.0
     viewport, render = evaluated_counts(target)
     traps = render_traps.render_traps(target)
     assert bool(traps) == (viewport != render), (viewport, render, traps)
@@ -189,14 +194,59 @@ def test_only_modifiers_above_mvc_cage_count(scene):
     assert api.binding_info(target)["render_warnings"] == [message]
 
 
-def test_bind_reports_the_subdivision_trap_and_renders_confirm_it(scene, capfd, tmp_path):
-    """The common order: add Subdivision (viewport level 1, render level 2), then Bind."""
-    target = mesh_object("Target", 0.3 * box_vertices(), BOX_QUADS)
-    subdivision(target, 1, 2)
-    target.mvc_cage.cage = box_cage()
-    capfd.readouterr()
+def render_positions(obj) -> np.ndarray:
+    """(n,3) obj's evaluated vertices in the render of an 8 x 8 Workbench frame."""
+    seen = {}
+
+    def record(scene, depsgraph):
+        if depsgraph.mode == "RENDER":
+            seen["positions"] = mesh_vertices(obj.evaluated_get(depsgraph).data)
+
+    if bpy.context.scene.camera is None:
+        add_camera((0.0, -6.0, 0.0))
+    workbench_render(8, 8)
+    bpy.app.handlers.frame_change_post.append(record)
+    try:
+        bpy.ops.render.render()
+    finally:
+        bpy.app.handlers.frame_change_post.remove(record)
+    return seen["positions"]
+
+
+def bind_operator(target) -> None:
     with bpy.context.temp_override(object=target, active_object=target):
         assert bpy.ops.mvc_cage.bind() == {"FINISHED"}
+
+
+def test_add_subdivision_then_bind_puts_mvc_cage_above_it(scene, capfd):
+    """The common order: add Subdivision (viewport level 1, render level 2), then Bind.  Bind
+    puts MVC Cage above it, binds the mesh as modelled, and renders deform at level 2."""
+    target = mesh_object("Target", 0.3 * box_vertices(), BOX_QUADS)
+    subdivision(target, 1, 2)
+    cage = target.mvc_cage.cage = box_cage()
+    capfd.readouterr()
+    bind_operator(target)
+    out = capfd.readouterr().out
+    assert [m.name for m in target.modifiers] == ["MVC Cage", "Subdivision"]
+    assert api.binding_info(target)["target_vertices"] == 8  # not the 26 of level 1
+    assert ("Warning: MVC Cage goes above 'Subdivision': the mesh is bound as modelled and "
+            "'Subdivision' subdivides the deformed mesh, in the viewport and in renders"
+            in out.splitlines()), out
+    assert "above MVC Cage" not in out and api.binding_info(target)["render_warnings"] == []
+    cage.location.x = 0.5
+    positions = render_positions(target)
+    assert len(positions) == 98 and "passed through" not in capfd.readouterr().out
+    assert np.mean(positions[:, 0]) == pytest.approx(0.5, abs=1e-5)  # deformed in the render
+
+
+def test_bind_reports_the_trap_of_a_stack_built_by_hand_and_renders_confirm_it(scene, capfd):
+    """MVC Cage below a Subdivision with levels 1 and 2, where the user put it."""
+    target = mesh_object("Target", 0.3 * box_vertices(), BOX_QUADS)
+    subdivision(target, 1, 2)
+    cage = target.mvc_cage.cage = box_cage()
+    nodes.set_objects(nodes.add_modifier(target), cage, None)  # its Cage, as its panel sets it
+    capfd.readouterr()
+    bind_operator(target)
     out = capfd.readouterr().out
     warning = ("Warning: 'Subdivision' above MVC Cage: level 1 in the viewport, level 2 in "
                "renders, so renders pass the mesh through undeformed; move 'Subdivision' below "
@@ -204,3 +254,13 @@ def test_bind_reports_the_subdivision_trap_and_renders_confirm_it(scene, capfd, 
     assert warning in out.splitlines(), out
     assert evaluated_counts(target) == (26, 98)
     assert "passed through unchanged" in capfd.readouterr().out  # what the warning foretold
+
+
+def test_add_cage_goes_above_a_trailing_subdivision_too(scene):
+    target = mesh_object("Target", 0.3 * box_vertices(), BOX_QUADS)
+    api.bind(target, box_cage())
+    subdivision(target, 1, 2)
+    with bpy.context.temp_override(object=target, active_object=target):
+        assert bpy.ops.mvc_cage.add_cage() == {"FINISHED"}
+    assert [m.name for m in target.modifiers] == ["MVC Cage", "MVC Cage.001", "Subdivision"]
+    assert render_traps.render_traps(target, target.modifiers["MVC Cage.001"]) == []

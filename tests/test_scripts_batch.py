@@ -258,22 +258,32 @@ def test_help_and_usage_errors(scene, tmp_path, capfd, mode):
     assert leftovers(tmp_path) == [] and not (tmp_path / "x.npz").exists()
 
 
-def test_bind_warns_of_a_subdivision_that_renders_undeformed(scene, tmp_path, capfd):
-    """A farm binds then renders: the Subdivision trap is said when binding."""
+def test_bind_goes_above_a_trailing_subdivision_and_warns_of_one_it_cannot(scene, tmp_path,
+                                                                         capfd):
+    """A farm binds then renders: Ball ends in a Subdivision (MVC Cage goes above it, said);
+    Pebble has one that MVC Cage, placed there by hand, stays below (the trap, said)."""
     shot = tmp_path / "shot.blend"
     make_scene(shot)
-    subdivision = bpy.data.objects["Ball"].modifiers.new("Subdivision", "SUBSURF")
-    subdivision.levels, subdivision.render_levels = 1, 2
+    from mvc_cage_addon.blender import nodes
+
+    for name in ("Ball", "Pebble"):
+        subdivision = bpy.data.objects[name].modifiers.new("Subdivision", "SUBSURF")
+        subdivision.levels, subdivision.render_levels = 1, 2
+    nodes.add_modifier(bpy.data.objects["Pebble"])
     bpy.ops.wm.save_mainfile()
     code, out = run("subprocess", "bind.py", shot, ["--cage", "Cage", "--targets", "Ball",
                                                     "Pebble", "--output",
                                                     str(tmp_path / "out.blend")], capfd)
     assert code == 0, out
-    warnings = [line for line in out.splitlines() if "above MVC Cage" in line]
-    assert warnings == ["  warning: 'Ball': 'Subdivision' above MVC Cage: level 1 in the "
-                        "viewport, level 2 in renders, so renders pass the mesh through "
-                        "undeformed; move 'Subdivision' below MVC Cage, or give it the same "
-                        "level in both"], out
+    lines = [line for line in out.splitlines() if "'Subdivision'" in line]
+    assert lines == ["  note: 'Ball': MVC Cage goes above 'Subdivision': the mesh is bound as "
+                     "modelled and 'Subdivision' subdivides the deformed mesh, in the viewport "
+                     "and in renders",
+                     "  warning: 'Pebble': 'Subdivision' above MVC Cage: level 1 in the "
+                     "viewport, level 2 in renders, so renders pass the mesh through "
+                     "undeformed; move 'Subdivision' below MVC Cage, or give it the same "
+                     "level in both"], out
+    assert "bound 'Ball': 162 vertices" in out  # as modelled, not subdivided
 
 
 @pytest.mark.parametrize("mode", MODES)

@@ -206,15 +206,24 @@ def test_frozen_bindings_say_why_in_lines_that_fit(scene, how):
 
 
 def test_the_subdivision_trap_is_shown_before_and_after_the_bind(scene):
+    """A Subdivision (levels 1 and 2) that Bind cannot go above: a Displace after it."""
     target, cage = ball(), box_cage()
     subdivision = target.modifiers.new("Subdivision", "SUBSURF")
     subdivision.levels, subdivision.render_levels = 1, 2
+    target.modifiers.new("Displace", "DISPLACE")
     target.mvc_cage.cage = cage
     fix = ("move 'Subdivision' below MVC Cage, or give it the same level in both")
     for _ in ("before", "after"):
         assert_all_fit(target)
         assert any(text.endswith(fix) for text in all_messages(target)), all_messages(target)
         api.bind(target, cage)
+    # A Subdivision at the end: Bind goes above it, nothing to warn about.
+    target.modifiers.remove(target.modifiers["Displace"])
+    api.unbind(target)
+    assert not any(fix in text for text in all_messages(target))
+    api.bind(target, cage)
+    assert [m.type for m in target.modifiers] == ["NODES", "SUBSURF"]
+    assert not any(fix in text for text in all_messages(target))
 
 
 def test_a_cage_says_whose_cage_it_is_and_offers_no_bind_for_itself(scene):

@@ -60,15 +60,19 @@ class BindJob:
         refuse_library_data(target)
         self.start = time.perf_counter()
         self.target, self.cage = target, cage
-        # None: a new MVC Cage modifier at the end of the stack (stacked cages, layers.py).
+        # None: a new MVC Cage modifier at the end of the stack (stacked cages, layers.py), above
+        # the Subdivision modifiers that end it (nodes.trailing_subdivision).
         self.modifier = choose_modifier(target, cage, modifier)
+        self.insert_before = (nodes.trailing_subdivision(target) if self.modifier is None
+                              else None)
         # Edits made in edit mode live in the edit mesh until flushed: bind what the user sees
         # (the mesh reaching the modifier and the fingerprint of the mesh's own vertices).
         for obj in (target, cage):
             if obj.mode == "EDIT":
                 obj.update_from_editmode()
         # Read first: it evaluates the stack up to the modifier, then restores it.
-        self.points = incoming_vertices(target, self.modifier)
+        self.points = incoming_vertices(target, self.modifier if self.modifier is not None
+                                        else self.insert_before)
         depsgraph = bpy.context.evaluated_depsgraph_get()
         read = read_cage(cage, depsgraph, triangulate=True)
         self.cage_local, self.cage_source, self.cage_topology = (read.local, read.source,
@@ -77,6 +81,11 @@ class BindJob:
         self.cage_vertices = transform(self.cage_to_target, read.local)
         self.triangles = read.triangles
         self.notes = []
+        if self.insert_before is not None:
+            name = self.insert_before.name
+            self.notes.append(f"MVC Cage goes above '{name}': the mesh is bound as modelled and "
+                              f"'{name}' subdivides the deformed mesh, in the viewport and in "
+                              "renders")
         if read.source == "own":
             self.notes.append(f"the cage '{cage.name}' has modifiers that change its topology: "
                               "bound to its own mesh, its modifiers and shape keys are not "
@@ -169,7 +178,8 @@ class BindJob:
         inside, on = self.inside, self.on_surface
         own_points = mesh_vertices(target.data)
         try:
-            modifier = self.modifier if self.modifier is not None else nodes.add_modifier(target)
+            modifier = self.modifier if self.modifier is not None else nodes.add_modifier(
+                target, before=self.insert_before)
         except Exception as error:
             raise BindError(f"cannot add the MVC Cage modifier ({type(error).__name__}: "
                             f"{error}): nothing was stored") from error
@@ -208,7 +218,9 @@ class BindJob:
                             f"{error}): '{target.name}' is left unbound") from error
         # Handles captured against an earlier rest stand for the points under them now.
         rigidify.rebase_handles(cage)
-        return live_update.binding_info(target, modifier)
+        info = live_update.binding_info(target, modifier)
+        info["notes"] = list(self.notes)  # what this bind did besides (not stored)
+        return info
 
     def _attach(self, target, cage, layer) -> None:
         """The modifier, carrier and session state of the binding just stored."""

@@ -158,10 +158,27 @@ def socket_identifier(name: str, group=None) -> str:
     return table[name]
 
 
-def add_modifier(target: bpy.types.Object) -> bpy.types.Modifier:
-    """A new MVC Cage modifier at the end of the target's stack."""
+def trailing_subdivision(target: bpy.types.Object):
+    """The first of the Subdivision Surface modifiers that end the target's stack, or None.
+
+    A new MVC Cage modifier goes above them, as riggers place Mesh Deform: the mesh is bound as
+    modelled and subdivided after deforming, at the viewport's level and at the render's
+    (below a Subdivision whose levels differ, every render would pass the mesh through).
+    """
+    found = None
+    for modifier in reversed(target.modifiers):
+        if modifier.type != "SUBSURF":
+            break
+        found = modifier
+    return found
+
+
+def add_modifier(target: bpy.types.Object, before=None) -> bpy.types.Modifier:
+    """A new MVC Cage modifier at the end of the target's stack, or just above `before`."""
     modifier = target.modifiers.new(MODIFIER_NAME, "NODES")
     modifier.node_group = node_group()
+    if before is not None:
+        target.modifiers.move(len(target.modifiers) - 1, list(target.modifiers).index(before))
     return modifier
 
 

@@ -69,8 +69,11 @@ class Trap:
 
 def modifiers_above(target, modifier=None) -> list:
     """The target's modifiers evaluated before the MVC Cage modifier given (default: its
-    first one); all of them when it has none yet (Bind adds it at the end of the stack)."""
+    first one); when it has none yet, those above where Bind adds it (the end of the stack,
+    above the Subdivision modifiers that end it: nodes.trailing_subdivision)."""
     ours = modifier if modifier is not None else nodes.find_modifier(target)
+    if ours is None:
+        ours = nodes.trailing_subdivision(target)
     above = []
     for each in target.modifiers:
         if each == ours:

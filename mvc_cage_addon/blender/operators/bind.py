@@ -130,7 +130,7 @@ class MVC_CAGE_OT_add_cage(bpy.types.Operator):
 
     def execute(self, context):
         target = context.active_object
-        modifier = nodes.add_modifier(target)
+        modifier = nodes.add_modifier(target, before=nodes.trailing_subdivision(target))
         target.modifiers.active = modifier
         self.report({"INFO"}, f"added '{modifier.name}': set its Cage, then Bind")
         return {"FINISHED"}
