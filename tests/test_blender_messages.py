@@ -635,3 +635,23 @@ def test_a_vertex_added_in_edit_mode_is_flagged_at_once(scene, capfd):
         _leave_edit_mode(target)
     bpy.context.view_layer.update()
     assert "no longer has the 162 vertices" in api.binding_info(target)["status"]
+
+
+def test_a_half_cage_with_a_mirror_is_refused_naming_the_mirror(scene):
+    """The usual symmetric cage: half a box, open on the seam, and a Mirror modifier (its
+    evaluated cage is closed). Bind uses its own mesh: the refusal says so and how to fix it,
+    and does not suggest Allow Open Cage."""
+    half = np.array([[x, y, z] for x in (0, 1) for y in (-1, 1) for z in (-1, 1)], float)
+    quads = [(1, 5, 7, 3), (0, 2, 6, 4), (0, 4, 5, 1), (2, 3, 7, 6), (4, 6, 7, 5)]
+    cage = mesh_object("Cage", half, quads)
+    cage.modifiers.new("Mirror", "MIRROR").use_clip = True
+    target = sphere(radius=0.4)
+    with pytest.raises(api.BindError) as error:
+        api.bind(target, cage)
+    message = str(error.value)
+    assert message.startswith("cage 'Cage': its own mesh was checked, without 'Mirror' (they "
+                              "change its topology, so Bind uses the cage's own mesh): the cage "
+                              "is open: 4 boundary edges"), message
+    assert message.endswith("; apply 'Mirror' to bind the cage as you see it"), message
+    assert "allow_open" not in message and "Allow Open Cage" not in message
+    assert api.binding_info(target) is None

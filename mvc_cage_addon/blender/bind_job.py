@@ -13,7 +13,7 @@ from ..core.cage import diagnose_cage, prepare_cage
 from ..core.errors import CageError
 from ..core.mvc import evaluate
 from ..core.tolerances import EXTRAPOLATION_RANGE
-from . import distortion, layers, live_update, memory, nodes, registry, rigidify, storage
+from . import distortion, layers, live_update, memory, messages, nodes, registry, rigidify, storage
 from .carrier import ensure_carrier, remove_carrier
 from .diagnostics import faces_of_triangles, index_list
 from .mesh_data import cage_to_target, incoming_vertices, mesh_vertices, read_cage, transform
@@ -101,6 +101,8 @@ class BindJob:
         except CageError as error:
             message = _cage_message(cage, depsgraph, read.source, self.cage_vertices,
                                     self.triangles, error)
+            if read.source == "own":
+                message = messages.own_mesh_refusal(cage, message)
             raise BindError(f"cage '{cage.name}': {message}") from None
         if len(self.points) == 0:
             raise BindError(f"the target '{target.name}' has no vertices")

@@ -12,6 +12,25 @@ API_ALLOW_OPEN = "pass allow_open=True to accept it"
 PANEL_ALLOW_OPEN = "turn on Allow Open Cage to accept it"
 
 
+def topology_modifiers(obj) -> list[str]:
+    """Names of obj's modifiers shown in the viewport that may change its topology (a cage with
+    one is bound as its own mesh: mesh_data.read_cage)."""
+    from .render_traps import COUNT_KEEPING
+
+    return [m.name for m in obj.modifiers if m.show_viewport and m.type not in COUNT_KEEPING]
+
+
+def own_mesh_refusal(cage, message: str) -> str:
+    """The core's refusal of a cage checked as its own mesh, said so: the viewport shows the
+    cage with its modifiers (a half cage and its Mirror), and the fix is to apply them, not to
+    allow an open cage."""
+    names = ", ".join(f"'{name}'" for name in topology_modifiers(cage)) or "its modifiers"
+    for hint in (API_ALLOW_OPEN, PANEL_ALLOW_OPEN):
+        message = message.replace(f" ({hint})", "")
+    return (f"its own mesh was checked, without {names} (they change its topology, so Bind "
+            f"uses the cage's own mesh): {message}; apply {names} to bind the cage as you see it")
+
+
 def in_panel_words(message: str) -> str:
     """A bind message as the panel's user reads it (settings named as the panel shows them)."""
     return message.replace(API_ALLOW_OPEN, PANEL_ALLOW_OPEN)
