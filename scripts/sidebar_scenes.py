@@ -207,12 +207,16 @@ def scene_bind_error():
 
 
 def scene_subdivision():
-    """The common order "add Subdivision, then bind": viewport level 1, render level 2."""
+    """MVC Cage placed by hand below a Subdivision with viewport level 1, render level 2 (Bind
+    itself goes above a Subdivision that ends the stack)."""
+    from mvc_cage_addon.blender import nodes
+
     target = suzanne()
     modifier = target.modifiers.new("Subdivision", "SUBSURF")
     modifier.levels, modifier.render_levels = 1, 2
     cage = box_cage()
     target.mvc_cage.cage = cage
+    nodes.add_modifier(target)
     api.bind(target, cage)
     return target, None
 

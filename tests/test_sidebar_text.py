@@ -182,6 +182,20 @@ def test_a_cage_with_every_defect_and_a_refused_bind(scene):
     assert_all_fit(target)
 
 
+def test_the_cage_check_of_a_half_cage_with_a_mirror_is_what_bind_uses(scene):
+    half = np.array([[x, y, z] for x in (0, 1) for y in (-1, 1) for z in (-1, 1)], float)
+    quads = [(1, 5, 7, 3), (0, 2, 6, 4), (0, 4, 5, 1), (2, 3, 7, 6), (4, 6, 7, 5)]
+    cage = mesh_object("Cage", half, quads)
+    cage.modifiers.new("Mirror", "MIRROR").use_clip = True
+    target = ball(radius=0.4)
+    target.mvc_cage.cage = cage
+    assert_all_fit(target)
+    shown = all_messages(target)
+    assert ("Checked as its own mesh: 'Mirror' changes its topology (apply it to bind what you "
+            "see)") in shown, shown
+    assert "Open: 4 boundary edges" in shown and "Closed" not in shown  # what Bind refuses
+
+
 def test_a_bound_mesh_and_its_binding_details(scene):
     target, _cage = bound_ball()
     found = assert_all_fit(target)

@@ -8,7 +8,7 @@ import bpy
 import numpy as np
 
 from ..core.cage import diagnose_cage
-from .mesh_data import evaluated_cage, triangle_faces
+from .mesh_data import cage_to_target, read_cage, transform, triangle_faces
 from .storage import fingerprint
 
 # Pre-bind cage diagnostics for the panel, by content fingerprint (oldest dropped first).
@@ -18,19 +18,24 @@ _diagnostics_cache: dict[str, dict] = {}
 
 def cage_diagnostics(cage: bpy.types.Object, target: bpy.types.Object, depsgraph) -> dict:
     """Counts of what would stop a bind: boundary, non-manifold, misoriented edges, zero-area;
-    with NaN or infinite vertex coordinates, only those ("non_finite": their vertex indices)."""
-    vertices, triangles = evaluated_cage(cage, target, depsgraph, triangulate=True)
+    with NaN or infinite vertex coordinates, only those ("non_finite": their vertex indices).
+    Of the mesh Bind uses: the evaluated cage, or its own mesh when its modifiers change its
+    topology ("own": True then)."""
+    read = read_cage(cage, depsgraph, triangulate=True)
+    vertices = transform(cage_to_target(cage, target, depsgraph), read.local)
+    triangles = read.triangles
+    own = {"own": True} if read.source == "own" else {}
     bad = np.flatnonzero(~np.isfinite(vertices).all(axis=1))
     if len(bad):  # the other checks cannot be made on such coordinates
-        return {"faces": len(triangles), "non_finite": bad}
+        return {"faces": len(triangles), "non_finite": bad, **own}
     if len(triangles) < 4:
-        return {"faces": len(triangles)}
+        return {"faces": len(triangles), **own}
     # The panel asks on every redraw and the check costs more than reading the cage: keyed by
     # content, so any edit (or a new transform) gives a new entry.
     key = fingerprint(vertices, triangles)
     cached = _diagnostics_cache.get(key)
     if cached is not None:
-        return dict(cached)
+        return {**cached, **own}
     d = diagnose_cage(vertices, triangles)
     result = {"faces": len(triangles), "boundary_edges": len(d.boundary_edges),
               "nonmanifold_edges": len(d.nonmanifold_edges),
@@ -41,7 +46,7 @@ def cage_diagnostics(cage: bpy.types.Object, target: bpy.types.Object, depsgraph
     if len(_diagnostics_cache) >= DIAGNOSTICS_CACHE_SIZE:
         _diagnostics_cache.pop(next(iter(_diagnostics_cache)))  # the oldest entry
     _diagnostics_cache[key] = result
-    return dict(result)
+    return {**result, **own}
 
 
 def faces_of_triangles(cage: bpy.types.Object, depsgraph, triangles,
@@ -55,12 +60,14 @@ def faces_of_triangles(cage: bpy.types.Object, depsgraph, triangles,
 
 
 def zero_area_faces(cage: bpy.types.Object, target: bpy.types.Object, depsgraph) -> np.ndarray:
-    """The cage's zero-area faces (Blender face indices), for the panel's pre-bind check."""
-    vertices, triangles = evaluated_cage(cage, target, depsgraph, triangulate=True)
-    if len(triangles) < 4 or not np.isfinite(vertices).all():
+    """The cage's zero-area faces (Blender face indices), for the panel's pre-bind check: of
+    the mesh Bind uses (cage_diagnostics)."""
+    read = read_cage(cage, depsgraph, triangulate=True)
+    vertices = transform(cage_to_target(cage, target, depsgraph), read.local)
+    if len(read.triangles) < 4 or not np.isfinite(vertices).all():
         return np.zeros(0, dtype=np.int64)
-    return faces_of_triangles(cage, depsgraph, diagnose_cage(vertices, triangles)
-                              .degenerate_triangles)
+    return faces_of_triangles(cage, depsgraph, diagnose_cage(vertices, read.triangles)
+                              .degenerate_triangles, read.source)
 
 
 def index_list(indices: np.ndarray, limit: int = 8) -> str:

@@ -18,6 +18,7 @@ from . import (
     distortion,
     live_update,
     memory,
+    messages,
     nodes,
     render_traps,
     rigidify,
@@ -257,6 +258,13 @@ class MVC_CAGE_PT_cage_check(SidebarPanel, bpy.types.Panel):
         cage = target.mvc_cage.cage
         depsgraph = context.evaluated_depsgraph_get()
         d = diagnostics.cage_diagnostics(cage, target, depsgraph)
+        if d.get("own"):
+            found = messages.topology_modifiers(cage)
+            names = ", ".join(f"'{name}'" for name in found) or "its modifiers"
+            verb, them = ("changes", "it") if len(found) == 1 else ("change", "them")
+            draw_message(layout, context, f"Checked as its own mesh: {names} {verb} its "
+                                          f"topology (apply {them} to bind what you see)",
+                         icon="ERROR")
         _info_row(layout, "Triangles", str(d["faces"]))
         if "non_finite" in d:
             bad = d["non_finite"]
