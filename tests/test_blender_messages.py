@@ -655,3 +655,31 @@ def test_a_half_cage_with_a_mirror_is_refused_naming_the_mirror(scene):
     assert message.endswith("; apply 'Mirror' to bind the cage as you see it"), message
     assert "allow_open" not in message and "Allow Open Cage" not in message
     assert api.binding_info(target) is None
+
+
+def split_box(name="Cage"):
+    """A closed box whose six faces each have four vertices of their own (24 at 8 places), as
+    an OBJ import with split normals gives."""
+    vertices, faces = [], []
+    for quad in BOX_QUADS:
+        faces.append([len(vertices) + k for k in range(4)])
+        vertices += [BOX_VERTICES[i] for i in quad]
+    return mesh_object(name, np.array(vertices), faces)
+
+
+def test_a_cage_of_split_vertices_is_refused_with_merge_by_distance(scene):
+    cage = split_box()
+    target = sphere(radius=0.4)
+    with pytest.raises(api.BindError) as error:
+        api.bind(target, cage)
+    message = str(error.value)
+    assert message.startswith("cage 'Cage': the cage is open: 24 boundary edges"), message
+    assert message.endswith("; 16 of its vertices lie on others (split vertices, as imports "
+                            "with split normals give): merge them (Mesh > Clean Up > Merge by "
+                            "Distance) to close it"), message
+    assert "allow_open" not in message
+    target.mvc_cage.cage = cage
+    assert "16 vertices lie on others: Merge by Distance" in draw_panel(target)
+    # An open cage without split vertices keeps the Allow Open Cage hint.
+    with pytest.raises(api.BindError, match="pass allow_open=True"):
+        api.bind(target, box("Open", faces=BOX_QUADS[:5]))

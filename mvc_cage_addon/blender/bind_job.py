@@ -103,6 +103,9 @@ class BindJob:
                                     self.triangles, error)
             if read.source == "own":
                 message = messages.own_mesh_refusal(cage, message)
+            split = messages.coincident_vertices(self.cage_vertices)
+            if split and len(diagnose_cage(self.cage_vertices, self.triangles).boundary_edges):
+                message = messages.split_vertices_refusal(message, split)
             raise BindError(f"cage '{cage.name}': {message}") from None
         if len(self.points) == 0:
             raise BindError(f"the target '{target.name}' has no vertices")

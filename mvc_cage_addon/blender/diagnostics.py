@@ -9,6 +9,7 @@ import numpy as np
 
 from ..core.cage import diagnose_cage
 from .mesh_data import cage_to_target, read_cage, transform, triangle_faces
+from .messages import coincident_vertices
 from .storage import fingerprint
 
 # Pre-bind cage diagnostics for the panel, by content fingerprint (oldest dropped first).
@@ -42,7 +43,7 @@ def cage_diagnostics(cage: bpy.types.Object, target: bpy.types.Object, depsgraph
               "misoriented_edges": len(d.misoriented_edges),
               "degenerate_triangles": len(d.degenerate_triangles),
               "closed": d.closed, "consistently_oriented": d.consistently_oriented,
-              "outward": d.outward}
+              "outward": d.outward, "coincident_vertices": coincident_vertices(vertices)}
     if len(_diagnostics_cache) >= DIAGNOSTICS_CACHE_SIZE:
         _diagnostics_cache.pop(next(iter(_diagnostics_cache)))  # the oldest entry
     _diagnostics_cache[key] = result

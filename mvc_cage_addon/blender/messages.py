@@ -5,6 +5,8 @@
 """The warnings a stored binding carries, one line each: shown in the panel, reported by the bind
 operator and printed in background runs."""
 
+import numpy as np
+
 from ..core.tolerances import EXTRAPOLATION_RANGE
 
 # The core's hint for an open cage names its Python argument; the panel has a checkbox.
@@ -29,6 +31,28 @@ def own_mesh_refusal(cage, message: str) -> str:
         message = message.replace(f" ({hint})", "")
     return (f"its own mesh was checked, without {names} (they change its topology, so Bind "
             f"uses the cage's own mesh): {message}; apply {names} to bind the cage as you see it")
+
+
+# Vertices closer than this fraction of the cage's diagonal count as one place (split vertices).
+COINCIDENT = 1e-6
+
+
+def coincident_vertices(vertices: np.ndarray) -> int:
+    """(V,3) -> how many vertices lie where another one already does (split vertices, as OBJ
+    and FBX imports with split normals give: each face with vertices of its own)."""
+    if len(vertices) < 2:
+        return 0
+    scale = COINCIDENT * max(float(np.linalg.norm(np.ptp(vertices, axis=0))), 1e-300)
+    return len(vertices) - len(np.unique(np.round(vertices / scale), axis=0))
+
+
+def split_vertices_refusal(message: str, count: int) -> str:
+    """An open cage whose boundary is split vertices: the fix is to merge them, not to allow an
+    open cage."""
+    for hint in (API_ALLOW_OPEN, PANEL_ALLOW_OPEN):
+        message = message.replace(f" ({hint})", "")
+    return (f"{message}; {count} of its vertices lie on others (split vertices, as imports with "
+            "split normals give): merge them (Mesh > Clean Up > Merge by Distance) to close it")
 
 
 def in_panel_words(message: str) -> str:

@@ -282,6 +282,9 @@ class MVC_CAGE_PT_cage_check(SidebarPanel, bpy.types.Panel):
                       f"{d['nonmanifold_edges']} non-manifold" if d["nonmanifold_edges"] else ""]
             draw_message(layout, context, "Open: " + ", ".join(c for c in counts if c),
                          icon="ERROR")
+            if d.get("coincident_vertices"):
+                draw_message(layout, context, f"{d['coincident_vertices']} vertices lie on "
+                                              "others: Merge by Distance", icon="ERROR")
         if d["consistently_oriented"]:
             layout.label(text="Consistent normals", icon="CHECKMARK")
         else:
