@@ -16,6 +16,7 @@ from . import handlers, panels, props, state, threads, versioning
 from .operators import bind as bind_operators
 from .operators import distortion as distortion_operators
 from .operators import fit as fit_operators
+from .operators import generate_cage as generate_operators
 from .operators import rigidify as rigidify_operators
 
 # Registered in this order, unregistered in the reverse one (property groups before the
@@ -34,6 +35,8 @@ classes = (
     fit_operators.MVC_CAGE_OT_fit_to_shape,
     fit_operators.MVC_CAGE_OT_fit_frames,
     distortion_operators.MVC_CAGE_OT_distortion_maps,
+    props.MVCGenerateSettings,
+    generate_operators.MVC_CAGE_OT_generate_cage,
     panels.MVC_CAGE_PT_panel,
     panels.MVC_CAGE_PT_cage_check,
     panels.MVC_CAGE_PT_binding,
@@ -41,6 +44,7 @@ classes = (
     panels.MVC_CAGE_PT_rigidify_solver,
     panels.MVC_CAGE_PT_handle,
     panels.MVC_CAGE_PT_fit,
+    panels.MVC_CAGE_PT_generate,
 )
 
 

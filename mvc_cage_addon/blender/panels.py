@@ -29,6 +29,7 @@ from .operators import bind as bind_operators
 from .operators import common
 from .operators import distortion as distortion_operators
 from .operators import fit as fit_operators
+from .operators import generate_cage as generate_operators
 from .operators import rigidify as rigidify_operators
 from .sidebar_text import SPLIT_FACTOR, draw_message
 
@@ -439,3 +440,25 @@ class MVC_CAGE_PT_fit(SidebarPanel, bpy.types.Panel):
             operator = column.operator(fit_operators.MVC_CAGE_OT_fit_to_shape.bl_idname,
                                        text=f"Fit to {block.name}", icon="SHAPEKEY_DATA")
             operator.shape_key = block.name
+
+
+class MVC_CAGE_PT_generate(SidebarPanel, bpy.types.Panel):
+    """Generate Cage, inside the MVC Cage panel: for the selected meshes."""
+
+    bl_label = "Generate Cage"
+    bl_parent_id = "MVC_CAGE_PT_panel"
+
+    def draw(self, context):
+        settings = context.scene.mvc_generate
+        layout = self.layout
+        row = layout.row(align=True)
+        row.prop(settings, "vertex_count")
+        row.prop(settings, "margin")
+        layout.row(align=True).prop(settings, "symmetry", expand=True)
+        layout.prop(settings, "bind")
+        operator = layout.operator(generate_operators.MVC_CAGE_OT_generate_cage.bl_idname,
+                                   icon="MESH_ICOSPHERE")
+        operator.vertex_count = settings.vertex_count
+        operator.margin = settings.margin
+        operator.symmetry = settings.symmetry
+        operator.bind = settings.bind

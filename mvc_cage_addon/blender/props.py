@@ -193,9 +193,33 @@ class MVCCagePreferences(bpy.types.AddonPreferences):
         self.layout.prop(self, "memory_limit_mib")
 
 
+SYMMETRY_ITEMS = (
+    ("NONE", "None", "No symmetry"),
+    ("X", "X", "Mirror-symmetric across the active object's YZ plane"),
+    ("Y", "Y", "Mirror-symmetric across the active object's XZ plane"),
+    ("Z", "Z", "Mirror-symmetric across the active object's XY plane"),
+)
+
+
+class MVCGenerateSettings(bpy.types.PropertyGroup):
+    """The Generate Cage box's settings (Scene.mvc_generate), passed to the operator."""
+
+    vertex_count: bpy.props.IntProperty(
+        name="Vertices", default=150, min=4, soft_max=1000,
+        description="About this many cage vertices (100-300 suit posing by hand)")
+    margin: bpy.props.FloatProperty(
+        name="Margin", default=0.0, min=0.0, subtype="DISTANCE", precision=4,
+        description="Least distance from every vertex to the cage surface (0: half a percent "
+                    "of the meshes' size)")
+    symmetry: bpy.props.EnumProperty(name="Symmetry", items=SYMMETRY_ITEMS, default="NONE")
+    bind: bpy.props.BoolProperty(name="Bind after Generating", default=True,
+                                 description="Bind the selected meshes to the new cage")
+
+
 # (owner type, attribute, group): the pointers registered once the groups are.
 POINTERS = (
     (bpy.types.Object, "mvc_cage", MVCCageSettings, OVERRIDABLE),
     (bpy.types.Object, "mvc_rigidify", MVCRigidifySettings, set()),
     (bpy.types.Object, "mvc_handle", MVCHandleSettings, set()),
+    (bpy.types.Scene, "mvc_generate", MVCGenerateSettings, set()),
 )
