@@ -161,6 +161,11 @@ class RecordingLayout:
         if icon_only:
             label = ""
         kind = rna.type
+        if kind == "ENUM" and expand:  # one button per item, sharing the row
+            for entry in rna.enum_items:
+                self.children.append(Item("prop", entry.name, "NONE", button=True,
+                                          estimate=_estimate(entry.name, "NONE")))
+            return
         item = Item("prop", label, icon, estimate=_estimate(label, icon))
         if kind == "BOOLEAN":
             if toggle or (icon != "NONE" and not label):
