@@ -13,7 +13,7 @@ from ..core.cage import diagnose_cage, prepare_cage
 from ..core.errors import CageError
 from ..core.mvc import evaluate
 from ..core.tolerances import EXTRAPOLATION_RANGE
-from . import distortion, handles, layers, live_update, memory, nodes, registry, storage
+from . import distortion, handles, layers, live_update, memory, messages, nodes, registry, storage
 from .carrier import ensure_carrier, remove_carrier
 from .diagnostics import faces_of_triangles, index_list, vertex_list
 from .mesh_data import cage_to_target, incoming_vertices, mesh_vertices, read_cage, transform
@@ -60,15 +60,19 @@ class BindJob:
         refuse_library_data(target)
         self.start = time.perf_counter()
         self.target, self.cage = target, cage
-        # None: a new MVC Cage modifier at the end of the stack (stacked cages, layers.py).
+        # None: a new MVC Cage modifier at the end of the stack (stacked cages, layers.py), above
+        # the Subdivision modifiers that end it (nodes.trailing_subdivision).
         self.modifier = choose_modifier(target, cage, modifier)
+        self.insert_before = (nodes.trailing_subdivision(target) if self.modifier is None
+                              else None)
         # Edits made in edit mode live in the edit mesh until flushed: bind what the user sees
         # (the mesh reaching the modifier and the fingerprint of the mesh's own vertices).
         for obj in (target, cage):
             if obj.mode == "EDIT":
                 obj.update_from_editmode()
         # Read first: it evaluates the stack up to the modifier, then restores it.
-        self.points = incoming_vertices(target, self.modifier)
+        self.points = incoming_vertices(target, self.modifier if self.modifier is not None
+                                        else self.insert_before)
         depsgraph = bpy.context.evaluated_depsgraph_get()
         read = read_cage(cage, depsgraph, triangulate=True)
         self.cage_local, self.cage_source, self.cage_topology = (read.local, read.source,
@@ -77,6 +81,11 @@ class BindJob:
         self.cage_vertices = transform(self.cage_to_target, read.local)
         self.triangles = read.triangles
         self.notes = []
+        if self.insert_before is not None:
+            name = self.insert_before.name
+            self.notes.append(f"MVC Cage goes above '{name}': the mesh is bound as modelled and "
+                              f"'{name}' subdivides the deformed mesh, in the viewport and in "
+                              "renders")
         if read.source == "own":
             self.notes.append(f"the cage '{cage.name}' has modifiers that change its topology: "
                               "bound to its own mesh, its modifiers and shape keys are not "
@@ -92,6 +101,11 @@ class BindJob:
         except CageError as error:
             message = _cage_message(cage, depsgraph, read.source, self.cage_vertices,
                                     self.triangles, error)
+            if read.source == "own":
+                message = messages.own_mesh_refusal(cage, message)
+            split = messages.coincident_vertices(self.cage_vertices)
+            if split and len(diagnose_cage(self.cage_vertices, self.triangles).boundary_edges):
+                message = messages.split_vertices_refusal(message, split)
             raise BindError(f"cage '{cage.name}': {message}") from None
         if len(self.points) == 0:
             raise BindError(f"the target '{target.name}' has no vertices")
@@ -169,7 +183,8 @@ class BindJob:
         inside, on = self.inside, self.on_surface
         own_points = mesh_vertices(target.data)
         try:
-            modifier = self.modifier if self.modifier is not None else nodes.add_modifier(target)
+            modifier = self.modifier if self.modifier is not None else nodes.add_modifier(
+                target, before=self.insert_before)
         except Exception as error:
             raise BindError(f"cannot add the MVC Cage modifier ({type(error).__name__}: "
                             f"{error}): nothing was stored") from error
@@ -208,7 +223,9 @@ class BindJob:
                             f"{error}): '{target.name}' is left unbound") from error
         # Handles captured against an earlier rest stand for the points under them now.
         handles.rebase_handles(cage)
-        return live_update.binding_info(target, modifier)
+        info = live_update.binding_info(target, modifier)
+        info["notes"] = list(self.notes)  # what this bind did besides (not stored)
+        return info
 
     def _attach(self, target, cage, layer) -> None:
         """The modifier, carrier and session state of the binding just stored."""

@@ -22,7 +22,7 @@ from blender_helpers import BOX_QUADS, box_cage, box_vertices, mesh_object
 from sidebar_layout import RecordingLayout, draw_sidebar, messages, operators, sidebar_texts, texts
 
 from mvc_cage_addon import api
-from mvc_cage_addon.blender import bind_job, rigidify, state
+from mvc_cage_addon.blender import bind_job, cage_pose, state
 from mvc_cage_addon.blender import sidebar_text as st
 
 from cages import icosphere
@@ -150,11 +150,11 @@ def test_an_unbound_mesh_with_a_closed_cage(scene):
     target.mvc_cage.cage = cage
     target.mvc_cage.cache_jacobians = True
     assert_all_fit(target)
-    assert panel_names(target) == ["MVC Cage", "Cage Check"]
+    assert panel_names(target) == ["MVC Cage", "Cage Check", "Generate Cage"]
     assert {"Closed", "Consistent normals",
             f"Jacobians: {162 * 8 * 12 / 2**20:.1f} MiB at the next bind"} <= set(
         all_messages(target))
-    assert all_operators(target) == ["Bind"]
+    assert all_operators(target) == ["Bind", "Generate Cage"]
 
 
 def test_a_cage_with_every_defect_and_a_refused_bind(scene):
@@ -182,10 +182,25 @@ def test_a_cage_with_every_defect_and_a_refused_bind(scene):
     assert_all_fit(target)
 
 
+def test_the_cage_check_of_a_half_cage_with_a_mirror_is_what_bind_uses(scene):
+    half = np.array([[x, y, z] for x in (0, 1) for y in (-1, 1) for z in (-1, 1)], float)
+    quads = [(1, 5, 7, 3), (0, 2, 6, 4), (0, 4, 5, 1), (2, 3, 7, 6), (4, 6, 7, 5)]
+    cage = mesh_object("Cage", half, quads)
+    cage.modifiers.new("Mirror", "MIRROR").use_clip = True
+    target = ball(radius=0.4)
+    target.mvc_cage.cage = cage
+    assert_all_fit(target)
+    shown = all_messages(target)
+    assert ("Checked as its own mesh: 'Mirror' changes its topology (apply it to bind what you "
+            "see)") in shown, shown
+    assert "Open: 4 boundary edges" in shown and "Closed" not in shown  # what Bind refuses
+
+
 def test_a_bound_mesh_and_its_binding_details(scene):
     target, _cage = bound_ball()
     found = assert_all_fit(target)
-    assert panel_names(target) == ["MVC Cage", "Binding", "MVC Fit and Distortion"]
+    assert panel_names(target) == ["MVC Cage", "Binding", "MVC Fit and Distortion",
+                                  "Generate Cage"]
     assert {"Viewport", "Render", "Strength", "Vertex Group", "Rebind", "Unbind"} <= {
         text.text for text in found}
     assert "Target" in all_messages(target) and "162 vertices" in all_messages(target)
@@ -206,15 +221,24 @@ def test_frozen_bindings_say_why_in_lines_that_fit(scene, how):
 
 
 def test_the_subdivision_trap_is_shown_before_and_after_the_bind(scene):
+    """A Subdivision (levels 1 and 2) that Bind cannot go above: a Displace after it."""
     target, cage = ball(), box_cage()
     subdivision = target.modifiers.new("Subdivision", "SUBSURF")
     subdivision.levels, subdivision.render_levels = 1, 2
+    target.modifiers.new("Displace", "DISPLACE")
     target.mvc_cage.cage = cage
     fix = ("move 'Subdivision' below MVC Cage, or give it the same level in both")
     for _ in ("before", "after"):
         assert_all_fit(target)
         assert any(text.endswith(fix) for text in all_messages(target)), all_messages(target)
         api.bind(target, cage)
+    # A Subdivision at the end: Bind goes above it, nothing to warn about.
+    target.modifiers.remove(target.modifiers["Displace"])
+    api.unbind(target)
+    assert not any(fix in text for text in all_messages(target))
+    api.bind(target, cage)
+    assert [m.type for m in target.modifiers] == ["NODES", "SUBSURF"]
+    assert not any(fix in text for text in all_messages(target))
 
 
 def test_a_cage_says_whose_cage_it_is_and_offers_no_bind_for_itself(scene):
@@ -223,7 +247,7 @@ def test_a_cage_says_whose_cage_it_is_and_offers_no_bind_for_itself(scene):
     assert "Cage of: Suzanne" in all_messages(cage)
     assert "Select Targets" in all_operators(cage)
     assert not {"Bind", "Rebind", "Unbind"} & set(all_operators(cage))
-    assert panel_names(cage) == ["MVC Cage", "MVC Rigidify", "Solver"]
+    assert panel_names(cage) == ["MVC Cage", "MVC Rigidify", "Solver", "Generate Cage"]
     with bpy.context.temp_override(active_object=cage, object=cage):
         assert bpy.ops.mvc_cage.select_targets() == {"FINISHED"}
     assert bpy.context.view_layer.objects.active == target and target.select_get()
@@ -265,7 +289,8 @@ def test_stacked_cages_in_lines_that_fit(scene, bound):
     assert_all_fit(target)
     shown = all_messages(target)
     assert f"{added.name}: {'Small' if bound else 'not bound'} (active)" in shown, shown
-    assert panel_names(target) == ["MVC Cage", "MVC Fit and Distortion"]  # its own details
+    assert panel_names(target) == ["MVC Cage", "MVC Fit and Distortion",  # its own details
+                                  "Generate Cage"]
     target.modifiers.active = target.modifiers[0]
     assert_all_fit(target)
     assert "Add Cage" in all_operators(target)
@@ -273,7 +298,7 @@ def test_stacked_cages_in_lines_that_fit(scene, bound):
 
 def rigged():
     target, cage = bound_ball()
-    group = cage.vertex_groups.new(name=rigidify.PIN_GROUP)
+    group = cage.vertex_groups.new(name=cage_pose.PIN_GROUP)
     group.add([0, 1, 2, 3], 1.0, "REPLACE")
     api.add_handle(cage, (0.1, 0.2, 0.3))
     handle = api.add_handle(cage, (-0.2, 0.1, 0.0))
