@@ -150,11 +150,11 @@ def test_an_unbound_mesh_with_a_closed_cage(scene):
     target.mvc_cage.cage = cage
     target.mvc_cage.cache_jacobians = True
     assert_all_fit(target)
-    assert panel_names(target) == ["MVC Cage", "Cage Check"]
+    assert panel_names(target) == ["MVC Cage", "Cage Check", "Generate Cage"]
     assert {"Closed", "Consistent normals",
             f"Jacobians: {162 * 8 * 12 / 2**20:.1f} MiB at the next bind"} <= set(
         all_messages(target))
-    assert all_operators(target) == ["Bind"]
+    assert all_operators(target) == ["Bind", "Generate Cage"]
 
 
 def test_a_cage_with_every_defect_and_a_refused_bind(scene):
@@ -185,7 +185,8 @@ def test_a_cage_with_every_defect_and_a_refused_bind(scene):
 def test_a_bound_mesh_and_its_binding_details(scene):
     target, _cage = bound_ball()
     found = assert_all_fit(target)
-    assert panel_names(target) == ["MVC Cage", "Binding", "MVC Fit and Distortion"]
+    assert panel_names(target) == ["MVC Cage", "Binding", "MVC Fit and Distortion",
+                                  "Generate Cage"]
     assert {"Viewport", "Render", "Strength", "Vertex Group", "Rebind", "Unbind"} <= {
         text.text for text in found}
     assert "Target" in all_messages(target) and "162 vertices" in all_messages(target)
@@ -223,7 +224,7 @@ def test_a_cage_says_whose_cage_it_is_and_offers_no_bind_for_itself(scene):
     assert "Cage of: Suzanne" in all_messages(cage)
     assert "Select Targets" in all_operators(cage)
     assert not {"Bind", "Rebind", "Unbind"} & set(all_operators(cage))
-    assert panel_names(cage) == ["MVC Cage", "MVC Rigidify", "Solver"]
+    assert panel_names(cage) == ["MVC Cage", "MVC Rigidify", "Solver", "Generate Cage"]
     with bpy.context.temp_override(active_object=cage, object=cage):
         assert bpy.ops.mvc_cage.select_targets() == {"FINISHED"}
     assert bpy.context.view_layer.objects.active == target and target.select_get()
@@ -265,7 +266,8 @@ def test_stacked_cages_in_lines_that_fit(scene, bound):
     assert_all_fit(target)
     shown = all_messages(target)
     assert f"{added.name}: {'Small' if bound else 'not bound'} (active)" in shown, shown
-    assert panel_names(target) == ["MVC Cage", "MVC Fit and Distortion"]  # its own details
+    assert panel_names(target) == ["MVC Cage", "MVC Fit and Distortion",
+                                  "Generate Cage"]  # its own details
     target.modifiers.active = target.modifiers[0]
     assert_all_fit(target)
     assert "Add Cage" in all_operators(target)
