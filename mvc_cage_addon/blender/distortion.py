@@ -23,6 +23,10 @@ passes on to shaders (Attribute node), and, with a colour map chosen (target.mvc
 .distortion_color), as the colour attribute COLOR_ATTRIBUTE (active, for the viewport's solid
 shading with colour "Attribute", color_type 'VERTEX').  Vertices on the cage surface have no
 derivatives: 0 is written there and counted in the result.
+
+The maps are measured in world units: the target's positions are in its local space, which a
+non-uniform object scale skews, so J is taken as A J_local A^-1 with A the 3x3 of the target's
+world matrix (a rotation of the cage object then reads stretch 1 whatever the target's scale).
 """
 
 import time
@@ -110,13 +114,18 @@ def _write_maps(target, cage_now: np.ndarray, cached_gradients, progress=None) -
                             f"'{target.name}' was bound: rebind")
     gradients = cached_gradients(target)
     mesh = target.data
+    # Target local to world, without the translation: the space the artist sees distances in.
+    linear = np.array(target.matrix_world, dtype=np.float64)[:3, :3]
+    if not np.isfinite(linear).all() or abs(np.linalg.det(linear)) < 1e-12:
+        linear = None  # a zero scale has no world measure: the local one is all there is
     written = state.distortion.setdefault(target.session_uid, state.DistortionState())
     if gradients is None:
         points = _bound_points(target, data)
         triangles = storage.cage_triangles(target).astype(np.int64)
         try:
             stretch, volume, hessian, surface = distortion(rest_cage, triangles, cage_now,
-                                                           points, progress=progress)
+                                                           points, progress=progress,
+                                                           linear=linear)
         except ComputationCancelled:
             raise DistortionError("distortion maps cancelled") from None
         _float_attribute(mesh, NAMES[2], hessian)
@@ -125,7 +134,8 @@ def _write_maps(target, cage_now: np.ndarray, cached_gradients, progress=None) -
         if len(mesh.vertices) != len(gradients):
             raise DistortionError(f"'{target.name}' has {len(mesh.vertices)} vertices, "
                                 f"{len(gradients)} when bound: rebind")
-        stretch, volume, surface = distortion_from_gradients(gradients, cage_now)
+        stretch, volume, surface = distortion_from_gradients(gradients, cage_now,
+                                                             linear=linear)
         hessian = _read_attribute(mesh, NAMES[2])
     _float_attribute(mesh, NAMES[0], stretch)
     _float_attribute(mesh, NAMES[1], volume)

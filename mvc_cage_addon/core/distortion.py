@@ -7,7 +7,11 @@
 stretch: the ratio of the largest to the smallest singular value of J f (1 for a similarity);
 volume: det J f (1 where volume is kept, <= 0 where the deformation inverts); hessian: the
 Frobenius norm of H f (0 where the deformation is affine).  Points on the cage surface have no
-derivatives: 0 there, flagged in on_surface.  color_map turns a map into RGBA for display.
+derivatives: 0 there, flagged in on_surface.  The points and cage may be in a space that is
+not the one distances are seen in (an object's local space under a non-uniform scale): pass
+linear, the 3x3 matrix A from that space to the seen one, and the maps are of
+A f(A^-1 y), J = A J_local A^-1, so a rigid motion in the seen space measures stretch 1.
+color_map turns a map into RGBA for display.
 
     >>> import numpy as np
     >>> from mvc_cage_addon.core.distortion import distortion
@@ -33,6 +37,13 @@ CHUNK = 1024
 CACHED_CHUNK = 4096
 
 
+def _to_seen_space(jacobians: np.ndarray, linear: np.ndarray | None) -> np.ndarray:
+    """Jacobians (n,3,3) of f in the points' space as those of A f(A^-1 y): A J A^-1."""
+    if linear is None:
+        return jacobians
+    return np.asarray(linear, dtype=np.float64) @ jacobians @ np.linalg.inv(linear)
+
+
 def _stretch_volume(jacobians: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """stretch, volume (n,) of Jacobians (n,3,3)."""
     values = np.linalg.svd(jacobians, compute_uv=False)
@@ -40,24 +51,29 @@ def _stretch_volume(jacobians: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def distortion(rest_cage: np.ndarray, triangles: np.ndarray, cage: np.ndarray,
-               points: np.ndarray, chunk: int = CHUNK, progress=None) -> tuple:
+               points: np.ndarray, chunk: int = CHUNK, progress=None,
+               linear: np.ndarray | None = None) -> tuple:
     """(stretch, volume, hessian, on_surface) (N,) for points (N,3) in the rest cage's space,
-    the cage moved from rest_cage (V,3) to cage (V,3).  progress(done, total) may return False
+    the cage moved from rest_cage (V,3) to cage (V,3), measured after the 3x3 linear map
+    (module docstring; None: in the points' space).  progress(done, total) may return False
     to cancel (ComputationCancelled)."""
     n = len(points)
+    inverse = None if linear is None else np.linalg.inv(linear)
     stretch, volume, hessian = np.zeros(n), np.zeros(n), np.zeros(n)
     surface = np.zeros(n, dtype=bool)
     for start in range(0, n, chunk):
         piece = slice(start, min(start + chunk, n))
         mvc = mean_value_coordinates(rest_cage, triangles, points[piece], order=2)
         ok = ~mvc.on_surface
-        jacobian = np.einsum("vc,nva->nca", cage, mvc.gradients[ok])
+        jacobian = _to_seen_space(np.einsum("vc,nva->nca", cage, mvc.gradients[ok]), linear)
         s, v = np.zeros((2, piece.stop - piece.start))
         s[ok], v[ok] = _stretch_volume(jacobian)
         stretch[piece], volume[piece] = s, v
         h = np.zeros_like(s)
-        h[ok] = np.sqrt((np.einsum("vc,nvab->ncab", cage, mvc.hessians[ok]) ** 2)
-                        .sum(axis=(1, 2, 3)))
+        second = np.einsum("vc,nvab->ncab", cage, mvc.hessians[ok])
+        if linear is not None:  # H of A f(A^-1 y): A on the value, A^-1 on both derivatives
+            second = np.einsum("cd,ndef,ea,fb->ncab", linear, second, inverse, inverse)
+        h[ok] = np.sqrt((second ** 2).sum(axis=(1, 2, 3)))
         hessian[piece] = h
         surface[piece] = mvc.on_surface
         if progress is not None and progress(piece.stop, n) is False:
@@ -66,17 +82,19 @@ def distortion(rest_cage: np.ndarray, triangles: np.ndarray, cage: np.ndarray,
 
 
 def distortion_from_gradients(gradients: np.ndarray, cage: np.ndarray,
-                              chunk: int = CACHED_CHUNK) -> tuple:
+                              chunk: int = CACHED_CHUNK,
+                              linear: np.ndarray | None = None) -> tuple:
     """(stretch, volume, on_surface) (N,) from cached gradients (N,V,3) float32 (rows of zeros
-    for vertices on the cage surface) and the cage (V,3) in the same space."""
+    for vertices on the cage surface) and the cage (V,3) in the same space, measured after the
+    3x3 linear map (module docstring; None: in that space)."""
     n = len(gradients)
     stretch, volume = np.zeros(n), np.zeros(n)
     surface = np.zeros(n, dtype=bool)
     for start in range(0, n, chunk):
         piece = slice(start, min(start + chunk, n))
         jacobian = np.einsum("vc,nva->nca", cage, gradients[piece].astype(np.float64))
-        stretch[piece], volume[piece] = _stretch_volume(jacobian)
         surface[piece] = ~jacobian.any(axis=(1, 2))
+        stretch[piece], volume[piece] = _stretch_volume(_to_seen_space(jacobian, linear))
     stretch[surface] = volume[surface] = 0.0
     return stretch, volume, surface
 

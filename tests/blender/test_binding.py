@@ -15,10 +15,12 @@ bpy = pytest.importorskip("bpy")
 
 from blender_helpers import (  # noqa: E402
     add_shape_key,
+    box_cage,
     evaluated_positions,
     mesh_object,
     own_positions,
     set_vertices,
+    sphere_target,
 )
 from mathutils import Vector  # noqa: E402
 from test_rigidify_objects import bound_character, pin, run, size_of  # noqa: E402
@@ -281,6 +283,44 @@ def test_distortion_maps_agree_cached_and_uncached_with_a_modifier_above(scene, 
         assert np.abs(stretch - cached_stretch).max() <= 1e-5 * np.abs(cached_stretch).max()
         assert np.abs(volume - cached_volume).max() <= 1e-5 * np.abs(cached_volume).max()
     assert cached_stretch.max() > 1.05  # the pose distorts
+
+
+@pytest.mark.parametrize("cache_jacobians", [False, True])
+def test_distortion_maps_are_measured_in_world_units_under_a_non_uniform_target_scale(
+        scene, cache_jacobians):
+    """A target scaled (1, 1.3, 0.8): rotating its cage object moves the mesh rigidly in world,
+    which reads stretch 1 and volume 1 (not the local space's 1.3^2); the cage scaled x2 in
+    world reads stretch 1 and volume 8 (every direction doubled)."""
+    target = sphere_target("Body", radius=0.6)
+    target.scale = (1.0, 1.3, 0.8)
+    cage = box_cage("Cage", size=2.0)
+    bpy.context.view_layer.update()
+    api.bind(target, cage, cache_jacobians=cache_jacobians)
+    if cache_jacobians:
+        target.mvc_cage.distortion_maps = True  # Keep Updated: the maps from the cached J
+
+    def measure():
+        """The maps of the cage's current pose: stretch, volume (N,)."""
+        bpy.context.view_layer.update()
+        if not cache_jacobians:
+            assert api.distortion_maps(target)["on_surface"] == 0
+        return read_map(target, "mvc_stretch"), read_map(target, "mvc_volume")
+
+    cage.rotation_euler = (0.0, 0.0, np.pi / 2)
+    stretch, volume = measure()
+    assert np.abs(stretch - 1.0).max() <= 1e-5
+    assert np.abs(volume - 1.0).max() <= 1e-5
+    cage.rotation_euler = (0.0, 0.0, 0.0)
+    cage.scale = (2.0, 2.0, 2.0)
+    stretch, volume = measure()
+    assert np.abs(stretch - 1.0).max() <= 1e-5
+    assert np.abs(volume - 8.0).max() <= 1e-4
+    # Stretched x2 along one world direction (the cage's x, turned 30 degrees): stretch 2.
+    cage.scale = (2.0, 1.0, 1.0)
+    cage.rotation_euler = (0.0, 0.0, np.pi / 6)
+    stretch, volume = measure()
+    assert np.abs(stretch - 2.0).max() <= 1e-4
+    assert np.abs(volume - 2.0).max() <= 1e-4
 
 
 def test_distortion_maps_of_a_binding_saved_without_its_bound_positions(scene, rng):
