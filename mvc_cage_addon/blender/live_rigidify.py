@@ -106,6 +106,31 @@ def _live_may_have_changed(cage, last, updates) -> bool:
     return False
 
 
+def _frame(scene) -> float:
+    return scene.frame_current + scene.frame_subframe
+
+
+def flag_render(depsgraph) -> list:
+    """A render's frame change after its solve: when frame_change_post runs, a render's
+    depsgraph can still hold the handles of the viewport's frame or of the frame rendered
+    before (Render Animation, the Alembic exporter), so a live solve for a render frame other
+    than the viewport's may be of the wrong frame: each live cage is named in one console line
+    on such frames.  Returns those lines."""
+    frame = _frame(depsgraph.scene)
+    lines = []
+    for cage in live_cages():
+        solved_at = state.live_frame.get(cage.session_uid)
+        if solved_at is not None and abs(solved_at - frame) < 1e-6:
+            continue  # the viewport's pose of this very frame: right
+        shown = f"frame {solved_at:g}" if solved_at is not None else "its last solve"
+        lines.append(f"MVC rigidify: render frame {frame:g}, live cage '{cage.name}': Live is "
+                     f"not reliably re-solved in renders, it may render as solved at {shown}: "
+                     f"key it (Key Result, or scripts/rigidify.py --frames) before rendering")
+    for line in lines:
+        print(line, flush=True)
+    return lines
+
+
 def update_live(depsgraph, updates=None) -> list:
     """Re-solve every live cage whose handles or pins changed; returns the cages written.
 
@@ -114,13 +139,17 @@ def update_live(depsgraph, updates=None) -> list:
     where they are, so the update its own write causes finds the same state and stops there.
     Errors freeze the cage and are shown as its message.
     """
+    rendering = depsgraph.mode == "RENDER"
     if updates is not None:
         updates = list(updates)
         add_live_cages(updates)
     written = []
+    frame = _frame(depsgraph.scene)
     for cage in live_cages():
         if cage.mode == "EDIT":
             continue  # the edit mesh is written by the operator, not on every update
+        if updates is None and not rendering:  # a frame change: the pose is of this frame
+            state.live_frame[cage.session_uid] = frame
         last = state.live_solved.get(cage.session_uid)
         if not _live_may_have_changed(cage, last, updates):
             continue
@@ -138,4 +167,6 @@ def update_live(depsgraph, updates=None) -> list:
             print(f"MVC rigidify: live, '{cage.name}': {error}", flush=True)
             continue
         written.append(cage)
+    if rendering and updates is None:
+        flag_render(depsgraph)
     return written

@@ -81,6 +81,9 @@ distortion: dict[int, DistortionState] = {}
 solvers: OrderedDict = OrderedDict()
 # cage.session_uid -> what its last live solve was for
 live_solved: dict[int, LiveSolve] = {}
+# cage.session_uid -> the frame (with subframe) its live pose was last checked at in the
+# viewport: the pose a render of another frame shows (live_rigidify.flag_render)
+live_frame: dict[int, float] = {}
 # cage.session_uid -> the cages with Live on (None: not known, found in bpy.data on next use);
 # kept by the Live setting's update and the depsgraph's new objects, so that an update does not
 # scan every object of the file
@@ -99,6 +102,7 @@ def clear_on_undo() -> None:
     targets.clear()
     distortion.clear()
     live_solved.clear()
+    live_frame.clear()
     job_errors.clear()
     registry.invalidate()
 

@@ -107,3 +107,43 @@ def test_animation_render_follows_a_keyed_strength(scene, tmp_path):
     # The viewport (frame 1, strength 0) gets its own value back.
     bpy.context.view_layer.update()
     np.testing.assert_allclose(own_positions(target), evaluated_positions(target), atol=1e-5)
+
+
+def test_animation_render_flags_each_frame_a_live_cage_is_not_solved_for(scene, tmp_path,
+                                                                           capsys):
+    """Live rigidify is not reliably re-solved in renders: an animation render of frames 2-4
+    from the viewport at frame 3 names the live cage on frames 2 and 4 (rendered with frame 3's
+    pose), and frame 3, rendered right, is not named."""
+    target, cage = sphere_target(), box_cage(size=2.0)
+    cage.hide_render = True
+    api.bind(target, cage)
+    rest = own_positions(cage).astype(float)
+    cage.vertex_groups.new(name="mvc_pin").add(np.flatnonzero(rest[:, 2] < 0).tolist(), 1.0,
+                                               "REPLACE")
+    handle = api.add_handle(cage, (0.0, 0.0, 0.6))
+    handle.hide_render = True
+    handle.keyframe_insert("location", frame=1)
+    handle.location = (0.6, 0.0, 0.8)
+    handle.keyframe_insert("location", frame=5)
+    cage.mvc_rigidify.live = True
+    add_camera((0.0, -5.0, 0.0))
+    scene_ = bpy.context.scene
+    scene_.frame_set(3)
+    still = render(tmp_path / "still_3.png")
+    capsys.readouterr()
+    scene_.frame_start, scene_.frame_end = 2, 4
+    scene_.render.filepath = str(tmp_path / "frame_####")
+    bpy.ops.render.render(animation=True)
+    lines = [line for line in capsys.readouterr().out.splitlines()
+             if line.startswith("MVC rigidify: render frame")]
+    assert lines == [f"MVC rigidify: render frame {frame}, live cage 'Cage': Live is not "
+                     "reliably re-solved in renders, it may render as solved at frame 3: key "
+                     "it (Key Result, or scripts/rigidify.py --frames) before rendering"
+                     for frame in (2, 4)]
+    middle = image_pixels(tmp_path / "frame_0003.png", 160, 120)
+    assert np.abs(middle - still).max() <= 0.02  # the frame not named renders right
+    # The viewport still solves every frame: the handle's motion moves the cage.
+    scene_.frame_set(2)
+    at_2 = evaluated_positions(cage)
+    scene_.frame_set(4)
+    assert np.abs(evaluated_positions(cage) - at_2).max() > 0.05
