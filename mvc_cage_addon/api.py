@@ -27,7 +27,7 @@ from .blender import rigidify as _rigidify
 from .blender.bind_job import BindError
 from .blender.bind_job import bind as _bind
 from .blender.bind_job import unbind as _unbind
-from .blender.live_update import binding_info as _binding_info
+from .blender.binding_status import binding_info as _binding_info
 from .core.cage_generation import CageGenerationError
 from .core.errors import DistortionError, RigidifyError
 

@@ -13,7 +13,17 @@ from ..core.cage import diagnose_cage, prepare_cage
 from ..core.errors import CageError
 from ..core.mvc import evaluate
 from ..core.tolerances import EXTRAPOLATION_RANGE
-from . import distortion, handles, layers, live_update, memory, nodes, registry, storage
+from . import (
+    binding_status,
+    distortion,
+    handles,
+    layers,
+    live_update,
+    memory,
+    nodes,
+    registry,
+    storage,
+)
 from .carrier import ensure_carrier, remove_carrier
 from .diagnostics import faces_of_triangles, index_list, vertex_list
 from .mesh_data import cage_to_target, incoming_vertices, mesh_vertices, read_cage, transform
@@ -208,7 +218,7 @@ class BindJob:
                             f"{error}): '{target.name}' is left unbound") from error
         # Handles captured against an earlier rest stand for the points under them now.
         handles.rebase_handles(cage)
-        return live_update.binding_info(target, modifier)
+        return binding_status.binding_info(target, modifier)
 
     def _attach(self, target, cage, layer) -> None:
         """The modifier, carrier and session state of the binding just stored."""

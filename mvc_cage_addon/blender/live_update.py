@@ -31,7 +31,6 @@ from . import (
 from .carrier import ensure_carrier, remove_carrier, write_positions
 from .diagnostics import index_list
 from .mesh_data import cage_to_target, mesh_vertices, read_cage, transform
-from .messages import bind_warnings
 from .storage import FORMAT_VERSION, fingerprint, view
 
 # An edit of at most this fraction of the cage's vertices updates incrementally; after this many
@@ -73,7 +72,7 @@ def _state_key(target, layer):
     return target.session_uid if layer is None else layer.state_key
 
 
-def _entry(target, layer=None):
+def entry_of(target, layer=None):
     """The session state of a binding (created on first use), or None when unbound.
 
     On first use (e.g. after opening a file) the target's rest positions are checked against
@@ -189,23 +188,7 @@ def _detach_unbound_modifier(target, modifier) -> None:
               "binding (copied?): it passes the mesh through; bind it", flush=True)
 
 
-def unbound_modifier_status(target, modifier=None) -> str:
-    """The panel's line for an MVC Cage modifier without a binding ("" otherwise): the given
-    one, or by default any of the target's when the target has no binding at all."""
-    if target is None or target.type != "MESH":
-        return ""
-    if modifier is None:
-        if layers.has_binding(target) or nodes.find_modifier(target) is None:
-            return ""
-        return "has an MVC Cage modifier but no binding: it passes the mesh through; bind it"
-    layer = _layer_of(target, modifier)
-    if layer is None or layer.data is not None:
-        return ""
-    return (f"the MVC Cage modifier '{modifier.name}' has no binding (a copy?): it passes the "
-            "mesh through; bind it")
-
-
-def _layer_of(target, modifier):
+def layer_of(target, modifier):
     return next((layer for layer in layers.of(target) if layer.modifier == modifier), None)
 
 
@@ -276,7 +259,7 @@ def _check_stacked_mask(target, layer, entry) -> None:
                                 "everywhere (it deforms nothing)" if missing else None)
 
 
-def _static_status(target, data, modifier, primary: bool = True) -> str:
+def static_status(target, data, modifier, primary: bool = True) -> str:
     """Why a binding is frozen, for what can be told without evaluating anything ("" if not).
     The Cage field (target.mvc_cage.cage) is the first binding's."""
     version = data.get("version")
@@ -337,13 +320,13 @@ def update_target(target, depsgraph) -> None:
 def _update_layer(target, layer, depsgraph) -> None:
     """Write lambda(rest) @ (cage_now - cage_rest) into the layer's carrier if the cage moved."""
     modifier, data = layer.modifier, layer.data
-    entry = _entry(target, layer)
+    entry = entry_of(target, layer)
     if modifier is None:
         _end_binding(target, layer, "its MVC Cage modifier was applied or removed"
                      if layer.primary else "an MVC Cage modifier was applied or removed")
         return
     if data.get("version") != FORMAT_VERSION:
-        _freeze(layer, entry, _static_status(target, data, modifier, layer.primary))
+        _freeze(layer, entry, static_status(target, data, modifier, layer.primary))
         return
     _own_carrier(target, layer, entry)
     if layer.primary:
@@ -355,7 +338,7 @@ def _update_layer(target, layer, depsgraph) -> None:
     bound_cage = nodes.get_input(modifier, "Cage")
     if bound_cage is not None:
         _remember_cage_name(target, data, bound_cage)
-    frozen = _static_status(target, data, modifier, layer.primary)
+    frozen = static_status(target, data, modifier, layer.primary)
     if frozen:
         _freeze(layer, entry, frozen)
         return
@@ -499,47 +482,3 @@ def before_save() -> None:
     for obj in registry.targets():
         if obj.library is None:
             release_deleted_cage(obj)
-
-
-def binding_info(target, modifier=None) -> dict | None:
-    """What the panel shows about a binding, or None when it is not bound: the binding of one
-    of the target's MVC Cage modifiers, or by default its first binding."""
-    if target is None or target.type != "MESH":
-        return None
-    if modifier is None:
-        found = layers.bound(target)
-        layer = next((each for each in found if each.primary), found[0] if found else None)
-    else:
-        layer = _layer_of(target, modifier)
-    if layer is None or layer.data is None:
-        return None
-    data = layer.data
-    entry = _entry(target, layer)
-    shape = tuple(data.get("shape", (0, 0)))
-    notes = "; ".join(entry.notes.values()) if entry else ""
-    if layer.primary:
-        cage = target.mvc_cage.cage
-    else:
-        cage = nodes.get_input(layer.modifier, "Cage") if layer.modifier is not None else None
-    return {
-        "version": data.get("version"),
-        "modifier": layer.modifier.name if layer.modifier is not None else None,
-        "cage": cage.name if cage else None,
-        "cage_source": data.get("cage_source"),
-        "target_vertices": shape[0],
-        "cage_vertices": shape[1],
-        "cage_triangles": data.get("triangle_count"),
-        "inside": data.get("inside"),
-        "on_surface": data.get("on_surface"),
-        "outside": data.get("outside"),
-        "bind_seconds": data.get("bind_seconds"),
-        "memory_bytes": shape[0] * shape[1] * 4,
-        "jacobian_bytes": storage.jacobian_count(data) * 4,
-        "residual": data.get("residual"),
-        "beyond_range": data.get("beyond_range", 0),
-        "status": (entry.status if entry else "") or _static_status(
-            target, data, layer.modifier, layer.primary) or notes,
-        "warnings": bind_warnings(data) + layers.overlap_warnings(target, layer),
-        # Not stored: the stack can change after the bind.
-        "render_warnings": render_traps.render_trap_messages(target, layer.modifier),
-    }

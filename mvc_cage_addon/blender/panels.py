@@ -14,11 +14,11 @@ import bpy
 
 from . import (
     binding,
+    binding_status,
     cage_pose,
     diagnostics,
     distortion,
     handles,
-    live_update,
     memory,
     nodes,
     render_traps,
@@ -80,7 +80,7 @@ def _active_target(context):
 def jacobian_summary(target) -> str:
     """One line about the Jacobian cache: what it holds, or takes at the next bind ("" when it
     is off and empty)."""
-    info = live_update.binding_info(target)
+    info = binding_status.binding_info(target)
     cached = info["jacobian_bytes"] if info is not None else 0
     wanted = target.mvc_cage.cache_jacobians
     if cached:
@@ -139,7 +139,7 @@ def _draw_stack(layout, context, target, active) -> None:
     box = layout.box()
     box.label(text="Cages in the stack:")
     for modifier in modifiers:
-        info = live_update.binding_info(target, modifier)
+        info = binding_status.binding_info(target, modifier)
         cage = info["cage"] if info is not None else None
         mark = " (active)" if active is not None and active.modifier == modifier else ""
         draw_message(box, context, f"{modifier.name}: {cage if cage else 'not bound'}{mark}",
@@ -149,12 +149,12 @@ def _draw_stack(layout, context, target, active) -> None:
 def _draw_stacked_layer(layout, context, target, layer) -> None:
     """A stacked cage's binding: its cage and settings are its modifier's (modifier panel)."""
     modifier = layer.modifier
-    info = live_update.binding_info(target, modifier)
+    info = binding_status.binding_info(target, modifier)
     draw_message(layout, context, f"'{modifier.name}': its Cage, Strength, Mask and toggles "
                                   "are in its modifier panel", icon="INFO")
     running = _draw_job(layout, context, target, bind_operators.MVC_CAGE_OT_bind.bl_label)
     if info is None:
-        unbound = live_update.unbound_modifier_status(target, modifier)
+        unbound = binding_status.unbound_modifier_status(target, modifier)
         messages = ([unbound] if unbound else []) + render_traps.render_trap_messages(
             target, modifier, context.scene)
     else:
@@ -203,13 +203,13 @@ def _draw_target(layout, context, target) -> None:
         _draw_stacked_layer(layout, context, target, layer)
         return
     settings = target.mvc_cage
-    info = live_update.binding_info(target)
+    info = binding_status.binding_info(target)
     running = _draw_job(layout, context, target, bind_operators.MVC_CAGE_OT_bind.bl_label)
     if info is not None:
         messages = ([info["status"]] if info["status"] else []) + info["warnings"] + info[
             "render_warnings"]
     else:
-        unbound = live_update.unbound_modifier_status(target)
+        unbound = binding_status.unbound_modifier_status(target)
         # Before a bind too: Bind adds MVC Cage at the end of the stack, below them all.
         messages = ([unbound] if unbound else []) + render_traps.render_trap_messages(
             target, None, context.scene)
@@ -250,7 +250,7 @@ class MVC_CAGE_PT_cage_check(SidebarPanel, bpy.types.Panel):
         target = _active_target(context)
         cage = target.mvc_cage.cage if target is not None else None
         return (cage is not None and cage.type == "MESH"
-                and live_update.binding_info(target) is None)
+                and binding_status.binding_info(target) is None)
 
     def draw(self, context):
         layout = self.layout
@@ -297,11 +297,11 @@ class MVC_CAGE_PT_binding(SidebarPanel, bpy.types.Panel):
     @staticmethod
     def shown_for(context):
         target = _active_target(context)
-        return target is not None and live_update.binding_info(target) is not None
+        return target is not None and binding_status.binding_info(target) is not None
 
     def draw(self, context):
         layout = self.layout
-        info = live_update.binding_info(context.active_object)
+        info = binding_status.binding_info(context.active_object)
         column = layout.column(align=True)
         _info_row(column, "Target", f"{info['target_vertices']} vertices")
         _info_row(column, "Cage", f"{info['cage_vertices']} vertices")

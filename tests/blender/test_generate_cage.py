@@ -20,7 +20,7 @@ from test_cage_generation import assert_valid_cage, uv_sphere
 
 from mvc_cage_addon import api
 from mvc_cage_addon.blender import generate_cage as generation
-from mvc_cage_addon.blender.live_update import binding_info
+from mvc_cage_addon.blender.binding_status import binding_info
 from mvc_cage_addon.core.errors import ComputationCancelled
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -239,9 +239,9 @@ def test_a_duplicated_modifier_is_inactive_until_bound_never_a_double(scene, cap
     big.location.x = 0.5
     np.testing.assert_allclose(moved(target), np.tile([0.5, 0.0, 0.0], (162, 1)), atol=1e-5)
     assert api.binding_info(target, copy) is None
-    from mvc_cage_addon.blender import live_update
+    from mvc_cage_addon.blender import binding_status
 
-    assert "has no binding" in live_update.unbound_modifier_status(target, copy)
+    assert "has no binding" in binding_status.unbound_modifier_status(target, copy)
     assert "bind it" in capfd.readouterr().out
     # Bound, it is a binding of its own: of the mesh as it reaches it, the cage's pose now.
     api.bind(target, big, modifier=copy)

@@ -192,9 +192,9 @@ def test_copied_modifier_does_not_follow_another_binding(scene, capfd):
     stretch_right(cage)
     np.testing.assert_allclose(evaluated_positions(other), own_positions(other), atol=1e-6)
     assert "no binding" in capfd.readouterr().out
-    from mvc_cage_addon.blender import live_update
+    from mvc_cage_addon.blender import binding_status
 
-    assert "no binding" in live_update.unbound_modifier_status(other)
+    assert "no binding" in binding_status.unbound_modifier_status(other)
 
 
 # -- item 4: the incoming mesh is deformed --------------------------------------------------------
