@@ -13,7 +13,18 @@ from ..core.cage import diagnose_cage, prepare_cage
 from ..core.errors import CageError
 from ..core.mvc import evaluate
 from ..core.tolerances import EXTRAPOLATION_RANGE
-from . import distortion, handles, layers, live_update, memory, messages, nodes, registry, storage
+from . import (
+    binding_status,
+    distortion,
+    handles,
+    layers,
+    live_update,
+    memory,
+    messages,
+    nodes,
+    registry,
+    storage,
+)
 from .carrier import ensure_carrier, remove_carrier
 from .diagnostics import faces_of_triangles, index_list, vertex_list
 from .mesh_data import cage_to_target, incoming_vertices, mesh_vertices, read_cage, transform
@@ -223,7 +234,7 @@ class BindJob:
                             f"{error}): '{target.name}' is left unbound") from error
         # Handles captured against an earlier rest stand for the points under them now.
         handles.rebase_handles(cage)
-        info = live_update.binding_info(target, modifier)
+        info = binding_status.binding_info(target, modifier)
         info["notes"] = list(self.notes)  # what this bind did besides (not stored)
         return info
 
