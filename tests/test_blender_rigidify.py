@@ -79,7 +79,7 @@ def test_operators_are_undoable(addon):
     from mvc_cage_addon import blender
 
     operators = [cls for cls in blender.classes if issubclass(cls, bpy.types.Operator)]
-    assert len(operators) == 9  # Add Cage (stacked cages) and Select Targets included
+    assert len(operators) == 10  # Add Cage, Select Targets and Generate Cage included
     for operator in operators:
         assert {"REGISTER", "UNDO"} <= operator.bl_options, operator.bl_idname
 

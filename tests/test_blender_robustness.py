@@ -267,7 +267,8 @@ def test_cage_diagnostics_shown_before_binding(scene):
     closed = cage_diagnostics(box_cage(), target, depsgraph)
     assert closed == {"faces": 12, "boundary_edges": 0, "nonmanifold_edges": 0,
                       "misoriented_edges": 0, "degenerate_triangles": 0, "closed": True,
-                      "consistently_oriented": True, "outward": True}
+                      "consistently_oriented": True, "outward": True,
+                      "coincident_vertices": 0}
     open_box = box_cage("Open", quads=BOX_QUADS[:5])
     diagnostics = cage_diagnostics(open_box, target, bpy.context.evaluated_depsgraph_get())
     assert diagnostics["faces"] == 10 and diagnostics["boundary_edges"] == 4
