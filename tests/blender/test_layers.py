@@ -71,9 +71,9 @@ def animate_cages(body, head_cage) -> None:
 
 
 def _fcurves(owner) -> list:
-    from bpy_extras.anim_utils import animdata_get_channelbag_for_assigned_slot
+    from mvc_cage_addon.blender.compat import animation_fcurves
 
-    return list(animdata_get_channelbag_for_assigned_slot(owner.animation_data).fcurves)
+    return list(animation_fcurves(owner.animation_data))
 
 
 def pose_cages(frame: int) -> None:
