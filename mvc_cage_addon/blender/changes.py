@@ -30,7 +30,7 @@ def may_have_moved(target, touched: set[int]) -> bool:
     """Whether target's deformation may differ from the one written, from the depsgraph's
     updates alone (no cage read): the target or one of its bound cages (object or mesh)
     re-evaluated, which covers what drives a cage (an armature, hooks, drivers, parents), or a
-    binding not yet followed in this session, or frozen (its state is checked on every
+    binding not yet followed since the file was opened, or frozen (its state is checked on every
     update)."""
     if target.session_uid in touched:
         return True
