@@ -103,6 +103,19 @@ def _info_row(layout, name: str, value: str) -> None:
     split.label(text=value)
 
 
+def _draw_counts(layout, info: dict):
+    """The binding's vertex counts by side of the cage, its bind time and weights' size; returns
+    the last column, for rows that belong with them."""
+    column = layout.column(align=True)
+    _info_row(column, "Inside", f"{info['inside']}")
+    _info_row(column, "On Surface", f"{info['on_surface']}")
+    _info_row(column, "Outside", f"{info['outside']}")
+    column = layout.column(align=True)
+    _info_row(column, "Bind Time", f"{info['bind_seconds']:.2f} s")
+    _info_row(column, "Weights", _mib(info["memory_bytes"]))
+    return column
+
+
 def _draw_job(layout, context, obj, label: str) -> bool:
     """The progress of a job running on obj, or the last failure of that job; True while it
     runs."""
@@ -172,13 +185,7 @@ def _draw_stacked_layer(layout, context, target, layer) -> None:
     column = layout.column(align=True)
     _info_row(column, "Cage", f"{info['cage']}")
     _info_row(column, "Vertices", f"{info['cage_vertices']}")
-    column = layout.column(align=True)
-    _info_row(column, "Inside", f"{info['inside']}")
-    _info_row(column, "On Surface", f"{info['on_surface']}")
-    _info_row(column, "Outside", f"{info['outside']}")
-    column = layout.column(align=True)
-    _info_row(column, "Bind Time", f"{info['bind_seconds']:.2f} s")
-    _info_row(column, "Weights", _mib(info["memory_bytes"]))
+    _draw_counts(layout, info)
 
 
 class MVC_CAGE_PT_panel(SidebarPanel, bpy.types.Panel):
@@ -317,13 +324,7 @@ class MVC_CAGE_PT_binding(SidebarPanel, bpy.types.Panel):
         _info_row(column, "Target", f"{info['target_vertices']} vertices")
         _info_row(column, "Cage", f"{info['cage_vertices']} vertices")
         _info_row(column, "Triangles", f"{info['cage_triangles']}")
-        column = layout.column(align=True)
-        _info_row(column, "Inside", f"{info['inside']}")
-        _info_row(column, "On Surface", f"{info['on_surface']}")
-        _info_row(column, "Outside", f"{info['outside']}")
-        column = layout.column(align=True)
-        _info_row(column, "Bind Time", f"{info['bind_seconds']:.2f} s")
-        _info_row(column, "Weights", _mib(info["memory_bytes"]))
+        column = _draw_counts(layout, info)
         if info["jacobian_bytes"]:
             _info_row(column, "Jacobians", _mib(info["jacobian_bytes"]))
         _info_row(column, "Residual", f"{info['residual']:.1e}")

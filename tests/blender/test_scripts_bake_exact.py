@@ -19,6 +19,7 @@ from test_scripts_batch import (  # noqa: E402
     MODES,
     SCRIPTS,
     TOLERANCE,
+    bind_shot,
     expected_at,
     leftovers,
     make_scene,
@@ -31,12 +32,7 @@ from mvc_cage_addon import api  # noqa: E402
 @pytest.fixture
 def bound_file(scene, tmp_path, capfd):
     """A .blend with Ball and Pebble bound to Cage by bind.py."""
-    make_scene(tmp_path / "shot.blend")
-    code, out = run("blender", "bind.py", tmp_path / "shot.blend",
-                    ["--cage", "Cage", "--targets", "Ball", "Pebble",
-                     "--output", str(tmp_path / "bound.blend")], capfd)
-    assert code == 0, out
-    return tmp_path / "bound.blend"
+    return bind_shot(tmp_path, capfd, "blender")
 
 
 def bake_script():

@@ -99,15 +99,20 @@ def expected_at(name: str, frame: int) -> np.ndarray:
     return weights @ cage_at(frame)
 
 
-@pytest.fixture
-def bound_file(scene, tmp_path, capfd):
-    """A .blend with Ball and Pebble bound to Cage by bind.py (subprocess)."""
+def bind_shot(tmp_path: Path, capfd, mode: str) -> Path:
+    """A .blend with Ball and Pebble bound to Cage by bind.py, run the way mode names."""
     make_scene(tmp_path / "shot.blend")
-    code, out = run("subprocess", "bind.py", tmp_path / "shot.blend",
+    code, out = run(mode, "bind.py", tmp_path / "shot.blend",
                     ["--cage", "Cage", "--targets", "Ball", "Pebble",
                      "--output", str(tmp_path / "bound.blend")], capfd)
     assert code == 0, out
     return tmp_path / "bound.blend"
+
+
+@pytest.fixture
+def bound_file(scene, tmp_path, capfd):
+    """A .blend with Ball and Pebble bound to Cage by bind.py (subprocess)."""
+    return bind_shot(tmp_path, capfd, "subprocess")
 
 
 @pytest.mark.parametrize("mode", MODES)
