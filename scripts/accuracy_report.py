@@ -24,7 +24,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT / "scripts"))
 
-from _cli import Parser, at_least, script_argv  # noqa: E402
+from _arguments import Parser, at_least, script_argv  # noqa: E402
 
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
 

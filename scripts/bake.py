@@ -37,7 +37,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import _cli  # noqa: E402
+import _arguments  # noqa: E402
+import _blend_files  # noqa: E402
 
 BAKE_PREFIX = "MVC bake "
 # On a target baked to shape keys: {"KIND:ATTRIBUTE:NAME": [user value, playback value]} for
@@ -46,9 +47,9 @@ BAKE_PREFIX = "MVC bake "
 PLAYBACK = "mvc_bake_playback"
 
 
-def parser() -> _cli.Parser:
-    p = _cli.Parser(__file__, description="Bake the cage deformation of bound targets per frame "
-                                          "to an .npz point cache, an Alembic file or shape keys.")
+def parser() -> _arguments.Parser:
+    p = _arguments.Parser(__file__, description="Bake the cage deformation of bound targets per "
+                          "frame to an .npz point cache, an Alembic file or shape keys.")
     p.add_blend_argument()
     p.add_argument("--targets", required=True, nargs="+", metavar="NAME",
                    help="bound mesh objects to bake")
@@ -65,20 +66,20 @@ def parser() -> _cli.Parser:
 
 def check_arguments(args) -> None:
     if args.output is not None and not args.shape_keys:
-        raise _cli.InputError("--output goes with --shape-keys")
+        raise _blend_files.InputError("--output goes with --shape-keys")
     for option, suffix in (("npz", ".npz"), ("alembic", ".abc"), ("output", ".blend")):
-        _cli.check_output(getattr(args, option), suffix, f"--{option}")
+        _blend_files.check_output(getattr(args, option), suffix, f"--{option}")
 
 
 def bound_targets(api, names: list[str]) -> list:
-    targets = _cli.mesh_objects(names, "target")
+    targets = _blend_files.mesh_objects(names, "target")
     for target in targets:
         if api.binding_info(target) is None:
-            raise _cli.InputError(f"'{target.name}' is not bound to a cage (bind it first, "
-                                  "e.g. with scripts/bind.py)")
+            raise _blend_files.InputError(f"'{target.name}' is not bound to a cage (bind it first, "
+                                          "e.g. with scripts/bind.py)")
     if any(t.name == "frames" for t in targets):
-        raise _cli.InputError("a target named 'frames' clashes with the .npz's array of frame "
-                              "numbers: rename it")
+        raise _blend_files.InputError("a target named 'frames' clashes with the .npz's array of "
+                                      "frame numbers: rename it")
     return targets
 
 
@@ -167,7 +168,7 @@ def write_shape_keys(api, target, frames, positions) -> list[str]:
     for block in keys.key_blocks[1:] if keys is not None else ():
         if not block.name.startswith(BAKE_PREFIX) and not block.mute:
             record[f"key:mute:{block.name}"] = [0, 1]
-    _cli.keyed_shape_keys(target, BAKE_PREFIX, frames, positions)  # mutes the other keys
+    _blend_files.keyed_shape_keys(target, BAKE_PREFIX, frames, positions)  # mutes the other keys
     if active is not None and active in target.data.shape_keys.key_blocks:
         target.active_shape_key_index = target.data.shape_keys.key_blocks.find(active)
     turned_off = []
@@ -191,30 +192,30 @@ def step_frames(api, targets, frames, out: dict | None = None) -> None:
     scene = bpy.context.scene
     read = out is not None
     for number, frame in enumerate(frames):
-        _cli.check_terminated()
+        _blend_files.check_terminated()
         scene.frame_set(frame)
         depsgraph = bpy.context.evaluated_depsgraph_get()
         for target in targets:
             for modifier in api.cage_modifiers(target):  # every stacked cage's binding
                 status = (api.binding_info(target, modifier) or {}).get("status")
                 if status:
-                    raise _cli.Failure(f"frame {frame}: '{target.name}': {status}")
-            positions = _cli.evaluated_vertices(target, depsgraph)
+                    raise _blend_files.Failure(f"frame {frame}: '{target.name}': {status}")
+            positions = _blend_files.evaluated_vertices(target, depsgraph)
             # Whatever made them (a modifier above, a frozen binding's carrier), non-finite
             # positions are never written.
             bad = np.flatnonzero(~np.isfinite(positions).all(axis=1))
             if len(bad):
-                raise _cli.Failure(
+                raise _blend_files.Failure(
                     f"frame {frame}: '{target.name}': {len(bad)} of its {len(positions)} "
                     f"vertices are NaN or infinite (first {int(bad[0])}): nothing was written")
             if read:
                 if positions.shape != out[target.name].shape[1:]:
-                    raise _cli.Failure(
+                    raise _blend_files.Failure(
                         f"frame {frame}: '{target.name}' evaluates to {len(positions)} "
                         f"vertices, its mesh has {out[target.name].shape[1]}: a modifier "
                         "before its MVC Cage modifier changes the vertex count")
                 out[target.name][number] = positions
-        _cli.progress_line(number, frames)
+        _blend_files.progress_line(number, frames)
 
 
 def bake_npz(api, targets, frames, path: Path) -> None:
@@ -226,7 +227,7 @@ def bake_npz(api, targets, frames, path: Path) -> None:
     import numpy as np
 
     path = Path(path).resolve()
-    with _cli.atomic_output(path, ".npz") as temporary, tempfile.TemporaryDirectory(
+    with _blend_files.atomic_output(path, ".npz") as temporary, tempfile.TemporaryDirectory(
             prefix=f".{path.stem}.partial-", dir=path.parent) as scratch:
         files = {t.name: Path(scratch) / f"{number}.npy" for number, t in enumerate(targets)}
         arrays = {t.name: np.lib.format.open_memmap(
@@ -251,28 +252,28 @@ def write_alembic(path: Path, targets, frames) -> None:
     for obj in bpy.context.view_layer.objects:
         obj.select_set(obj in targets)
     bpy.context.view_layer.objects.active = targets[0]
-    with _cli.atomic_output(path, ".abc") as temporary:
+    with _blend_files.atomic_output(path, ".abc") as temporary:
         # What the render shows: its evaluation (the exporter's default), and a Subdivision at
         # the end of the stack applied rather than left to the reader (the default).
         result = bpy.ops.wm.alembic_export(filepath=str(temporary), start=frames[0],
                                            end=frames[-1], selected=True, apply_subdiv=True,
                                            evaluation_mode="RENDER", as_background_job=False)
         if "FINISHED" not in result:
-            raise _cli.Failure(f"the Alembic exporter returned {sorted(result)}")
+            raise _blend_files.Failure(f"the Alembic exporter returned {sorted(result)}")
     print(f"wrote {Path(path).resolve()}", flush=True)
 
 
 def main(argv: list[str]) -> None:
     args = parser().parse_args(argv)
     check_arguments(args)
-    frames = _cli.frame_range(args.frames)
-    file = _cli.open_blend(args.file)
+    frames = _blend_files.frame_range(args.frames)
+    file = _blend_files.open_blend(args.file)
     if args.shape_keys and args.output is None:
-        _cli.check_output(file, ".blend", "FILE.blend")
-    api = _cli.addon_api()
-    if args.alembic and not _cli.blender_compat().has_alembic_exporter():
-        raise _cli.InputError("this Blender has no Alembic exporter (its build leaves it out): "
-                              "bake with --npz or --shape-keys")
+        _blend_files.check_output(file, ".blend", "FILE.blend")
+    api = _blend_files.addon_api()
+    if args.alembic and not _blend_files.blender_compat().has_alembic_exporter():
+        raise _blend_files.InputError("this Blender has no Alembic exporter (its build leaves it "
+                                      "out): bake with --npz or --shape-keys")
     targets = bound_targets(api, args.targets)
 
     import bpy
@@ -301,8 +302,8 @@ def main(argv: list[str]) -> None:
             turned_off = write_shape_keys(api, target, frames, positions[target.name])
             print(f"'{target.name}': {len(frames)} shape keys; turned off for playback (the "
                   f"keys hold them): {', '.join(turned_off) or 'nothing'}", flush=True)
-        _cli.save_blend(args.output or file)
+        _blend_files.save_blend(args.output or file)
 
 
 if __name__ == "__main__":
-    _cli.run(main, __file__)
+    _blend_files.run(main, __file__)

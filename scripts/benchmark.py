@@ -46,13 +46,13 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT / "scripts"))
 
-import _cli  # noqa: E402
+import _blend_files  # noqa: E402
+from _arguments import Parser, writable_file  # noqa: E402
 from _benchmark_blender import blender_benchmarks  # noqa: E402
 from _benchmark_core import core_benchmarks  # noqa: E402
 from _benchmark_generate import generation_benchmarks  # noqa: E402
 from _benchmark_idle import idle_benchmarks  # noqa: E402
 from _benchmark_rigidify import rigidify_benchmarks  # noqa: E402
-from _cli import Parser, writable_file  # noqa: E402
 
 LOG = ROOT / "docs" / "benchmarks.md"
 
@@ -135,4 +135,4 @@ def main(argv):
 
 
 if __name__ == "__main__":
-    _cli.run(main, __file__)
+    _blend_files.run(main, __file__)

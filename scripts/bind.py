@@ -17,12 +17,13 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import _cli  # noqa: E402
+import _arguments  # noqa: E402
+import _blend_files  # noqa: E402
 
 
-def parser() -> _cli.Parser:
-    p = _cli.Parser(__file__, description="Bind mesh objects to a cage with mean value "
-                                          "coordinates and save the .blend.")
+def parser() -> _arguments.Parser:
+    p = _arguments.Parser(__file__, description="Bind mesh objects to a cage with mean value "
+                          "coordinates and save the .blend.")
     p.add_blend_argument()
     p.add_argument("--cage", required=True, metavar="NAME", help="the cage object")
     p.add_argument("--targets", required=True, nargs="+", metavar="NAME",
@@ -35,11 +36,11 @@ def parser() -> _cli.Parser:
 
 def main(argv: list[str]) -> None:
     args = parser().parse_args(argv)
-    output, api = _cli.open_for_saving(args)
-    (cage,) = _cli.mesh_objects([args.cage], "cage")
-    targets = _cli.mesh_objects(args.targets, "target")
+    output, api = _blend_files.open_for_saving(args)
+    (cage,) = _blend_files.mesh_objects([args.cage], "cage")
+    targets = _blend_files.mesh_objects(args.targets, "target")
     if cage in targets:
-        raise _cli.InputError(f"'{cage.name}' is both the cage and a target")
+        raise _blend_files.InputError(f"'{cage.name}' is both the cage and a target")
 
     for number, target in enumerate(targets, 1):
         print(f"binding {number}/{len(targets)}: '{target.name}' "
@@ -48,7 +49,7 @@ def main(argv: list[str]) -> None:
         last = [-1]
 
         def progress(done, total, last=last):
-            _cli.check_terminated()
+            _blend_files.check_terminated()
             tenth = 10 * done // max(total, 1)
             if tenth != last[0]:
                 last[0] = tenth
@@ -59,7 +60,7 @@ def main(argv: list[str]) -> None:
         except api.BindError as error:
             # The core names its Python argument; here it is an option of this script.
             message = str(error).replace("pass allow_open=True", "pass --allow-open")
-            raise _cli.Failure(f"cannot bind '{target.name}': {message}") from None
+            raise _blend_files.Failure(f"cannot bind '{target.name}': {message}") from None
         line = (f"  bound '{target.name}': {info['target_vertices']} vertices to "
                 f"{info['cage_vertices']} cage vertices in {time.perf_counter() - start:.2f} s")
         outside = info.get("outside")
@@ -74,8 +75,8 @@ def main(argv: list[str]) -> None:
         for warning in (([info["status"]] if info.get("status") else []) + info["warnings"]
                         + info.get("render_warnings", [])):
             print(f"  warning: '{target.name}': {warning}", flush=True)
-    _cli.save_blend(output)
+    _blend_files.save_blend(output)
 
 
 if __name__ == "__main__":
-    _cli.run(main, __file__)
+    _blend_files.run(main, __file__)

@@ -25,7 +25,7 @@ PACKAGE = ROOT / "mvc_cage_addon"
 MANIFEST = ROOT / "blender_manifest.toml"
 sys.path.insert(0, str(ROOT / "scripts"))
 
-from _cli import Parser, script_argv, writable_folder  # noqa: E402
+from _arguments import Parser, script_argv, writable_folder  # noqa: E402
 
 
 def extension_tool() -> list[str]:

@@ -32,7 +32,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import _cli  # noqa: E402
+import _arguments  # noqa: E402
+import _blend_files  # noqa: E402
 
 README_SCENES = ["bound", "cage", "error", "subdivision"]
 ALL_SCENES = ["bound", "cage", "handle", "two_targets", "error", "open_cage", "bind_error",
@@ -54,11 +55,11 @@ CALIBRATION_CONTEXTS = {
 HEADERS_BEFORE = {"header": 0, "subpanel_label": 2}
 
 
-def parser() -> _cli.Parser:
-    p = _cli.Parser(__file__, description="Capture the sidebar from a real Blender window.")
+def parser() -> _arguments.Parser:
+    p = _arguments.Parser(__file__, description="Capture the sidebar from a real Blender window.")
     p.add_argument("--root", type=Path, required=True,
                    help="Debian root whose `blender` runs the window (chroot)")
-    p.add_argument("--output-dir", type=Path, default=_cli.ROOT / "docs" / "images",
+    p.add_argument("--output-dir", type=Path, default=_blend_files.ROOT / "docs" / "images",
                    help="folder the pictures are written to (default: docs/images)")
     p.add_argument("--scene", nargs="+", default=README_SCENES, choices=ALL_SCENES + ["all"],
                    help="scenes to capture (default: the README's three; 'all' for every one)")
@@ -72,7 +73,7 @@ def parser() -> _cli.Parser:
                    help="instead of the scenes: find, per layout context, the widest text the "
                         "sidebar draws whole (the budgets of tests/ui_width.py)")
     p.add_argument("--calibration-file", type=Path,
-                   default=_cli.ROOT / "tests" / "data" / "sidebar_calibration.json",
+                   default=_blend_files.ROOT / "tests" / "data" / "sidebar_calibration.json",
                    help="where --calibrate writes its results (default: %(default)s)")
     p.add_argument("--timeout", type=float, default=120.0, help="seconds per scene")
     return p
@@ -95,7 +96,7 @@ def read_ppm(data: bytes) -> np.ndarray:
         fields.append(data[position:end])
         position = end
     if fields[0] != b"P6" or int(fields[3]) != 255:
-        raise _cli.Failure(f"unexpected image format {fields[0]!r} maxval {fields[3]!r}")
+        raise _blend_files.Failure(f"unexpected image format {fields[0]!r} maxval {fields[3]!r}")
     width, height = int(fields[1]), int(fields[2])
     pixels = np.frombuffer(data, np.uint8, width * height * 3, position + 1)
     return pixels.reshape(height, width, 3)
@@ -178,7 +179,7 @@ def calibrate(pixels: np.ndarray, state: dict, context: str) -> dict:
         right = left + int(columns[gaps[-1] + 1]) - 3
     bands = text_bands(pixels, left, right, y, bottom)[skip:skip + len(rows)]
     if len(bands) != len(rows):
-        raise _cli.Failure(f"{context}: {len(bands)} text rows found, {len(rows)} drawn")
+        raise _blend_files.Failure(f"{context}: {len(bands)} text rows found, {len(rows)} drawn")
     offsets = [extent - width for (_, _, extent), (_, width) in zip(bands, rows)]
     offset = int(np.median(offsets[:4]))  # the narrowest rows are drawn whole
     # Side bearings move a whole text's extent by a pixel or two; a cut loses at least three.
@@ -222,7 +223,7 @@ def start_display(display: str):
         if subprocess.run(["xdpyinfo", "-display", display], capture_output=True).returncode == 0:
             return process
     process.terminate()
-    raise _cli.Failure(f"Xvfb did not start on {display}")
+    raise _blend_files.Failure(f"Xvfb did not start on {display}")
 
 
 def stage(root: Path) -> Path:
@@ -230,9 +231,9 @@ def stage(root: Path) -> Path:
     exchange = root / INSIDE.relative_to("/")
     shutil.rmtree(exchange, ignore_errors=True)
     exchange.mkdir(parents=True)
-    shutil.copytree(_cli.ROOT / "mvc_cage_addon", exchange / "mvc_cage_addon",
+    shutil.copytree(_blend_files.ROOT / "mvc_cage_addon", exchange / "mvc_cage_addon",
                     ignore=shutil.ignore_patterns("__pycache__"))
-    shutil.copy(_cli.ROOT / "scripts" / "sidebar_scenes.py", exchange / "sidebar_scenes.py")
+    shutil.copy(_blend_files.ROOT / "scripts" / "sidebar_scenes.py", exchange / "sidebar_scenes.py")
     proc = root / "proc"
     if not os.path.ismount(proc):
         subprocess.run(["mount", "-t", "proc", "proc", str(proc)], check=True)
@@ -251,13 +252,14 @@ def wait_for(exchange: Path, condition, timeout: float, what: str, process) -> d
     while time.monotonic() < end:
         state = read_state(exchange)
         if state.get("error"):
-            raise _cli.Failure(f"the scene failed in Blender: {state['error']}")
+            raise _blend_files.Failure(f"the scene failed in Blender: {state['error']}")
         if condition(state):
             return state
         if process.poll() is not None:
-            raise _cli.Failure(f"Blender exited ({process.returncode}) while waiting for {what}")
+            raise _blend_files.Failure(f"Blender exited ({process.returncode}) while waiting for "
+                                       f"{what}")
         time.sleep(0.2)
-    raise _cli.Failure(f"timed out waiting for {what}")
+    raise _blend_files.Failure(f"timed out waiting for {what}")
 
 
 def fresh_state(exchange: Path, process, timeout: float) -> dict:
@@ -276,7 +278,7 @@ def open_tab(args, exchange: Path, process, x: int, y: int) -> None:
             return
         xdotool(args.display, "keydown", "ctrl", "click", "5", "keyup", "ctrl")
         time.sleep(0.3)
-    raise _cli.Failure(f"the sidebar never showed the {TAB} tab")
+    raise _blend_files.Failure(f"the sidebar never showed the {TAB} tab")
 
 
 def capture(args, exchange: Path, scene: str) -> tuple[np.ndarray, dict]:
@@ -303,7 +305,7 @@ def capture(args, exchange: Path, scene: str) -> tuple[np.ndarray, dict]:
         time.sleep(1.5)  # the last redraw
         pixels = screenshot(args.display)
         if fresh_state(exchange, process, args.timeout).get("category") != TAB:
-            raise _cli.Failure(f"the sidebar left the {TAB} tab before the picture")
+            raise _blend_files.Failure(f"the sidebar left the {TAB} tab before the picture")
         (exchange / "recolour").write_text("")
         wait_for(exchange, lambda s: s.get("recoloured"), args.timeout, "the new background",
                  process)
@@ -339,7 +341,7 @@ def capture(args, exchange: Path, scene: str) -> tuple[np.ndarray, dict]:
 def main(argv: list[str]) -> int:
     args = parser().parse_args(argv)
     if not (args.root / "usr" / "bin" / "blender").exists():
-        raise _cli.InputError(f"{args.root} has no usr/bin/blender")
+        raise _blend_files.InputError(f"{args.root} has no usr/bin/blender")
     scenes = ALL_SCENES if "all" in args.scene else args.scene
     if args.calibrate is not None:
         scenes = [f"calibrate_{context}" for context in args.calibrate or CALIBRATION_CONTEXTS]
@@ -366,4 +368,4 @@ def main(argv: list[str]) -> int:
 
 
 if __name__ == "__main__":
-    _cli.run(main, __file__)
+    _blend_files.run(main, __file__)

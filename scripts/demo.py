@@ -26,8 +26,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "scripts"))
 
-import _cli  # noqa: E402
-from _cli import Parser, at_least, writable_folder  # noqa: E402
+import _blend_files  # noqa: E402
+from _arguments import Parser, at_least, writable_folder  # noqa: E402
 
 import mvc_cage_addon  # noqa: E402
 from mvc_cage_addon import api  # noqa: E402
@@ -172,4 +172,4 @@ def main(argv: list[str]) -> None:
 
 
 if __name__ == "__main__":
-    _cli.run(main, __file__)
+    _blend_files.run(main, __file__)

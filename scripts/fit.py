@@ -25,19 +25,20 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import _cli  # noqa: E402
+import _arguments  # noqa: E402
+import _blend_files  # noqa: E402
 
 PREFIX = "MVC fit "
 
 
-def parser() -> _cli.Parser:
-    p = _cli.Parser(__file__, description="Fit the cage of a bound mesh to a shape and save.")
+def parser() -> _arguments.Parser:
+    p = _arguments.Parser(__file__, description="Fit the cage of a bound mesh to a shape and save.")
     p.add_blend_argument()
     p.add_argument("--target", required=True, metavar="NAME", help="the bound mesh object")
     shape = p.add_mutually_exclusive_group(required=True)
     shape.add_argument("--shape-key", metavar="KEY", help="a shape key of the target")
     shape.add_argument("--source", metavar="NAME", help="a mesh object with as many vertices")
-    p.add_argument("--smoothness", type=_cli.non_negative, default=0.0,
+    p.add_argument("--smoothness", type=_arguments.non_negative, default=0.0,
                    help="weight of the cage's smoothness energy (default 0: least squares)")
     p.add_frames_argument("with --source: fit at each of these frames, one shape key per frame")
     p.add_output_argument()
@@ -46,25 +47,25 @@ def parser() -> _cli.Parser:
 
 def main(argv: list[str]) -> None:
     args = parser().parse_args(argv)
-    frames = _cli.frame_range(args.frames)
+    frames = _blend_files.frame_range(args.frames)
     if frames is not None and args.source is None:
-        raise _cli.InputError("--frames goes with --source (a shape key does not change "
-                              "with the frame)")
-    output, api = _cli.open_for_saving(args)
-    (target,) = _cli.mesh_objects([args.target], "target")
+        raise _blend_files.InputError("--frames goes with --source (a shape key does not change "
+                                      "with the frame)")
+    output, api = _blend_files.open_for_saving(args)
+    (target,) = _blend_files.mesh_objects([args.target], "target")
     if api.binding_info(target) is None:
-        raise _cli.InputError(f"'{target.name}' is not bound to a cage (bind it first, e.g. "
-                              "with scripts/bind.py)")
-    source = _cli.mesh_objects([args.source], "source")[0] if args.source else None
+        raise _blend_files.InputError(f"'{target.name}' is not bound to a cage (bind it first, "
+                                      "e.g. with scripts/bind.py)")
+    source = _blend_files.mesh_objects([args.source], "source")[0] if args.source else None
     keys = target.data.shape_keys
     if args.shape_key is not None and (keys is None or args.shape_key not in keys.key_blocks):
-        raise _cli.InputError(f"'{target.name}' has no shape key '{args.shape_key}'")
+        raise _blend_files.InputError(f"'{target.name}' has no shape key '{args.shape_key}'")
 
     def fit(write: bool, **shape) -> dict:
         try:
             return api.fit_cage(target, smoothness=args.smoothness, write=write, **shape)
         except api.RigidifyError as error:
-            raise _cli.Failure(f"cannot fit the cage of '{target.name}': {error}") from None
+            raise _blend_files.Failure(f"cannot fit the cage of '{target.name}': {error}") from None
 
     if frames is None:
         shape = {"shape_key": args.shape_key} if args.shape_key else {"source": source}
@@ -74,7 +75,8 @@ def main(argv: list[str]) -> None:
         import bpy
 
         def fit_frame(frame: int) -> tuple[dict, str]:
-            positions = _cli.evaluated_vertices(source, bpy.context.evaluated_depsgraph_get())
+            depsgraph = bpy.context.evaluated_depsgraph_get()
+            positions = _blend_files.evaluated_vertices(source, depsgraph)
             result = fit(write=False, positions=positions.astype(float))
             return result, f"misfit {result['misfit']:.2e} cage sizes"
 
@@ -83,13 +85,15 @@ def main(argv: list[str]) -> None:
             try:
                 api.check_writable(cage)
             except api.RigidifyError as error:
-                raise _cli.Failure(f"cannot fit the cage of '{target.name}': {error}") from None
-        results = _cli.solve_per_frame(frames, fit_frame)
+                raise _blend_files.Failure(f"cannot fit the cage of '{target.name}': "
+                                           f"{error}") from None
+        results = _blend_files.solve_per_frame(frames, fit_frame)
         cage = bpy.data.objects[results[-1]["cage"]]
-        _cli.keyed_shape_keys(cage, PREFIX, frames, [result["vertices"] for result in results])
+        _blend_files.keyed_shape_keys(cage, PREFIX, frames,
+                                      [result["vertices"] for result in results])
         print(f"'{cage.name}': {len(frames)} shape keys", flush=True)
-    _cli.save_blend(output)
+    _blend_files.save_blend(output)
 
 
 if __name__ == "__main__":
-    _cli.run(main, __file__)
+    _blend_files.run(main, __file__)

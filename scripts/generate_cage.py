@@ -19,7 +19,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import _cli  # noqa: E402
+import _arguments  # noqa: E402
+import _blend_files  # noqa: E402
 
 
 def positive_float(text: str) -> float:
@@ -32,13 +33,13 @@ def positive_float(text: str) -> float:
     return value
 
 
-def parser() -> _cli.Parser:
-    p = _cli.Parser(__file__, description="Generate a closed cage around mesh objects (every "
-                                          "vertex inside at the margin) and save the .blend.")
+def parser() -> _arguments.Parser:
+    p = _arguments.Parser(__file__, description="Generate a closed cage around mesh objects "
+                          "(every vertex inside at the margin) and save the .blend.")
     p.add_blend_argument()
     p.add_argument("--targets", required=True, nargs="+", metavar="NAME",
                    help="the mesh objects to enclose (the first names and places the cage)")
-    p.add_argument("--vertices", type=_cli.at_least(4), default=150, metavar="N",
+    p.add_argument("--vertices", type=_arguments.at_least(4), default=150, metavar="N",
                    help="about this many cage vertices (default 150)")
     p.add_argument("--margin", type=positive_float, metavar="M",
                    help="least distance from every vertex to the cage, in world units "
@@ -52,15 +53,15 @@ def parser() -> _cli.Parser:
 
 def main(argv: list[str]) -> None:
     args = parser().parse_args(argv)
-    output, api = _cli.open_for_saving(args)
-    targets = _cli.mesh_objects(args.targets, "target")
+    output, api = _blend_files.open_for_saving(args)
+    targets = _blend_files.mesh_objects(args.targets, "target")
     count = sum(len(t.data.vertices) for t in targets)
     print(f"generating a cage of about {args.vertices} vertices around "
           f"{', '.join(repr(t.name) for t in targets)} ({count} vertices)", flush=True)
     last = [-1]
 
     def progress(fraction, stage):
-        _cli.check_terminated()
+        _blend_files.check_terminated()
         tenth = int(10 * fraction)
         if tenth != last[0]:
             last[0] = tenth
@@ -71,14 +72,14 @@ def main(argv: list[str]) -> None:
         report = api.generate_cage(targets, vertex_count=args.vertices, margin=args.margin,
                                    symmetry=args.symmetry, bind=args.bind, progress=progress)
     except api.CageGenerationError as error:
-        raise _cli.Failure(f"cannot generate the cage: {error}") from None
+        raise _blend_files.Failure(f"cannot generate the cage: {error}") from None
     print(f"  {report['message']}", flush=True)
     if args.bind:
         for target, info in zip(targets, report["binds"]):
             print(f"  bound '{target.name}': {info['inside']} of {info['target_vertices']} "
                   "vertices inside", flush=True)
-    _cli.save_blend(output)
+    _blend_files.save_blend(output)
 
 
 if __name__ == "__main__":
-    _cli.run(main, __file__)
+    _blend_files.run(main, __file__)

@@ -31,10 +31,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import _cli  # noqa: E402
+import _arguments  # noqa: E402
+import _blend_files  # noqa: E402
 
-sys.path.insert(0, str(_cli.ROOT))
-sys.path.insert(0, str(_cli.ROOT / "tests"))
+sys.path.insert(0, str(_blend_files.ROOT))
+sys.path.insert(0, str(_blend_files.ROOT / "tests"))
 
 from cages import DATA, icosphere, read_obj  # noqa: E402
 
@@ -61,9 +62,9 @@ BACKGROUND = (1.0, 1.0, 1.0)
 GAP = 0.25  # between the models, as a fraction of a model's width
 
 
-def parser() -> _cli.Parser:
-    p = _cli.Parser(__file__, description="Render the README's pictures headless.")
-    p.add_argument("--output-dir", type=Path, default=_cli.ROOT / "docs" / "images",
+def parser() -> _arguments.Parser:
+    p = _arguments.Parser(__file__, description="Render the README's pictures headless.")
+    p.add_argument("--output-dir", type=Path, default=_blend_files.ROOT / "docs" / "images",
                    help="folder the PNGs are written to (default: docs/images)")
     p.add_argument("--data", type=Path, default=DATA, help=f"the Ju 2005 models (default {DATA})")
     p.add_argument("--size", type=int, nargs=2, default=(800, 450), metavar=("W", "H"),
@@ -408,10 +409,11 @@ def picture_generated(api, data, output, size) -> None:
 def main(argv: list[str]) -> None:
     args = parser().parse_args(argv)
     if not args.data.is_dir():
-        raise _cli.InputError(f"the Ju 2005 models are not at {args.data} (give --data DIR)")
+        raise _blend_files.InputError(f"the Ju 2005 models are not at {args.data} "
+                                      "(give --data DIR)")
     output = args.output_dir.resolve()
     output.mkdir(parents=True, exist_ok=True)
-    api = _cli.addon_api()
+    api = _blend_files.addon_api()
     size = tuple(args.size)
     wanted = args.only or ["horse", "armadillo", "distortion", "rigidify", "generated"]
     for model in ("horse", "armadillo"):
@@ -426,4 +428,4 @@ def main(argv: list[str]) -> None:
 
 
 if __name__ == "__main__":
-    _cli.run(main, __file__)
+    _blend_files.run(main, __file__)

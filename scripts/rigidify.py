@@ -24,18 +24,21 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import _cli  # noqa: E402
+import _arguments  # noqa: E402
+import _blend_files  # noqa: E402
 
 PREFIX = "MVC rigidify "
 
 
-def parser() -> _cli.Parser:
-    p = _cli.Parser(__file__, description="Rigidify a cage from its pins and handles and save.")
+def parser() -> _arguments.Parser:
+    p = _arguments.Parser(__file__,
+                          description="Rigidify a cage from its pins and handles and save.")
     p.add_blend_argument()
     p.add_argument("--cage", required=True, metavar="NAME", help="the cage object")
-    p.add_argument("--rigidity", type=_cli.non_negative, help="as-rigid-as-possible weight (>= 0)")
-    p.add_argument("--smoothness", type=_cli.non_negative, help="smoothness weight (>= 0)")
-    p.add_argument("--iterations", type=_cli.at_least(1), help="rigidity iterations (>= 1)")
+    p.add_argument("--rigidity", type=_arguments.non_negative,
+                   help="as-rigid-as-possible weight (>= 0)")
+    p.add_argument("--smoothness", type=_arguments.non_negative, help="smoothness weight (>= 0)")
+    p.add_argument("--iterations", type=_arguments.at_least(1), help="rigidity iterations (>= 1)")
     p.add_argument("--use-selection", action="store_true", default=None,
                    help="pin the selected vertices instead of the group 'mvc_pin'")
     p.add_frames_argument("solve at each of these frames and key one shape key per frame")
@@ -45,9 +48,9 @@ def parser() -> _cli.Parser:
 
 def main(argv: list[str]) -> None:
     args = parser().parse_args(argv)
-    frames = _cli.frame_range(args.frames)
-    output, api = _cli.open_for_saving(args)
-    (cage,) = _cli.mesh_objects([args.cage], "cage")
+    frames = _blend_files.frame_range(args.frames)
+    output, api = _blend_files.open_for_saving(args)
+    (cage,) = _blend_files.mesh_objects([args.cage], "cage")
     options = {key: value for key, value in (
         ("rigidity", args.rigidity), ("smoothness", args.smoothness),
         ("iterations", args.iterations), ("use_selection", args.use_selection))
@@ -57,7 +60,7 @@ def main(argv: list[str]) -> None:
         try:
             return api.rigidify(cage, write=write, **options)
         except api.RigidifyError as error:
-            raise _cli.Failure(f"cannot rigidify '{cage.name}': {error}") from None
+            raise _blend_files.Failure(f"cannot rigidify '{cage.name}': {error}") from None
 
     if frames is None:
         result = solve(write=True)
@@ -72,18 +75,19 @@ def main(argv: list[str]) -> None:
         try:  # the poses are written below, into shape keys of the cage
             api.check_writable(cage)
         except api.RigidifyError as error:
-            raise _cli.Failure(f"cannot rigidify '{cage.name}': {error}") from None
+            raise _blend_files.Failure(f"cannot rigidify '{cage.name}': {error}") from None
         settings = cage.mvc_rigidify
         live, settings.live = settings.live, False  # solved here, not by the frame handler
         try:
-            results = _cli.solve_per_frame(frames, solve_frame)
+            results = _blend_files.solve_per_frame(frames, solve_frame)
         finally:
             settings.live = live
-        _cli.keyed_shape_keys(cage, PREFIX, frames, [result["vertices"] for result in results])
+        _blend_files.keyed_shape_keys(cage, PREFIX, frames,
+                                      [result["vertices"] for result in results])
         settings.live = False
         print(f"'{cage.name}': {len(frames)} shape keys; live mode off", flush=True)
-    _cli.save_blend(output)
+    _blend_files.save_blend(output)
 
 
 if __name__ == "__main__":
-    _cli.run(main, __file__)
+    _blend_files.run(main, __file__)

@@ -236,10 +236,10 @@ def table(rows: list[Row]) -> str:
 def parser() -> argparse.ArgumentParser:
     """The command line (the scripts' one-line usage errors, exit code 2)."""
     sys.path.insert(0, str(Path(__file__).resolve().parent))
-    import _cli
+    import _arguments
 
-    p = _cli.Parser(__file__, description="The test suite on every supported Blender, each in "
-                                          "its own environment, and a table of the results.")
+    p = _arguments.Parser(__file__, description="The test suite on every supported Blender, each "
+                          "in its own environment, and a table of the results.")
     p.add_argument("--only", nargs="+", metavar="LABEL",
                    help="rows to run: bpy versions (e.g. 5.2.3) and/or 'binary'")
     p.add_argument("--no-binary", action="store_true", help="leave out the Blender binary row")

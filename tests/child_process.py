@@ -26,8 +26,8 @@ except BaseException:
     traceback.print_exc()
     code = 1
 sys.path.insert(0, {scripts!r})
-import _cli
-_cli.exit_process(code)
+import _blend_files
+_blend_files.exit_process(code)
 """
 
 

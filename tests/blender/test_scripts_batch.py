@@ -348,21 +348,21 @@ def test_failures_exit_1_and_leave_outputs_as_they_were(scene, tmp_path, capfd, 
 
 def test_an_interrupted_write_leaves_the_old_output_and_no_partial_file(tmp_path):
     sys.path.insert(0, str(SCRIPTS))
-    import _cli
+    import _blend_files
 
     output = tmp_path / "cache.npz"
     output.write_bytes(b"previous")
     with pytest.raises(KeyboardInterrupt):
-        with _cli.atomic_output(output, ".npz") as temporary:
+        with _blend_files.atomic_output(output, ".npz") as temporary:
             temporary.write_bytes(b"half of it")
             assert temporary.parent == tmp_path and temporary.name.endswith(".partial.npz")
             raise KeyboardInterrupt
     assert output.read_bytes() == b"previous" and leftovers(tmp_path) == []
-    with pytest.raises(_cli.Failure, match="nothing was written"):
-        with _cli.atomic_output(output, ".npz"):
+    with pytest.raises(_blend_files.Failure, match="nothing was written"):
+        with _blend_files.atomic_output(output, ".npz"):
             pass  # a writer that wrote nothing
     assert output.read_bytes() == b"previous" and leftovers(tmp_path) == []
-    with _cli.atomic_output(output, ".npz") as temporary:
+    with _blend_files.atomic_output(output, ".npz") as temporary:
         temporary.write_bytes(b"new")
     assert output.read_bytes() == b"new" and leftovers(tmp_path) == []
 

@@ -85,7 +85,7 @@ def test_benchmark_checks_its_log_before_running(tmp_path):
 def test_log_check_leaves_the_file_as_it_was(tmp_path):
     sys.path.insert(0, str(SCRIPTS))
     try:
-        from _cli import Parser, writable_file
+        from _arguments import Parser, writable_file
     finally:
         sys.path.remove(str(SCRIPTS))
     new, old = tmp_path / "new.md", tmp_path / "old.md"
