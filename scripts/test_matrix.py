@@ -166,6 +166,7 @@ def blender_wrapper(root: Path) -> Path:
     """build/matrix/blender: a script running the root's Blender binary with this checkout and
     /tmp visible (what MVC_CAGE_BLENDER names for tests/blender/test_blender_binary.py)."""
     ensure_root(root)
+    MATRIX.mkdir(parents=True, exist_ok=True)  # a root given elsewhere (--root) made no folder here
     wrapper = MATRIX / "blender"
     command = " ".join(shlex.quote(part) for part in root_command(root, ["blender"], cwd="@PWD@"))
     command = command.replace("@PWD@", '"$PWD"')

@@ -12,6 +12,7 @@ the rest pose) and from the add-on's api inside the same Blender."""
 
 import json
 import os
+import re
 import shlex
 import subprocess
 from pathlib import Path
@@ -19,6 +20,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mvc_cage_addon.core.cage import prepare_cage
+from mvc_cage_addon.core.inside import points_inside
 from mvc_cage_addon.core.mvc import mean_value_coordinates
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -267,3 +270,121 @@ def test_alembic_says_whether_this_blender_has_the_exporter(bound, tmp_path):
     lines = error_lines(done, "bake.py")
     assert len(lines) == 1 and "this Blender has no Alembic exporter" in lines[0], done.stderr
     assert "could not be found" not in done.stdout + done.stderr and not abc.exists()
+
+
+# What a generated cage looks like inside the binary: the Ball's and the cage's world positions,
+# the cage's triangles and draw type, the Ball's binding, the distances from the Ball's
+# vertices to the cage (mathutils' BVH, not the generator's own measure), and the Ball after
+# the cage's top vertex is lifted by 0.3.
+INSPECT_GENERATED = r"""
+import json, sys, bpy
+sys.path.insert(0, {root!r})
+import mvc_cage_addon
+mvc_cage_addon.register()
+from mathutils.bvhtree import BVHTree
+from mvc_cage_addon import api
+
+def evaluated_world(obj):
+    evaluated = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    positions = [list(obj.matrix_world @ v.co) for v in evaluated.to_mesh().vertices]
+    evaluated.to_mesh_clear()
+    return positions
+
+ball, cage = bpy.data.objects["Ball"], bpy.data.objects["Ball_cage"]
+cage.data.calc_loop_triangles()
+cage_world = [list(cage.matrix_world @ v.co) for v in cage.data.vertices]
+triangles = [list(t.vertices) for t in cage.data.loop_triangles]
+tree = BVHTree.FromPolygons(cage_world, triangles, all_triangles=True)
+ball_world = evaluated_world(ball)
+out = {{"objects": sorted(o.name for o in bpy.data.objects), "display": cage.display_type,
+       "ball_own": [list(v.co) for v in ball.data.vertices], "cage_world": cage_world,
+       "cage_own": [list(v.co) for v in cage.data.vertices], "triangles": triangles,
+       "ball_world": ball_world, "distances": [tree.find_nearest(p)[3] for p in ball_world],
+       "info": api.binding_info(ball)}}
+top = max(range(len(cage.data.vertices)), key=lambda i: cage.data.vertices[i].co.z)
+cage.data.vertices[top].co.z += 0.3
+cage.data.update()
+bpy.context.view_layer.update()
+out["top"] = top
+out["cage_moved"] = [list(v.co) for v in cage.data.vertices]
+out["ball_moved"] = [list(v.co) for v in ball.evaluated_get(
+    bpy.context.evaluated_depsgraph_get()).to_mesh().vertices]
+print("GENERATED " + json.dumps(out, default=str))
+"""
+
+REPORT_LINE = re.compile(r"generated 'Ball_cage': (\d+) vertices, mesh-to-cage distance "
+                         r"([\d.e+-]+) to ([\d.e+-]+) \(margin ([\d.e+-]+)\), cage/mesh volume "
+                         r"([\d.]+), ([\d.]+) s")
+
+
+def test_generate_cage_binds_and_saves_in_the_binary(shot, tmp_path):
+    output = tmp_path / "generated.blend"
+    done = run_script(shot, "generate_cage.py", "--targets", "Ball", "--vertices", "40",
+                      "--margin", "0.05", "--bind", "--output", str(output))
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    assert "Traceback" not in done.stdout + done.stderr
+    # Progress in tenths, never going back, up to 100%.
+    percents = [int(m) for m in re.findall(r"^  (\d+)% \(\w+\)$", done.stdout, re.MULTILINE)]
+    assert percents == sorted(percents) and percents[-1] == 100 and len(percents) >= 4, percents
+    report = REPORT_LINE.search(done.stdout)
+    assert report is not None, done.stdout
+    bound = re.search(r"bound 'Ball': (\d+) of (\d+) vertices inside", done.stdout)
+    assert bound is not None and bound.group(1) == bound.group(2), done.stdout
+    assert f"wrote {output}" in done.stdout and sorted(p.name for p in tmp_path.iterdir()) == [
+        "generated.blend"]
+
+    run = run_python(INSPECT_GENERATED.format(root=str(ROOT)), output)
+    line = next(x for x in run.stdout.splitlines() if x.startswith("GENERATED "))
+    found = json.loads(line[len("GENERATED "):])
+    # One new cage object (besides the binding's own "... MVC positions" carrier), as wire.
+    assert [n for n in found["objects"] if "MVC positions" not in n] == ["Ball", "Ball_cage",
+                                                                         "Cage"]
+    assert found["display"] == "WIRE"
+    cage_world = np.array(found["cage_world"])
+    triangles = np.array(found["triangles"])
+    ball_world = np.array(found["ball_world"])
+    # A cage the bind accepts, about 40 vertices, around every vertex at the margin.
+    prepare_cage(cage_world, triangles)
+    assert 20 <= len(cage_world) <= 50 and int(report.group(1)) == len(cage_world)
+    assert points_inside(cage_world, triangles, ball_world).all()
+    distances = np.array(found["distances"])
+    assert distances.min() >= 0.05 * (1 - 1e-6)
+    # The report line's figures are the ones measured here.
+    assert float(report.group(2)) == pytest.approx(distances.min(), rel=1e-3)
+    assert float(report.group(3)) == pytest.approx(distances.max(), rel=1e-3)
+    assert float(report.group(4)) == 0.05
+    info = found["info"]
+    assert int(bound.group(2)) == len(ball_world) == info["inside"]
+    assert info["cage"] == "Ball_cage" and info["status"] == ""
+    # Bound and deforming: a cage vertex moved, the Ball follows its mean value coordinates.
+    weights = mean_value_coordinates(np.array(found["cage_own"]), triangles,
+                                     np.array(found["ball_own"]), order=0).weights
+    expected = weights @ np.array(found["cage_moved"])
+    np.testing.assert_allclose(found["ball_moved"], expected, atol=TOLERANCE)
+    assert np.abs(expected - np.array(found["ball_own"])).max() > 0.01
+
+
+# The shot with a second ball far from the first: one 5-vertex cage cannot hold both.
+ADD_FAR_BALL = r"""
+import bpy
+bpy.ops.mesh.primitive_ico_sphere_add(subdivisions=2, radius=0.3, location=(3.0, 0.0, 0.0))
+bpy.context.object.name = "Far"
+bpy.ops.wm.save_as_mainfile(filepath={path!r})
+"""
+
+
+def test_generate_cage_that_cannot_be_met_leaves_nothing_in_the_binary(shot, tmp_path):
+    source = tmp_path / "far.blend"
+    run_python(ADD_FAR_BALL.format(path=str(source)), shot)
+    before = source.read_bytes()
+    output = tmp_path / "out.blend"
+    for extra in (["--output", str(output)], []):  # to another file, and over itself
+        done = run_script(source, "generate_cage.py", "--targets", "Ball", "Far", "--vertices",
+                          "5", "--margin", "0.05", "--bind", *extra)
+        assert done.returncode == 1, done.stdout[-3000:] + done.stderr[-3000:]
+        lines = error_lines(done, "generate_cage.py")
+        assert len(lines) == 1, done.stderr
+        assert re.search(r"cannot generate the cage: .*fewest reached was \d+", lines[0]), lines
+        assert "Traceback" not in done.stdout + done.stderr
+        assert source.read_bytes() == before and not output.exists()
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["far.blend"]

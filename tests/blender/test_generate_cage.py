@@ -6,10 +6,6 @@
 the user sees (the new object, its world-space distances to the meshes, the bind's count of
 vertices inside, the file left unchanged by a failure or a cancel)."""
 
-import subprocess
-import sys
-from pathlib import Path
-
 import bpy
 import numpy as np
 import pytest
@@ -17,13 +13,12 @@ from blender_helpers import mesh_object
 from mathutils import Matrix
 from mathutils.bvhtree import BVHTree
 from test_cage_generation import assert_valid_cage, uv_sphere
+from test_scripts_batch import MODES, leftovers, run
 
 from mvc_cage_addon import api
 from mvc_cage_addon.blender import generate_cage as generation
 from mvc_cage_addon.blender.binding_status import binding_info
 from mvc_cage_addon.core.errors import ComputationCancelled
-
-ROOT = Path(__file__).resolve().parents[2]
 
 
 def world_vertices(obj) -> np.ndarray:
@@ -146,34 +141,47 @@ def test_operator_failure_is_one_line_and_leaves_nothing(scene, capsys):
     assert set(bpy.data.objects) == before
 
 
-def test_script_generates_binds_and_saves(scene, tmp_path):
-    mesh_object("Body", *uv_sphere())
+@pytest.mark.parametrize("mode", MODES)
+def test_script_generates_binds_and_saves(scene, tmp_path, capfd, mode):
+    """Both ways a farm runs it: `python scripts/generate_cage.py FILE ARGS`, and as Blender
+    does, `blender -b FILE --python scripts/generate_cage.py -- ARGS` (saved over FILE)."""
+    count = len(mesh_object("Body", *uv_sphere()).data.vertices)
     source, output = tmp_path / "in.blend", tmp_path / "out.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(source))
-    command = [sys.executable, str(ROOT / "scripts" / "generate_cage.py"), str(source),
-               "--targets", "Body", "--vertices", "40", "--margin", "0.05", "--bind",
-               "--output", str(output)]
-    done = subprocess.run(command, capture_output=True, text=True, timeout=600, cwd=ROOT)
-    assert done.returncode == 0, done.stderr
-    assert "generated 'Body_cage'" in done.stdout and "vertices inside" in done.stdout
+    if mode == "blender":
+        output = source
+    args = ["--targets", "Body", "--vertices", "40", "--margin", "0.05", "--bind"]
+    code, out = run(mode, "generate_cage.py", source,
+                    args + (["--output", str(output)] if output != source else []), capfd)
+    assert code == 0, out
+    assert "generated 'Body_cage'" in out and "(margin 0.05)" in out, out
+    assert f"bound 'Body': {count} of {count} vertices inside" in out and f"wrote {output}" in out
+    assert leftovers(tmp_path) == []
     bpy.ops.wm.open_mainfile(filepath=str(output))
     body, cage = bpy.data.objects["Body"], bpy.data.objects["Body_cage"]
     assert binding_info(body)["inside"] == len(body.data.vertices)
     vertices, triangles = cage_world(cage)
     tree = BVHTree.FromPolygons(vertices.tolist(), triangles.tolist(), all_triangles=True)
     assert min(tree.find_nearest(p)[3] for p in world_vertices(body).tolist()) >= 0.05
-    # An unmeetable request (two balls far apart, 5 vertices): exit code 1, one line, nothing
-    # saved.
-    bpy.ops.wm.read_homefile(app_template="")
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_script_that_cannot_be_met_saves_nothing(scene, tmp_path, capfd, mode):
+    """Two balls far apart, 5 vertices: exit code 1, one line saying what was reached, the file
+    and the output as they were."""
     mesh_object("A", *uv_sphere(radius=0.3))
     mesh_object("B", *uv_sphere(radius=0.3, centre=(3, 0, 0)))
+    source, failed = tmp_path / "in.blend", tmp_path / "failed.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(source))
-    failed = tmp_path / "failed.blend"
-    command = [sys.executable, str(ROOT / "scripts" / "generate_cage.py"), str(source),
-               "--targets", "A", "B", "--vertices", "5", "--margin", "0.05", "--output",
-               str(failed)]
-    done = subprocess.run(command, capture_output=True, text=True, timeout=600, cwd=ROOT)
-    assert done.returncode == 1
-    errors = [line for line in done.stderr.splitlines() if "generate_cage.py" in line]
-    assert len(errors) == 1 and "cannot generate the cage" in errors[0], done.stderr
-    assert not failed.exists()
+    before = source.read_bytes()
+    for output in ([], ["--output", str(failed)]):
+        code, out = run(mode, "generate_cage.py", source,
+                        ["--targets", "A", "B", "--vertices", "5", "--margin", "0.05",
+                         "--bind", *output], capfd)
+        assert code == 1, out
+        errors = [line for line in out.splitlines() if line.startswith("generate_cage.py: ")]
+        assert len(errors) == 1 and "fewest reached was" in errors[0], out
+        assert errors[0].startswith("generate_cage.py: error: cannot generate the cage: ")
+        assert "Traceback" not in out
+        assert source.read_bytes() == before and not failed.exists()
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["in.blend"]
