@@ -52,6 +52,16 @@ def evaluated_positions(obj):
         evaluated.to_mesh_clear()
 
 
+def positions_per_frame(obj, frames) -> dict:
+    """{frame: (n,3) float64 evaluated positions of obj, object space} with the scene set to each
+    frame in turn (left at the last)."""
+    positions = {}
+    for frame in frames:
+        bpy.context.scene.frame_set(frame)
+        positions[frame] = evaluated_positions(obj)
+    return positions
+
+
 def own_positions(obj):
     buffer = np.empty(len(obj.data.vertices) * 3, dtype=np.float32)
     obj.data.vertices.foreach_get("co", buffer)

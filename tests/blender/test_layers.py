@@ -16,8 +16,14 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from blender_helpers import box_cage, evaluated_positions, mesh_object, own_positions  # noqa: E402
-from test_scripts_batch import run  # noqa: E402
+from blender_helpers import (  # noqa: E402
+    box_cage,
+    evaluated_positions,
+    mesh_object,
+    own_positions,
+    positions_per_frame,
+)
+from test_scripts_batch import bake_npz, run  # noqa: E402
 
 from mvc_cage_addon import api  # noqa: E402
 from mvc_cage_addon.core.mvc import mean_value_coordinates  # noqa: E402
@@ -157,21 +163,14 @@ def test_stacked_cages_bake_exactly(stacked, tmp_path, capfd):
     animate_cages(body, head_cage)
     path = tmp_path / "stacked.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(path))
-    live = {}
-    for frame in (1, 2, 3):
-        bpy.context.scene.frame_set(frame)
-        live[frame] = evaluated_positions(target)
+    live = positions_per_frame(target, (1, 2, 3))
     tolerance = 2e-5 * size_of(target)
     assert np.abs(live[3] - expected_stack(target, body, head_cage, head,
                                            body_weights, head_weights)).max() < tolerance
-    npz = tmp_path / "cache.npz"
-    code, out = run("blender", "bake.py", path,
-                    ["--targets", "Armadillo", "--frames", "1", "3", "--npz", str(npz)], capfd)
-    assert code == 0, out
-    with np.load(npz) as cache:
-        for index, frame in enumerate((1, 2, 3)):
-            assert np.abs(cache["Armadillo"][index] - live[frame]).max() < 1e-6 * size_of(
-                bpy.data.objects["Armadillo"]), frame
+    baked = bake_npz(path, ["Armadillo"], (1, 3), capfd)[0]["Armadillo"]
+    for index, frame in enumerate((1, 2, 3)):
+        assert np.abs(baked[index] - live[frame]).max() < 1e-6 * size_of(
+            bpy.data.objects["Armadillo"]), frame
     output = tmp_path / "keys.blend"
     code, out = run("blender", "bake.py", path, ["--targets", "Armadillo", "--frames", "1", "3",
                                                   "--shape-keys", "--output", str(output)], capfd)
@@ -201,6 +200,16 @@ def two_boxes(scene_fixture=None):
 def moved(target) -> np.ndarray:
     bpy.context.view_layer.update()
     return evaluated_positions(target) - own_positions(target)
+
+
+def saved_and_baked(tmp_path: Path, capfd) -> tuple[object, str]:
+    """The open scene saved, baked by bake.py (--npz, Ball, frames 1 to 2, exit 0 asserted) and
+    reopened: (its Ball, the bake's output)."""
+    path = tmp_path / "shot.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    out = bake_npz(path, ["Ball"], (1, 2), capfd)[1]
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    return bpy.data.objects["Ball"], out
 
 
 def test_each_cage_has_its_own_strength_toggles_and_binding(scene):
@@ -284,13 +293,8 @@ def test_applying_the_first_of_two_posed_cages_is_no_edit_for_the_other(scene, t
     assert api.binding_info(target, second)["status"] == ""
     small.location.y = 0.25  # the remaining cage still deforms the applied shape (0.25 in all)
     np.testing.assert_allclose(moved(target), np.tile([0.0, 0.25, 0.0], (162, 1)), atol=1e-5)
-    path = tmp_path / "applied.blend"
-    bpy.ops.wm.save_as_mainfile(filepath=str(path))
-    code, out = run("blender", "bake.py", path, ["--targets", "Ball", "--frames", "1", "2",
-                                                  "--npz", str(tmp_path / "applied.npz")], capfd)
-    assert code == 0 and "edited" not in out, out
-    bpy.ops.wm.open_mainfile(filepath=str(path))
-    target = bpy.data.objects["Ball"]
+    target, out = saved_and_baked(tmp_path, capfd)
+    assert "edited" not in out, out
     second = api.cage_modifiers(target)[0]
     assert api.binding_info(target, second)["status"] == ""  # reopened: no edit either
     target.data.vertices[0].co.x += 0.01  # an edit is still one
@@ -351,13 +355,8 @@ def test_add_cage_before_its_bind_leaves_the_first_binding_alone(scene, tmp_path
     assert api.binding_info(target, first)["status"] == ""
     assert "no longer has" not in capfd.readouterr().out
     np.testing.assert_allclose(moved(target), np.tile([0.25, 0.0, 0.0], (162, 1)), atol=1e-5)
-    path = tmp_path / "added.blend"
-    bpy.ops.wm.save_as_mainfile(filepath=str(path))
-    code, out = run("blender", "bake.py", path, ["--targets", "Ball", "--frames", "1", "2",
-                                                  "--npz", str(tmp_path / "added.npz")], capfd)
-    assert code == 0 and "no longer has" not in out, out
-    bpy.ops.wm.open_mainfile(filepath=str(path))
-    target = bpy.data.objects["Ball"]
+    target, out = saved_and_baked(tmp_path, capfd)
+    assert "no longer has" not in out, out
     target.data.vertices.add(1)
     target.data.update()
     bpy.context.view_layer.update()

@@ -14,11 +14,12 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from blender_helpers import evaluated_positions, own_positions  # noqa: E402
+from blender_helpers import add_shape_key, own_positions, positions_per_frame  # noqa: E402
 from test_scripts_batch import (  # noqa: E402
     MODES,
     SCRIPTS,
     TOLERANCE,
+    bake_npz,
     bind_shot,
     expected_at,
     leftovers,
@@ -48,15 +49,6 @@ def cage_modifiers(obj) -> list:
             if m.type == "NODES" and m.node_group and m.node_group.name.startswith("MVC Cage")]
 
 
-def live_positions(name: str, frames) -> dict:
-    obj = bpy.data.objects[name]
-    out = {}
-    for frame in frames:
-        bpy.context.scene.frame_set(frame)
-        out[frame] = evaluated_positions(obj)
-    return out
-
-
 def playback(path, name: str, frames) -> dict:
     """The positions a baked file plays, with the MVC Cage modifiers removed from the stack (as
     if the add-on were absent: nothing of the binding can take part)."""
@@ -64,7 +56,7 @@ def playback(path, name: str, frames) -> dict:
     obj = bpy.data.objects[name]
     for modifier in cage_modifiers(obj):
         obj.modifiers.remove(modifier)
-    return live_positions(name, frames)
+    return positions_per_frame(obj, frames)
 
 
 def add_displace_above(obj, strength: float = 0.2):
@@ -81,7 +73,7 @@ def test_shape_keys_over_a_displace_above_play_back_once(bound_file, tmp_path, c
     ball = bpy.data.objects["Ball"]
     add_displace_above(ball)
     bpy.ops.wm.save_mainfile()
-    live = live_positions("Ball", (2, 4))
+    live = positions_per_frame(ball, (2, 4))
     # The Displace does move the mesh (0.1 along the normals) on top of the cage.
     assert np.abs(np.linalg.norm(live[4] - expected_at("Ball", 4), axis=1) - 0.1).max() < 1e-4
     bpy.ops.wm.open_mainfile(filepath=str(bound_file))
@@ -103,7 +95,7 @@ def test_a_modifier_below_stays_on_and_plays_on_the_bake(bound_file, tmp_path, c
     ball = bpy.data.objects["Ball"]
     ball.modifiers.new("Below", "DISPLACE").strength = 0.1
     bpy.ops.wm.save_mainfile()
-    live = live_positions("Ball", (3,))
+    live = positions_per_frame(ball, (3,))
     code, out = run("blender", "bake.py", bound_file,
                     ["--targets", "Ball", "--frames", "3", "3", "--shape-keys"], capfd)
     assert code == 0, out
@@ -116,16 +108,12 @@ def test_a_rebake_of_a_baked_file_equals_the_first_bake(bound_file, tmp_path, ca
     """The corrective key the first bake muted for playback takes part in every later bake."""
     bpy.ops.wm.open_mainfile(filepath=str(bound_file))
     ball = bpy.data.objects["Ball"]
-    ball.shape_key_add(name="Basis")
-    bulge = ball.shape_key_add(name="Bulge")
-    rest = own_positions(ball)
-    bulge.data.foreach_set("co", (rest * [1.3, 1.0, 1.0]).ravel())
-    bulge.value = 1.0
+    add_shape_key(ball, "Bulge", own_positions(ball) * [1.3, 1.0, 1.0]).value = 1.0
     ball.shape_key_add(name="Muted by the user").mute = True
     ball.active_shape_key_index = 1
     add_displace_above(ball, 0.1)
     bpy.ops.wm.save_mainfile()
-    live = live_positions("Ball", (2, 3, 4))
+    live = positions_per_frame(ball, (2, 3, 4))
     code, out = run("blender", "bake.py", bound_file,
                     ["--targets", "Ball", "--frames", "2", "4", "--shape-keys"], capfd)
     assert code == 0, out
@@ -134,13 +122,9 @@ def test_a_rebake_of_a_baked_file_equals_the_first_bake(bound_file, tmp_path, ca
         assert np.abs(first[frame] - live[frame]).max() < TOLERANCE
 
     # To npz from the baked file: the live result with the corrective, not without (0.15 off).
-    npz = tmp_path / "again.npz"
-    code, out = run("blender", "bake.py", bound_file,
-                    ["--targets", "Ball", "--frames", "2", "4", "--npz", str(npz)], capfd)
-    assert code == 0, out
-    with np.load(npz) as cache:
-        for index, frame in enumerate((2, 3, 4)):
-            assert np.abs(cache["Ball"][index] - live[frame]).max() < TOLERANCE, frame
+    baked = bake_npz(bound_file, ["Ball"], (2, 4), capfd)[0]["Ball"]
+    for index, frame in enumerate((2, 3, 4)):
+        assert np.abs(baked[index] - live[frame]).max() < TOLERANCE, frame
     # The npz bake leaves the file's playback as it was.
     ball = bpy.data.objects["Ball"]
     assert ball.data.shape_keys.key_blocks["Bulge"].mute
@@ -176,13 +160,9 @@ def test_the_modifier_is_found_by_type_whatever_its_name(bound_file, tmp_path, c
     modifier.name = "Body cage"
     ball.modifiers.new("Subdivision", "SUBSURF")
     bpy.ops.wm.save_mainfile()
-    npz = tmp_path / "cache.npz"
-    code, out = run("blender", "bake.py", bound_file,
-                    ["--targets", "Ball", "--frames", "5", "5", "--npz", str(npz)], capfd)
-    assert code == 0, out
-    with np.load(npz) as cache:
-        assert cache["Ball"].shape == (1, 162, 3)
-        assert np.abs(cache["Ball"][0] - expected_at("Ball", 5)).max() < TOLERANCE
+    baked = bake_npz(bound_file, ["Ball"], (5, 5), capfd)[0]["Ball"]
+    assert baked.shape == (1, 162, 3)
+    assert np.abs(baked[0] - expected_at("Ball", 5)).max() < TOLERANCE
     output = tmp_path / "keys.blend"
     code, out = run("blender", "bake.py", bound_file, ["--targets", "Ball", "--frames", "5", "5",
                                                         "--shape-keys", "--output", str(output)],
@@ -201,7 +181,7 @@ def test_alembic_holds_what_the_render_shows(bound_file, tmp_path, capfd):
     subdivision = ball.modifiers.new("Subdivision", "SUBSURF")
     subdivision.levels = subdivision.render_levels = 1
     bpy.ops.wm.save_mainfile()
-    rendered = live_positions("Ball", (6,))[6]
+    rendered = positions_per_frame(ball, (6,))[6]
     assert len(rendered) > 162
     abc = tmp_path / "shot.abc"
     code, out = run("blender", "bake.py", bound_file,
@@ -211,8 +191,7 @@ def test_alembic_holds_what_the_render_shows(bound_file, tmp_path, capfd):
     before = set(bpy.data.objects)
     bpy.ops.wm.alembic_import(filepath=str(abc))
     (imported,) = [obj for obj in bpy.data.objects if obj not in before]
-    bpy.context.scene.frame_set(6)
-    positions = evaluated_positions(imported)
+    positions = positions_per_frame(imported, (6,))[6]
     assert positions.shape == rendered.shape
     # The importer may turn the axes; match by sorted coordinates of the same point set.
     matrix = np.array(imported.matrix_world)[:3, :3]

@@ -18,7 +18,13 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from blender_helpers import evaluated_positions, mesh_object, own_positions  # noqa: E402
+from blender_helpers import (  # noqa: E402
+    add_shape_key,
+    evaluated_positions,
+    mesh_object,
+    own_positions,
+    positions_per_frame,
+)
 from child_process import run_python  # noqa: E402
 
 from mvc_cage_addon import api  # noqa: E402
@@ -80,6 +86,19 @@ def run(mode: str, script: str, blend: Path | None, args: list[str], capfd) -> t
     return done.value.code, captured.out + captured.err
 
 
+def bake_npz(blend: Path, targets: list[str], frames: tuple[int, int], capfd,
+             mode: str = "blender") -> tuple[dict, str]:
+    """bake.py --npz of these targets and frames START END to cache.npz beside blend, its exit
+    code 0 asserted: ({target name: (F,N,3) float32 positions, "frames": (F,) frame numbers},
+    the script's output)."""
+    npz = blend.parent / "cache.npz"
+    code, out = run(mode, "bake.py", blend, ["--targets", *targets, "--frames",
+                                             *map(str, frames), "--npz", str(npz)], capfd)
+    assert code == 0, out
+    with np.load(npz) as cache:
+        return {name: cache[name] for name in cache.files}, out
+
+
 def leftovers(folder: Path) -> list[str]:
     return sorted(p.name for p in folder.iterdir() if ".partial" in p.name)
 
@@ -139,15 +158,10 @@ def test_bind_saves_bound_targets_that_deform(scene, tmp_path, capfd, mode):
 
 @pytest.mark.parametrize("mode", MODES)
 def test_bake_npz_matches_the_evaluated_meshes(bound_file, tmp_path, capfd, mode):
-    npz = tmp_path / "cache.npz"
-    code, out = run(mode, "bake.py", bound_file,
-                    ["--targets", "Ball", "Pebble", "--frames", "3", "8", "--npz", str(npz)], capfd)
-    assert code == 0, out
+    arrays, out = bake_npz(bound_file, ["Ball", "Pebble"], (3, 8), capfd, mode)
     assert "frame 3 (1/6)" in out and "frame 8 (6/6)" in out and leftovers(tmp_path) == []
-    with np.load(npz) as cache:
-        assert sorted(cache.files) == ["Ball", "Pebble", "frames"]
-        np.testing.assert_array_equal(cache["frames"], np.arange(3, 9))
-        arrays = {name: cache[name] for name in ("Ball", "Pebble")}
+    assert sorted(arrays) == ["Ball", "Pebble", "frames"]
+    np.testing.assert_array_equal(arrays.pop("frames"), np.arange(3, 9))
     bpy.ops.wm.open_mainfile(filepath=str(bound_file))
     for name, array in arrays.items():
         assert array.dtype == np.float32
@@ -166,12 +180,7 @@ def test_bake_npz_follows_a_keyed_strength(bound_file, tmp_path, capfd):
     bpy.ops.wm.open_mainfile(filepath=str(bound_file))
     key_setting(bpy.data.objects["Ball"], "strength", ((1, 0.0), (9, 1.0)))
     bpy.ops.wm.save_mainfile()
-    npz = tmp_path / "cache.npz"
-    code, out = run("blender", "bake.py", bound_file,
-                    ["--targets", "Ball", "--frames", "3", "7", "--npz", str(npz)], capfd)
-    assert code == 0, out
-    with np.load(npz) as cache:
-        baked = cache["Ball"]
+    baked = bake_npz(bound_file, ["Ball"], (3, 7), capfd)[0]["Ball"]
     bpy.ops.wm.open_mainfile(filepath=str(bound_file))
     rest = own_positions(bpy.data.objects["Ball"]).astype(float)
     for index, frame in enumerate(range(3, 8)):
@@ -185,15 +194,11 @@ def test_bake_npz_leaves_out_later_modifiers_and_restores_them(bound_file, tmp_p
     ball = bpy.data.objects["Ball"]
     ball.modifiers.new("Subdivision", "SUBSURF")
     bpy.ops.wm.save_mainfile()
-    npz = tmp_path / "cache.npz"
-    code, out = run("blender", "bake.py", bound_file,
-                    ["--targets", "Ball", "--frames", "5", "5", "--npz", str(npz)], capfd)
-    assert code == 0, out
+    baked = bake_npz(bound_file, ["Ball"], (5, 5), capfd)[0]["Ball"]
     ball = bpy.data.objects["Ball"]
     assert ball.modifiers["Subdivision"].show_viewport  # restored
-    with np.load(npz) as cache:
-        assert cache["Ball"].shape == (1, 162, 3)
-        assert np.abs(cache["Ball"][0] - expected_at("Ball", 5)).max() < TOLERANCE
+    assert baked.shape == (1, 162, 3)
+    assert np.abs(baked[0] - expected_at("Ball", 5)).max() < TOLERANCE
 
 
 @pytest.mark.parametrize("mode", MODES)
@@ -396,25 +401,18 @@ def test_bake_shape_keys_over_a_corrective_key_play_back_the_live_result(bound_f
     are muted for playback (else they would count twice)."""
     bpy.ops.wm.open_mainfile(filepath=str(bound_file))
     ball = bpy.data.objects["Ball"]
-    ball.shape_key_add(name="Basis")
-    bulge = ball.shape_key_add(name="Bulge")
-    rest = own_positions(ball)
-    bulge.data.foreach_set("co", (rest * [1.2, 1.0, 1.0]).ravel())
-    bulge.value = 1.0
+    add_shape_key(ball, "Bulge", own_positions(ball) * [1.2, 1.0, 1.0]).value = 1.0
     bpy.ops.wm.save_mainfile()
-    live = {}
-    for frame in (2, 4):
-        bpy.context.scene.frame_set(frame)
-        live[frame] = evaluated_positions(ball)
+    live = positions_per_frame(ball, (2, 4))
     code, out = run("blender", "bake.py", bound_file,
                     ["--targets", "Ball", "--frames", "2", "4", "--shape-keys"], capfd)
     assert code == 0, out
     bpy.ops.wm.open_mainfile(filepath=str(bound_file))
     ball = bpy.data.objects["Ball"]
     assert ball.data.shape_keys.key_blocks["Bulge"].mute
+    played = positions_per_frame(ball, (2, 4))
     for frame in (2, 4):
-        bpy.context.scene.frame_set(frame)
-        np.testing.assert_allclose(evaluated_positions(ball), live[frame], atol=1e-5)
+        np.testing.assert_allclose(played[frame], live[frame], atol=1e-5)
 
 
 EXTENSION_SCRIPT = r"""
