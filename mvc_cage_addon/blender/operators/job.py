@@ -2,15 +2,17 @@
 #
 # SPDX-License-Identifier: GPL-3.0-or-later
 
-"""The operator that runs a job in steps (Bind, Fit Frames): modal in the UI, with a progress
-bar and Esc to cancel; run to its end by execute() in scripts and background runs.
+"""The operator that runs a job in steps (Bind, Fit Frames, Generate Cage): modal in the UI,
+with a progress bar and Esc to cancel; run to its end by execute() in scripts and background
+runs.
 
-A job has `done`, `total`, `step(...) -> bool` (True when finished), `finish()` (writes the
-result) and `cancel()` (nothing written, everything as it was).
+A job has `done`, `total` (or the operator its own percent()), `finish()` (writes the result)
+and `cancel()` (nothing written, everything as it was); the operator's step_job() advances it.
 """
 
 import bpy
 
+from ...core.errors import ComputationCancelled
 from .. import state
 from . import common
 
@@ -41,7 +43,8 @@ class JobOperator:
     - finish_job(context) -> result set, after the progress bar ended: self._job.finish() and
       the reports;
     - failure_line(error) -> str, the one report line of an error;
-    - CANCELLED_LINE, reported when Esc cancels.
+    - CANCELLED_LINE, reported when Esc cancels (or the job raises ComputationCancelled);
+    and may override percent() and cancel_job(job).
     """
 
     CANCELLED_LINE = "cancelled"
@@ -60,10 +63,18 @@ class JobOperator:
         self._progress_open = True
         state.jobs[self._owner] = state.JobProgress(self.bl_label)
 
+    def percent(self) -> int:
+        """The job's progress in percent: its done of total steps."""
+        job = self._job
+        return int(100 * job.done / max(job.total, 1))
+
+    def cancel_job(self, job) -> None:
+        """Stop the job: nothing of it is written."""
+        job.cancel()
+
     def progress(self, context) -> int:
         """Show the job's progress (the progress bar, and the panels); returns it in percent."""
-        job = self._job
-        percent = int(100 * job.done / max(job.total, 1))
+        percent = self.percent()
         context.window_manager.progress_update(percent)
         running = state.jobs.get(self._owner)
         if running is not None and running.percent != percent:
@@ -83,11 +94,15 @@ class JobOperator:
             _redraw_sidebars(context)
 
     def _fail(self, context, error: BaseException) -> set:
-        """Every failure path: end the progress bar, cancel the job, report one line."""
+        """Every failure path: end the progress bar, cancel the job, report one line (a
+        warning when the job was cancelled)."""
         self._end(context)
         job, self._job = self._job, None
         if job is not None:
-            job.cancel()
+            self.cancel_job(job)
+        if isinstance(error, ComputationCancelled):
+            self.report({"WARNING"}, self.CANCELLED_LINE)
+            return {"CANCELLED"}
         line = common.one_line(self.failure_line(error))
         state.job_errors[(self._owner, self.bl_label)] = line
         return common.refuse(self, line)
@@ -123,7 +138,7 @@ class JobOperator:
         if event.type == "ESC":
             self._end(context)
             job, self._job = self._job, None
-            job.cancel()
+            self.cancel_job(job)
             self.report({"WARNING"}, self.CANCELLED_LINE)
             return {"CANCELLED"}
         if event.type != "TIMER":
