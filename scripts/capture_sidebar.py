@@ -43,8 +43,8 @@ INSIDE = Path("/tmp/mvc_capture")  # the exchange folder as Blender in the root 
 
 
 # -- calibration ----------------------------------------------------------------------------------
-# The contexts of sidebar_scenes.CALIBRATION, and the part of the panel's width holding the text
-# measured (the rest holds a second button, or the property's value).
+# The contexts of _sidebar_calibration.CALIBRATION, and the part of the panel's width holding the
+# text measured (the rest holds a second button, or the property's value).
 CALIBRATION_CONTEXTS = {
     "label": (0.0, 1.0), "icon": (0.0, 1.0), "box": (0.0, 1.0), "operator": (0.0, 1.0),
     "operator_half": (0.0, 0.5), "split_label": (0.0, 0.42), "checkbox": (0.0, 1.0),
@@ -227,13 +227,15 @@ def start_display(display: str):
 
 
 def stage(root: Path) -> Path:
-    """Copy the add-on and the scenes script into the root; returns the host-side folder."""
+    """Copy the add-on and the scenes script (with its calibration module) into the root;
+    returns the host-side folder."""
     exchange = root / INSIDE.relative_to("/")
     shutil.rmtree(exchange, ignore_errors=True)
     exchange.mkdir(parents=True)
     shutil.copytree(_blend_files.ROOT / "mvc_cage_addon", exchange / "mvc_cage_addon",
                     ignore=shutil.ignore_patterns("__pycache__"))
-    shutil.copy(_blend_files.ROOT / "scripts" / "sidebar_scenes.py", exchange / "sidebar_scenes.py")
+    for script in ("sidebar_scenes.py", "_sidebar_calibration.py"):
+        shutil.copy(_blend_files.ROOT / "scripts" / script, exchange / script)
     proc = root / "proc"
     if not os.path.ismount(proc):
         subprocess.run(["mount", "-t", "proc", "proc", str(proc)], check=True)

@@ -40,6 +40,10 @@ def parse() -> argparse.Namespace:
 ARGS = parse()
 sys.path.insert(0, str(ARGS.addon_parent or Path(__file__).resolve().parents[1]))
 
+sys.path.append(str(Path(__file__).resolve().parent))  # _sidebar_calibration.py beside it
+
+from _sidebar_calibration import CALIBRATION, calibration_rows, draw_calibration  # noqa: E402
+
 import mvc_cage_addon  # noqa: E402
 from mvc_cage_addon import api  # noqa: E402
 
@@ -184,6 +188,17 @@ def scene_open_cage():
     return target, None
 
 
+def press_bind(target) -> None:
+    """Bind pressed on target in the first window's 3D view, as a click on the button does
+    (INVOKE_DEFAULT: the modal bind)."""
+    window = bpy.context.window_manager.windows[0]
+    area = next(a for a in window.screen.areas if a.type == "VIEW_3D")
+    region = next(r for r in area.regions if r.type == "WINDOW")
+    with bpy.context.temp_override(window=window, area=area, region=region,
+                                   active_object=target, object=target):
+        bpy.ops.mvc_cage.bind("INVOKE_DEFAULT")
+
+
 def scene_bind_error():
     """Bind pressed with a cage that has a hole: refused, and the panel says why."""
     target, step = scene_open_cage()
@@ -191,15 +206,10 @@ def scene_bind_error():
 
     def press():
         if not tried:
-            window = bpy.context.window_manager.windows[0]
-            area = next(a for a in window.screen.areas if a.type == "VIEW_3D")
-            region = next(r for r in area.regions if r.type == "WINDOW")
-            with bpy.context.temp_override(window=window, area=area, region=region,
-                                           active_object=target, object=target):
-                try:
-                    bpy.ops.mvc_cage.bind("INVOKE_DEFAULT")
-                except RuntimeError:  # the refusal, as a script sees it: the panel is the point
-                    pass
+            try:
+                press_bind(target)
+            except RuntimeError:  # the refusal, as a script sees it: the panel is the point
+                pass
             tried["done"] = True
         return True
 
@@ -243,12 +253,7 @@ def scene_progress():
 
     def step():
         if not started:
-            window = bpy.context.window_manager.windows[0]
-            area = next(a for a in window.screen.areas if a.type == "VIEW_3D")
-            region = next(r for r in area.regions if r.type == "WINDOW")
-            with bpy.context.temp_override(window=window, area=area, region=region,
-                                           active_object=target, object=target):
-                bpy.ops.mvc_cage.bind("INVOKE_DEFAULT")
+            press_bind(target)
             started["time"] = time.monotonic()
             return False
         from mvc_cage_addon.blender import state
@@ -262,65 +267,6 @@ def scene_progress():
 
     return target, step
 
-
-
-# -- calibration: where the sidebar cuts a label ---------------------------------------------------
-# Each context draws rows of text of growing width (blf.dimensions with the UI font at 11 px, the
-# default widget text at resolution scale 1.0); capture_sidebar.py --calibrate finds the widest
-# row drawn whole. (lowest, highest) widths in pixels, around where the cut is expected.
-CALIBRATION = {
-    "label": (190, 262), "icon": (170, 242), "box": (180, 252), "operator": (180, 252),
-    "operator_half": (70, 142), "split_label": (50, 122), "checkbox": (170, 242),
-    "split_checkbox": (90, 162), "box_split_label": (40, 112), "row_label_half": (70, 142),
-    "subpanel_label": (180, 252), "header": (170, 242), "subpanel_header": (150, 222),
-}
-STEP = 3
-
-
-def text_of_width(width: int, prefix: str) -> tuple[str, int]:
-    """A text whose UI width is close to width (at most 1 px over when no closer exists)."""
-    import blf
-
-    blf.size(0, 11)
-    text = prefix
-    while blf.dimensions(0, text + "n")[0] <= width:
-        text += "n"
-    while blf.dimensions(0, text + "i")[0] <= width:
-        text += "i"
-    return text, int(blf.dimensions(0, text)[0])
-
-
-def calibration_rows(context: str) -> list[tuple[str, int]]:
-    low, high = CALIBRATION[context]
-    return [text_of_width(width, f"{width} ") for width in range(low, high + 1, STEP)]
-
-
-def draw_calibration(layout, context: str, rows) -> None:
-    scene = bpy.context.scene
-    if context in ("box", "box_split_label"):
-        layout = layout.box()
-    if context in ("split_label", "split_checkbox", "box_split_label"):
-        layout.use_property_split = True
-        layout.use_property_decorate = False
-    for text, _width in rows:
-        if context in ("label", "box"):
-            layout.label(text=text)
-        elif context == "icon":
-            layout.label(text=text, icon="ERROR")
-        elif context == "operator":
-            layout.operator("wm.url_open", text=text)
-        elif context == "operator_half":
-            row = layout.row(align=True)
-            row.operator("wm.url_open", text=text)
-            row.operator("wm.url_open", text="B")
-        elif context == "row_label_half":
-            row = layout.row(align=True)
-            row.label(text=text)
-            row.label(text="B")
-        elif context in ("split_label", "box_split_label"):
-            layout.prop(scene, "frame_current", text=text)
-        else:  # checkbox, split_checkbox
-            layout.prop(scene.render, "use_simplify", text=text)
 
 
 def calibration_scene(context: str):

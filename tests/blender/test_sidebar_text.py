@@ -13,6 +13,7 @@ tests/data/sidebar_calibration.json, written by scripts/capture_sidebar.py --cal
 """
 
 import json
+import sys
 from pathlib import Path
 
 import bpy
@@ -26,6 +27,10 @@ from mvc_cage_addon.blender import bind_job, cage_pose, state
 from mvc_cage_addon.blender import sidebar_text as st
 
 from cages import icosphere
+
+# The calibration rows as the window draws them (scripts/_sidebar_calibration.py).
+sys.path.append(str(Path(__file__).resolve().parents[2] / "scripts"))
+from _sidebar_calibration import calibration_layout, draw_calibration_row  # noqa: E402
 
 CALIBRATION = json.loads((Path(__file__).resolve().parents[1] / "data" / "sidebar_calibration.json")
                          .read_text())
@@ -45,37 +50,14 @@ def test_blf_measures_in_background_as_in_the_window(addon):
 
 
 def calibration_budget(context: str) -> int:
-    """The budget the width model gives a text drawn as in sidebar_scenes.draw_calibration."""
+    """The budget the width model gives a text drawn as in the calibration window."""
     width = st.panel_width(CALIBRATION["sidebar_width"])
     if context == "header":
         return width - st.HEADER_MARGINS
     if context == "subpanel_header":
         return width - st.SUBPANEL_HEADER_MARGINS
-    root = layout = RecordingLayout()
-    scene = bpy.context.scene
-    if context in ("box", "box_split_label"):
-        layout = root.box()
-    if context in ("split_label", "split_checkbox", "box_split_label"):
-        layout.use_property_split = True
-        layout.use_property_decorate = False
-    if context in ("label", "box", "subpanel_label"):
-        layout.label(text="x")
-    elif context == "icon":
-        layout.label(text="x", icon="ERROR")
-    elif context == "operator":
-        layout.operator("wm.url_open", text="x")
-    elif context == "operator_half":
-        row = layout.row(align=True)
-        row.operator("wm.url_open", text="x")
-        row.operator("wm.url_open", text="B")
-    elif context == "row_label_half":
-        row = layout.row(align=True)
-        row.label(text="x")
-        row.label(text="B")
-    elif context in ("split_label", "box_split_label"):
-        layout.prop(scene, "frame_current", text="x")
-    else:
-        layout.prop(scene.render, "use_simplify", text="x")
+    root = RecordingLayout()
+    draw_calibration_row(calibration_layout(root, context), context, "x")
     return next(text.budget for text in texts(root, width) if text.text == "x")
 
 
