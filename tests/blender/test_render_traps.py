@@ -23,18 +23,15 @@ from mvc_cage_addon.blender import nodes, render_traps
 from mvc_cage_addon.blender.mesh_data import mesh_vertices
 
 
-def evaluated_counts(obj) -> tuple[int, int]:
-    """(viewport, render) vertex counts of obj's evaluated mesh: the render's read in a
-    frame_change_post handler during an 8 x 8 Workbench render (it runs there with the render
-    depsgraph)."""
+def in_the_render(read):
+    """read(depsgraph) during an 8 x 8 Workbench render, called in a frame_change_post handler
+    (it runs there with the render depsgraph); what it returned."""
     seen = {}
 
     def record(scene, depsgraph):
         if depsgraph.mode == "RENDER":
-            seen["render"] = len(obj.evaluated_get(depsgraph).data.vertices)
+            seen["value"] = read(depsgraph)
 
-    depsgraph = bpy.context.evaluated_depsgraph_get()
-    viewport = len(obj.evaluated_get(depsgraph).data.vertices)
     if bpy.context.scene.camera is None:
         add_camera((0.0, -6.0, 0.0))
     workbench_render(8, 8)
@@ -43,7 +40,14 @@ def evaluated_counts(obj) -> tuple[int, int]:
         bpy.ops.render.render()
     finally:
         bpy.app.handlers.frame_change_post.remove(record)
-    return viewport, seen["render"]
+    return seen["value"]
+
+
+def evaluated_counts(obj) -> tuple[int, int]:
+    """(viewport, render) vertex counts of obj's evaluated mesh."""
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    viewport = len(obj.evaluated_get(depsgraph).data.vertices)
+    return viewport, in_the_render(lambda render: len(obj.evaluated_get(render).data.vertices))
 
 
 def cube(name="Target"):
@@ -196,21 +200,7 @@ def test_only_modifiers_above_mvc_cage_count(scene):
 
 def render_positions(obj) -> np.ndarray:
     """(n,3) obj's evaluated vertices in the render of an 8 x 8 Workbench frame."""
-    seen = {}
-
-    def record(scene, depsgraph):
-        if depsgraph.mode == "RENDER":
-            seen["positions"] = mesh_vertices(obj.evaluated_get(depsgraph).data)
-
-    if bpy.context.scene.camera is None:
-        add_camera((0.0, -6.0, 0.0))
-    workbench_render(8, 8)
-    bpy.app.handlers.frame_change_post.append(record)
-    try:
-        bpy.ops.render.render()
-    finally:
-        bpy.app.handlers.frame_change_post.remove(record)
-    return seen["positions"]
+    return in_the_render(lambda render: mesh_vertices(obj.evaluated_get(render).data))
 
 
 def bind_operator(target) -> None:
