@@ -398,7 +398,9 @@ def draw_sidebar(obj, region_width: int = st.DEFAULT_REGION_WIDTH) -> list[Drawn
                 continue
             shown.add(cls.__name__)
             layout = RecordingLayout()
-            panel = type("Panel", (), {"layout": layout, "bl_label": cls.bl_label})()
+            # A stand-in for the panel Blender makes: its layout, label and what draw() calls.
+            panel = type("Panel", (), {"layout": layout, "bl_label": cls.bl_label,
+                                       "draw_split": getattr(cls, "draw_split", None)})()
             cls.draw(panel, context)
             margins = st.SUBPANEL_HEADER_MARGINS if parent else st.HEADER_MARGINS
             width = st.panel_width(region_width)

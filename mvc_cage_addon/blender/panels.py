@@ -50,9 +50,16 @@ class SidebarPanel:
         return bool(cls.shown_for(context))
 
 
-def _property_split(layout) -> None:
-    layout.use_property_split = True
-    layout.use_property_decorate = False
+class SplitPanel(SidebarPanel):
+    """Mixin of the panels drawn in property-split columns (names right-aligned in a label
+    column, values beside them), as Blender's property editors draw theirs; subclasses define
+    draw_split(layout, context)."""
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        self.draw_split(layout, context)
 
 
 def _mib(size: int) -> str:
@@ -188,12 +195,10 @@ def _draw_stacked_layer(layout, context, target, layer) -> None:
     _draw_counts(layout, info)
 
 
-class MVC_CAGE_PT_panel(SidebarPanel, bpy.types.Panel):
+class MVC_CAGE_PT_panel(SplitPanel, bpy.types.Panel):
     bl_label = "MVC Cage"
 
-    def draw(self, context):
-        layout = self.layout
-        _property_split(layout)
+    def draw_split(self, layout, context):
         obj = context.active_object
         targets = binding.bound_targets(obj)
         if targets:
@@ -246,7 +251,7 @@ def _draw_target(layout, context, target) -> None:
     layout.operator(bind_operators.MVC_CAGE_OT_add_cage.bl_idname, icon="ADD")
 
 
-class MVC_CAGE_PT_cage_check(SidebarPanel, bpy.types.Panel):
+class MVC_CAGE_PT_cage_check(SplitPanel, bpy.types.Panel):
     """Before the bind: whether the chosen cage is closed, oriented and free of zero-area
     faces."""
 
@@ -260,9 +265,7 @@ class MVC_CAGE_PT_cage_check(SidebarPanel, bpy.types.Panel):
         return (cage is not None and cage.type == "MESH"
                 and binding_status.binding_info(target) is None)
 
-    def draw(self, context):
-        layout = self.layout
-        _property_split(layout)
+    def draw_split(self, layout, context):
         target = context.active_object
         cage = target.mvc_cage.cage
         depsgraph = context.evaluated_depsgraph_get()
@@ -330,13 +333,11 @@ class MVC_CAGE_PT_binding(SidebarPanel, bpy.types.Panel):
         _info_row(column, "Residual", f"{info['residual']:.1e}")
 
 
-class MVC_CAGE_PT_rigidify(SidebarPanel, bpy.types.Panel):
+class MVC_CAGE_PT_rigidify(SplitPanel, bpy.types.Panel):
     bl_label = "MVC Rigidify"
     shown_for = staticmethod(common.active_cage)
 
-    def draw(self, context):
-        layout = self.layout
-        _property_split(layout)
+    def draw_split(self, layout, context):
         cage = common.active_cage(context)
         settings = cage.mvc_rigidify
         if context.active_object != cage:  # a handle: which cage it drives
@@ -369,7 +370,7 @@ class MVC_CAGE_PT_rigidify(SidebarPanel, bpy.types.Panel):
                 draw_message(box, context, part, in_box=True)
 
 
-class MVC_CAGE_PT_rigidify_solver(SidebarPanel, bpy.types.Panel):
+class MVC_CAGE_PT_rigidify_solver(SplitPanel, bpy.types.Panel):
     """The solver's samples and iterations."""
 
     bl_label = "Solver"
@@ -377,9 +378,7 @@ class MVC_CAGE_PT_rigidify_solver(SidebarPanel, bpy.types.Panel):
     bl_options = {"DEFAULT_CLOSED"}
     shown_for = staticmethod(common.active_cage)
 
-    def draw(self, context):
-        layout = self.layout
-        _property_split(layout)
+    def draw_split(self, layout, context):
         settings = common.active_cage(context).mvc_rigidify
         column = layout.column(align=True)
         column.prop(settings, "sample_count")
@@ -388,7 +387,7 @@ class MVC_CAGE_PT_rigidify_solver(SidebarPanel, bpy.types.Panel):
         layout.prop(settings, "iterations")
 
 
-class MVC_CAGE_PT_handle(SidebarPanel, bpy.types.Panel):
+class MVC_CAGE_PT_handle(SplitPanel, bpy.types.Panel):
     """The active handle's constraint."""
 
     bl_label = "Active Handle"
@@ -399,22 +398,18 @@ class MVC_CAGE_PT_handle(SidebarPanel, bpy.types.Panel):
         obj = context.active_object
         return obj is not None and obj.type == "EMPTY" and obj.mvc_handle.cage is not None
 
-    def draw(self, context):
-        layout = self.layout
-        _property_split(layout)
+    def draw_split(self, layout, context):
         settings = context.active_object.mvc_handle
         layout.prop(settings, "use_point")
         layout.prop(settings, "use_frame")
         layout.prop(settings, "weight")
 
 
-class MVC_CAGE_PT_fit(SidebarPanel, bpy.types.Panel):
+class MVC_CAGE_PT_fit(SplitPanel, bpy.types.Panel):
     bl_label = "MVC Fit and Distortion"
     shown_for = staticmethod(common.active_bound_mesh)
 
-    def draw(self, context):
-        layout = self.layout
-        _property_split(layout)
+    def draw_split(self, layout, context):
         target = context.active_object
         settings = target.mvc_cage
         row = layout.row(align=True)
