@@ -60,6 +60,9 @@ class Parser(argparse.ArgumentParser):
         self.add_argument("file", nargs="?", type=Path, metavar="FILE.blend",
                           help="the .blend to open (optional under `blender -b FILE.blend`)")
 
+    def add_targets_argument(self, help: str) -> None:
+        self.add_argument("--targets", required=True, nargs="+", metavar="NAME", help=help)
+
     def add_frames_argument(self, help: str, required: bool = False) -> None:
         self.add_argument("--frames", nargs=2, type=int, metavar=("START", "END"), help=help,
                           required=required)

@@ -51,8 +51,7 @@ def parser() -> _arguments.Parser:
     p = _arguments.Parser(__file__, description="Bake the cage deformation of bound targets per "
                           "frame to an .npz point cache, an Alembic file or shape keys.")
     p.add_blend_argument()
-    p.add_argument("--targets", required=True, nargs="+", metavar="NAME",
-                   help="bound mesh objects to bake")
+    p.add_targets_argument("bound mesh objects to bake")
     p.add_frames_argument("first and last frame (both baked)", required=True)
     out = p.add_mutually_exclusive_group(required=True)
     out.add_argument("--npz", type=Path, metavar="OUT.npz", help="write an .npz point cache")

@@ -26,8 +26,7 @@ def parser() -> _arguments.Parser:
                           "coordinates and save the .blend.")
     p.add_blend_argument()
     p.add_argument("--cage", required=True, metavar="NAME", help="the cage object")
-    p.add_argument("--targets", required=True, nargs="+", metavar="NAME",
-                   help="the mesh objects to bind (rebinds those already bound)")
+    p.add_targets_argument("the mesh objects to bind (rebinds those already bound)")
     p.add_output_argument()
     p.add_argument("--allow-open", action="store_true",
                    help="bind to a cage with holes (the deformation may be uneven)")

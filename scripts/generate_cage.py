@@ -37,8 +37,7 @@ def parser() -> _arguments.Parser:
     p = _arguments.Parser(__file__, description="Generate a closed cage around mesh objects "
                           "(every vertex inside at the margin) and save the .blend.")
     p.add_blend_argument()
-    p.add_argument("--targets", required=True, nargs="+", metavar="NAME",
-                   help="the mesh objects to enclose (the first names and places the cage)")
+    p.add_targets_argument("the mesh objects to enclose (the first names and places the cage)")
     p.add_argument("--vertices", type=_arguments.at_least(4), default=150, metavar="N",
                    help="about this many cage vertices (default 150)")
     p.add_argument("--margin", type=positive_float, metavar="M",
