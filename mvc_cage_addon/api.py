@@ -156,11 +156,23 @@ def fit_cage(target, *, shape_key: str | None = None, positions=None, source=Non
     vertices ((V,3) cage local), misfit (largest distance between the shape and the mesh as
     the modifier then shows it, in cage sizes), energy (None when smoothness is 0), message,
     warnings, regularised, cage (its name).  Written like rigidify's pose (the followed cage
-    becomes it).  Raises RigidifyError.
+    becomes it), keyed at the current frame with keyframe; write=False: the pose and its misfit
+    as the mesh would show it, nothing written.  Raises RigidifyError.
+
+    It dispatches: the shape to fit.FromShapeKey, FromPositions or FromSource, then
+    fit.write_fit or fit.predict_fit (one function per input and per write or prediction).
     """
-    return _fit.fit_to_shape(target, shape_key=shape_key, positions=positions,
-                                  source=source, smoothness=smoothness, write=write,
-                                  keyframe=keyframe)
+    if sum(x is not None for x in (shape_key, positions, source)) != 1:
+        raise RigidifyError("give one of shape_key, positions or source")
+    if shape_key is not None:
+        shape = _fit.FromShapeKey(shape_key)
+    elif source is not None:
+        shape = _fit.FromSource(source)
+    else:
+        shape = _fit.FromPositions(positions)
+    if write:
+        return _fit.write_fit(target, shape, smoothness, keyframe)
+    return _fit.predict_fit(target, shape, smoothness)
 
 
 def fit_cage_frames(target, source, frame_start: int, frame_end: int,

@@ -3,9 +3,12 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 
 """Fit to shape on Blender objects: pose the cage of a bound mesh so that the mesh matches a
-shape key, positions or another mesh; and over a frame range of a mesh sequence (a job)."""
+shape (FromShapeKey, FromPositions, FromSource), predicted (predict_fit) or written into the cage
+(write_fit); and over a frame range of a mesh sequence (FitFramesJob, fit_frames)."""
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import bpy
 import numpy as np
@@ -60,53 +63,93 @@ def _showing(target, block) -> bool:
             and block.value != 0.0 and not target.show_only_shape_key)
 
 
-def fit_to_shape(target, *, shape_key: str | None = None, positions=None, source=None,
-                 smoothness: float = 0.0, write: bool = True, keyframe: bool = False) -> dict:
-    """The cage pose whose deformation of a bound target makes the mesh show a shape (see
-    api.fit_cage); written into the cage (and keyed at the current frame with keyframe).
+@dataclass(frozen=True)
+class FromShapeKey:
+    """The shape a shape key of the target holds.  Fitted while it adds to the mesh, it would
+    show twice: its value is 0 while the mesh is read, and write_fit leaves it at 0."""
 
-    The mesh shows incoming + lambda @ (cage - rest): the incoming mesh (shape keys and
-    modifiers above MVC Cage) now, not the bound positions.  So the fit's targets are the
-    shape minus that difference (incoming - bound), and the misfit is measured on the mesh as
-    the modifier leaves it after the write (predicted the same way with write=False).  A
-    shape key fitted while it shows would show twice: its value is set to 0 (said in the
-    message).  A source mesh object is read evaluated (its modifiers and shape keys).
-    Raises RigidifyError; the cage is unchanged then.
-    """
+    name: str
+
+    def read(self, target) -> tuple[np.ndarray, object | None]:
+        """((N,3) float64 shape, target local; the shape key when it adds to the mesh now)."""
+        block = _shape_key(target, self.name)
+        return shape_key_positions(target, self.name), (block if _showing(target, block)
+                                                         else None)
+
+
+@dataclass(frozen=True)
+class FromPositions:
+    """A shape given as positions: (N,3) in the target's object space."""
+
+    positions_target_local: object
+
+    def read(self, target) -> tuple[np.ndarray, None]:
+        return np.asarray(self.positions_target_local, dtype=np.float64), None
+
+
+@dataclass(frozen=True)
+class FromSource:
+    """The shape of another mesh object: its evaluated mesh (modifiers and shape keys), in its
+    object space."""
+
+    source: object
+
+    def read(self, target) -> tuple[np.ndarray, None]:
+        if self.source.type != "MESH":
+            raise RigidifyError(f"'{self.source.name}' is not a mesh")
+        return evaluated_positions_local(self.source), None
+
+
+@dataclass
+class _Fit:
+    """A solved fit of a bound target's cage, not written yet."""
+
+    target: object
+    cage: object
+    shape_target_local: np.ndarray  # (N,3) what the mesh is to show
+    incoming_target_local: np.ndarray  # (N,3) the mesh reaching the modifier
+    stacked: list  # the MVC Cage modifiers stacked below
+    stacked_offsets_target_local: np.ndarray | None  # (N,3) what they add, or None
+    result: object  # core FitResult: vertices (V,3) in the target's object space
+    vertices_cage_local: np.ndarray  # (V,3) the pose, cage local
+    notes: list[str]
+
+
+def _bound_cage(target):
     if storage.current(target) is None:
         raise RigidifyError(f"'{target.name}' is not bound (in the current format): bind it")
     cage = bound_cage(target)
     if cage is None:
         raise RigidifyError(f"the cage of '{target.name}' was deleted")
-    if write:
-        check_writable(cage)
-    given = [x is not None for x in (shape_key, positions, source)]
-    if sum(given) != 1:
-        raise RigidifyError("give one of shape_key, positions or source")
+    return cage
+
+
+def _read_shape(target, shape) -> tuple[np.ndarray, object | None]:
+    """shape.read(target) checked against the binding: one x, y, z row per bound vertex."""
+    shape_target_local, showing_key = shape.read(target)
+    n_bound = storage.weights_view(target).shape[1]
+    if shape_target_local.ndim != 2 or shape_target_local.shape[1] != 3:
+        raise RigidifyError(f"the shape is {_shape_text(shape_target_local.shape)}, the binding "
+                            f"needs ({n_bound}, 3): one x, y, z row per vertex")
+    if len(shape_target_local) != n_bound:
+        raise RigidifyError(f"the shape has {len(shape_target_local)} vertices, the binding "
+                            f"{n_bound}")
+    return shape_target_local, showing_key
+
+
+def _solve(target, cage, shape_target_local: np.ndarray, showing_key,
+           smoothness: float) -> _Fit:
+    """The fit (nothing written; a showing shape key is back at its value on return).
+
+    The mesh shows incoming + lambda @ (cage - rest): the incoming mesh (shape keys and
+    modifiers above MVC Cage) now, not the bound positions.  So the fit's targets are the
+    shape minus that difference (incoming - bound), and less what stacked cages below add
+    (their offsets do not depend on this cage)."""
     weights = storage.weights_view(target).T  # (N,V) float32 view
     n_bound = weights.shape[0]
-    notes = []
-    hidden_key = None
-    if shape_key is not None:
-        wanted = shape_key_positions(target, shape_key)
-        block = _shape_key(target, shape_key)
-        if _showing(target, block):
-            hidden_key = (block, block.value)
-    elif source is not None:
-        if source.type != "MESH":
-            raise RigidifyError(f"'{source.name}' is not a mesh")
-        wanted = evaluated_positions_local(source)
-    else:
-        wanted = np.asarray(positions, dtype=np.float64)
-    if wanted.ndim != 2 or wanted.shape[1] != 3:
-        raise RigidifyError(f"the shape is {_shape_text(wanted.shape)}, the binding needs "
-                            f"({n_bound}, 3): one x, y, z row per vertex")
-    if len(wanted) != n_bound:
-        raise RigidifyError(f"the shape has {len(wanted)} vertices, the binding {n_bound}")
-    if write:
-        check_keyable(cage, keyframe)
-    if hidden_key is not None:
-        hidden_key[0].value = 0.0  # read the incoming mesh without it (restored below)
+    value = showing_key.value if showing_key is not None else None
+    if showing_key is not None:
+        showing_key.value = 0.0  # read the incoming mesh without it
     stacked = stacked_below(target)
     later = None
     try:
@@ -114,17 +157,13 @@ def fit_to_shape(target, *, shape_key: str | None = None, positions=None, source
         if stacked:
             later = stacked_offsets_target_local(target, stacked)
     finally:
-        if hidden_key is not None and not write:
-            hidden_key[0].value = hidden_key[1]
+        if showing_key is not None:
+            showing_key.value = value
     if incoming.shape != (n_bound, 3):
         raise RigidifyError(f"the mesh reaching the modifier of '{target.name}' has "
                             f"{len(incoming)} vertices, {n_bound} when bound: rebind")
-    if hidden_key is not None and write:
-        notes.append(f"shape key '{shape_key}' set to 0 (it was {hidden_key[1]:g}): the cage "
-                     "now shows it")
-    # What the fit must make lambda @ cage: the shape less what the incoming mesh adds now, and
-    # less what stacked cages below add (their offsets do not depend on this cage).
-    goal = wanted - (incoming - bound_positions_target_local(target))
+    goal = shape_target_local - (incoming - bound_positions_target_local(target))
+    notes = []
     names = ", ".join(f"'{modifier.name}'" for modifier in stacked)
     if later is not None:
         goal -= later
@@ -135,50 +174,84 @@ def fit_to_shape(target, *, shape_key: str | None = None, positions=None, source
                      "measured where the first MVC Cage modifier leaves the mesh, the mesh as "
                      "shown differs by what they add")
     rest_in_target = storage.rest_cage_in_target(target)
-    triangles = storage.cage_triangles(target).astype(np.int64)
-    try:
-        if smoothness > 0:
-            settings = cage.mvc_rigidify
-            solver = get_solver(rest_in_target, triangles, settings.sample_count,
-                                settings.margin, settings.seed, f"'{cage.name}'")
-            result = solver.fit(weights, goal, smoothness=smoothness)
-        else:
-            result = fit_cage_result(weights, goal, current=rest_in_target)
-    except RigidifyError:
-        if hidden_key is not None and write:
-            hidden_key[0].value = hidden_key[1]
-        raise
+    if smoothness > 0:
+        settings = cage.mvc_rigidify
+        triangles = storage.cage_triangles(target).astype(np.int64)
+        solver = get_solver(rest_in_target, triangles, settings.sample_count,
+                            settings.margin, settings.seed, f"'{cage.name}'")
+        result = solver.fit(weights, goal, smoothness=smoothness)
+    else:
+        result = fit_cage_result(weights, goal, current=rest_in_target)
     vertices = target_local_to_cage_local(target, cage, result.vertices)
     if len(vertices) != len(cage.data.vertices):
         raise RigidifyError(f"'{cage.name}' has {len(cage.data.vertices)} vertices, "
                             f"{len(vertices)} when '{target.name}' was bound: rebind")
-    if write:
-        write_cage(cage, vertices)
-        if keyframe:
-            key_cage(cage)
-        refresh_distortion_maps(cage)
-        bpy.context.view_layer.update()
-        shown = (stacked_shown_positions_target_local(target, stacked) if later is not None
-                 else shown_positions_target_local(target))
-    else:
-        shown = deformed_positions_target_local(target, incoming, result.vertices)
-        if later is not None:
-            shown += later
+    return _Fit(target, cage, shape_target_local, incoming, stacked, later, result, vertices,
+                notes)
+
+
+def _report(fit: _Fit, shown_target_local: np.ndarray, notes: list[str]) -> dict:
+    """The fit's result dict, its misfit measured on the mesh as shown (its message also in
+    the cage's settings, for the panel)."""
+    rest_in_target = storage.rest_cage_in_target(fit.target)
     size = float(np.linalg.norm(np.ptp(rest_in_target, axis=0))) or 1.0
-    misfit = float(np.sqrt(((shown - wanted) ** 2).sum(axis=1)).max()) / size
-    message = "; ".join([f"fitted {len(vertices)} cage vertices to {n_bound} targets: largest "
-                         f"misfit {misfit:.2e} of the cage size on the mesh as shown",
-                         *result.warnings, *notes])
-    cage.mvc_rigidify.message = message
+    misfit = float(np.sqrt(((shown_target_local - fit.shape_target_local) ** 2)
+                           .sum(axis=1)).max()) / size
+    result = fit.result
+    message = "; ".join([f"fitted {len(fit.vertices_cage_local)} cage vertices to "
+                         f"{len(fit.shape_target_local)} targets: largest misfit {misfit:.2e} "
+                         "of the cage size on the mesh as shown", *result.warnings, *notes])
+    fit.cage.mvc_rigidify.message = message
     return {
-        "vertices": vertices,
+        "vertices": fit.vertices_cage_local,
         "misfit": misfit,
         "energy": result.energy,
         "message": message,
         "warnings": list(result.warnings) + notes,
         "regularised": result.regularised,
-        "cage": cage.name,
+        "cage": fit.cage.name,
     }
+
+
+def predict_fit(target, shape, smoothness: float = 0.0) -> dict:
+    """The cage pose whose deformation of a bound target makes the mesh show shape (a
+    FromShapeKey, FromPositions or FromSource), and its misfit on the mesh as the modifier
+    would then show it; nothing is written.  Returns the dict of api.fit_cage.  Raises
+    RigidifyError."""
+    cage = _bound_cage(target)
+    shape_target_local, showing_key = _read_shape(target, shape)
+    fit = _solve(target, cage, shape_target_local, showing_key, smoothness)
+    shown = deformed_positions_target_local(target, fit.incoming_target_local,
+                                            fit.result.vertices)
+    if fit.stacked_offsets_target_local is not None:
+        shown += fit.stacked_offsets_target_local
+    return _report(fit, shown, fit.notes)
+
+
+def write_fit(target, shape, smoothness: float = 0.0, keyframe: bool = False) -> dict:
+    """predict_fit's pose written into the cage (keyed at the current frame with keyframe), the
+    misfit measured on the mesh as the modifier shows it after the write.  A fitted shape key
+    that adds to the mesh is set to 0 (said in the message).  Raises RigidifyError; the cage
+    is unchanged then."""
+    cage = _bound_cage(target)
+    check_writable(cage)
+    shape_target_local, showing_key = _read_shape(target, shape)
+    check_keyable(cage, keyframe)
+    fit = _solve(target, cage, shape_target_local, showing_key, smoothness)
+    notes = list(fit.notes)
+    if showing_key is not None:
+        notes.insert(0, f"shape key '{showing_key.name}' set to 0 (it was "
+                        f"{showing_key.value:g}): the cage now shows it")
+        showing_key.value = 0.0
+    write_cage(cage, fit.vertices_cage_local)
+    if keyframe:
+        key_cage(cage)
+    refresh_distortion_maps(cage)
+    bpy.context.view_layer.update()
+    shown = (stacked_shown_positions_target_local(target, fit.stacked)
+             if fit.stacked_offsets_target_local is not None
+             else shown_positions_target_local(target))
+    return _report(fit, shown, notes)
 
 
 def _shape_text(shape: tuple) -> str:
@@ -233,8 +306,7 @@ class FitFramesJob:
         try:
             self.scene.frame_set(frame)
             positions = evaluated_positions_local(self.source)
-            result = fit_to_shape(self.target, positions=positions, smoothness=self.smoothness,
-                                  write=False)
+            result = predict_fit(self.target, FromPositions(positions), self.smoothness)
         except RigidifyError as error:
             self.cancel()
             raise RigidifyError(f"frame {frame}: {error}; nothing was keyed") from None

@@ -43,14 +43,13 @@ class MVC_CAGE_OT_fit_to_shape(FitOperator, bpy.types.Operator):
         target = context.active_object
         try:
             if self.shape_key:
-                result = fit.fit_to_shape(target, shape_key=self.shape_key,
-                                               smoothness=self.smoothness)
+                result = fit.write_fit(target, fit.FromShapeKey(self.shape_key),
+                                       self.smoothness)
             elif self.source:
                 source = bpy.data.objects.get(self.source)
                 if source is None:
                     raise RigidifyError(f"no object '{self.source}'")
-                result = fit.fit_to_shape(target, source=source,
-                                               smoothness=self.smoothness)
+                result = fit.write_fit(target, fit.FromSource(source), self.smoothness)
             else:
                 raise RigidifyError("choose a shape key or a mesh object to fit")
         except RigidifyError as error:
