@@ -17,17 +17,12 @@ needs nothing from here.  The invert toggle of the mask follows through live_upd
 check.
 """
 
-from . import compat, layers, nodes, registry
+from . import compat, layers, nodes, registry, state
 from .storage import PROPERTY
 
 # The settings copied into the modifier, by their path in the target's animation data.
 SETTINGS = ("strength", "show_viewport", "show_render")
 PATHS = {f"mvc_cage.{name}": name for name in SETTINGS}
-
-# session_uid -> the driven settings of a target (found on frame changes), and whether the last
-# sync wrote a render's values into the modifiers.
-_driven: dict[int, set[str]] = {}
-_rendered = False
 
 
 def settings_modifier(target):
@@ -75,39 +70,33 @@ def _sync(target, depsgraph, names) -> None:
 
 
 def on_frame_change(depsgraph) -> None:
-    """Write the animated settings of every bound target at this depsgraph's frame."""
-    global _rendered
+    """Write the animated settings of every bound target at this depsgraph's frame (the driven
+    ones are kept in state.animated, for the updates between frame changes)."""
+    found = state.animated
     rendering = depsgraph.mode == "RENDER"
-    _driven.clear()
+    found.driven.clear()
     for target in registry.targets():
         if target.animation_data is None or target.library is not None:
             continue
         names, driven = animated(target)
         if driven:
-            _driven[target.session_uid] = driven
+            found.driven[target.session_uid] = driven
         if names:
             _sync(target, depsgraph, names)
-            _rendered = _rendered or rendering
+            found.rendered = found.rendered or rendering
 
 
 def on_depsgraph_update(depsgraph) -> None:
     """Write the driven settings (and after a render all animated ones) of the viewport's
     targets; nothing to read when there are none."""
-    global _rendered
-    if not (_driven or _rendered) or depsgraph.mode == "RENDER":
+    found = state.animated
+    if not (found.driven or found.rendered) or depsgraph.mode == "RENDER":
         return
-    if _rendered:
-        _rendered = False
+    if found.rendered:
+        found.rendered = False
         on_frame_change(depsgraph)
         return
     for target in registry.targets():
-        names = _driven.get(target.session_uid)
+        names = found.driven.get(target.session_uid)
         if names:
             _sync(target, depsgraph, names)
-
-
-def forget() -> None:
-    """Drop the session's lists (load, undo: they name objects)."""
-    global _rendered
-    _driven.clear()
-    _rendered = False

@@ -12,7 +12,10 @@ from .mesh_data import cage_to_target, read_cage, transform, triangle_faces
 from .messages import coincident_vertices
 from .storage import fingerprint
 
-# Pre-bind cage diagnostics for the panel, by content fingerprint (oldest dropped first).
+# Pre-bind cage diagnostics for the panel, keyed by the content fingerprint of the checked
+# cage (its vertices in the target's space and its triangles, storage.fingerprint), the oldest
+# dropped first.  A key names no object, so an entry stays true across undo and file loads (it
+# is not session state); entries are never changed, callers get copies.
 DIAGNOSTICS_CACHE_SIZE = 16
 _diagnostics_cache: dict[str, dict] = {}
 

@@ -19,6 +19,8 @@ from bpy.app.handlers import persistent
 
 from . import animated_settings, live_rigidify, live_update, state, versioning
 
+# True while the evaluation of the live cages' own writes runs (a guard against this handler
+# re-entering itself; False between updates, so nothing to drop on load or undo).
 _solving_live = False
 
 
@@ -55,7 +57,6 @@ def on_frame_change(scene, depsgraph):
 def on_load(_):
     versioning.update_settings()
     state.clear_on_load()
-    animated_settings.forget()
     live_update.after_load()
 
 
@@ -63,7 +64,6 @@ def on_load(_):
 def on_undo(_scene, _=None):
     # Undo restores ID data (including the stored binding) but not the session state.
     state.clear_on_undo()
-    animated_settings.forget()
 
 
 @persistent

@@ -14,7 +14,7 @@ unchanged and marks it with the point attribute COUNT_MISMATCH, which the live u
 
 import bpy
 
-from . import compat
+from . import compat, state
 
 GROUP_NAME = "MVC Cage"
 MODIFIER_NAME = "MVC Cage"
@@ -143,16 +143,14 @@ def find_modifier(target: bpy.types.Object):
     return None
 
 
-_identifiers: dict[tuple[str, int], dict[str, str]] = {}
-
-
 def socket_identifier(name: str, group=None) -> str:
-    """The identifier of the group input `name` (of `group`, or of the current group)."""
+    """The identifier of the group input `name` (of `group`, or of the current group); the
+    tables are kept in state.socket_identifiers."""
     group = group if group is not None else node_group()
     key = (group.name, group.get("version", 0))
-    table = _identifiers.get(key)
+    table = state.socket_identifiers.get(key)
     if table is None:
-        table = _identifiers[key] = {
+        table = state.socket_identifiers[key] = {
             item.name: item.identifier for item in group.interface.items_tree
             if getattr(item, "in_out", None) == "INPUT"}
     return table[name]

@@ -7,19 +7,15 @@
 It holds every object with a stored binding or an MVC Cage modifier, and which target owns each
 carrier (a duplicated target shares its original's carrier until it is given its own).  Rebuilt
 from bpy.data on load, undo, redo and registration; between those, new objects (duplicates,
-appended or linked ones, copied modifiers) arrive through the depsgraph's updates.
+appended or linked ones, copied modifiers) arrive through the depsgraph's updates.  The lists
+are session state (state.registered), dropped by state.clear_on_load and clear_on_undo.
 """
 
 import bpy
 
-from . import nodes
+from . import nodes, state
 from .storage import PROPERTY
 
-# target.session_uid -> target
-_targets: dict[int, bpy.types.Object] = {}
-# carrier.session_uid -> session_uid of the target that owns it
-_owners: dict[int, int] = {}
-_built = False
 # The carrier's custom property naming its owner, to find it again after reopening a file.
 OWNER = "mvc_cage_owner"
 
@@ -39,62 +35,61 @@ def _carriers(obj) -> list:
     return [carrier for carrier in found if carrier is not None]
 
 
-def invalidate() -> None:
-    """Forget everything (rebuilt on next use): a file was loaded, or undo restored ID data."""
-    global _built
-    _targets.clear()
-    _owners.clear()
-    _built = False
-
-
 def rebuild() -> None:
-    global _built
-    _targets.clear()
-    _owners.clear()
+    """Find the bound objects and the carriers' owners in bpy.data."""
+    registered = state.registered
+    registered.objects.clear()
+    registered.carrier_owners.clear()
     found = [obj for obj in bpy.data.objects if _wanted(obj)]
     for obj in found:
-        _targets[obj.session_uid] = obj
+        registered.objects[obj.session_uid] = obj
     # The carrier's named owner claims it first; duplicates saved unfixed get their own later.
     for obj in found:
         for carrier in _carriers(obj):
             if carrier.get(OWNER) == obj.name:
-                _owners.setdefault(carrier.session_uid, obj.session_uid)
-    _built = True
+                registered.carrier_owners.setdefault(carrier.session_uid, obj.session_uid)
+    registered.built = True
+
+
+def _registered() -> state.Registered:
+    """The lists, built first when they are not."""
+    if not state.registered.built:
+        rebuild()
+    return state.registered
 
 
 def add_from_updates(updates) -> None:
     """Register the bound objects among a depsgraph's updated IDs."""
-    if not _built:
+    if not state.registered.built:
         rebuild()
         return
+    objects = state.registered.objects
     for update in updates:
         id_ = update.id
         if isinstance(id_, bpy.types.Object):
             obj = id_.original
-            if obj.session_uid not in _targets and _wanted(obj):
-                _targets[obj.session_uid] = obj
+            if obj.session_uid not in objects and _wanted(obj):
+                objects[obj.session_uid] = obj
 
 
 def add(obj) -> None:
-    if not _built:
-        rebuild()
-    _targets[obj.session_uid] = obj
+    _registered().objects[obj.session_uid] = obj
 
 
 def discard(obj) -> None:
     uid = obj.session_uid
-    _targets.pop(uid, None)
-    for carrier, owner in list(_owners.items()):
+    registered = state.registered
+    registered.objects.pop(uid, None)
+    for carrier, owner in list(registered.carrier_owners.items()):
         if owner == uid:
-            del _owners[carrier]
+            del registered.carrier_owners[carrier]
 
 
 def targets() -> list:
     """The registered objects still alive (removed ones are dropped)."""
-    if not _built:
-        rebuild()
+    objects = _registered().objects
     alive = []
-    for uid, obj in list(_targets.items()):
+    for uid, obj in list(objects.items()):
         try:
             valid = obj.session_uid == uid
         except ReferenceError:
@@ -102,23 +97,24 @@ def targets() -> list:
         if valid:
             alive.append(obj)
         else:
-            del _targets[uid]
+            del objects[uid]
     return alive
 
 
 def owns(target, carrier) -> bool:
     """Whether target owns carrier; a carrier nobody owns (yet) is claimed by target."""
     uid = target.session_uid
-    owner = _owners.get(carrier.session_uid)
+    registered = state.registered
+    owner = registered.carrier_owners.get(carrier.session_uid)
     if owner is not None and owner != uid:
-        other = _targets.get(owner)
+        other = registered.objects.get(owner)
         try:
             still_shared = other is not None and carrier in _carriers(other)
         except ReferenceError:
             still_shared = False
         if still_shared:
             return False
-    _owners[carrier.session_uid] = uid
+    registered.carrier_owners[carrier.session_uid] = uid
     if carrier.get(OWNER) != target.name:
         carrier[OWNER] = target.name
     return True

@@ -17,8 +17,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import registry
-
 
 @dataclass
 class TargetState:
@@ -72,6 +70,37 @@ class JobProgress:
     percent: int = 0
 
 
+@dataclass
+class Registered:
+    """The registry's lists (registry.py): the objects with a binding or an MVC Cage modifier,
+    and the target that owns each carrier."""
+
+    # target.session_uid -> target
+    objects: dict[int, object] = field(default_factory=dict)
+    # carrier.session_uid -> session_uid of the target that owns it
+    carrier_owners: dict[int, int] = field(default_factory=dict)
+    # False: rebuilt from bpy.data on next use
+    built: bool = False
+
+
+@dataclass
+class AnimatedSettings:
+    """What animated_settings.py found on the last frame change."""
+
+    # target.session_uid -> the panel settings its drivers animate (synced on every update)
+    driven: dict[int, set[str]] = field(default_factory=dict)
+    # the last sync wrote a render's values into the modifiers: the viewport's next update
+    # writes its own back
+    rendered: bool = False
+
+
+# the bound objects and carriers' owners of the open file (registry.py)
+registered = Registered()
+# the animated panel settings (animated_settings.py)
+animated = AnimatedSettings()
+# (node group name, its "version") -> {input name: socket identifier} (nodes.socket_identifier):
+# a group of that name may be another one after undo or load
+socket_identifiers: dict[tuple[str, int], dict[str, str]] = {}
 # target.session_uid -> its live-update state
 targets: dict[int, TargetState] = {}
 # target.session_uid -> its distortion maps' state
@@ -97,14 +126,16 @@ job_errors: dict[tuple[int, str], str] = {}
 
 def clear_on_undo() -> None:
     """Drop the state that names objects: undo or redo restored ID data."""
-    global live_cages
+    global live_cages, registered, animated
     live_cages = None
+    registered = Registered()
+    animated = AnimatedSettings()
+    socket_identifiers.clear()
     targets.clear()
     distortion.clear()
     live_solved.clear()
     live_frame.clear()
     job_errors.clear()
-    registry.invalidate()
 
 
 def clear_on_load() -> None:

@@ -11,6 +11,8 @@ import numpy as np
 # Threads for the full product: it is memory-bound, and two threads beat one on this machine.
 UPDATE_THREADS = 2
 
+# The update threads, started on first use: a process resource naming no data (not session
+# state), kept across loads and undo and stopped when the add-on is disabled (shutdown_pool).
 _pool: ThreadPoolExecutor | None = None
 
 

@@ -308,6 +308,8 @@ def read_only(value) -> None:
 
 
 PREPARED_CAGES = 4  # cages kept by cached_cage: a script alternating a few cages hits
+# By content (_content_key), read-only: an entry names no Blender data, so it stays true across
+# undo and file loads.
 _prepared_cages: OrderedDict = OrderedDict()
 _prepared_lock = threading.Lock()
 

@@ -2,8 +2,8 @@
 #
 # SPDX-License-Identifier: GPL-3.0-or-later
 
-"""blender/handlers.py: undo and redo drop the session state that names objects and keep the
-solvers."""
+"""blender/handlers.py: undo and redo drop the session state that names objects (state.py) and
+keep the solvers."""
 
 
 import numpy as np
@@ -13,13 +13,17 @@ bpy = pytest.importorskip("bpy")
 
 
 from blender_helpers import (  # noqa: E402
+    box_cage,
     evaluated_positions,
+    own_positions,
+    sphere_target,
 )
 from test_rigidify_objects import (  # noqa: E402
     bound_character,
     pin,
 )
 
+from mvc_cage_addon import api  # noqa: E402
 from mvc_cage_addon.blender import rigidify as glue  # noqa: E402
 from mvc_cage_addon.blender import (  # noqa: E402
     state,
@@ -61,3 +65,34 @@ def test_undo_drops_the_session_state_and_keeps_the_solvers(scene, monkeypatch):
     np.testing.assert_allclose(evaluated_positions(target), good, atol=1e-6)
     glue.rigidify(cage)
     assert built == []  # the content-keyed solver was reused
+
+
+def test_undo_drops_the_registry_and_the_driven_settings_which_are_found_again(scene):
+    """The registry's lists, the driven settings found on the last frame change and the node
+    group's socket tables name objects: undo drops them, and the next frame change finds them
+    in the file again, so that a driven Strength still follows its control."""
+    target, cage = sphere_target(), box_cage()
+    api.bind(target, cage)
+    rest = own_positions(target).astype(float)
+    cage.location = (1.0, 0.0, 0.0)
+    control = bpy.data.objects.new("Control", None)
+    bpy.context.scene.collection.objects.link(control)
+    control["amount"] = 0.0
+    driver = target.driver_add("mvc_cage.strength").driver
+    driver.type = "AVERAGE"
+    variable = driver.variables.new()
+    variable.targets[0].id, variable.targets[0].data_path = control, '["amount"]'
+    bpy.context.scene.frame_set(1)
+    assert state.registered.objects == {target.session_uid: target}
+    assert state.animated.driven == {target.session_uid: {"strength"}}
+    assert state.socket_identifiers
+    for handler in list(bpy.app.handlers.undo_post):
+        handler(bpy.context.scene)
+    assert not state.registered.built and state.registered.objects == {}
+    assert state.animated.driven == {} and state.socket_identifiers == {}
+    bpy.context.scene.frame_set(2)
+    control["amount"] = 0.6  # no frame change: the driven setting is synced on the update
+    control.update_tag()
+    bpy.context.view_layer.update()
+    np.testing.assert_allclose(evaluated_positions(target), rest + [0.6, 0.0, 0.0], atol=1e-5)
+    assert state.registered.objects == {target.session_uid: target}
