@@ -2,159 +2,292 @@
 #
 # SPDX-License-Identifier: GPL-3.0-or-later
 
-"""Generate Cage's tightening step (cage_generation.py): cage vertices moved inwards one at a
-time while every representative point stays inside at the clearance and no triangle crosses
-another."""
+"""Generate Cage's tightening step (cage_generation.py): cage vertices moved inwards while every
+representative point stays inside at the clearance and no triangle crosses another.
+
+The vertices are coloured so that no two of a colour share a triangle (a vertex and its mirror
+image count as one); the vertices of a colour then move together, each triangle having at most
+one moving corner: the volume it sweeps is the tetrahedron of its old and new moved corner and
+its two others, and each move's checks are its own triangles' (vectorised over the colour).
+Only the check that no triangle crosses another couples the moves: those whose triangles cross
+are undone until none does.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
 from .geometry import closest_point_on_triangle
-from .triangle_tests import cross, intersecting_pairs, surface_distances
+from .triangle_tests import cross, intersecting_pairs
+
+__all__ = ["Tightener", "vertex_normals"]
+
+#: A step is at most this many margins: larger ones pull in more representatives per check.
+_STEP_CAP = 3.0
+#: Steps tried in turn for a vertex, as fractions of its first-order estimate.
+_STEP_FRACTIONS = (1.0, 1.0 / 3.0)
+#: Cluster-triangle pairs enumerated per chunk (a few hundred bytes each).
+_PAIRS_PER_CHUNK = 1 << 17
+#: The lattice cells grouping representatives into clusters, in margins.
+_CLUSTER_MARGINS = 2.0
 
 
 def vertex_normals(vertices, triangles) -> np.ndarray:
+    """(V,3) unit area-weighted normals of vertices (V,3) of triangles (F,3)."""
     face_cross = cross(vertices[triangles[:, 1]] - vertices[triangles[:, 0]],
-                          vertices[triangles[:, 2]] - vertices[triangles[:, 0]])
+                       vertices[triangles[:, 2]] - vertices[triangles[:, 0]])
     normals = np.zeros_like(vertices)
     for k in range(3):
         np.add.at(normals, triangles[:, k], face_cross)
     return normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
 
 
+def in_tetrahedra(points: np.ndarray, tetrahedra: np.ndarray) -> np.ndarray:
+    """(K,) bool: each of points (K,3) strictly inside its tetrahedron of tetrahedra (K,4,3)
+    (the tetrahedra's own corners are not; a flat tetrahedron holds nothing)."""
+    e1, e2, e3 = (tetrahedra[:, k] - tetrahedra[:, 0] for k in (1, 2, 3))
+    # The inverse of the matrix with columns e1, e2, e3 has rows (e2 x e3, e3 x e1, e1 x e2) / det
+    # (written out: LAPACK's per-call overhead dominates for 3 x 3 matrices).
+    rows = np.stack([cross(e2, e3), cross(e3, e1), cross(e1, e2)], axis=1)
+    determinant = np.einsum("ti,ti->t", e1, rows[:, 0])
+    usable = np.abs(determinant) > 1e-18
+    coordinates = np.einsum("tij,tj->ti", rows, points - tetrahedra[:, 0])
+    coordinates /= np.where(usable, determinant, 1.0)[:, None]
+    return (usable & (coordinates > 1e-9).all(axis=1)
+            & (coordinates.sum(axis=1) < 1 - 1e-9))
+
+
 class Tightener:
-    """Moves cage vertices inwards one at a time (mirrored pairs together) while every
-    representative stays inside at the clearance and no triangle crosses another."""
+    """Moves cage vertices inwards (a colour at a time, mirrored pairs together) while every
+    representative stays inside at the clearance (margin) and no triangle crosses another.
+
+    vertices (V,3), triangles (F,3) outward, representatives (N,3), in one frame; mirror_of (V,)
+    each vertex's mirror image (itself on the plane or without symmetry); axis the mirror axis
+    or None.  run() moves self.vertices.
+    """
 
     def __init__(self, vertices, triangles, representatives, margin, mirror_of, axis):
-        self.vertices = vertices.copy()
-        self.triangles = triangles
-        # Sorted along x: a box query is a slice, then a filter.
-        self.representatives = representatives[np.argsort(representatives[:, 0], kind="stable")]
-        self.sorted_x = self.representatives[:, 0].copy()
-        # A lower bound of each representative's distance to the surface.
-        self.lower = surface_distances(self.vertices, triangles, self.representatives,
-                                       below=0.05)
-        self.margin = margin
-        self.mirror_of = mirror_of
+        self.vertices = np.array(vertices, dtype=np.float64)
+        self.triangles = np.asarray(triangles, dtype=np.int64)
+        self.margin = float(margin)
+        self._cluster(np.asarray(representatives, dtype=np.float64))
+        self.mirror_of = np.asarray(mirror_of, dtype=np.int64)
         self.axis = axis
-        self.vertex_faces = [[] for _ in range(len(vertices))]
-        for f, face in enumerate(triangles.tolist()):
-            for v in face:
-                self.vertex_faces[v].append(f)
-        self.neighbours = [set() for _ in range(len(vertices))]
-        for face in triangles.tolist():
+        count = len(self.vertices)
+        # Each vertex's faces and its corner in them, padded with -1 (V,W).
+        corner_vertex = self.triangles.ravel()
+        order = np.argsort(corner_vertex, kind="stable")
+        valence = np.bincount(corner_vertex, minlength=count)
+        starts = np.concatenate([[0], np.cumsum(valence)[:-1]])
+        slot = np.arange(len(order)) - starts[corner_vertex[order]]
+        self.vertex_faces = np.full((count, int(valence.max())), -1, dtype=np.int64)
+        self.vertex_corners = np.zeros_like(self.vertex_faces)
+        self.vertex_faces[corner_vertex[order], slot] = order // 3
+        self.vertex_corners[corner_vertex[order], slot] = order % 3
+        self.neighbours = [set() for _ in range(count)]
+        for face in self.triangles.tolist():
             for j in range(3):
                 self.neighbours[face[j]].update((face[(j + 1) % 3], face[(j + 2) % 3]))
+        self.colours = self._colours()
 
-    def _allowed(self, moves: dict, step: float) -> bool:
-        """Whether moving the vertices in moves ({index: position}, each by step) keeps every
-        representative inside at the clearance and the surface free of self-intersections;
-        when it does, the representatives' distance bounds are updated for the move."""
-        vertices = self.vertices.copy()
-        for v, position in moves.items():
-            vertices[v] = position
-        faces = sorted({f for v in moves for f in self.vertex_faces[v]})
+    # -- topology ---------------------------------------------------------------------------
+    def _colours(self) -> list[np.ndarray]:
+        """The movable vertices (v <= its mirror, not adjacent to it) in classes of which no
+        two, nor their mirrors, share a triangle (greedy colouring, in index order)."""
+        colour = {}
+        for v in range(len(self.vertices)):
+            mirror = int(self.mirror_of[v])
+            if v > mirror or mirror in self.neighbours[v]:
+                continue
+            around = self.neighbours[v] | self.neighbours[mirror]
+            taken = {colour.get(min(w, int(self.mirror_of[w]))) for w in around}
+            colour[v] = next(c for c in range(len(around) + 2) if c not in taken)
+        classes = {}
+        for v, c in colour.items():
+            classes.setdefault(c, []).append(v)
+        return [np.array(classes[c], dtype=np.int64) for c in sorted(classes)]
+
+    def _faces_of(self, moved: np.ndarray):
+        """Faces around the vertices moved (K,): face indices (M,), the row in moved of their
+        moving corner (M,) and that corner's position in the face (M,)."""
+        faces = self.vertex_faces[moved]
+        valid = faces >= 0
+        owner = np.broadcast_to(np.arange(len(moved))[:, None], faces.shape)[valid]
+        return faces[valid], owner, self.vertex_corners[moved][valid]
+
+    # -- representatives near triangles -----------------------------------------------------
+    def _cluster(self, representatives: np.ndarray) -> None:
+        """Group the representatives by lattice cells of about the margin: a cluster is
+        skipped whole when its bounding sphere (centre, radius) is far from a triangle."""
+        key = np.floor(representatives / (_CLUSTER_MARGINS * self.margin)).astype(np.int64)
+        _, cluster, sizes = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+        cluster = cluster.ravel()
+        order = np.argsort(cluster, kind="stable")
+        self.representatives = representatives[order]
+        self.cluster_start = np.concatenate([[0], np.cumsum(sizes)])
+        self.cluster_of = cluster[order]
+        centres = np.zeros((len(sizes), 3))
+        np.add.at(centres, self.cluster_of, self.representatives)
+        centres /= sizes[:, None]
+        radius = np.zeros(len(sizes))
+        np.maximum.at(radius, self.cluster_of,
+                      np.linalg.norm(self.representatives - centres[self.cluster_of], axis=1))
+        # Sorted along x: the clusters near a box are a slice, then a filter.
+        by_x = np.argsort(centres[:, 0], kind="stable")
+        self.cluster_by_x = by_x
+        self.centres = centres[by_x]
+        self.radius = radius[by_x]
+        self.centres_x = np.ascontiguousarray(self.centres[:, 0])
+
+    def _box_clusters(self, low: np.ndarray, high: np.ndarray):
+        """(cluster, box) index pairs (clusters in x order) with the cluster's centre inside
+        box low-high (B,3) grown by the largest cluster radius, in chunks (a generator)."""
+        grow = float(self.radius.max()) if len(self.radius) else 0.0
+        low, high = low - grow, high + grow
+        first = np.searchsorted(self.centres_x, low[:, 0], side="left")
+        last = np.searchsorted(self.centres_x, high[:, 0], side="right")
+        counts = np.maximum(last - first, 0)
+        box_start = 0
+        while box_start < len(low):
+            total = np.cumsum(counts[box_start:])
+            box_end = box_start + max(1, int(np.searchsorted(total, _PAIRS_PER_CHUNK)))
+            n = counts[box_start:box_end]
+            chunk_start, box_start = box_start, box_end
+            if n.sum() == 0:
+                continue
+            box = np.repeat(np.arange(chunk_start, box_end), n)
+            cluster = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)
+                       + np.repeat(first[chunk_start:box_end], n))
+            centre = self.centres[cluster]
+            keep = ((centre[:, 1] >= low[box, 1]) & (centre[:, 1] <= high[box, 1])
+                    & (centre[:, 2] >= low[box, 2]) & (centre[:, 2] <= high[box, 2]))
+            yield cluster[keep], box[keep]
+
+    def _near_faces(self, corners: np.ndarray, reach: np.ndarray):
+        """(representative, face row) pairs holding every representative within reach (M,) of
+        its face, for faces' corners (M,3,3), and few others (a generator)."""
+        low = corners.min(axis=1) - reach[:, None]
+        high = corners.max(axis=1) + reach[:, None]
+        for cluster, row in self._box_clusters(low, high):
+            c = corners[row]
+            distance, _ = closest_point_on_triangle(self.centres[cluster], c[:, 0], c[:, 1],
+                                                    c[:, 2])
+            keep = distance - self.radius[cluster] < reach[row]
+            cluster, row = self.cluster_by_x[cluster[keep]], row[keep]
+            sizes = self.cluster_start[cluster + 1] - self.cluster_start[cluster]
+            total = np.cumsum(sizes)
+            start = 0
+            while start < len(cluster):  # at most about _PAIRS_PER_CHUNK members at a time
+                before = total[start] - sizes[start]
+                end = start + max(1, int(np.searchsorted(total[start:] - before,
+                                                         _PAIRS_PER_CHUNK)))
+                n = sizes[start:end]
+                rep = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)
+                       + np.repeat(self.cluster_start[cluster[start:end]], n))
+                yield rep, np.repeat(row[start:end], n)
+                start = end
+
+    # -- one colour -------------------------------------------------------------------------
+    def _estimated_steps(self, limits: np.ndarray) -> np.ndarray:
+        """(V,) how far each vertex may move, to first order: a representative at distance d
+        from a triangle around v, whose nearest point there has barycentric weight w on v,
+        comes nearer by at most w times the step (at most limits (V,); 0 where limits is)."""
+        corners = self.vertices[self.triangles]
+        allowed = np.maximum(limits, 0.0)
+        face_limit = allowed[self.triangles]  # (F,3)
+        faces = np.flatnonzero(face_limit.max(axis=1) > 0)
+        reach = face_limit[faces].max(axis=1) + self.margin
+        for rep, row in self._near_faces(corners[faces], reach):
+            if len(rep) == 0:
+                continue
+            c = corners[faces[row]]
+            distance, bary = closest_point_on_triangle(self.representatives[rep], c[:, 0],
+                                                       c[:, 1], c[:, 2])
+            for k in range(3):
+                step = 0.9 * (distance - self.margin) / np.maximum(bary[:, k], 1e-3)
+                np.minimum.at(allowed, self.triangles[faces[row], k], step)
+        return np.maximum(allowed, 0.0)
+
+    def _allowed(self, moved, targets, steps) -> np.ndarray:
+        """(K,) bool: which moves of moved (K,) to targets (K,3) (each by at most steps (K,)),
+        made together, keep every representative inside at the clearance, the triangles turned
+        by less than about 73 degrees with some area, and sweep no cage vertex.  Mutual crossings
+        are checked by the caller."""
+        faces, owner, corner = self._faces_of(moved)
+        ok = np.ones(len(moved), dtype=bool)
+        new_vertices = self.vertices.copy()
+        new_vertices[moved] = targets
         old = self.vertices[self.triangles[faces]]
-        new = vertices[self.triangles[faces]]
+        new = new_vertices[self.triangles[faces]]
         old_cross = cross(old[:, 1] - old[:, 0], old[:, 2] - old[:, 0])
         new_cross = cross(new[:, 1] - new[:, 0], new[:, 2] - new[:, 0])
         new_area = np.linalg.norm(new_cross, axis=1)
-        cosine = (old_cross * new_cross).sum(axis=1) / np.maximum(
+        cosine = np.einsum("ij,ij->i", old_cross, new_cross) / np.maximum(
             np.linalg.norm(old_cross, axis=1) * new_area, 1e-300)
-        if (cosine < 0.3).any() or (new_area < 1e-8).any():
-            return False
-        # The volume swept by each triangle: the tetrahedron of its old and new moved corner.
-        tetrahedra = []
-        for f in faces:
-            face = self.triangles[f]
-            moved = [j for j in range(3) if face[j] in moves]
-            if len(moved) != 1:
-                return False  # two moved corners (a vertex and its mirror) sweep no tetrahedron
-            j = moved[0]
-            tetrahedra.append([self.vertices[face[j]], vertices[face[j]],
-                               vertices[face[(j + 1) % 3]], vertices[face[(j + 2) % 3]]])
-        tetrahedra = np.array(tetrahedra)
-        others = np.delete(self.vertices, list(moves), axis=0)
-        if in_tetrahedra(others, tetrahedra).any():
-            return False
-        # Every point of the new triangles and of the swept volume lies within step of the old
-        # triangles: only representatives whose distance bound is below step + margin can be
-        # affected (the bound is kept at or below each one's distance to the surface).
-        low = np.minimum(old.min(axis=(0, 1)), new.min(axis=(0, 1))) - self.margin
-        high = np.maximum(old.max(axis=(0, 1)), new.max(axis=(0, 1))) + self.margin
-        candidates = np.zeros(len(self.triangles), dtype=bool)
-        candidates[faces] = True
-        if len(intersecting_pairs(vertices, self.triangles, candidates)):
-            return False
-        relevant = self._near(low, high, step + self.margin, indices=True)
-        near = self.representatives[relevant]
-        distance = None
-        if len(near):
-            if in_tetrahedra(near, tetrahedra).any():
-                return False
-            # Capped: a distance known only to be above the cap is still a valid lower bound.
-            distance = surface_distances(vertices, self.triangles[faces], near,
-                                         below=2 * (step + self.margin))
-            if (distance < self.margin).any():
-                return False
-        first, last = np.searchsorted(self.sorted_x, [low[0], high[0]])
-        box = first + np.flatnonzero(((self.representatives[first:last, 1:] >= low[1:])
-                                      & (self.representatives[first:last, 1:] <= high[1:]))
-                                     .all(axis=1))
-        self.lower[box] -= step
-        if distance is not None:
-            self.lower[relevant] = np.minimum(self.lower[relevant] + step, distance)
-        return True
-
-    def _near(self, low, high, bound: float, indices: bool = False):
-        """The representatives in the box low-high whose distance bound is at most bound (their
-        positions (K,3), or their indices)."""
-        first, last = np.searchsorted(self.sorted_x, [low[0], high[0]])
-        part = self.representatives[first:last]
-        keep = first + np.flatnonzero((self.lower[first:last] <= bound)
-                                      & (part[:, 1] >= low[1]) & (part[:, 1] <= high[1])
-                                      & (part[:, 2] >= low[2]) & (part[:, 2] <= high[2]))
-        return keep if indices else self.representatives[keep]
-
-    def _estimated_step(self, v: int, direction: np.ndarray, limit: float) -> float:
-        """How far v may move along direction, to first order: a representative at distance d
-        from the triangles around v, whose nearest point has barycentric weight w on v, comes
-        nearer by at most w times the step (at most limit, v's distance to the nearest
-        representative less the margin)."""
-        if limit <= 0:
-            return 0.0
-        faces = self.triangles[self.vertex_faces[v]]
-        corners = self.vertices[faces]
-        low = corners.min(axis=(0, 1)) - limit - self.margin
-        high = corners.max(axis=(0, 1)) + limit + self.margin
-        near = self._near(low, high, limit + self.margin)
-        if len(near) == 0:
-            return limit
-        best = np.full(len(near), np.inf)
-        weight = np.zeros(len(near))
-        reach = limit + self.margin
-        for face, (a, b, c) in zip(faces, corners):
-            normal = cross(b - a, c - a)
-            normal /= max(np.linalg.norm(normal), 1e-300)
-            # Only those nearer than reach to the triangle's plane and box can limit the step.
-            close = np.flatnonzero((np.abs((near - a) @ normal) < reach)
-                                   & ((near >= np.minimum(np.minimum(a, b), c) - reach)
-                                      & (near <= np.maximum(np.maximum(a, b), c) + reach))
-                                   .all(axis=1))
-            count = len(close)
-            if count == 0:
+        bad = (cosine < 0.3) | (new_area < 1e-8)
+        ok[owner[bad]] = False
+        # The volume each triangle sweeps: old and new moved corner, and its other two.
+        rows = np.arange(len(faces))
+        tetrahedra = np.stack([old[rows, corner], new[rows, corner],
+                               new[rows, (corner + 1) % 3], new[rows, (corner + 2) % 3]], axis=1)
+        # Cage vertices (old places, and the new ones of the other moves) swept over.
+        points = np.concatenate([self.vertices, targets])
+        t, p = (index.ravel() for index in np.indices((len(faces), len(points))))
+        low, high = tetrahedra.min(axis=1), tetrahedra.max(axis=1)
+        box = ((points[p] > low[t]) & (points[p] < high[t])).all(axis=1)
+        t, p = t[box], p[box]
+        hit = in_tetrahedra(points[p], tetrahedra[t])
+        ok[owner[t[hit]]] = False
+        # Representatives swept over, or nearer than the margin to a new triangle: every point
+        # of both lies within the step of the old triangle.
+        live = ok[owner]
+        corners = old[live]
+        reach = steps[owner[live]] + self.margin
+        index = np.flatnonzero(live)
+        new_live = new[live]
+        for rep, row in self._near_faces(corners, reach):
+            if len(rep) == 0:
                 continue
-            distance, bary = closest_point_on_triangle(near[close],
-                                                       np.broadcast_to(a, (count, 3)),
-                                                       np.broadcast_to(b, (count, 3)),
-                                                       np.broadcast_to(c, (count, 3)))
-            closer = distance < best[close]
-            best[close[closer]] = distance[closer]
-            weight[close[closer]] = bary[closer, list(face).index(v)]
-        allowed = (best - self.margin) / np.maximum(weight, 1e-3)
-        return float(min(limit, 0.9 * allowed.min()))
+            point = self.representatives[rep]
+            swept = in_tetrahedra(point, tetrahedra[index[row]])
+            c = new_live[row]
+            distance, _ = closest_point_on_triangle(point, c[:, 0], c[:, 1], c[:, 2])
+            failing = swept | (distance < self.margin)
+            ok[owner[index[row[failing]]]] = False
+        return ok
+
+    def _move(self, nodes: np.ndarray, steps: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        """Move nodes (K,) (vertices whose mirrors move with them) by steps (K,) along
+        directions (K,3) where allowed; returns (K,) bool, which moved."""
+        targets = self.vertices[nodes] + steps[:, None] * directions
+        mirrors = self.mirror_of[nodes]
+        paired = np.flatnonzero(mirrors != nodes)
+        mirrored = targets[paired].copy()
+        if len(paired):
+            mirrored[:, self.axis] = -mirrored[:, self.axis]  # exact: one coordinate negated
+        moved = np.concatenate([nodes, mirrors[paired]])
+        node_of = np.concatenate([np.arange(len(nodes)), paired])
+        all_targets = np.concatenate([targets, mirrored])
+        ok_moved = self._allowed(moved, all_targets, steps[node_of])
+        ok = np.ones(len(nodes), dtype=bool)
+        np.logical_and.at(ok, node_of, ok_moved)
+        # Undo the moves whose triangles cross another triangle until none is left.
+        while ok.any():
+            live = ok[node_of]
+            trial = self.vertices.copy()
+            trial[moved[live]] = all_targets[live]
+            faces, owner, _ = self._faces_of(moved[live])
+            candidates = np.zeros(len(self.triangles), dtype=bool)
+            candidates[faces] = True
+            pairs = intersecting_pairs(trial, self.triangles, candidates)
+            if len(pairs) == 0:
+                self.vertices = trial
+                break
+            face_node = np.full(len(self.triangles), -1)
+            face_node[faces] = node_of[np.flatnonzero(live)[owner]]
+            crossing = face_node[pairs.ravel()]
+            ok[crossing[crossing >= 0]] = False
+        return ok
 
     def _gaps(self) -> np.ndarray:
         """(V,) distance from each cage vertex to its nearest representative, less the margin."""
@@ -168,67 +301,41 @@ class Tightener:
         return np.sqrt(np.maximum(nearest, 0.0)) - self.margin
 
     def run(self, passes: int, progress) -> None:
-        order = [v for v in range(len(self.vertices)) if v <= self.mirror_of[v]]
-        active = set(order)
+        """Up to passes sweeps over the colours; a vertex is tried again only when it or a
+        neighbour moved in the sweep before.  progress: the generator's stage tracker."""
+        count = len(self.vertices)
+        active = np.ones(count, dtype=bool)
+        total = passes * max(len(self.colours), 1)
         for sweep in range(passes):
             normals = vertex_normals(self.vertices, self.triangles)
-            gaps = self._gaps()
-            moved = set()
-            for number, v in enumerate(order):
-                if v not in active:
-                    continue  # it could not move, and nothing around it has moved since
-                mirror = int(self.mirror_of[v])
-                if mirror != v and mirror in self.neighbours[v]:
+            limits = np.minimum(self._gaps(), _STEP_CAP * self.margin)
+            estimates = self._estimated_steps(np.where(active, limits, 0.0))
+            moved_any = np.zeros(count, dtype=bool)
+            for number, colour in enumerate(self.colours):
+                progress.report(sweep * len(self.colours) + number, total)
+                nodes = colour[active[colour]]
+                if len(nodes) == 0:
                     continue
-                direction = -normals[v]
-                if mirror == v and self.axis is not None:
-                    direction = direction.copy()
-                    direction[self.axis] = 0.0
-                first = self._estimated_step(v, direction, gaps[v])
-                for step in (first, first / 3):
-                    if step <= 0.25 * self.margin:
-                        break  # not worth the checks: a fraction of the margin
-                    position = self.vertices[v] + step * direction
-                    moves = {v: position}
-                    if mirror != v:
-                        mirrored = position.copy()
-                        mirrored[self.axis] = -mirrored[self.axis]
-                        moves[mirror] = mirrored
-                    if self._allowed(moves, step):
-                        for w, p in moves.items():
-                            self.vertices[w] = p
-                        moved.update(moves)
+                directions = -normals[nodes]
+                mirrors = self.mirror_of[nodes]
+                if self.axis is not None:
+                    directions[mirrors == nodes, self.axis] = 0.0
+                estimate = np.minimum(estimates[nodes], estimates[mirrors])
+                pending = np.ones(len(nodes), dtype=bool)
+                for fraction in _STEP_FRACTIONS:
+                    steps = fraction * estimate
+                    # Not worth the checks below a fraction of the margin.
+                    pending &= steps > 0.25 * self.margin
+                    if not pending.any():
                         break
-                progress.report(sweep * len(order) + number, passes * len(order))
-            if not moved:
+                    ok = self._move(nodes[pending], steps[pending], directions[pending])
+                    done = np.flatnonzero(pending)[ok]
+                    moved_any[nodes[done]] = True
+                    moved_any[self.mirror_of[nodes[done]]] = True
+                    pending[done] = False
+            if not moved_any.any():
                 return
-            active = set()
-            for w in moved:
-                active.add(w)
-                active.update(self.neighbours[w])
-            active = {min(w, int(self.mirror_of[w])) for w in active}
-
-
-def in_tetrahedra(points: np.ndarray, tetrahedra: np.ndarray) -> np.ndarray:
-    """(P,) bool: points (P,3) strictly inside any of tetrahedra (T,4,3)."""
-    inside = np.zeros(len(points), dtype=bool)
-    e1, e2, e3 = (tetrahedra[:, k] - tetrahedra[:, 0] for k in (1, 2, 3))
-    # The inverse of the matrix with columns e1, e2, e3 has rows (e2 x e3, e3 x e1, e1 x e2) / det
-    # (written out: LAPACK's per-call overhead dominates for 3 x 3 matrices).
-    rows = np.stack([cross(e2, e3), cross(e3, e1), cross(e1, e2)], axis=1)
-    determinant = np.einsum("ti,ti->t", e1, rows[:, 0])
-    usable = np.abs(determinant) > 1e-18
-    if not usable.any():
-        return inside
-    inverse = rows[usable] / determinant[usable, None, None]
-    origin = tetrahedra[usable, 0]
-    low, high = tetrahedra[usable].min(axis=1), tetrahedra[usable].max(axis=1)
-    near = np.flatnonzero(((points > low.min(axis=0)) & (points < high.max(axis=0))).all(axis=1))
-    for t in range(len(inverse)):
-        box = near[((points[near] > low[t]) & (points[near] < high[t])).all(axis=1)]
-        if len(box) == 0:
-            continue
-        coordinates = (points[box] - origin[t]) @ inverse[t].T
-        # Strictly inside: the tetrahedron's own corners (the cage's vertices) are not.
-        inside[box] |= ((coordinates > 1e-9).all(axis=1) & (coordinates.sum(axis=1) < 1 - 1e-9))
-    return inside
+            active = moved_any.copy()
+            for w in np.flatnonzero(moved_any):
+                active[list(self.neighbours[w])] = True
+            active |= active[self.mirror_of]

@@ -105,37 +105,47 @@ def intersecting_pairs(vertices: np.ndarray, triangles: np.ndarray,
     rows = np.arange(count) if candidates is None else np.flatnonzero(candidates)
     if count == 0 or len(rows) == 0:
         return np.zeros((0, 2), dtype=np.int64)
-    # Sweep along x: the partners of a triangle are those whose lowest x lies within the widest
-    # triangle's width below its own range; their boxes are then compared in full.
+    # Two triangles' x ranges overlap when one's lowest x lies within the other's range: with
+    # the triangles sorted by lowest x, both cases are slices (every overlapping pair, and few
+    # others, is enumerated; a pair of two candidates may come twice).
     order = np.argsort(low[:, 0], kind="stable")
     sorted_low = low[order, 0]
-    widest = float((high[:, 0] - low[:, 0]).max())
-    first = np.searchsorted(sorted_low, low[rows, 0] - widest, side="left")
-    last = np.searchsorted(sorted_low, high[rows, 0], side="right")
-    counts = last - first
+    row_order = rows[np.argsort(low[rows, 0], kind="stable")]
+    rows_low = low[row_order, 0]
+    first = [np.searchsorted(sorted_low, low[rows, 0], side="left"),
+             np.searchsorted(rows_low, low[:, 0], side="right")]
+    last = [np.searchsorted(sorted_low, high[rows, 0], side="right"),
+            np.searchsorted(rows_low, high[:, 0], side="right")]
+    owners = [rows, np.arange(count)]
+    partners = [order, row_order]
     found = []
-    chunk_start = 0
-    while chunk_start < len(rows):
-        # As many rows as keep the pairs of one chunk under _PAIRS_PER_CHUNK.
-        total = np.cumsum(counts[chunk_start:])
-        chunk_end = chunk_start + max(1, int(np.searchsorted(total, _PAIRS_PER_CHUNK)))
-        part = slice(chunk_start, chunk_end)
-        chunk_start = chunk_end
-        n = counts[part]
-        if n.sum() == 0:
-            continue
-        i = np.repeat(rows[part], n)
-        offsets = np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n) + np.repeat(first[part], n)
-        j = order[offsets]
-        keep = (i != j) & ((low[i] <= high[j]) & (high[i] >= low[j])).all(axis=1)
-        i, j = i[keep], j[keep]
-        if len(i) == 0:
-            continue
-        hit = _pairs_intersect(vertices, triangles[i], triangles[j])
-        found.append(np.stack([np.minimum(i[hit], j[hit]), np.maximum(i[hit], j[hit])], axis=1))
+    for side in range(2):
+        counts = last[side] - first[side]
+        chunk_start = 0
+        while chunk_start < len(counts):
+            # As many rows as keep the pairs of one chunk under _PAIRS_PER_CHUNK.
+            total = np.cumsum(counts[chunk_start:])
+            chunk_end = chunk_start + max(1, int(np.searchsorted(total, _PAIRS_PER_CHUNK)))
+            part = slice(chunk_start, chunk_end)
+            chunk_start = chunk_end
+            n = counts[part]
+            if n.sum() == 0:
+                continue
+            i = np.repeat(owners[side][part], n)
+            offsets = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)
+                       + np.repeat(first[side][part], n))
+            j = partners[side][offsets]
+            keep = (i != j) & ((low[i, 1:] <= high[j, 1:])
+                               & (high[i, 1:] >= low[j, 1:])).all(axis=1)
+            i, j = i[keep], j[keep]
+            if len(i) == 0:
+                continue
+            hit = _pairs_intersect(vertices, triangles[i], triangles[j])
+            found.append(np.minimum(i[hit], j[hit]) * count + np.maximum(i[hit], j[hit]))
     if not found:
         return np.zeros((0, 2), dtype=np.int64)
-    return np.unique(np.concatenate(found), axis=0)
+    keys = np.unique(np.concatenate(found))
+    return np.stack([keys // count, keys % count], axis=1)
 
 
 def surface_distances(vertices: np.ndarray, triangles: np.ndarray, points: np.ndarray,
