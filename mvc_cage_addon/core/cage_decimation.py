@@ -202,14 +202,23 @@ class HullDecimation:
             candidates[on_plane, :, self.axis] = -centre[on_plane, self.axis, None]
             # Exactly on the plane: the cap's own planes are then met exactly, not with slack.
 
-        # The triangles after the collapse: b -> a, a at the candidate.
+        # The triangles after the collapse: b -> a, a at the candidate x.  A kept triangle has
+        # one corner at a or b; with p, q its other corners in order, the new triangle is
+        # (x, p, q): its doubled area vector is p x q + (q - p) x x and its volume term x . (p x q),
+        # both linear in x, so nothing of size candidates x triangles x 3 x 3 is formed.
         is_end = ((face_vertices == a_index[:, None, None])
                   | (face_vertices == b_index[:, None, None]))
-        new_corners = np.where(is_end[:, None, :, :, None], candidates[:, :, None, None, :],
-                               corners[:, None, :, :, :])  # (k, 4, width, 3, 3)
-        edge_vectors = [new_corners[..., (j + 1) % 3, :] - new_corners[..., j, :]
-                        for j in range(3)]
-        new_cross = cross(edge_vectors[0], -edge_vectors[2])
+        moved_corner = is_end.argmax(axis=2)  # (k, width)
+        rows_k = np.arange(k)[:, None]
+        rows_w = np.arange(face_vertices.shape[1])[None, :]
+        p = corners[rows_k, rows_w, (moved_corner + 1) % 3]  # (k, width, 3)
+        q = corners[rows_k, rows_w, (moved_corner + 2) % 3]
+        fixed_cross = cross(p, q)
+        q_minus_p = q - p
+        x = candidates[:, :, None, :]  # (k, 4, 1, 3)
+        new_cross = fixed_cross[:, None] + cross(np.broadcast_to(q_minus_p[:, None],
+                                                                 (k, 4) + q_minus_p.shape[1:]),
+                                                 np.broadcast_to(x, (k, 4) + q_minus_p.shape[1:]))
         new_double_area = np.linalg.norm(new_cross, axis=-1)
         cosine = np.einsum("kcwi,kwi->kcw", new_cross, normals) / np.maximum(new_double_area,
                                                                               1e-300)
@@ -219,16 +228,19 @@ class HullDecimation:
         feasible &= ~flipped
         old_volume = np.einsum("kwi,kwi->kw", corners[:, :, 0],
                                cross(corners[:, :, 1], corners[:, :, 2]))
-        new_volume = np.einsum("kcwi,kcwi->kcw", new_corners[..., 0, :],
-                               cross(new_corners[..., 1, :], new_corners[..., 2, :]))
+        new_volume = np.einsum("kci,kwi->kcw", candidates, fixed_cross)
         added = (np.where(live, new_volume, 0.0).sum(axis=2)
                  - np.where(valid, old_volume, 0.0).sum(axis=1)[:, None]) / 6.0
-        edge_squares = sum((e * e).sum(axis=-1) for e in edge_vectors)
+        # Squared edges x-p, p-q, q-x.
+        x_squared = (candidates * candidates).sum(axis=-1)[:, :, None]
+        to_p = x_squared - 2 * np.einsum("kci,kwi->kcw", candidates, p) + (p * p).sum(-1)[:, None]
+        to_q = x_squared - 2 * np.einsum("kci,kwi->kcw", candidates, q) + (q * q).sum(-1)[:, None]
+        side = (q_minus_p * q_minus_p).sum(axis=-1)[:, None]
+        edge_squares = to_p + to_q + side
         quality = 2 * np.sqrt(3) * new_double_area / np.maximum(edge_squares, 1e-300)
         worst = np.where(live, quality, 1.0).min(axis=2)
-        longest = np.sqrt(np.where(live, np.maximum.reduce([(e * e).sum(axis=-1)
-                                                            for e in edge_vectors]), 0.0)
-                          .max(axis=2))
+        longest = np.sqrt(np.maximum(np.where(live, np.maximum(np.maximum(to_p, to_q), side),
+                                              0.0).max(axis=2), 0.0))
         # Least added volume first; among flat collapses, the short ones and the well-shaped.
         cost = (np.abs(added) + 0.01 * longest ** 3
                 + 0.2 * longest ** 3 * np.clip(_QUALITY_FLOOR - worst, 0, None) / _QUALITY_FLOOR)

@@ -105,47 +105,68 @@ def intersecting_pairs(vertices: np.ndarray, triangles: np.ndarray,
     rows = np.arange(count) if candidates is None else np.flatnonzero(candidates)
     if count == 0 or len(rows) == 0:
         return np.zeros((0, 2), dtype=np.int64)
-    # Two triangles' x ranges overlap when one's lowest x lies within the other's range: with
-    # the triangles sorted by lowest x, both cases are slices (every overlapping pair, and few
-    # others, is enumerated; a pair of two candidates may come twice).
-    order = np.argsort(low[:, 0], kind="stable")
-    sorted_low = low[order, 0]
-    row_order = rows[np.argsort(low[rows, 0], kind="stable")]
-    rows_low = low[row_order, 0]
-    first = [np.searchsorted(sorted_low, low[rows, 0], side="left"),
-             np.searchsorted(rows_low, low[:, 0], side="right")]
-    last = [np.searchsorted(sorted_low, high[rows, 0], side="right"),
-            np.searchsorted(rows_low, high[:, 0], side="right")]
-    owners = [rows, np.arange(count)]
-    partners = [order, row_order]
+    # A uniform grid of cells about the size of the triangles: each triangle is listed in the
+    # cells its box overlaps, and two triangles are paired in the first cell both boxes share
+    # (so each pair once, without sorting the pairs).
+    extent = (high - low).max(axis=1)
+    size = max(float(np.quantile(extent, 0.75)), 1e-300)
+    span = float((high.max(axis=0) - low.min(axis=0)).max())
+    size = max(size, span / 256)
+    while True:
+        cell_low = np.floor((low - low.min(axis=0)) / size).astype(np.int64)
+        cell_high = np.floor((high - low.min(axis=0)) / size).astype(np.int64)
+        cells_per = (cell_high - cell_low + 1).prod(axis=1)
+        if cells_per.sum() <= 8 * count + 65536:
+            break
+        size *= 2  # a few large triangles would be listed in too many cells
+    shape = cell_high.max(axis=0) + 1
+    # Every (cell, triangle) entry, sorted by cell.
+    entry_triangle = np.repeat(np.arange(count), cells_per)
+    local = np.arange(int(cells_per.sum())) - np.repeat(np.cumsum(cells_per) - cells_per,
+                                                         cells_per)
+    widths = cell_high - cell_low + 1
+    offset = np.stack([local // (widths[entry_triangle, 1] * widths[entry_triangle, 2]),
+                       (local // widths[entry_triangle, 2]) % widths[entry_triangle, 1],
+                       local % widths[entry_triangle, 2]], axis=1)
+    entry_cell = cell_low[entry_triangle] + offset
+    entry_key = (entry_cell[:, 0] * shape[1] + entry_cell[:, 1]) * shape[2] + entry_cell[:, 2]
+    order = np.argsort(entry_key, kind="stable")
+    sorted_key, sorted_triangle = entry_key[order], entry_triangle[order]
+    is_candidate = np.zeros(count, dtype=bool)
+    is_candidate[rows] = True
+    mine = np.flatnonzero(is_candidate[entry_triangle])
+    first = np.searchsorted(sorted_key, entry_key[mine], side="left")
+    last = np.searchsorted(sorted_key, entry_key[mine], side="right")
+    counts = last - first
     found = []
-    for side in range(2):
-        counts = last[side] - first[side]
-        chunk_start = 0
-        while chunk_start < len(counts):
-            # As many rows as keep the pairs of one chunk under _PAIRS_PER_CHUNK.
-            total = np.cumsum(counts[chunk_start:])
-            chunk_end = chunk_start + max(1, int(np.searchsorted(total, _PAIRS_PER_CHUNK)))
-            part = slice(chunk_start, chunk_end)
-            chunk_start = chunk_end
-            n = counts[part]
-            if n.sum() == 0:
-                continue
-            i = np.repeat(owners[side][part], n)
-            offsets = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)
-                       + np.repeat(first[side][part], n))
-            j = partners[side][offsets]
-            keep = (i != j) & ((low[i, 1:] <= high[j, 1:])
-                               & (high[i, 1:] >= low[j, 1:])).all(axis=1)
-            i, j = i[keep], j[keep]
-            if len(i) == 0:
-                continue
-            hit = _pairs_intersect(vertices, triangles[i], triangles[j])
-            found.append(np.minimum(i[hit], j[hit]) * count + np.maximum(i[hit], j[hit]))
+    chunk_start = 0
+    while chunk_start < len(mine):
+        # As many entries as keep the pairs of one chunk under _PAIRS_PER_CHUNK.
+        total = np.cumsum(counts[chunk_start:])
+        chunk_end = chunk_start + max(1, int(np.searchsorted(total, _PAIRS_PER_CHUNK)))
+        part = slice(chunk_start, chunk_end)
+        chunk_start = chunk_end
+        n = counts[part]
+        if n.sum() == 0:
+            continue
+        here = np.repeat(mine[part], n)
+        i = entry_triangle[here]
+        j = sorted_triangle[np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)
+                            + np.repeat(first[part], n)]
+        # Once per pair: i < j when both are candidates, and in the first shared cell only.
+        keep = (i != j) & ((i < j) | ~is_candidate[j])
+        keep &= (entry_cell[here] == np.maximum(cell_low[i], cell_low[j])).all(axis=1)
+        i, j = i[keep], j[keep]
+        keep = ((low[i] <= high[j]) & (high[i] >= low[j])).all(axis=1)
+        i, j = i[keep], j[keep]
+        if len(i) == 0:
+            continue
+        hit = _pairs_intersect(vertices, triangles[i], triangles[j])
+        found.append(np.stack([np.minimum(i[hit], j[hit]), np.maximum(i[hit], j[hit])], axis=1))
     if not found:
         return np.zeros((0, 2), dtype=np.int64)
-    keys = np.unique(np.concatenate(found))
-    return np.stack([keys // count, keys % count], axis=1)
+    pairs = np.concatenate(found)
+    return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
 
 
 def surface_distances(vertices: np.ndarray, triangles: np.ndarray, points: np.ndarray,
