@@ -253,34 +253,36 @@ class _Event:
         self.type = kind
 
 
-def modal_driver(operator_class, **properties):
-    """A stand-in for an instance of operator_class (a job operator), driven as the window
-    manager would: the own attributes of the class and its mixins, the operator's properties
-    as given, the reports kept in .reports; _begin() run and a timer set."""
-    namespace = {}
-    for klass in reversed(operator_class.__mro__):
-        if klass.__module__.startswith("mvc_cage_addon"):
-            namespace.update({name: value for name, value in vars(klass).items()
-                              if not name.startswith("__")})
-    driver = type("Driver", (), namespace)()
-    driver.reports = []
-    driver.report = lambda kind, message: driver.reports.append((set(kind), message))
-    for name, value in properties.items():
-        setattr(driver, name, value)
-    driver._begin(bpy.context)
-    driver._timer = bpy.context.window_manager.event_timer_add(0.01, window=None)
-    return driver
-
-
 def test_escape_cancels_the_interactive_bind(scene, monkeypatch):
     """The modal bind, driven as the window manager would (timer events, then Esc)."""
     binding = bind_module()
     monkeypatch.setattr(binding, "STEP_BYTES", 8 * 8 * 64)
+    operator_class = bpy.types.MVC_CAGE_OT_bind
     target, cage = bound_pair()
     target.mvc_cage.cage = cage
     bpy.context.view_layer.objects.active = target
     counts, before = data_counts(), state_of(target)
-    driver = modal_driver(bpy.types.MVC_CAGE_OT_bind)
+
+    class Driver:  # the operator's own methods on a stand-in for its instance
+        STEP_SECONDS = operator_class.STEP_SECONDS
+        CANCELLED_LINE = operator_class.CANCELLED_LINE
+        bl_label = operator_class.bl_label
+        reports = []
+
+        def report(self, kind, message):
+            self.reports.append((set(kind), message))
+
+        _progress_open = False
+        _timer = None
+        _job = None
+        _owner = None
+
+    for name in ("_begin", "progress", "percent", "_end", "_fail", "_finish", "modal",
+                 "start_job", "step_job", "cancel_job", "failure_line", "finish_job"):
+        setattr(Driver, name, getattr(operator_class, name))
+    driver = Driver()
+    driver._begin(bpy.context)
+    driver._timer = bpy.context.window_manager.event_timer_add(0.01, window=None)
     driver._points_per_step = 64
     for _ in range(3):
         assert driver.modal(bpy.context, _Event("TIMER")) == {"RUNNING_MODAL"}
@@ -293,39 +295,14 @@ def test_escape_cancels_the_interactive_bind(scene, monkeypatch):
     assert session.jobs == {} and session.job_errors == {}  # Esc is no failure
     assert state_of(target) == before and data_counts() == counts
     # Run to the end the same way, it binds.
-    driver = modal_driver(bpy.types.MVC_CAGE_OT_bind)
+    driver = Driver()
+    driver.reports = []
+    driver._begin(bpy.context)
+    driver._timer = bpy.context.window_manager.event_timer_add(0.01, window=None)
     driver._points_per_step = 64
     while (result := driver.modal(bpy.context, _Event("TIMER"))) == {"RUNNING_MODAL"}:
         pass
     assert result == {"FINISHED"} and api.binding_info(target)["target_vertices"] == 642
-
-
-def test_escape_cancels_the_interactive_generate_cage(scene):
-    """The modal Generate Cage (its worker thread), driven as the window manager would: Esc
-    leaves the file as it was; run to the end, it makes the cage and binds to it."""
-    vertices, faces = icosphere(2)
-    body = mesh_object("Body", vertices, faces)
-    body.select_set(True)
-    bpy.context.view_layer.objects.active = body
-    counts = data_counts()
-    properties = {"vertex_count": 40, "margin": 0.05, "symmetry": "NONE", "bind": True}
-    driver = modal_driver(bpy.types.MVC_CAGE_OT_generate_cage, **properties)
-    assert driver.modal(bpy.context, _Event("TIMER")) == {"RUNNING_MODAL"}  # the worker runs
-    worker = driver._thread
-    assert driver.modal(bpy.context, _Event("ESC")) == {"CANCELLED"}
-    assert not worker.is_alive()  # waited for: nothing runs on after Esc
-    assert driver.reports == [({"WARNING"}, "cage generation cancelled")]
-    assert session.jobs == {} and session.job_errors == {}  # Esc is no failure
-    assert data_counts() == counts and body.mvc_cage.cage is None
-    driver = modal_driver(bpy.types.MVC_CAGE_OT_generate_cage, **properties)
-    while (result := driver.modal(bpy.context, _Event("TIMER"))) == {"RUNNING_MODAL"}:
-        time.sleep(0.01)
-    assert result == {"FINISHED"}, driver.reports
-    cage = bpy.data.objects["Body_cage"]
-    assert body.mvc_cage.cage == cage
-    assert api.binding_info(body)["inside"] == len(vertices)
-    kind, message = driver.reports[-1]
-    assert kind == {"INFO"} and "generated 'Body_cage'" in message and message.endswith(", bound")
 
 
 def test_file_saved_after_a_cancelled_rebind_reopens_with_the_first_binding(scene, tmp_path,

@@ -64,13 +64,14 @@ class MVC_CAGE_OT_generate_cage(JobOperator, bpy.types.Operator):
             job._progress = self._reported_progress(context)
             job.run()
             return True
-        if self._thread is None:
-            # numpy releases the interpreter lock in its loops: the UI stays responsive.
-            self._thread = threading.Thread(target=job.run, name="mvc-generate-cage",
-                                            daemon=True)
-            self._thread.start()
         self.progress(context)
         return not self._thread.is_alive()
+
+    def start_modal(self, context) -> None:
+        # numpy releases the interpreter lock in its loops: the UI stays responsive.
+        self._thread = threading.Thread(target=self._job.run, name="mvc-generate-cage",
+                                        daemon=True)
+        self._thread.start()
 
     def _reported_progress(self, context):
         """The progress callback of a generation run in execute(): the progress bar, and in

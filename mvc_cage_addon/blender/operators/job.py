@@ -44,7 +44,7 @@ class JobOperator:
       the reports;
     - failure_line(error) -> str, the one report line of an error;
     - CANCELLED_LINE, reported when Esc cancels (or the job raises ComputationCancelled);
-    and may override percent() and cancel_job(job).
+    and may override percent(), cancel_job(job) and start_modal(context).
     """
 
     CANCELLED_LINE = "cancelled"
@@ -71,6 +71,9 @@ class JobOperator:
     def cancel_job(self, job) -> None:
         """Stop the job: nothing of it is written."""
         job.cancel()
+
+    def start_modal(self, context) -> None:
+        """Called once the job runs modally, before its first step (a worker thread starts)."""
 
     def progress(self, context) -> int:
         """Show the job's progress (the progress bar, and the panels); returns it in percent."""
@@ -127,6 +130,7 @@ class JobOperator:
             return self.execute(context)
         try:
             self._begin(context)
+            self.start_modal(context)
         except Exception as error:
             return self._fail(context, error)
         window_manager = context.window_manager
