@@ -86,6 +86,26 @@ def add_shape_key(obj, name, positions, keys=()):
     return key
 
 
+def drive_strength(target):
+    """A control Empty whose custom property "amount" (0 now) drives target.mvc_cage.strength,
+    as a rig's control does; returns it (see move_control)."""
+    control = bpy.data.objects.new("Control", None)
+    bpy.context.scene.collection.objects.link(control)
+    control["amount"] = 0.0
+    driver = target.driver_add("mvc_cage.strength").driver
+    driver.type = "AVERAGE"
+    variable = driver.variables.new()
+    variable.targets[0].id, variable.targets[0].data_path = control, '["amount"]'
+    return control
+
+
+def move_control(control, amount: float) -> None:
+    """The control's "amount" set and the scene updated, with no frame change (a rig posed)."""
+    control["amount"] = amount
+    control.update_tag()
+    bpy.context.view_layer.update()
+
+
 def add_camera(location, rotation=(np.pi / 2, 0.0, 0.0)):
     """A camera at location (looking along +y unless rotation, Euler XYZ, says otherwise), made
     the scene's camera."""

@@ -12,18 +12,13 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 
-from blender_helpers import (  # noqa: E402
-    box_cage,
-    evaluated_positions,
-    own_positions,
-    sphere_target,
-)
+from blender_helpers import evaluated_positions, move_control  # noqa: E402
+from test_live_update import driven_target  # noqa: E402
 from test_rigidify_objects import (  # noqa: E402
     bound_character,
     pin,
 )
 
-from mvc_cage_addon import api  # noqa: E402
 from mvc_cage_addon.blender import rigidify as glue  # noqa: E402
 from mvc_cage_addon.blender import (  # noqa: E402
     state,
@@ -71,18 +66,7 @@ def test_undo_drops_the_registry_and_the_driven_settings_which_are_found_again(s
     """The registry's lists, the driven settings found on the last frame change and the node
     group's socket tables name objects: undo drops them, and the next frame change finds them
     in the file again, so that a driven Strength still follows its control."""
-    target, cage = sphere_target(), box_cage()
-    api.bind(target, cage)
-    rest = own_positions(target).astype(float)
-    cage.location = (1.0, 0.0, 0.0)
-    control = bpy.data.objects.new("Control", None)
-    bpy.context.scene.collection.objects.link(control)
-    control["amount"] = 0.0
-    driver = target.driver_add("mvc_cage.strength").driver
-    driver.type = "AVERAGE"
-    variable = driver.variables.new()
-    variable.targets[0].id, variable.targets[0].data_path = control, '["amount"]'
-    bpy.context.scene.frame_set(1)
+    target, rest, control = driven_target()
     assert state.registered.objects == {target.session_uid: target}
     assert state.animated.driven == {target.session_uid: {"strength"}}
     assert state.socket_identifiers
@@ -91,8 +75,6 @@ def test_undo_drops_the_registry_and_the_driven_settings_which_are_found_again(s
     assert not state.registered.built and state.registered.objects == {}
     assert state.animated.driven == {} and state.socket_identifiers == {}
     bpy.context.scene.frame_set(2)
-    control["amount"] = 0.6  # no frame change: the driven setting is synced on the update
-    control.update_tag()
-    bpy.context.view_layer.update()
+    move_control(control, 0.6)  # the driven setting is synced on the update
     np.testing.assert_allclose(evaluated_positions(target), rest + [0.6, 0.0, 0.0], atol=1e-5)
     assert state.registered.objects == {target.session_uid: target}

@@ -14,9 +14,11 @@ bpy = pytest.importorskip("bpy")
 from blender_helpers import (  # noqa: E402
     POSITION_TOLERANCE,
     box_cage,
+    drive_strength,
     evaluated_positions,
     key_setting,
     mesh_object,
+    move_control,
     own_positions,
     set_vertices,
     sphere_target,
@@ -243,23 +245,22 @@ def test_keyed_strength_and_toggles_reach_the_mesh_at_every_frame(scene):
                                    atol=POSITION_TOLERANCE, err_msg=f"frame {frame}")
 
 
-def test_a_driven_strength_follows_its_control(scene):
+def driven_target():
+    """A target bound to a box cage moved by +1 in x, its Strength driven by a control (at 0),
+    on frame 1: (target, its rest positions (N,3), the control)."""
     target, cage = sphere_target(), box_cage()
     api.bind(target, cage)
     rest = own_positions(target).astype(float)
     cage.location = (1.0, 0.0, 0.0)
-    control = bpy.data.objects.new("Control", None)
-    bpy.context.scene.collection.objects.link(control)
-    control["amount"] = 0.0
-    driver = target.driver_add("mvc_cage.strength").driver
-    driver.type = "AVERAGE"
-    variable = driver.variables.new()
-    variable.targets[0].id, variable.targets[0].data_path = control, '["amount"]'
+    control = drive_strength(target)
     bpy.context.scene.frame_set(1)
+    return target, rest, control
+
+
+def test_a_driven_strength_follows_its_control(scene):
+    target, rest, control = driven_target()
     for amount in (0.3, 0.8):  # the control changes with no frame change (a rig posed)
-        control["amount"] = amount
-        control.update_tag()
-        bpy.context.view_layer.update()
+        move_control(control, amount)
         np.testing.assert_allclose(evaluated_positions(target), rest + [amount, 0, 0],
                                    atol=POSITION_TOLERANCE, err_msg=f"amount {amount}")
 
