@@ -279,7 +279,7 @@ def main(argv: list[str]) -> None:
 
     scene = bpy.context.scene
     current = scene.frame_current
-    print(f"baking {len(targets)} target(s) over frames {frames[0]}-{frames[-1]}", flush=True)
+    print(f"baking {len(targets)} target(s) over frames {frames[0]} to {frames[-1]}", flush=True)
     try:
         if args.npz:
             bake_npz(api, targets, frames, args.npz)

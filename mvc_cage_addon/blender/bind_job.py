@@ -62,6 +62,8 @@ class BindJob:
                  cache_jacobians=None, modifier=None):
         if target is None or target.type != "MESH":
             raise BindError("the target must be a mesh object")
+        if memory_limit is not None and not memory_limit > 0:  # would refuse every bind as memory
+            raise BindError(f"memory_limit must be a positive number of bytes, not {memory_limit}")
         if cage is None:
             raise BindError("choose a cage object first")
         if cage == target:

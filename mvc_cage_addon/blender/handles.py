@@ -66,6 +66,9 @@ def add_handle(cage, location_world, name: str = "MVC Handle"):
     current = followed_cage_local(cage, depsgraph)
     check_finite(cage, current)
     location_world = np.asarray(location_world, dtype=np.float64).reshape(3)
+    if not np.isfinite(location_world).all():  # the cage-space inverse would return NaN
+        raise RigidifyError(f"a handle for '{cage.name}' cannot be added at "
+                            f"{location_world.tolist()}: the location must be finite")
     q, jacobian = cage_local_to_rest(rest, triangles, current,
                                      world_to_cage_local(cage, location_world, depsgraph)[0])
     # The cage's first collection that this file may change (not linked, not overridden),

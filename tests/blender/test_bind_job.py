@@ -423,6 +423,14 @@ def test_memory_estimate_is_the_real_peak_within_2x(scene, case, rng, monkeypatc
     assert measured / 2 <= estimate <= 2 * measured, (estimate, measured)
 
 
+@pytest.mark.parametrize("limit", [0, -1])
+def test_memory_limit_that_is_not_positive_is_refused_by_name(scene, limit):
+    target, cage = sphere(), box()
+    with pytest.raises(api.BindError, match=r"memory_limit must be a positive number"):
+        api.bind(target, cage, memory_limit=limit)
+    assert api.binding_info(target) is None
+
+
 def test_memory_limit_message_names_its_source(scene):
     target, cage = sphere(), box()
     with pytest.raises(api.BindError, match=r"over the limit of .* passed as memory_limit"):

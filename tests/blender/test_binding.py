@@ -369,6 +369,14 @@ def test_add_handle_on_a_posed_cage_puts_the_empty_at_the_cursor(scene, rng):
     assert displacement(shown, handle.matrix_world.translation) <= 1e-5 * size
 
 
+@pytest.mark.parametrize("location", [(np.nan, 0.5, 4.5), (1.5, np.inf, 4.5)])
+def test_add_handle_at_a_location_that_is_not_finite_is_refused_by_name(scene, rng, location):
+    cage, target = bound_character(rng, count=100)
+    with pytest.raises(api.RigidifyError, match=r"must be finite"):
+        api.add_handle(cage, location)
+    assert [o for o in bpy.data.objects if o.type == "EMPTY"] == []
+
+
 # ---------------------------------------------------------------------------------------------
 # 7. Handles the solving view layer does not evaluate
 

@@ -81,6 +81,7 @@ def test_shape_keys_over_a_displace_above_play_back_once(bound_file, tmp_path, c
     code, out = run(mode, "bake.py", bound_file, ["--targets", "Ball", "--frames", "2", "4",
                                                    "--shape-keys", "--output", str(output)], capfd)
     assert code == 0, out
+    assert "baking 1 target(s) over frames 2 to 4" in out, out
     assert "turned off for playback (the keys hold them): Displace, MVC Cage" in out, out
     played = playback(output, "Ball", (2, 4))
     for frame in (2, 4):
