@@ -141,12 +141,20 @@ def _surface_samples(points: np.ndarray, triangles: np.ndarray | None, spacing: 
 
 def _representatives(points: np.ndarray, cell: float) -> np.ndarray:
     """The centres of the lattice cells (of side cell) holding points (M,3), in chunks."""
+    if len(points) == 0:
+        return np.zeros((0, 3))
+    # One integer key per cell (sorting keys is much faster than np.unique's rows).
+    low = np.floor(points.min(axis=0) / cell).astype(np.int64)
+    extent = np.floor(points.max(axis=0) / cell).astype(np.int64) - low + 1
     keys = []
     for start in range(0, len(points), 1 << 20):
-        key = np.floor(points[start:start + (1 << 20)] / cell).astype(np.int64)
-        keys.append(np.unique(key, axis=0))
-    keys = np.unique(np.concatenate(keys), axis=0) if keys else np.zeros((0, 3), np.int64)
-    return (keys + 0.5) * cell
+        index = np.floor(points[start:start + (1 << 20)] / cell).astype(np.int64) - low
+        keys.append(np.unique((index[:, 0] * extent[1] + index[:, 1]) * extent[2]
+                              + index[:, 2]))
+    keys = np.unique(np.concatenate(keys))
+    index = np.stack([keys // (extent[1] * extent[2]), (keys // extent[2]) % extent[1],
+                      keys % extent[2]], axis=1)
+    return (index + low + 0.5) * cell
 
 
 def _clearance_failures(vertices, triangles, representatives, margin) -> np.ndarray:

@@ -173,19 +173,23 @@ class Tightener:
             distance, _ = closest_point_on_triangle(self.centres[cluster], c[:, 0], c[:, 1],
                                                     c[:, 2])
             keep = distance - self.radius[cluster] < reach[row]
-            cluster, row = self.cluster_by_x[cluster[keep]], row[keep]
-            sizes = self.cluster_start[cluster + 1] - self.cluster_start[cluster]
-            total = np.cumsum(sizes)
-            start = 0
-            while start < len(cluster):  # at most about _PAIRS_PER_CHUNK members at a time
-                before = total[start] - sizes[start]
-                end = start + max(1, int(np.searchsorted(total[start:] - before,
-                                                         _PAIRS_PER_CHUNK)))
-                n = sizes[start:end]
-                rep = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)
-                       + np.repeat(self.cluster_start[cluster[start:end]], n))
-                yield rep, np.repeat(row[start:end], n)
-                start = end
+            yield from self._members(cluster[keep], row[keep])
+
+    def _members(self, cluster: np.ndarray, row: np.ndarray):
+        """The clusters' (in x order) members paired with rows: (representative, row) index
+        pairs, about _PAIRS_PER_CHUNK at a time (a generator)."""
+        cluster = self.cluster_by_x[cluster]
+        sizes = self.cluster_start[cluster + 1] - self.cluster_start[cluster]
+        total = np.cumsum(sizes)
+        start = 0
+        while start < len(cluster):
+            before = total[start] - sizes[start]
+            end = start + max(1, int(np.searchsorted(total[start:] - before, _PAIRS_PER_CHUNK)))
+            n = sizes[start:end]
+            rep = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)
+                   + np.repeat(self.cluster_start[cluster[start:end]], n))
+            yield rep, np.repeat(row[start:end], n)
+            start = end
 
     # -- one colour -------------------------------------------------------------------------
     def _estimated_steps(self, limits: np.ndarray) -> np.ndarray:
@@ -289,16 +293,19 @@ class Tightener:
             ok[crossing[crossing >= 0]] = False
         return ok
 
-    def _gaps(self) -> np.ndarray:
-        """(V,) distance from each cage vertex to its nearest representative, less the margin."""
-        nearest = np.full(len(self.vertices), np.inf)
-        reps = self.representatives
-        for start in range(0, len(reps), 65536):
-            chunk = reps[start:start + 65536]
-            squared = ((self.vertices ** 2).sum(axis=1)[:, None] - 2 * self.vertices @ chunk.T
-                       + (chunk ** 2).sum(axis=1)[None, :])
-            nearest = np.minimum(nearest, squared.min(axis=1))
-        return np.sqrt(np.maximum(nearest, 0.0)) - self.margin
+    def _gaps(self, reach: float) -> np.ndarray:
+        """(V,) distance from each cage vertex to its nearest representative less the margin,
+        where that is below reach (reach elsewhere)."""
+        bound = reach + self.margin
+        nearest = np.full(len(self.vertices), bound)
+        for cluster, row in self._box_clusters(self.vertices - bound, self.vertices + bound):
+            distance = (np.linalg.norm(self.centres[cluster] - self.vertices[row], axis=1)
+                        - self.radius[cluster])
+            keep = distance < bound
+            for rep, rows in self._members(cluster[keep], row[keep]):
+                np.minimum.at(nearest, rows, np.linalg.norm(self.representatives[rep]
+                                                            - self.vertices[rows], axis=1))
+        return nearest - self.margin
 
     def run(self, passes: int, progress) -> None:
         """Up to passes sweeps over the colours; a vertex is tried again only when it or a
@@ -308,7 +315,7 @@ class Tightener:
         total = passes * max(len(self.colours), 1)
         for sweep in range(passes):
             normals = vertex_normals(self.vertices, self.triangles)
-            limits = np.minimum(self._gaps(), _STEP_CAP * self.margin)
+            limits = self._gaps(_STEP_CAP * self.margin)
             estimates = self._estimated_steps(np.where(active, limits, 0.0))
             moved_any = np.zeros(count, dtype=bool)
             for number, colour in enumerate(self.colours):

@@ -39,17 +39,27 @@ def occupancy(grid: VoxelGrid, points: np.ndarray, radius: float, progress=None)
     reach = int(np.ceil(radius / grid.spacing)) + 1
     steps = np.arange(-reach, reach + 1)
     offsets = np.stack(np.meshgrid(steps, steps, steps, indexing="ij"), axis=-1).reshape(-1, 3)
+    # Along an axis, a point of a voxel is between |o| - 0.5 and |o| + 0.5 voxels from the
+    # centre of the voxel o further: offsets no point reaches are dropped, and those every point
+    # reaches need no test.
+    unit_radius = radius / grid.spacing
+    nearest = (np.maximum(np.abs(offsets) - 0.5, 0.0) ** 2).sum(axis=1)
+    farthest = ((np.abs(offsets) + 0.5) ** 2).sum(axis=1)
+    keep = nearest <= unit_radius ** 2
+    offsets, always = offsets[keep], farthest[keep] <= unit_radius ** 2
     shape = np.array(grid.shape)
     flat = solid.reshape(-1)
     for start in range(0, len(points), _POINTS_PER_STEP):
         local = (points[start:start + _POINTS_PER_STEP] - grid.origin) / grid.spacing
         cell = np.floor(local).astype(np.int64)
         fraction = local - cell  # the point within its own voxel, in voxel units
-        for offset in offsets:
-            # Distance from the point to the centre of voxel cell + offset, in voxel units.
-            delta = offset + 0.5 - fraction
-            near = (delta * delta).sum(axis=1) <= (radius / grid.spacing) ** 2
-            index = cell[near] + offset
+        for offset, certain in zip(offsets, always):
+            if certain:
+                index = cell + offset
+            else:
+                # Distance from the point to the centre of voxel cell + offset, in voxel units.
+                delta = offset + 0.5 - fraction
+                index = cell[(delta * delta).sum(axis=1) <= unit_radius ** 2] + offset
             inside = ((index >= 0) & (index < shape)).all(axis=1)
             index = index[inside]
             flat[(index[:, 0] * shape[1] + index[:, 1]) * shape[2] + index[:, 2]] = True
