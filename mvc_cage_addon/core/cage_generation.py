@@ -158,10 +158,31 @@ def _representatives(points: np.ndarray, cell: float) -> np.ndarray:
 
 
 def _clearance_failures(vertices, triangles, representatives, margin) -> np.ndarray:
-    """Indices of representatives outside the cage or nearer than margin to its surface."""
-    inside = points_inside(vertices, triangles, representatives)
-    near = surface_distances(vertices, triangles, representatives, below=margin) < margin
-    return np.flatnonzero(~inside | near)
+    """Indices of representatives outside the cage or nearer than margin to its surface.
+
+    The representatives are grouped by lattice cells of twice the margin: a group whose centre
+    is inside, farther than margin plus the group's radius from the surface, holds no failure
+    (no member's segment to the centre crosses the surface); only the others' members are
+    tested one by one."""
+    cell = 2.0 * margin
+    index = np.floor(representatives / cell).astype(np.int64)
+    index -= index.min(axis=0)
+    extent = index.max(axis=0) + 1
+    keys = (index[:, 0] * extent[1] + index[:, 1]) * extent[2] + index[:, 2]
+    _, group, sizes = np.unique(keys, return_inverse=True, return_counts=True)
+    group = group.ravel()
+    centres = np.zeros((len(sizes), 3))
+    np.add.at(centres, group, representatives)
+    centres /= sizes[:, None]
+    radius = np.zeros(len(sizes))
+    np.maximum.at(radius, group, np.linalg.norm(representatives - centres[group], axis=1))
+    clear = (points_inside(vertices, triangles, centres)
+             & (surface_distances(vertices, triangles, centres, below=margin + radius.max())
+                - radius >= margin))
+    tested = np.flatnonzero(~clear[group])
+    inside = points_inside(vertices, triangles, representatives[tested])
+    near = surface_distances(vertices, triangles, representatives[tested], below=margin) < margin
+    return tested[~inside | near]
 
 
 def _mirror_half(vertices, triangles, axis):
