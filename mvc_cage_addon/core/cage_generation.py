@@ -60,6 +60,8 @@ def default_resolution(vertex_count: int) -> int:
     return int(np.clip(round(3.4 * np.sqrt(vertex_count)), 24, 48))
 #: A representative stands for the points within this fraction of the margin of it.
 _REPRESENTATIVE_FRACTION = 0.2
+#: Triangles sampled at a time (their corners take 72 bytes each).
+_TRIANGLES_PER_CHUNK = 1 << 18
 #: The request fails when the decimation stops above this many times the vertex budget.
 _BUDGET_TOLERANCE = 1.25
 
@@ -115,27 +117,30 @@ class _Progress:
 
 
 def _surface_samples(points: np.ndarray, triangles: np.ndarray | None, spacing: float):
-    """Points on the triangles whose longest edge exceeds spacing, at most spacing apart."""
+    """Points on the triangles whose longest edge exceeds spacing, at most spacing apart (a
+    chunk of triangles at a time: a million-vertex mesh's corners alone take over 100 MB)."""
     if triangles is None or len(triangles) == 0:
         return np.zeros((0, 3))
     triangles = np.asarray(triangles, dtype=np.int64)
-    corners = points[triangles]
-    longest = np.max([np.linalg.norm(corners[:, (j + 1) % 3] - corners[:, j], axis=1)
-                      for j in range(3)], axis=0)
-    divisions = np.ceil(longest / spacing).astype(np.int64)
     samples = []
-    for n in np.unique(divisions[divisions > 1]):
-        if n > 4096:
-            raise CageGenerationError(f"a triangle is {n} voxels long: the mesh is too large "
-                                      "for its smallest detail")
-        i, j = np.nonzero(np.tri(n + 1, dtype=bool))  # i + ... barycentric lattice
-        u, v = (i - j) / n, j / n
-        w = 1 - u - v
-        chosen = corners[divisions == n]
-        for start in range(0, len(chosen), max(1, 1_000_000 // len(u))):
-            c = chosen[start:start + max(1, 1_000_000 // len(u))]
-            samples.append((w[None, :, None] * c[:, None, 0] + u[None, :, None] * c[:, None, 1]
-                            + v[None, :, None] * c[:, None, 2]).reshape(-1, 3))
+    for chunk_start in range(0, len(triangles), _TRIANGLES_PER_CHUNK):
+        corners = points[triangles[chunk_start:chunk_start + _TRIANGLES_PER_CHUNK]]
+        longest = np.sqrt(np.max([((corners[:, (j + 1) % 3] - corners[:, j]) ** 2).sum(axis=1)
+                                  for j in range(3)], axis=0))
+        divisions = np.ceil(longest / spacing).astype(np.int64)
+        for n in np.unique(divisions[divisions > 1]):
+            if n > 4096:
+                raise CageGenerationError(f"a triangle is {n} voxels long: the mesh is too "
+                                          "large for its smallest detail")
+            i, j = np.nonzero(np.tri(n + 1, dtype=bool))  # i + ... barycentric lattice
+            u, v = (i - j) / n, j / n
+            w = 1 - u - v
+            chosen = corners[divisions == n]
+            step = max(1, 1_000_000 // len(u))
+            for start in range(0, len(chosen), step):
+                c = chosen[start:start + step]
+                samples.append((w[None, :, None] * c[:, None, 0] + u[None, :, None] * c[:, None, 1]
+                                + v[None, :, None] * c[:, None, 2]).reshape(-1, 3))
     return np.concatenate(samples) if samples else np.zeros((0, 3))
 
 
