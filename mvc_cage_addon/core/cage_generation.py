@@ -57,7 +57,7 @@ DEFAULT_MARGIN_FRACTION = 0.005
 def default_resolution(vertex_count: int) -> int:
     """Voxels along the longest side for a cage of vertex_count vertices: finer grids only
     cost time when the budget cannot follow their detail."""
-    return int(np.clip(round(3.4 * np.sqrt(vertex_count)), 24, 48))
+    return int(np.clip(round(4.2 * np.sqrt(vertex_count)), 24, 48))
 #: A representative stands for the points within this fraction of the margin of it.
 _REPRESENTATIVE_FRACTION = 0.2
 #: Triangles sampled at a time (their corners take 72 bytes each).
