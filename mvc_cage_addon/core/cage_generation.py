@@ -62,6 +62,8 @@ def default_resolution(vertex_count: int) -> int:
 _REPRESENTATIVE_FRACTION = 0.2
 #: Triangles sampled at a time (their corners take 72 bytes each).
 _TRIANGLES_PER_CHUNK = 1 << 18
+#: Above this many representatives, their cells grow (a dense sculpt's cost stays bounded).
+_MOST_REPRESENTATIVES = 200_000
 #: The request fails when the decimation stops above this many times the vertex budget.
 _BUDGET_TOLERANCE = 1.25
 
@@ -262,7 +264,15 @@ def generate_cage(points, triangles=None, *, vertex_count: int = 150, margin: fl
         flipped[:, axis] = -flipped[:, axis]
         samples = np.concatenate([samples, flipped])
     cell = 2 * min(_REPRESENTATIVE_FRACTION * unit_margin, 0.25 * spacing) / np.sqrt(3)
-    representatives = _representatives(np.concatenate([local, samples]), cell)
+    everything = np.concatenate([local, samples])
+    del samples
+    representatives = _representatives(everything, cell)
+    while len(representatives) > _MOST_REPRESENTATIVES:
+        # A dense sculpt: coarser cells (each representative stands for a little more), so
+        # that the later stages' time and memory stay bounded.
+        cell *= np.sqrt(len(representatives) / _MOST_REPRESENTATIVES)
+        representatives = _representatives(everything, cell)
+    del everything
     delta = 0.5 * np.sqrt(3) * cell
     clearance = unit_margin + delta  # around a representative: margin around its points
     stages["sample"] = time.perf_counter() - start
