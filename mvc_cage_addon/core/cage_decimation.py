@@ -33,8 +33,8 @@ _MIN_NORMAL_COSINE = 0.2
 _QUALITY_FLOOR = 0.25
 # Of the allowed collapses, each round considers the cheapest this fraction.
 _ROUND_FRACTION = 0.3
-# Edges evaluated per batch (the temporaries are about 7 KB per edge).
-_EDGES_PER_BATCH = 2048
+# Edges evaluated per batch (about 7 KB of temporaries each: a batch stays in cache).
+_EDGES_PER_BATCH = 512
 # Rounds an edge whose collapse made the surface cross itself stays blocked.
 _BLOCKED_ROUNDS = 3
 
