@@ -118,9 +118,11 @@ class _Progress:
         return True
 
 
-def _surface_samples(points: np.ndarray, triangles: np.ndarray | None, spacing: float):
+def _surface_samples(points: np.ndarray, triangles: np.ndarray | None, spacing: float,
+                     progress=None):
     """Points on the triangles whose longest edge exceeds spacing, at most spacing apart (a
-    chunk of triangles at a time: a million-vertex mesh's corners alone take over 100 MB)."""
+    chunk of triangles at a time: a million-vertex mesh's corners alone take over 100 MB).
+    progress(done, total) is called after each chunk."""
     if triangles is None or len(triangles) == 0:
         return np.zeros((0, 3))
     triangles = np.asarray(triangles, dtype=np.int64)
@@ -143,6 +145,8 @@ def _surface_samples(points: np.ndarray, triangles: np.ndarray | None, spacing: 
                 c = chosen[start:start + step]
                 samples.append((w[None, :, None] * c[:, None, 0] + u[None, :, None] * c[:, None, 1]
                                 + v[None, :, None] * c[:, None, 2]).reshape(-1, 3))
+        if progress is not None:
+            progress(min(chunk_start + _TRIANGLES_PER_CHUNK, len(triangles)), 2 * len(triangles))
     return np.concatenate(samples) if samples else np.zeros((0, 3))
 
 
@@ -258,7 +262,7 @@ def generate_cage(points, triangles=None, *, vertex_count: int = 150, margin: fl
     resolution = default_resolution(vertex_count) if resolution is None else int(resolution)
     spacing = 1.0 / resolution
     local = (points - centre) / scale
-    samples = _surface_samples(local, triangles, 0.5 * spacing)
+    samples = _surface_samples(local, triangles, 0.5 * spacing, progress=tracker.report)
     if axis is not None:
         flipped = np.concatenate([local, samples])
         flipped[:, axis] = -flipped[:, axis]
