@@ -11,6 +11,10 @@ one moving corner: the volume it sweeps is the tetrahedron of its old and new mo
 its two others, and each move's checks are its own triangles' (vectorised over the colour).
 Only the check that no triangle crosses another couples the moves: those whose triangles cross
 are undone until none does.
+
+A step is first estimated to first order from the representatives near the vertex's triangles;
+a vertex its normal cannot move (a representative blocks it) slides instead: inwards, less the
+direction towards the representative that blocks it.
 """
 
 from __future__ import annotations
@@ -30,6 +34,8 @@ _STEP_FRACTIONS = (1.0, 1.0 / 3.0)
 _PAIRS_PER_CHUNK = 1 << 17
 #: The lattice cells grouping representatives into clusters, in margins.
 _CLUSTER_MARGINS = 2.0
+#: The cells of the grid that finds clusters near a box, in margins.
+_GRID_MARGINS = 8.0
 
 
 def vertex_normals(vertices, triangles) -> np.ndarray:
@@ -132,36 +138,57 @@ class Tightener:
         radius = np.zeros(len(sizes))
         np.maximum.at(radius, self.cluster_of,
                       np.linalg.norm(self.representatives - centres[self.cluster_of], axis=1))
-        # Sorted along x: the clusters near a box are a slice, then a filter.
-        by_x = np.argsort(centres[:, 0], kind="stable")
-        self.cluster_by_x = by_x
-        self.centres = centres[by_x]
-        self.radius = radius[by_x]
-        self.centres_x = np.ascontiguousarray(self.centres[:, 0])
+        # Sorted by the cells of a coarser grid: the clusters near a box are those of the cells
+        # the box covers, a slice each, then a filter.
+        extent = float(np.ptp(centres, axis=0).max()) if len(centres) else 1.0
+        self.grid_cell = max(_GRID_MARGINS * self.margin, extent / 64)
+        self.grid_origin = centres.min(axis=0)
+        index = np.floor((centres - self.grid_origin) / self.grid_cell).astype(np.int64)
+        self.grid_shape = index.max(axis=0) + 1
+        keys = (index[:, 0] * self.grid_shape[1] + index[:, 1]) * self.grid_shape[2] + index[:, 2]
+        order = np.argsort(keys, kind="stable")
+        self.cluster_order = order
+        self.centres = centres[order]
+        self.radius = radius[order]
+        self.grid_start = np.searchsorted(keys[order], np.arange(int(self.grid_shape.prod()) + 1))
 
     def _box_clusters(self, low: np.ndarray, high: np.ndarray):
-        """(cluster, box) index pairs (clusters in x order) with the cluster's centre inside
+        """(cluster, box) index pairs (clusters in grid order) with the cluster's centre inside
         box low-high (B,3) grown by the largest cluster radius, in chunks (a generator)."""
         grow = float(self.radius.max()) if len(self.radius) else 0.0
         low, high = low - grow, high + grow
-        first = np.searchsorted(self.centres_x, low[:, 0], side="left")
-        last = np.searchsorted(self.centres_x, high[:, 0], side="right")
-        counts = np.maximum(last - first, 0)
-        box_start = 0
-        while box_start < len(low):
-            total = np.cumsum(counts[box_start:])
-            box_end = box_start + max(1, int(np.searchsorted(total, _PAIRS_PER_CHUNK)))
-            n = counts[box_start:box_end]
-            chunk_start, box_start = box_start, box_end
-            if n.sum() == 0:
-                continue
-            box = np.repeat(np.arange(chunk_start, box_end), n)
+        top = self.grid_shape - 1
+        first = np.clip(np.floor((low - self.grid_origin) / self.grid_cell), 0, top)
+        last = np.clip(np.floor((high - self.grid_origin) / self.grid_cell), 0, top)
+        first, last = first.astype(np.int64), last.astype(np.int64)
+        span = np.where((high >= self.grid_origin).all(axis=1)
+                        & (low <= self.grid_origin + self.grid_cell * (top + 1)).all(axis=1),
+                        (last - first + 1).prod(axis=1), 0)
+        # Every (box, grid cell) pair, then each cell's clusters.
+        box = np.repeat(np.arange(len(low)), span)
+        local = np.arange(int(span.sum())) - np.repeat(np.cumsum(span) - span, span)
+        width = last - first + 1
+        cell = first[box] + np.stack([local // (width[box, 1] * width[box, 2]),
+                                      (local // width[box, 2]) % width[box, 1],
+                                      local % width[box, 2]], axis=1)
+        key = (cell[:, 0] * self.grid_shape[1] + cell[:, 1]) * self.grid_shape[2] + cell[:, 2]
+        start, counts = self.grid_start[key], self.grid_start[key + 1] - self.grid_start[key]
+        busy = counts > 0
+        box, start, counts = box[busy], start[busy], counts[busy]
+        total = np.cumsum(counts)
+        chunk_start = 0
+        while chunk_start < len(box):
+            before = total[chunk_start] - counts[chunk_start]
+            chunk_end = chunk_start + max(1, int(np.searchsorted(total[chunk_start:] - before,
+                                                                 _PAIRS_PER_CHUNK)))
+            n = counts[chunk_start:chunk_end]
+            rows = np.repeat(box[chunk_start:chunk_end], n)
             cluster = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)
-                       + np.repeat(first[chunk_start:box_end], n))
+                       + np.repeat(start[chunk_start:chunk_end], n))
+            chunk_start = chunk_end
             centre = self.centres[cluster]
-            keep = ((centre[:, 1] >= low[box, 1]) & (centre[:, 1] <= high[box, 1])
-                    & (centre[:, 2] >= low[box, 2]) & (centre[:, 2] <= high[box, 2]))
-            yield cluster[keep], box[keep]
+            keep = ((centre >= low[rows]) & (centre <= high[rows])).all(axis=1)
+            yield cluster[keep], rows[keep]
 
     def _near_faces(self, corners: np.ndarray, reach: np.ndarray):
         """(representative, face row) pairs holding every representative within reach (M,) of
@@ -175,10 +202,37 @@ class Tightener:
             keep = distance - self.radius[cluster] < reach[row]
             yield from self._members(cluster[keep], row[keep])
 
+    def _nearest_first(self, corners, reach, allowed, faces):
+        """As _near_faces, the clusters nearest to their face first, dropping those none of
+        whose members can lower allowed (V,) at a corner of the face (faces (M,), the face
+        indices of corners' rows): a member at distance d gives a step of at least
+        0.9 (d - margin), d at least the cluster's distance less its radius."""
+        low = corners.min(axis=1) - reach[:, None]
+        high = corners.max(axis=1) + reach[:, None]
+        found = []
+        for cluster, row in self._box_clusters(low, high):
+            c = corners[row]
+            distance, _ = closest_point_on_triangle(self.centres[cluster], c[:, 0], c[:, 1],
+                                                    c[:, 2])
+            lower = distance - self.radius[cluster]
+            keep = lower < reach[row]
+            found.append((cluster[keep], row[keep], lower[keep]))
+        if not found:
+            return
+        cluster, row, lower = (np.concatenate(part) for part in zip(*found))
+        order = np.argsort(lower, kind="stable")
+        cluster, row, lower = cluster[order], row[order], lower[order]
+        batch = 1024
+        for start in range(0, len(cluster), batch):
+            part = slice(start, start + batch)
+            useful = (0.9 * (lower[part] - self.margin)
+                      < allowed[self.triangles[faces[row[part]]]].max(axis=1))
+            yield from self._members(cluster[part][useful], row[part][useful])
+
     def _members(self, cluster: np.ndarray, row: np.ndarray):
-        """The clusters' (in x order) members paired with rows: (representative, row) index
+        """The clusters' (in grid order) members paired with rows: (representative, row) index
         pairs, about _PAIRS_PER_CHUNK at a time (a generator)."""
-        cluster = self.cluster_by_x[cluster]
+        cluster = self.cluster_order[cluster]
         sizes = self.cluster_start[cluster + 1] - self.cluster_start[cluster]
         total = np.cumsum(sizes)
         start = 0
@@ -192,25 +246,35 @@ class Tightener:
             start = end
 
     # -- one colour -------------------------------------------------------------------------
-    def _estimated_steps(self, limits: np.ndarray) -> np.ndarray:
-        """(V,) how far each vertex may move, to first order: a representative at distance d
-        from a triangle around v, whose nearest point there has barycentric weight w on v,
-        comes nearer by at most w times the step (at most limits (V,); 0 where limits is)."""
+    def _estimated_steps(self, limits: np.ndarray, directions: np.ndarray):
+        """How far each vertex may move along directions (V,3), to first order: a
+        representative at distance d from a triangle around v, whose nearest point there has
+        barycentric weight w on v, comes nearer by w times the step times the cosine between the
+        direction and the way from the representative to that point.  Returns the steps (V,)
+        (at most limits (V,); 0 where limits is) and each vertex's limiting way (V,3) (unit;
+        zero where nothing limits it)."""
         corners = self.vertices[self.triangles]
         allowed = np.maximum(limits, 0.0)
+        blocking = np.zeros_like(self.vertices)
         face_limit = allowed[self.triangles]  # (F,3)
         faces = np.flatnonzero(face_limit.max(axis=1) > 0)
         reach = face_limit[faces].max(axis=1) + self.margin
-        for rep, row in self._near_faces(corners[faces], reach):
-            if len(rep) == 0:
-                continue
+        for rep, row in self._nearest_first(corners[faces], reach, allowed, faces):
             c = corners[faces[row]]
-            distance, bary = closest_point_on_triangle(self.representatives[rep], c[:, 0],
-                                                       c[:, 1], c[:, 2])
-            for k in range(3):
-                step = 0.9 * (distance - self.margin) / np.maximum(bary[:, k], 1e-3)
-                np.minimum.at(allowed, self.triangles[faces[row], k], step)
-        return np.maximum(allowed, 0.0)
+            points = self.representatives[rep]
+            distance, bary = closest_point_on_triangle(points, c[:, 0], c[:, 1], c[:, 2])
+            way = (np.einsum("ik,ikj->ij", bary, c) - points) / np.maximum(distance,
+                                                                           1e-300)[:, None]
+            vertex = self.triangles[faces[row]].ravel()  # (3P,): each pair's three corners
+            approach = np.maximum(-np.einsum("ij,ij->i", directions[vertex],
+                                             np.repeat(way, 3, axis=0)), 0.0)
+            step = 0.9 * np.repeat(distance - self.margin, 3) / np.maximum(
+                bary.ravel() * approach, 1e-3)
+            np.minimum.at(allowed, vertex, step)
+            # The way of the pair that set each vertex's smallest step (of those so far).
+            limiting = np.flatnonzero(step == allowed[vertex])
+            blocking[vertex[limiting]] = way[limiting // 3]
+        return np.maximum(allowed, 0.0), blocking
 
     def _allowed(self, moved, targets, steps) -> np.ndarray:
         """(K,) bool: which moves of moved (K,) to targets (K,3) (each by at most steps (K,)),
@@ -316,17 +380,36 @@ class Tightener:
         for sweep in range(passes):
             normals = vertex_normals(self.vertices, self.triangles)
             limits = self._gaps(_STEP_CAP * self.margin)
-            estimates = self._estimated_steps(np.where(active, limits, 0.0))
+            inward = -normals
+            if self.axis is not None:
+                inward[self.mirror_of == np.arange(count), self.axis] = 0.0
+            estimates, blocking = self._estimated_steps(np.where(active, limits, 0.0), inward)
+            all_directions = inward
+            # A vertex its normal cannot move slides along the representative that blocks
+            # it: the inward direction less its part towards that representative.
+            along = np.einsum("ij,ij->i", inward, blocking)
+            slide = inward - np.minimum(along, 0.0)[:, None] * blocking
+            if self.axis is not None:
+                slide[self.mirror_of == np.arange(count), self.axis] = 0.0
+            length = np.linalg.norm(slide, axis=1)
+            stuck = (active & (estimates <= 0.25 * self.margin) & (along < 0)
+                     & (length > 0.2) & (limits > 0.25 * self.margin))
+            stuck &= stuck[self.mirror_of]
+            if stuck.any():
+                slide /= np.maximum(length, 1e-300)[:, None]
+                sliding, _ = self._estimated_steps(np.where(stuck, limits, 0.0), slide)
+                use = stuck & (sliding > 0.25 * self.margin)
+                use &= use[self.mirror_of]
+                all_directions = np.where(use[:, None], slide, inward)
+                estimates = np.where(use, sliding, estimates)
             moved_any = np.zeros(count, dtype=bool)
             for number, colour in enumerate(self.colours):
                 progress.report(sweep * len(self.colours) + number, total)
                 nodes = colour[active[colour]]
                 if len(nodes) == 0:
                     continue
-                directions = -normals[nodes]
+                directions = all_directions[nodes]
                 mirrors = self.mirror_of[nodes]
-                if self.axis is not None:
-                    directions[mirrors == nodes, self.axis] = 0.0
                 estimate = np.minimum(estimates[nodes], estimates[mirrors])
                 pending = np.ones(len(nodes), dtype=bool)
                 for fraction in _STEP_FRACTIONS:
