@@ -57,9 +57,13 @@ DEFAULT_MARGIN_FRACTION = 0.005
 def default_resolution(vertex_count: int) -> int:
     """Voxels along the longest side for a cage of vertex_count vertices: finer grids only
     cost time when the budget cannot follow their detail."""
-    return int(np.clip(round(3.4 * np.sqrt(vertex_count)), 24, 48))
+    return int(np.clip(round(4.2 * np.sqrt(vertex_count)), 24, 48))
 #: A representative stands for the points within this fraction of the margin of it.
 _REPRESENTATIVE_FRACTION = 0.2
+#: Triangles sampled at a time (their corners take 72 bytes each).
+_TRIANGLES_PER_CHUNK = 1 << 18
+#: Above this many representatives, their cells grow (a dense sculpt's cost stays bounded).
+_MOST_REPRESENTATIVES = 200_000
 #: The request fails when the decimation stops above this many times the vertex budget.
 _BUDGET_TOLERANCE = 1.25
 
@@ -114,46 +118,82 @@ class _Progress:
         return True
 
 
-def _surface_samples(points: np.ndarray, triangles: np.ndarray | None, spacing: float):
-    """Points on the triangles whose longest edge exceeds spacing, at most spacing apart."""
+def _surface_samples(points: np.ndarray, triangles: np.ndarray | None, spacing: float,
+                     progress=None):
+    """Points on the triangles whose longest edge exceeds spacing, at most spacing apart (a
+    chunk of triangles at a time: a million-vertex mesh's corners alone take over 100 MB).
+    progress(done, total) is called after each chunk."""
     if triangles is None or len(triangles) == 0:
         return np.zeros((0, 3))
     triangles = np.asarray(triangles, dtype=np.int64)
-    corners = points[triangles]
-    longest = np.max([np.linalg.norm(corners[:, (j + 1) % 3] - corners[:, j], axis=1)
-                      for j in range(3)], axis=0)
-    divisions = np.ceil(longest / spacing).astype(np.int64)
     samples = []
-    for n in np.unique(divisions[divisions > 1]):
-        if n > 4096:
-            raise CageGenerationError(f"a triangle is {n} voxels long: the mesh is too large "
-                                      "for its smallest detail")
-        i, j = np.nonzero(np.tri(n + 1, dtype=bool))  # i + ... barycentric lattice
-        u, v = (i - j) / n, j / n
-        w = 1 - u - v
-        chosen = corners[divisions == n]
-        for start in range(0, len(chosen), max(1, 1_000_000 // len(u))):
-            c = chosen[start:start + max(1, 1_000_000 // len(u))]
-            samples.append((w[None, :, None] * c[:, None, 0] + u[None, :, None] * c[:, None, 1]
-                            + v[None, :, None] * c[:, None, 2]).reshape(-1, 3))
+    for chunk_start in range(0, len(triangles), _TRIANGLES_PER_CHUNK):
+        corners = points[triangles[chunk_start:chunk_start + _TRIANGLES_PER_CHUNK]]
+        longest = np.sqrt(np.max([((corners[:, (j + 1) % 3] - corners[:, j]) ** 2).sum(axis=1)
+                                  for j in range(3)], axis=0))
+        divisions = np.ceil(longest / spacing).astype(np.int64)
+        for n in np.unique(divisions[divisions > 1]):
+            if n > 4096:
+                raise CageGenerationError(f"a triangle is {n} voxels long: the mesh is too "
+                                          "large for its smallest detail")
+            i, j = np.nonzero(np.tri(n + 1, dtype=bool))  # i + ... barycentric lattice
+            u, v = (i - j) / n, j / n
+            w = 1 - u - v
+            chosen = corners[divisions == n]
+            step = max(1, 1_000_000 // len(u))
+            for start in range(0, len(chosen), step):
+                c = chosen[start:start + step]
+                samples.append((w[None, :, None] * c[:, None, 0] + u[None, :, None] * c[:, None, 1]
+                                + v[None, :, None] * c[:, None, 2]).reshape(-1, 3))
+        if progress is not None:
+            progress(min(chunk_start + _TRIANGLES_PER_CHUNK, len(triangles)), 2 * len(triangles))
     return np.concatenate(samples) if samples else np.zeros((0, 3))
 
 
 def _representatives(points: np.ndarray, cell: float) -> np.ndarray:
     """The centres of the lattice cells (of side cell) holding points (M,3), in chunks."""
+    if len(points) == 0:
+        return np.zeros((0, 3))
+    # One integer key per cell (sorting keys is much faster than np.unique's rows).
+    low = np.floor(points.min(axis=0) / cell).astype(np.int64)
+    extent = np.floor(points.max(axis=0) / cell).astype(np.int64) - low + 1
     keys = []
     for start in range(0, len(points), 1 << 20):
-        key = np.floor(points[start:start + (1 << 20)] / cell).astype(np.int64)
-        keys.append(np.unique(key, axis=0))
-    keys = np.unique(np.concatenate(keys), axis=0) if keys else np.zeros((0, 3), np.int64)
-    return (keys + 0.5) * cell
+        index = np.floor(points[start:start + (1 << 20)] / cell).astype(np.int64) - low
+        keys.append(np.unique((index[:, 0] * extent[1] + index[:, 1]) * extent[2]
+                              + index[:, 2]))
+    keys = np.unique(np.concatenate(keys))
+    index = np.stack([keys // (extent[1] * extent[2]), (keys // extent[2]) % extent[1],
+                      keys % extent[2]], axis=1)
+    return (index + low + 0.5) * cell
 
 
 def _clearance_failures(vertices, triangles, representatives, margin) -> np.ndarray:
-    """Indices of representatives outside the cage or nearer than margin to its surface."""
-    inside = points_inside(vertices, triangles, representatives)
-    near = surface_distances(vertices, triangles, representatives, below=margin) < margin
-    return np.flatnonzero(~inside | near)
+    """Indices of representatives outside the cage or nearer than margin to its surface.
+
+    The representatives are grouped by lattice cells of twice the margin: a group whose centre
+    is inside, farther than margin plus the group's radius from the surface, holds no failure
+    (no member's segment to the centre crosses the surface); only the others' members are
+    tested one by one."""
+    cell = 2.0 * margin
+    index = np.floor(representatives / cell).astype(np.int64)
+    index -= index.min(axis=0)
+    extent = index.max(axis=0) + 1
+    keys = (index[:, 0] * extent[1] + index[:, 1]) * extent[2] + index[:, 2]
+    _, group, sizes = np.unique(keys, return_inverse=True, return_counts=True)
+    group = group.ravel()
+    centres = np.zeros((len(sizes), 3))
+    np.add.at(centres, group, representatives)
+    centres /= sizes[:, None]
+    radius = np.zeros(len(sizes))
+    np.maximum.at(radius, group, np.linalg.norm(representatives - centres[group], axis=1))
+    clear = (points_inside(vertices, triangles, centres)
+             & (surface_distances(vertices, triangles, centres, below=margin + radius.max())
+                - radius >= margin))
+    tested = np.flatnonzero(~clear[group])
+    inside = points_inside(vertices, triangles, representatives[tested])
+    near = surface_distances(vertices, triangles, representatives[tested], below=margin) < margin
+    return tested[~inside | near]
 
 
 def _mirror_half(vertices, triangles, axis):
@@ -222,13 +262,21 @@ def generate_cage(points, triangles=None, *, vertex_count: int = 150, margin: fl
     resolution = default_resolution(vertex_count) if resolution is None else int(resolution)
     spacing = 1.0 / resolution
     local = (points - centre) / scale
-    samples = _surface_samples(local, triangles, 0.5 * spacing)
+    samples = _surface_samples(local, triangles, 0.5 * spacing, progress=tracker.report)
     if axis is not None:
         flipped = np.concatenate([local, samples])
         flipped[:, axis] = -flipped[:, axis]
         samples = np.concatenate([samples, flipped])
     cell = 2 * min(_REPRESENTATIVE_FRACTION * unit_margin, 0.25 * spacing) / np.sqrt(3)
-    representatives = _representatives(np.concatenate([local, samples]), cell)
+    everything = np.concatenate([local, samples])
+    del samples
+    representatives = _representatives(everything, cell)
+    while len(representatives) > _MOST_REPRESENTATIVES:
+        # A dense sculpt: coarser cells (each representative stands for a little more), so
+        # that the later stages' time and memory stay bounded.
+        cell *= np.sqrt(len(representatives) / _MOST_REPRESENTATIVES)
+        representatives = _representatives(everything, cell)
+    del everything
     delta = 0.5 * np.sqrt(3) * cell
     clearance = unit_margin + delta  # around a representative: margin around its points
     stages["sample"] = time.perf_counter() - start
