@@ -20,7 +20,8 @@ from ..core.errors import ComputationCancelled
 from ..core.triangle_tests import enclosed_volume
 from . import bind_job
 
-__all__ = ["CageGenerationError", "GenerationJob", "generate", "cage_frame"]
+__all__ = ["CageGenerationError", "GenerationJob", "generate", "cage_frame", "automatic_margin",
+           "selected_meshes"]
 
 
 def cage_frame(obj) -> Matrix:
@@ -30,22 +31,79 @@ def cage_frame(obj) -> Matrix:
     return Matrix.Translation(location) @ rotation.to_matrix().to_4x4()
 
 
-def _world_mesh(obj, depsgraph) -> tuple[np.ndarray, np.ndarray]:
-    """obj's evaluated mesh in world space: vertices (N,3) float64, triangles (F,3) int64."""
+#: Points (or triangles) per batch when measuring the meshes' volume and the report's
+#: distances: a million-vertex sculpt is then held once, with small temporaries beside it.
+BATCH = 1 << 16
+
+
+def _evaluated_mesh(obj, depsgraph, matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """obj's evaluated mesh mapped by matrix (4,4) from obj's space: vertices (N,3) float64,
+    triangles (F,3) int64."""
     evaluated = obj.evaluated_get(depsgraph)
     mesh = evaluated.to_mesh()
     try:
-        count = len(mesh.vertices)
-        local = np.empty(count * 3, dtype=np.float64)
-        mesh.vertices.foreach_get("co", local)
+        # Blender keeps float32 positions: read them as such (the "position" attribute is the
+        # fastest way) and convert once in the transform.
+        local = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+        if len(local):
+            mesh.attributes["position"].data.foreach_get("vector", local)
         mesh.calc_loop_triangles()
         triangles = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int64)
         mesh.loop_triangles.foreach_get("vertices", triangles)
     finally:
         evaluated.to_mesh_clear()
-    matrix = np.array(obj.matrix_world, dtype=np.float64)
-    world = local.reshape(-1, 3) @ matrix[:3, :3].T + matrix[:3, 3]
-    return world, triangles.reshape(-1, 3)
+    points = local.reshape(-1, 3) @ matrix[:3, :3].T
+    points += matrix[:3, 3]
+    return points, triangles.reshape(-1, 3)
+
+
+def _volume(points: np.ndarray, triangles: np.ndarray) -> float:
+    """Signed volume enclosed by the triangles (F,3) of points (N,3), as enclosed_volume, in
+    batches of triangles (its temporaries are 9 floats per triangle)."""
+    if len(triangles) == 0:
+        return 0.0
+    centre = points.mean(axis=0)
+    total = 0.0
+    for start in range(0, len(triangles), BATCH):
+        a, b, c = (points[triangles[start:start + BATCH, k]] - centre for k in range(3))
+        total += float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum())
+    return total / 6.0
+
+
+def _nearest_distances(tree: BVHTree, points: np.ndarray) -> np.ndarray:
+    """Distances (N,) from points (N,3) to the surface in tree, in batches (a Python list of
+    every point would be ~150 bytes per point)."""
+    distances = np.empty(len(points))
+    for start in range(0, len(points), BATCH):
+        distances[start:start + BATCH] = [tree.find_nearest(p)[3]
+                                          for p in points[start:start + BATCH].tolist()]
+    return distances
+
+
+def selected_meshes(context) -> list:
+    """The selected mesh objects, the active one first (it names and places the cage)."""
+    selected = [obj for obj in context.selected_objects if obj.type == "MESH"]
+    active = context.active_object
+    if active is not None and active.type == "MESH":
+        selected = [active] + [obj for obj in selected if obj != active]
+    return selected
+
+
+def automatic_margin(objects) -> tuple[float, bool]:
+    """The margin a generation around objects takes when none is given (default_margin of
+    their evaluated vertices in the cage's frame), from their bounding boxes: (margin, exact).
+    Exact when each object's axes are those of the cage's frame, scaled (one mesh, or meshes
+    turned alike); otherwise an upper bound.  Cheap enough to draw in a panel."""
+    objects = list(objects)
+    inverse = np.array(cage_frame(objects[0]).inverted(), dtype=np.float64)
+    corners, exact = [], True
+    for obj in objects:
+        matrix = inverse @ np.array(obj.matrix_world, dtype=np.float64)
+        linear = matrix[:3, :3]
+        exact &= bool(np.abs(linear - np.diag(np.diag(linear))).max()
+                      <= 1e-6 * np.abs(linear).max())
+        corners.append(np.array(obj.bound_box, dtype=np.float64) @ linear.T + matrix[:3, 3])
+    return default_margin(np.concatenate(corners)), exact
 
 
 def _check_objects(objects) -> list:
@@ -79,16 +137,21 @@ class GenerationJob:
         points, triangles, offset = [], [], 0
         self.mesh_volume = 0.0
         for obj in self.objects:
-            world, faces = _world_mesh(obj, depsgraph)
-            if not np.isfinite(world).all():
+            # Straight into the cage's space (a rigid frame: distances and volumes are the
+            # world's), without a world-space copy.
+            matrix = inverse @ np.array(obj.matrix_world, dtype=np.float64)
+            cage_space, faces = _evaluated_mesh(obj, depsgraph, matrix)
+            if not np.isfinite(cage_space).all():
                 raise CageGenerationError(f"'{obj.name}' has vertices with NaN or infinite "
                                           "coordinates")
-            self.mesh_volume += abs(enclosed_volume(world, faces))
-            points.append(world @ inverse[:3, :3].T + inverse[:3, 3])
-            triangles.append(faces + offset)
-            offset += len(world)
-        self.points_cage = np.concatenate(points)  # in the cage's object space
-        self.triangles = np.concatenate(triangles)
+            self.mesh_volume += abs(_volume(cage_space, faces))
+            faces += offset
+            points.append(cage_space)
+            triangles.append(faces)
+            offset += len(cage_space)
+        # In the cage's object space; one mesh is not copied again.
+        self.points_cage = points[0] if len(points) == 1 else np.concatenate(points)
+        self.triangles = triangles[0] if len(triangles) == 1 else np.concatenate(triangles)
         if len(self.points_cage) == 0:
             raise CageGenerationError("the selected meshes have no vertices")
         self.margin = default_margin(self.points_cage) if margin is None else float(margin)
@@ -135,7 +198,7 @@ class GenerationJob:
         collection.objects.link(cage)
         # Distances measured with Blender's BVH, independently of the generator's own checks.
         tree = BVHTree.FromPolygons(vertices.tolist(), triangles.tolist(), all_triangles=True)
-        distances = np.array([tree.find_nearest(p)[3] for p in self.points_cage.tolist()])
+        distances = _nearest_distances(tree, self.points_cage)
         cage_volume = enclosed_volume(vertices, triangles)
         ratio = cage_volume / self.mesh_volume if self.mesh_volume > 0 else float("nan")
         seconds = time.perf_counter() - self.start
@@ -158,17 +221,18 @@ class GenerationJob:
 
 
 def bind_to_cage(objects, cage) -> list[dict]:
-    """Bind each of objects to cage (as api.bind does); on a failure unbind those bound here and
-    raise CageGenerationError."""
-    bound, infos = [], []
+    """Bind each of objects to cage (as api.bind does: a mesh bound to another cage gets this
+    one stacked over it); on a failure undo the bindings made here, and only those, and raise
+    CageGenerationError."""
+    made, infos = [], []
     for obj in objects:
         try:
             infos.append(bind_job.bind(obj, cage))
             obj.mvc_cage.allow_open = False  # what api.bind records once bound
-            bound.append(obj)
+            made.append((obj, bind_job.choose_modifier(obj, cage)))
         except bind_job.BindError as error:
-            for done in bound:
-                bind_job.unbind(done)
+            for done, modifier in made:
+                bind_job.unbind(done, modifier)
             raise CageGenerationError(f"the cage was made but binding '{obj.name}' failed: "
                                       f"{error}") from None
     return infos
@@ -198,9 +262,10 @@ def generate(objects, *, vertex_count: int = 150, margin: float | None = None,
     job = GenerationJob(objects, vertex_count=vertex_count, margin=margin, symmetry=symmetry,
                         name=name)
     if progress is not None:
+        cancelled = job._cancelled  # not job itself: a cycle would hold the meshes' arrays
+
         def relay(fraction, stage):
-            job.fraction, job.stage = fraction, stage
-            return progress(fraction, stage) is not False and not job._cancelled.is_set()
+            return progress(fraction, stage) is not False and not cancelled.is_set()
         job._progress = relay
     job.run()
     report = job.finish()

@@ -18,6 +18,7 @@ from . import (
     cage_pose,
     diagnostics,
     distortion,
+    generate_cage,
     handles,
     memory,
     messages,
@@ -444,6 +445,15 @@ class MVC_CAGE_PT_fit(SidebarPanel, bpy.types.Panel):
             operator.shape_key = block.name
 
 
+def _length_text(scene, length: float) -> str:
+    """length (Blender units) as the scene's unit settings show lengths, 4 digits."""
+    units = scene.unit_settings
+    if units.system == "NONE":
+        return f"{length:.4g}"
+    return bpy.utils.units.to_string(units.system, "LENGTH", length * units.scale_length,
+                                     precision=4)
+
+
 class MVC_CAGE_PT_generate(SidebarPanel, bpy.types.Panel):
     """Generate Cage, inside the MVC Cage panel: for the selected meshes."""
 
@@ -456,6 +466,12 @@ class MVC_CAGE_PT_generate(SidebarPanel, bpy.types.Panel):
         row = layout.row(align=True)
         row.prop(settings, "vertex_count")
         row.prop(settings, "margin")
+        objects = generate_cage.selected_meshes(context)
+        if settings.margin == 0.0 and objects:
+            # 0 in the field means the default: say what it comes to for these meshes.
+            margin, exact = generate_cage.automatic_margin(objects)
+            layout.label(text=f"Automatic margin: {'' if exact else 'at most '}"
+                              f"{_length_text(context.scene, margin)}")
         layout.row(align=True).prop(settings, "symmetry", expand=True)
         layout.prop(settings, "bind")
         operator = layout.operator(generate_operators.MVC_CAGE_OT_generate_cage.bl_idname,

@@ -14,9 +14,11 @@ import types
 import bpy
 import numpy as np
 import pytest
-from blender_helpers import mesh_object
+from blender_helpers import box_cage, evaluated_positions, mesh_object, own_positions
 from test_cage_generation import uv_sphere
 
+from mvc_cage_addon import api
+from mvc_cage_addon.blender import bind_job
 from mvc_cage_addon.blender import generate_cage as generation
 from mvc_cage_addon.blender.binding_status import binding_info
 from mvc_cage_addon.blender.operators import generate_cage as operator_module
@@ -262,3 +264,97 @@ def test_an_unmeetable_request_says_what_was_reached_and_leaves_nothing(scene, i
     assert context.window_manager.timers == [] and context.window_manager.progress[-1] == "end"
     assert set(threading.enumerate()) == threads
     assert file_contents() == before and selection() == selected
+
+
+def test_generating_over_a_bound_mesh_stacks_the_new_cage_and_keeps_the_first(scene):
+    """An artist regenerating (more vertices, another margin) on a mesh bound to its hand-made
+    cage: that binding keeps following its cage, and the new cage deforms on top of it."""
+    body = mesh_object("Body", *uv_sphere())
+    box = box_cage("Box", size=3.0)
+    api.bind(body, box)
+    select(body)
+    assert bpy.ops.mvc_cage.generate_cage(vertex_count=40, margin=0.05) == {"FINISHED"}
+    cage = bpy.data.objects["Body_cage"]
+    assert body.mvc_cage.cage == box  # the panel's Cage field: still the first binding's
+    info = binding_info(body)
+    assert info["cage"] == "Box" and info["status"] == ""
+    rest = own_positions(body)
+    box.location = (0.5, 0.0, 0.0)
+    cage.location = (0.0, 0.0, 0.25)
+    bpy.context.view_layer.update()
+    np.testing.assert_allclose(evaluated_positions(body), rest + [0.5, 0.0, 0.25], atol=1e-5)
+
+
+def test_a_bind_that_fails_undoes_only_the_bindings_it_made(scene, monkeypatch):
+    body = mesh_object("Body", *uv_sphere())
+    cloth = mesh_object("Cloth", *uv_sphere(radius=1.1))
+    box = box_cage("Box", size=3.0)
+    api.bind(body, box)
+    other = box_cage("Other", size=4.0)
+    cloth.mvc_cage.cage = other  # set in the panel, not bound yet
+    select(body, cloth)
+    before = file_contents()
+    real_bind = bind_job.bind
+
+    def refuse_cloth(target, cage, **options):  # as the memory limit refuses a heavy mesh
+        if target == cloth:
+            raise bind_job.BindError("the bind needs 5,000 MiB, over the limit of 4,096 MiB")
+        return real_bind(target, cage, **options)
+
+    monkeypatch.setattr(bind_job, "bind", refuse_cloth)
+    with pytest.raises(RuntimeError, match="binding 'Cloth' failed: the bind needs 5,000 MiB"):
+        bpy.ops.mvc_cage.generate_cage(vertex_count=40, margin=0.05)
+    # No cage, Body's own binding as it was (and deforming), Cloth's Cage field as set.
+    assert file_contents() == before
+    rest = own_positions(body)
+    box.location = (0.5, 0.0, 0.0)
+    bpy.context.view_layer.update()
+    np.testing.assert_allclose(evaluated_positions(body), rest + [0.5, 0.0, 0.0], atol=1e-5)
+
+
+UNITS = {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "µm": 1e-6, "km": 1e3}
+
+
+def panel_margin_label() -> str | None:
+    """The Generate Cage panel's line about the automatic margin, as drawn for the active
+    object (None when there is none)."""
+    from sidebar_layout import draw_sidebar, labels
+
+    [panel] = [p for p in draw_sidebar(bpy.context.view_layer.objects.active)
+               if p.cls.bl_label == "Generate Cage"]
+    found = [text for text, _icon in labels(panel.layout) if "margin" in text.lower()]
+    return found[0] if found else None
+
+
+def shown_length(text: str) -> float:
+    number, unit = text.rsplit(" ", 1)
+    return float(number.split()[-1]) * UNITS[unit]
+
+
+def test_the_panel_says_what_the_automatic_margin_will_be(scene):
+    bpy.ops.mesh.primitive_monkey_add(size=2.0)
+    body = bpy.context.active_object
+    body.rotation_euler = (0.3, -0.5, 0.2)
+    body.scale = (1.0, 1.6, 0.7)
+    bpy.context.view_layer.update()
+    select(body)
+    assert bpy.context.scene.mvc_generate.margin == 0.0  # the field shows "0 m"
+    label = panel_margin_label()
+    assert label is not None and label.startswith("Automatic margin: "), label
+    report = api.generate_cage([body], vertex_count=40)
+    assert f"(margin {report['margin']:.4g})" in report["message"]
+    assert shown_length(label) == pytest.approx(report["margin"], rel=1e-3), (label, report)
+
+    # With clothes turned otherwise, the boxes give an upper bound, said so.
+    bpy.ops.mesh.primitive_torus_add(major_radius=1.1, minor_radius=0.15, location=(0, 0, -0.6))
+    cloth = bpy.context.active_object
+    cloth.rotation_euler = (0.0, 0.0, 0.7)
+    bpy.context.view_layer.update()
+    select(body, cloth)
+    label = panel_margin_label()
+    assert label.startswith("Automatic margin: at most "), label
+    margin = generation.GenerationJob([body, cloth], vertex_count=40).margin
+    assert shown_length(label) * (1 + 1e-3) >= margin and shown_length(label) < 1.5 * margin
+    # A margin typed in: no such line.
+    bpy.context.scene.mvc_generate.margin = 0.05
+    assert panel_margin_label() is None

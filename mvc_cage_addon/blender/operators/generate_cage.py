@@ -11,6 +11,7 @@ import bpy
 
 from ...core.errors import ComputationCancelled
 from .. import generate_cage
+from ..binding_status import binding_info
 from ..props import SYMMETRY_ITEMS
 from . import common
 from .job import TIMER_SECONDS
@@ -85,14 +86,17 @@ class MVC_CAGE_OT_generate_cage(bpy.types.Operator):
         job, self._job = self._job, None
         report = job.finish()
         cage = report["cage"]
-        for obj in job.objects:
+        # The Cage field of the meshes not bound yet (a bound mesh's field is its binding's
+        # cage: changing it would freeze that binding; Bind stacks the new cage over it).
+        fields = {obj: obj.mvc_cage.cage for obj in job.objects if binding_info(obj) is None}
+        for obj in fields:
             obj.mvc_cage.cage = cage
         if self.bind:
             try:
                 generate_cage.bind_to_cage(job.objects, cage)
             except generate_cage.CageGenerationError as error:
-                for obj in job.objects:
-                    obj.mvc_cage.cage = None
+                for obj, field in fields.items():
+                    obj.mvc_cage.cage = field
                 generate_cage.remove_cage(cage)
                 raise error
         self.report({"INFO"}, report["message"] + (", bound" if self.bind else ""))
