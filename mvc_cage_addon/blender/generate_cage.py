@@ -160,19 +160,25 @@ class GenerationJob:
         self.error: BaseException | None = None
         self._cancelled = threading.Event()
 
-    def _progress(self, fraction: float, stage: str) -> bool:
-        self.fraction, self.stage = fraction, stage
-        return not self._cancelled.is_set()
-
     def cancel(self) -> None:
         self._cancelled.set()
 
-    def run(self) -> None:
-        """Generate the cage (numpy only); errors are kept in self.error."""
+    def run(self, progress=None) -> None:
+        """Generate the cage (numpy only); errors are kept in self.error.  progress(fraction,
+        stage), when given, hears every step and may return False to cancel, as cancel() does;
+        self.fraction and self.stage follow the steps for a caller polling from another thread."""
+        cancelled = self._cancelled
+
+        def step(fraction: float, stage: str) -> bool:
+            self.fraction, self.stage = fraction, stage
+            if progress is not None and progress(fraction, stage) is False:
+                return False
+            return not cancelled.is_set()
+
         try:
             self.result = generate_cage(self.points_cage, self.triangles,
                                         vertex_count=self.vertex_count, margin=self.margin,
-                                        symmetry=self.symmetry, progress=self._progress)
+                                        symmetry=self.symmetry, progress=step)
         except BaseException as error:  # re-raised in the main thread by finish()
             self.error = error
 
@@ -261,13 +267,7 @@ def generate(objects, *, vertex_count: int = 150, margin: float | None = None,
     """
     job = GenerationJob(objects, vertex_count=vertex_count, margin=margin, symmetry=symmetry,
                         name=name)
-    if progress is not None:
-        cancelled = job._cancelled  # not job itself: a cycle would hold the meshes' arrays
-
-        def relay(fraction, stage):
-            return progress(fraction, stage) is not False and not cancelled.is_set()
-        job._progress = relay
-    job.run()
+    job.run(progress)
     report = job.finish()
     if bind:
         try:

@@ -62,8 +62,7 @@ class MVC_CAGE_OT_generate_cage(JobOperator, bpy.types.Operator):
     def step_job(self, context, interactive: bool) -> bool:
         job = self._job
         if not interactive:  # execute(): the whole generation here, a line per tenth headless
-            job._progress = self._reported_progress(context)
-            job.run()
+            job.run(self._reported_progress(context))
             return True
         self.progress(context)
         return not self._thread.is_alive()
