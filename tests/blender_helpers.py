@@ -52,6 +52,16 @@ def evaluated_positions(obj):
         evaluated.to_mesh_clear()
 
 
+def positions_per_frame(obj, frames) -> dict:
+    """{frame: (n,3) float64 evaluated positions of obj, object space} with the scene set to each
+    frame in turn (left at the last)."""
+    positions = {}
+    for frame in frames:
+        bpy.context.scene.frame_set(frame)
+        positions[frame] = evaluated_positions(obj)
+    return positions
+
+
 def own_positions(obj):
     buffer = np.empty(len(obj.data.vertices) * 3, dtype=np.float32)
     obj.data.vertices.foreach_get("co", buffer)
@@ -74,6 +84,26 @@ def add_shape_key(obj, name, positions, keys=()):
         key.value = value
         key.keyframe_insert("value", frame=frame)
     return key
+
+
+def drive_strength(target):
+    """A control Empty whose custom property "amount" (0 now) drives target.mvc_cage.strength,
+    as a rig's control does; returns it (see move_control)."""
+    control = bpy.data.objects.new("Control", None)
+    bpy.context.scene.collection.objects.link(control)
+    control["amount"] = 0.0
+    driver = target.driver_add("mvc_cage.strength").driver
+    driver.type = "AVERAGE"
+    variable = driver.variables.new()
+    variable.targets[0].id, variable.targets[0].data_path = control, '["amount"]'
+    return control
+
+
+def move_control(control, amount: float) -> None:
+    """The control's "amount" set and the scene updated, with no frame change (a rig posed)."""
+    control["amount"] = amount
+    control.update_tag()
+    bpy.context.view_layer.update()
 
 
 def add_camera(location, rotation=(np.pi / 2, 0.0, 0.0)):

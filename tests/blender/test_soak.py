@@ -277,8 +277,8 @@ def test_escape_cancels_the_interactive_bind(scene, monkeypatch):
         _job = None
         _owner = None
 
-    for name in ("_begin", "progress", "_end", "_fail", "_finish", "modal", "start_job",
-                 "step_job", "failure_line", "finish_job"):
+    for name in ("_begin", "progress", "percent", "_end", "_fail", "_finish", "modal",
+                 "start_job", "step_job", "cancel_job", "failure_line", "finish_job"):
         setattr(Driver, name, getattr(operator_class, name))
     driver = Driver()
     driver._begin(bpy.context)
