@@ -101,10 +101,10 @@ def sculpt_benchmark(quick: bool) -> None:
     print(f"\nGenerate Cage on a sculpt: armadillo subdivided {1 if quick else 3}x, noise 0.1% "
           "of the diagonal, 110 cage vertices")
     print(f"{'vertices':>9} {'triangles':>9} {'cage V':>6} {'seconds':>8} {'CPU s':>6} "
-          f"{'peak MB':>7} {'progress':>8} {'inside':>17} {'min dist/margin':>15}")
+          f"{'peak MiB':>8} {'progress':>8} {'inside':>17} {'min dist/margin':>15}")
     nearest_text = f"{nearest / result.margin:.2f}" if nearest < 2 * result.margin else ">= 2"
     print(f"{len(points):9d} {len(triangles):9d} {len(result.vertices):6d} {seconds:8.2f} "
-          f"{cpu:6.2f} {peak / 2 ** 20:7.0f} {len(reports):8d} "
+          f"{cpu:6.2f} {peak / 2 ** 20:8.0f} {len(reports):8d} "
           f"{f'{inside.sum()}/{len(points)}':>17} {nearest_text:>15}")
     print(f"{'':9} progress: {len(reports)} reports through {', '.join(stages)}, last "
           f"{reports[-1][0]:.2f}; stages (s): "
