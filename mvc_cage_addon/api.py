@@ -22,8 +22,10 @@ from .blender import fit as _fit
 from .blender import generate_cage as _generate_cage
 from .blender import handles as _handles
 from .blender import layers as _layers
+from .blender import live_rigidify as _live_rigidify
 from .blender import nodes as _nodes
 from .blender import rigidify as _rigidify
+from .blender import state as _state
 from .blender.bind_job import BindError
 from .blender.bind_job import bind as _bind
 from .blender.bind_job import unbind as _unbind
@@ -33,8 +35,8 @@ from .core.errors import DistortionError, RigidifyError
 
 __all__ = ["bind", "unbind", "binding_info", "cage_modifiers", "set_cage_settings", "BindError",
            "rigidify", "fit_cage", "add_handle", "distortion_maps", "fit_cage_frames",
-           "check_writable", "RigidifyError", "DistortionError", "generate_cage",
-           "CageGenerationError"]
+           "check_writable", "handles", "live_cages", "render_flags", "RigidifyError",
+           "DistortionError", "generate_cage", "CageGenerationError"]
 
 
 def bind(target, cage, *, allow_open: bool = False, memory_limit: int | None = None,
@@ -203,6 +205,26 @@ def add_handle(cage, location) -> object:
     matrix is the target, compared with its frame in the cage's space when it was added.
     Raises RigidifyError."""
     return _handles.add_handle(cage, location)
+
+
+def handles(cage) -> list:
+    """The handle Empties of a cage, by name."""
+    return _handles.handles(cage)
+
+
+def live_cages() -> list:
+    """The cages of this file with Live on (not those linked from a library)."""
+    return _live_rigidify.live_cages()
+
+
+def render_flags(clear: bool = False) -> list:
+    """[(frame, cage name, console line)] for each frame that a render (Render Animation, the
+    Alembic exporter) rendered a live cage without re-solving it, because a handle of it was
+    not in the render's depsgraph; clear=True empties the list after reading it."""
+    flags = list(_state.render_flags)
+    if clear:
+        _state.render_flags.clear()
+    return flags
 
 
 def distortion_maps(target, progress=None) -> dict:

@@ -25,6 +25,10 @@
              FILE.blend itself unless --output is given.
 
 MVC Cage modifiers are found by their node group, whatever their names.
+Live rigidify cages are re-solved on every frame (npz and shape keys set each frame as
+scene.frame_set does; the Alembic exporter's frame changes solve from its render evaluation, the
+live cages' handles enabled in renders meanwhile); an Alembic frame whose live cage could not be
+solved (a handle in a collection disabled in renders) stops the bake with exit code 1, naming it.
 Every frame is checked first: a frame whose binding reports a problem (a frozen or edited
 binding, a cage vertex NaN or infinite) or whose positions are not finite stops the bake with
 exit code 1, naming the frame. Outputs are written whole or not at
@@ -114,11 +118,14 @@ def baked_modifiers(api, target) -> list:
 class BakeSetup:
     """While baking: the target as the user had it before any shape-key bake (user_state), its
     MVC Cage modifiers on, earlier bakes' shape keys muted and, with later_off, the modifiers
-    after the last MVC Cage off in the viewport (so that the mesh keeps its vertex count);
-    everything is restored on exit."""
+    after the last MVC Cage off in the viewport (so that the mesh keeps its vertex count); with
+    live_handles, the handles of the live cages enabled in renders (a render's depsgraph holds
+    only what renders: a live cage re-solves there from its handles, and an Empty renders
+    nothing); everything is restored on exit."""
 
-    def __init__(self, api, targets, later_off: bool):
+    def __init__(self, api, targets, later_off: bool, live_handles: bool = False):
         self.api, self.targets, self.later_off = api, targets, later_off
+        self.live_handles = live_handles
         self.saved = []  # (object, attribute, value)
 
     def _set(self, owner, attribute, value):
@@ -143,6 +150,9 @@ class BakeSetup:
                 after = len(baked_modifiers(self.api, target))
                 for modifier in list(target.modifiers)[after:]:
                     self._set(modifier, "show_viewport", False)
+        for cage in self.api.live_cages() if self.live_handles else ():
+            for handle in self.api.handles(cage):
+                self._set(handle, "hide_render", False)
         return self
 
     def __exit__(self, *_):
@@ -245,7 +255,28 @@ def bake_npz(api, targets, frames, path: Path) -> None:
     print(f"wrote {path}", flush=True)
 
 
-def write_alembic(path: Path, targets, frames) -> None:
+def _frame_list(frames) -> str:
+    """'frame 3' or 'frames 2, 4' (whole frames without a decimal point)."""
+    shown = [f"{frame:g}" for frame in frames]
+    return ("frame " if len(shown) == 1 else "frames ") + ", ".join(shown)
+
+
+def check_render_flags(api) -> None:
+    """Stop (exit 1) when the Alembic exporter's frames left a live cage unsolved: the frames
+    and the cages named, with what to do."""
+    flags = api.render_flags(clear=True)
+    if flags:
+        cages = ", ".join(dict.fromkeys(f"'{name}'" for _, name, _ in flags))
+        frames = sorted({frame for frame, _, _ in flags})
+        raise _blend_files.Failure(
+            f"{_frame_list(frames)} would hold a stale pose of the live cage(s) {cages}: a handle "
+            "is not in the render's evaluation (in a collection disabled in renders or excluded "
+            "from the view layer, or not in the scene); nothing was written. Enable it in "
+            "renders, or key the cage's poses first (Key Result, or scripts/rigidify.py "
+            "--frames) and bake again")
+
+
+def write_alembic(api, path: Path, targets, frames) -> None:
     import bpy
 
     for obj in bpy.context.view_layer.objects:
@@ -254,11 +285,15 @@ def write_alembic(path: Path, targets, frames) -> None:
     with _blend_files.atomic_output(path, ".abc") as temporary:
         # What the render shows: its evaluation (the exporter's default), and a Subdivision at
         # the end of the stack applied rather than left to the reader (the default).
+        # Live cages re-solve in the exporter's frame changes (its depsgraph's handles); a frame
+        # that could not is named by the add-on (api.render_flags) and stops the bake.
+        api.render_flags(clear=True)
         result = bpy.ops.wm.alembic_export(filepath=str(temporary), start=frames[0],
                                            end=frames[-1], selected=True, apply_subdiv=True,
                                            evaluation_mode="RENDER", as_background_job=False)
         if "FINISHED" not in result:
             raise _blend_files.Failure(f"the Alembic exporter returned {sorted(result)}")
+        check_render_flags(api)
     print(f"wrote {Path(path).resolve()}", flush=True)
 
 
@@ -284,9 +319,9 @@ def main(argv: list[str]) -> None:
         if args.npz:
             bake_npz(api, targets, frames, args.npz)
         elif args.alembic:
-            with BakeSetup(api, targets, later_off=False):
+            with BakeSetup(api, targets, later_off=False, live_handles=True):
                 step_frames(api, targets, frames)
-                write_alembic(args.alembic, targets, frames)
+                write_alembic(api, args.alembic, targets, frames)
         else:
             import numpy as np
 

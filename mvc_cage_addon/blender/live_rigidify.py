@@ -110,25 +110,32 @@ def _frame(scene) -> float:
     return scene.frame_current + scene.frame_subframe
 
 
-def flag_render(depsgraph) -> list:
-    """A render's frame change after its solve: when frame_change_post runs, a render's
-    depsgraph can still hold the handles of the viewport's frame or of the frame rendered
-    before (Render Animation, the Alembic exporter), so a live solve for a render frame other
-    than the viewport's may be of the wrong frame: each live cage is named in one console line
-    on such frames.  Returns those lines."""
+def handles_not_evaluated(cage, depsgraph) -> list:
+    """The cage's handles that this depsgraph does not evaluate.  A render's depsgraph (Render
+    Animation, the Alembic exporter's) holds only the objects enabled in renders and what they
+    depend on: for a handle disabled in renders, evaluated_get returns the original object,
+    whose matrix is the viewport's (the last frame the viewport evaluated), not this frame's."""
+    return [handle for handle in handles(cage)
+            if not handle.evaluated_get(depsgraph).is_evaluated]
+
+
+def flag_render(depsgraph, cage, hidden: list, solved_at: float | None) -> str:
+    """The console line for a render frame whose live cage is not re-solved because some of its
+    handles are not in the render's depsgraph (solved_at: the viewport frame whose pose it
+    keeps); recorded in state.render_flags.  Returns it."""
     frame = _frame(depsgraph.scene)
-    lines = []
-    for cage in live_cages():
-        solved_at = state.live_frame.get(cage.session_uid)
-        if solved_at is not None and abs(solved_at - frame) < 1e-6:
-            continue  # the viewport's pose of this very frame: right
-        shown = f"frame {solved_at:g}" if solved_at is not None else "its last solve"
-        lines.append(f"MVC rigidify: render frame {frame:g}, live cage '{cage.name}': Live is "
-                     f"not reliably re-solved in renders, it may render as solved at {shown}: "
-                     f"key it (Key Result, or scripts/rigidify.py --frames) before rendering")
-    for line in lines:
-        print(line, flush=True)
-    return lines
+    pose = (f"the viewport's pose of frame {solved_at:g}" if solved_at is not None
+            else "its last solved pose")
+    names = ", ".join(f"'{handle.name}'" for handle in hidden)
+    handle_is = "handle " + names + " is" if len(hidden) == 1 else "handles " + names + " are"
+    line = (f"MVC rigidify: render frame {frame:g}, live cage '{cage.name}': not re-solved, its "
+            f"{handle_is} not in the render (disabled in renders, or in a collection that is), "
+            f"so it renders with {pose}: enable the handles in renders (an Empty renders "
+            f"nothing), or key the cage (Key Result, or scripts/rigidify.py --frames) before "
+            f"rendering")
+    state.render_flags.append((frame, cage.name, line))
+    print(line, flush=True)
+    return line
 
 
 def update_live(depsgraph, updates=None) -> list:
@@ -138,18 +145,32 @@ def update_live(depsgraph, updates=None) -> list:
     is not read; None: every live cage is checked (a frame change).  A solve leaves the pins
     where they are, so the update its own write causes finds the same state and stops there.
     Errors freeze the cage and are shown as its message.
+
+    In a render's depsgraph (its frame change runs these handlers with the render frame
+    evaluated) the handles are read there, so each frame is solved for itself; a cage the
+    render does not evaluate is left alone, and one with a handle outside the render is not
+    solved and is named in a console line (flag_render) on each frame change.
     """
     rendering = depsgraph.mode == "RENDER"
     if updates is not None:
         updates = list(updates)
         add_live_cages(updates)
     written = []
-    frame = _frame(depsgraph.scene)
     for cage in live_cages():
         if cage.mode == "EDIT":
             continue  # the edit mesh is written by the operator, not on every update
-        if updates is None and not rendering:  # a frame change: the pose is of this frame
-            state.live_frame[cage.session_uid] = frame
+        if rendering:
+            if not cage.evaluated_get(depsgraph).is_evaluated:
+                continue  # nothing in this render reads the cage
+            hidden = handles_not_evaluated(cage, depsgraph)
+            if hidden:  # their matrices here are the viewport's: a solve would be wrong
+                solved_at = state.live_frame.get(cage.session_uid)
+                if updates is None and (solved_at is None
+                                        or abs(solved_at - _frame(depsgraph.scene)) > 1e-6):
+                    flag_render(depsgraph, cage, hidden, solved_at)
+                continue  # (the viewport's pose of this very frame is right: a still)
+        else:
+            state.live_frame[cage.session_uid] = _frame(depsgraph.scene)
         last = state.live_solved.get(cage.session_uid)
         if not _live_may_have_changed(cage, last, updates):
             continue
@@ -167,6 +188,4 @@ def update_live(depsgraph, updates=None) -> list:
             print(f"MVC rigidify: live, '{cage.name}': {error}", flush=True)
             continue
         written.append(cage)
-    if rendering and updates is None:
-        flag_render(depsgraph)
     return written

@@ -110,9 +110,12 @@ distortion: dict[int, DistortionState] = {}
 solvers: OrderedDict = OrderedDict()
 # cage.session_uid -> what its last live solve was for
 live_solved: dict[int, LiveSolve] = {}
-# cage.session_uid -> the frame (with subframe) its live pose was last checked at in the
-# viewport: the pose a render of another frame shows (live_rigidify.flag_render)
+# cage.session_uid -> the frame (with subframe) the viewport last checked its live pose at: a
+# render of that frame shows it right even when the render cannot re-solve it
 live_frame: dict[int, float] = {}
+# (frame, cage name, console line) for each render frame a live cage was not re-solved in
+# (live_rigidify.flag_render), in order; scripts/bake.py empties it and reads it
+render_flags: list = []
 # cage.session_uid -> the cages with Live on (None: not known, found in bpy.data on next use);
 # kept by the Live setting's update and the depsgraph's new objects, so that an update does not
 # scan every object of the file
@@ -135,6 +138,7 @@ def clear_on_undo() -> None:
     distortion.clear()
     live_solved.clear()
     live_frame.clear()
+    render_flags.clear()
     job_errors.clear()
 
 
