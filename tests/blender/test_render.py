@@ -15,11 +15,13 @@ from blender_helpers import (  # noqa: E402
     evaluated_positions,
     image_pixels,
     own_positions,
+    positions_per_frame,
     sphere_target,
     workbench_render,
 )
 
 from mvc_cage_addon import api  # noqa: E402
+from mvc_cage_addon.blender.mesh_data import mesh_vertices  # noqa: E402
 
 
 def render(path):
@@ -109,11 +111,45 @@ def test_animation_render_follows_a_keyed_strength(scene, tmp_path):
     np.testing.assert_allclose(own_positions(target), evaluated_positions(target), atol=1e-5)
 
 
-def test_animation_render_flags_each_frame_a_live_cage_is_not_solved_for(scene, tmp_path,
-                                                                           capsys):
-    """Live rigidify is not reliably re-solved in renders: an animation render of frames 2-4
-    from the viewport at frame 3 names the live cage on frames 2 and 4 (rendered with frame 3's
-    pose), and frame 3, rendered right, is not named."""
+class PositionProbe(bpy.types.RenderEngine):
+    """A render engine that renders nothing and keeps, for each frame it renders, the evaluated
+    positions of the objects named in PositionProbe.names from the render's own depsgraph (what
+    any engine draws)."""
+
+    bl_idname = "MVC_TEST_POSITION_PROBE"
+    bl_label = "Position probe"
+    names: tuple = ()
+    seen: dict = {}
+
+    def render(self, depsgraph):
+        frame = depsgraph.scene.frame_current
+        for name in self.names:
+            evaluated = bpy.data.objects[name].evaluated_get(depsgraph)
+            try:
+                PositionProbe.seen[frame, name] = mesh_vertices(evaluated.to_mesh())
+            finally:
+                evaluated.to_mesh_clear()
+        result = self.begin_result(0, 0, 4, 4)
+        self.end_result(result)
+
+
+@pytest.fixture
+def probe(scene):
+    """Renders through PositionProbe at 4x4 pixels; yields {(frame, name): (n,3) positions}."""
+    bpy.utils.register_class(PositionProbe)
+    PositionProbe.seen = {}
+    render = bpy.context.scene.render
+    render.engine = PositionProbe.bl_idname
+    render.resolution_x = render.resolution_y = 4
+    try:
+        yield PositionProbe.seen
+    finally:
+        bpy.utils.unregister_class(PositionProbe)
+
+
+def live_cage_scene(handle_hide_render: bool):
+    """Target bound to a box Cage with Live on, its bottom pinned, one handle moving up and to
+    the side from frame 1 to 5."""
     target, cage = sphere_target(), box_cage(size=2.0)
     cage.hide_render = True
     api.bind(target, cage)
@@ -121,29 +157,64 @@ def test_animation_render_flags_each_frame_a_live_cage_is_not_solved_for(scene, 
     cage.vertex_groups.new(name="mvc_pin").add(np.flatnonzero(rest[:, 2] < 0).tolist(), 1.0,
                                                "REPLACE")
     handle = api.add_handle(cage, (0.0, 0.0, 0.6))
-    handle.hide_render = True
+    handle.hide_render = handle_hide_render
     handle.keyframe_insert("location", frame=1)
     handle.location = (0.6, 0.0, 0.8)
     handle.keyframe_insert("location", frame=5)
     cage.mvc_rigidify.live = True
     add_camera((0.0, -5.0, 0.0))
+    return target, cage
+
+
+def render_animation(frames, tmp_path, capsys) -> list[str]:
+    """An animation render of frames (first, last), as `blender -b -a`; returns the add-on's
+    lines about live cages."""
     scene_ = bpy.context.scene
-    scene_.frame_set(3)
-    still = render(tmp_path / "still_3.png")
-    capsys.readouterr()
-    scene_.frame_start, scene_.frame_end = 2, 4
+    scene_.frame_start, scene_.frame_end = frames
     scene_.render.filepath = str(tmp_path / "frame_####")
+    capsys.readouterr()
     bpy.ops.render.render(animation=True)
-    lines = [line for line in capsys.readouterr().out.splitlines()
-             if line.startswith("MVC rigidify: render frame")]
-    assert lines == [f"MVC rigidify: render frame {frame}, live cage 'Cage': Live is not "
-                     "reliably re-solved in renders, it may render as solved at frame 3: key "
-                     "it (Key Result, or scripts/rigidify.py --frames) before rendering"
+    return [line for line in capsys.readouterr().out.splitlines()
+            if line.startswith("MVC rigidify: render frame")]
+
+
+def test_animation_render_solves_a_live_cage_for_each_frame(probe, tmp_path, capsys):
+    """Frames 1-3 rendered from the viewport at frame 2: each frame's target, in the render's
+    own evaluation, is where scene.frame_set(frame) puts it in the viewport, and no line is
+    printed."""
+    live_cage_scene(handle_hide_render=False)
+    viewport = positions_per_frame(bpy.data.objects["Target"], (1, 2, 3))
+    assert np.abs(viewport[1] - viewport[3]).max() > 0.05  # the handle moves the target
+    bpy.context.scene.frame_set(2)
+    PositionProbe.names = ("Target",)
+    assert render_animation((1, 3), tmp_path, capsys) == []
+    for frame in (1, 2, 3):
+        assert np.abs(probe[frame, "Target"] - viewport[frame]).max() < 1e-5, frame
+    # The viewport gets its own frame's pose back.
+    np.testing.assert_allclose(evaluated_positions(bpy.data.objects["Target"]), viewport[2],
+                               atol=1e-5)
+
+
+def test_animation_render_names_each_frame_a_live_cage_cannot_be_solved_in(probe, tmp_path,
+                                                                           capsys):
+    """The handle disabled in renders is not in the render's evaluation (its matrix there is
+    the viewport's): frames 2-4 rendered from the viewport at frame 3 name the cage and the
+    handle on frames 2 and 4, which render frame 3's pose as the line says; frame 3 is right
+    and not named."""
+    live_cage_scene(handle_hide_render=True)
+    target = bpy.data.objects["Target"]
+    viewport = positions_per_frame(target, (2, 3, 4))
+    bpy.context.scene.frame_set(3)
+    PositionProbe.names = ("Target",)
+    lines = render_animation((2, 4), tmp_path, capsys)
+    assert lines == [f"MVC rigidify: render frame {frame}, live cage 'Cage': not re-solved, its "
+                     "handle 'MVC Handle' is not in the render (disabled in renders, or in a "
+                     "collection that is), so it renders with the viewport's pose of frame 3: "
+                     "enable the handles in renders (an Empty renders nothing), or key the cage "
+                     "(Key Result, or scripts/rigidify.py --frames) before rendering"
                      for frame in (2, 4)]
-    middle = image_pixels(tmp_path / "frame_0003.png", 160, 120)
-    assert np.abs(middle - still).max() <= 0.02  # the frame not named renders right
-    # The viewport still solves every frame: the handle's motion moves the cage.
-    scene_.frame_set(2)
-    at_2 = evaluated_positions(cage)
-    scene_.frame_set(4)
-    assert np.abs(evaluated_positions(cage) - at_2).max() > 0.05
+    for frame in (2, 3, 4):
+        assert np.abs(probe[frame, "Target"] - viewport[3]).max() < 1e-5, frame
+    assert np.abs(viewport[2] - viewport[3]).max() > 0.05  # so frames 2 and 4 are wrong
+    # The viewport still solves every frame.
+    assert np.abs(positions_per_frame(target, (4,))[4] - viewport[4]).max() < 1e-5
