@@ -26,14 +26,18 @@ _solving_live = False
 
 def _solve_live(depsgraph, updates=None) -> None:
     """Solve the live cages (those whose inputs are among the depsgraph's updates; all of them
-    when None); the cage writes are evaluated before returning, so that the bound targets show
-    this frame's solved cage (no one-frame lag)."""
+    when None), so that the bound targets show the cage solved in the same update (no
+    one-frame lag): after a depsgraph update the cage writes are evaluated before returning;
+    after a frame change the targets read the poses written (state.live_pending) instead, as a
+    depsgraph update nested in a frame change makes Blender (4.3, 5.0) crash at the next frame
+    change when an object's visibility was keyed in the session (BKE_object_eval_eval_base_flags);
+    Blender evaluates the writes in the frame change's second pass."""
     global _solving_live
     if _solving_live:
         return  # the evaluation of our own writes
     _solving_live = True
     try:
-        if live_rigidify.update_live(depsgraph, updates):
+        if live_rigidify.update_live(depsgraph, updates) and updates is not None:
             depsgraph.update()
     finally:
         _solving_live = False
@@ -49,8 +53,11 @@ def on_depsgraph_update(scene, depsgraph):
 @persistent
 def on_frame_change(scene, depsgraph):
     animated_settings.on_frame_change(depsgraph)
-    _solve_live(depsgraph)
-    live_update.update_all(scene, depsgraph)
+    try:
+        _solve_live(depsgraph)
+        live_update.update_all(scene, depsgraph)
+    finally:
+        state.live_pending.clear()
 
 
 @persistent

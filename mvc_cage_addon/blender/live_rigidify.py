@@ -142,7 +142,8 @@ def update_live(depsgraph, updates=None) -> list:
     """Re-solve every live cage whose handles or pins changed; returns the cages written.
 
     updates: the depsgraph's ID updates, so that a cage none of whose inputs was re-evaluated
-    is not read; None: every live cage is checked (a frame change).  A solve leaves the pins
+    is not read; None: every live cage is checked (a frame change), and the poses written are
+    kept in state.live_pending for the targets of this frame change.  A solve leaves the pins
     where they are, so the update its own write causes finds the same state and stops there.
     Errors freeze the cage and are shown as its message.
 
@@ -182,10 +183,12 @@ def update_live(depsgraph, updates=None) -> list:
         if last is not None and last.constraints == constraints.constraints:
             continue
         try:
-            rigidify(cage, depsgraph=depsgraph)
+            result = rigidify(cage, depsgraph=depsgraph)
         except RigidifyError as error:
             cage.mvc_rigidify.message = f"live: {error}"
             print(f"MVC rigidify: live, '{cage.name}': {error}", flush=True)
             continue
+        if updates is None:  # a frame change: the targets follow the written pose itself
+            state.live_pending[cage.session_uid] = np.asarray(result["vertices"], np.float64)
         written.append(cage)
     return written

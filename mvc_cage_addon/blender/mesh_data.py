@@ -8,6 +8,7 @@ import bmesh
 import bpy
 import numpy as np
 
+from . import state
 from .storage import fingerprint
 
 
@@ -93,7 +94,11 @@ def read_cage(cage: bpy.types.Object, depsgraph, expected_topology: str | None =
         wanted = expected_topology if expected_topology is not None else topology(cage.data)
         if evaluated_key == wanted:
             triangles = mesh_triangles(mesh) if triangulate else None
-            return CageMesh(mesh_vertices(mesh), "evaluated", evaluated_key, triangles)
+            # A live pose written in this frame change is not evaluated yet (handlers.py).
+            pending = state.live_pending.get(cage.session_uid)
+            if pending is None or len(pending) != len(mesh.vertices):
+                pending = mesh_vertices(mesh)
+            return CageMesh(pending, "evaluated", evaluated_key, triangles)
     finally:
         cage_eval.to_mesh_clear()
     own = cage.data

@@ -113,6 +113,10 @@ live_solved: dict[int, LiveSolve] = {}
 # cage.session_uid -> the frame (with subframe) the viewport last checked its live pose at: a
 # render of that frame shows it right even when the render cannot re-solve it
 live_frame: dict[int, float] = {}
+# cage.session_uid -> (V,3) float64 cage-local positions a live solve wrote during this frame
+# change, not evaluated yet: the targets follow them (mesh_data.read_cage) within the same
+# frame change; emptied when the handler ends
+live_pending: dict = {}
 # (frame, cage name, console line) for each render frame a live cage was not re-solved in
 # (live_rigidify.flag_render), in order; scripts/bake.py empties it and reads it
 render_flags: list = []
@@ -138,6 +142,7 @@ def clear_on_undo() -> None:
     distortion.clear()
     live_solved.clear()
     live_frame.clear()
+    live_pending.clear()
     render_flags.clear()
     job_errors.clear()
 

@@ -139,3 +139,4 @@ def test_alembic_that_cannot_solve_a_frame_exits_1_naming_the_frames(scene, tmp_
             "in the render's evaluation") in out
     assert "Key Result, or scripts/rigidify.py --frames" in out
     assert not abc.exists() and not [p for p in tmp_path.iterdir() if ".partial" in p.name]
+

@@ -1,0 +1,71 @@
+# SPDX-FileCopyrightText: 2026 MVC Cage Deform developers
+#
+# SPDX-License-Identifier: GPL-3.0-or-later
+
+"""Live rigidify on frame changes beside an object whose visibility is keyed, from what the
+user sees: scene.frame_set(f) over the frames ends (no crash) and the target is where the
+cage solved at each frame puts it, with no one-frame lag.  Run in a fresh process: a nested
+depsgraph update in a frame change crashed Blender there at the next frame change."""
+
+import json
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from child_process import ROOT, run_python  # noqa: E402
+
+FRAMES = (1, 2, 3, 4)
+
+SCRIPT = r"""
+import json, sys
+sys.path[:0] = [{root!r}, {tests!r}, {tests_blender!r}]
+import bpy, numpy as np
+import mvc_cage_addon
+mvc_cage_addon.register()
+from blender_helpers import evaluated_positions
+from mvc_cage_addon import api
+from test_scripts_bake_live import live_shot
+live_shot({path!r})
+if {blinker!r}:
+    # Keyed in this session, as a user keys the eye or camera icon: hidden until frame 3.
+    blinker = bpy.data.objects.new("Blinker", None)
+    bpy.context.scene.collection.objects.link(blinker)
+    for frame, hidden in ((1, True), (3, False)):
+        blinker.hide_render = blinker.hide_viewport = hidden
+        blinker.keyframe_insert("hide_render", frame=frame)
+        blinker.keyframe_insert("hide_viewport", frame=frame)
+seen = {{}}
+for frame in {frames!r}:
+    bpy.context.scene.frame_set(frame)
+    seen[frame] = evaluated_positions(bpy.data.objects["Target"]).tolist()
+# Each frame's pose solved in a depsgraph update instead (Live turned on at that frame): what
+# the target must show there.
+cage, target = bpy.data.objects["Cage"], bpy.data.objects["Target"]
+cage.mvc_rigidify.live = False
+expected = {{}}
+for frame in {frames!r}:
+    bpy.context.scene.frame_set(frame)
+    cage.mvc_rigidify.live = True
+    bpy.context.view_layer.update()
+    cage.mvc_rigidify.live = False
+    expected[frame] = evaluated_positions(target).tolist()
+print("RESULT " + json.dumps({{"seen": seen, "expected": expected}}), flush=True)
+"""
+
+
+@pytest.mark.parametrize("blinker", [False, True])
+def test_frame_changes_beside_a_keyed_visibility_solve_each_frame(scene, tmp_path, blinker):
+    script = SCRIPT.format(root=str(ROOT), tests=str(ROOT / "tests"),
+                           tests_blender=str(ROOT / "tests" / "blender"),
+                           path=str(tmp_path / "live.blend"), blinker=blinker, frames=FRAMES)
+    done = run_python(script, cwd=tmp_path)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    (line,) = [line for line in done.stdout.splitlines() if line.startswith("RESULT ")]
+    result = json.loads(line[len("RESULT "):])
+    seen = {int(k): np.array(v) for k, v in result["seen"].items()}
+    expected = {int(k): np.array(v) for k, v in result["expected"].items()}
+    assert np.abs(seen[1] - seen[4]).max() > 0.05  # the handle moves the target
+    for frame in FRAMES:
+        assert np.abs(seen[frame] - expected[frame]).max() < 1e-5, frame
