@@ -11,6 +11,8 @@
     api.cage_modifiers(target)          # the MVC Cage modifiers, in stack order
     api.bind(target, head_cage, modifier=None)  # a second cage: stacked, a modifier of its own
     api.rigidify(cage, rigidity=1.0)    # dict, raises api.RigidifyError with a message
+    api.handles(cage), api.live_cages()  # a cage's handle Empties; the cages with Live on
+    api.render_flags(clear=True)        # render frames a live cage could not be re-solved in
     api.fit_cage(target, shape_key="Smile")  # dict
     report = api.generate_cage([body], vertex_count=150)  # dict, report["cage"] the new object
 """

@@ -193,6 +193,18 @@ def test_animation_render_solves_a_live_cage_for_each_frame(probe, tmp_path, cap
     # The viewport gets its own frame's pose back.
     np.testing.assert_allclose(evaluated_positions(bpy.data.objects["Target"]), viewport[2],
                                atol=1e-5)
+    # As pictures: Workbench frames 1 and 3 of an animation render are the stills (F12) of
+    # those frames set in the viewport.
+    stills = {}
+    for frame in (1, 3):
+        bpy.context.scene.frame_set(frame)
+        stills[frame] = render(tmp_path / f"still_{frame}.png")
+    bpy.context.scene.frame_set(2)
+    render_animation((1, 3), tmp_path, capsys)
+    for frame in (1, 3):
+        image = image_pixels(tmp_path / f"frame_{frame:04d}.png", 160, 120)
+        assert np.abs(image - stills[frame]).max() <= 0.02, frame
+    assert silhouette_columns(stills[3])[1] - silhouette_columns(stills[1])[1] > 3
 
 
 def test_animation_render_names_each_frame_a_live_cage_cannot_be_solved_in(probe, tmp_path,
