@@ -27,8 +27,9 @@
 MVC Cage modifiers are found by their node group, whatever their names.
 Live rigidify cages are re-solved on every frame (npz and shape keys set each frame as
 scene.frame_set does; the Alembic exporter's frame changes solve from its render evaluation, the
-live cages' handles enabled in renders meanwhile); an Alembic frame whose live cage could not be
-solved (a handle in a collection disabled in renders) stops the bake with exit code 1, naming it.
+live cages' handles and their collections enabled in renders meanwhile); an Alembic frame whose
+live cage could not be solved (a handle in a collection excluded from the view layer) stops the
+bake with exit code 1, naming it.
 Every frame is checked first: a frame whose binding reports a problem (a frozen or edited
 binding, a cage vertex NaN or infinite) or whose positions are not finite stops the bake with
 exit code 1, naming the frame. Outputs are written whole or not at
@@ -115,13 +116,31 @@ def baked_modifiers(api, target) -> list:
     return modifiers[:modifiers.index(cages[-1]) + 1] if cages else []
 
 
+def collections_holding(obj) -> list:
+    """The scene's collections (nested ones with their parents) on the way to obj, those this
+    file may change."""
+    import bpy
+
+    found = []
+
+    def walk(collection, path):
+        if collection.objects.get(obj.name) == obj:
+            found.extend(c for c in path if c not in found)
+        for child in collection.children:
+            walk(child, path + [child])
+
+    walk(bpy.context.scene.collection, [])
+    return [c for c in found if c.library is None and c.override_library is None]
+
+
 class BakeSetup:
     """While baking: the target as the user had it before any shape-key bake (user_state), its
     MVC Cage modifiers on, earlier bakes' shape keys muted and, with later_off, the modifiers
     after the last MVC Cage off in the viewport (so that the mesh keeps its vertex count); with
-    live_handles, the handles of the live cages enabled in renders (a render's depsgraph holds
-    only what renders: a live cage re-solves there from its handles, and an Empty renders
-    nothing); everything is restored on exit."""
+    live_handles, the handles of the live cages and the collections holding them enabled in
+    renders (a render's depsgraph holds only what renders: a live cage re-solves there from
+    its handles; an Empty renders nothing and the exporter writes the targets only); everything
+    is restored on exit."""
 
     def __init__(self, api, targets, later_off: bool, live_handles: bool = False):
         self.api, self.targets, self.later_off = api, targets, later_off
@@ -153,6 +172,8 @@ class BakeSetup:
         for cage in self.api.live_cages() if self.live_handles else ():
             for handle in self.api.handles(cage):
                 self._set(handle, "hide_render", False)
+                for collection in collections_holding(handle):
+                    self._set(collection, "hide_render", False)
         return self
 
     def __exit__(self, *_):
@@ -270,10 +291,9 @@ def check_render_flags(api) -> None:
         frames = sorted({frame for frame, _, _ in flags})
         raise _blend_files.Failure(
             f"{_frame_list(frames)} would hold a stale pose of the live cage(s) {cages}: a handle "
-            "is not in the render's evaluation (in a collection disabled in renders or excluded "
-            "from the view layer, or not in the scene); nothing was written. Enable it in "
-            "renders, or key the cage's poses first (Key Result, or scripts/rigidify.py "
-            "--frames) and bake again")
+            "is not in the render's evaluation (in a collection excluded from the view layer, "
+            "or not in the scene); nothing was written. Include it, or key the cage's poses "
+            "first (Key Result, or scripts/rigidify.py --frames) and bake again")
 
 
 def write_alembic(api, path: Path, targets, frames) -> None:

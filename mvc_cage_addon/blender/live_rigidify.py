@@ -138,6 +138,19 @@ def flag_render(depsgraph, cage, hidden: list, solved_at: float | None) -> str:
     return line
 
 
+def _flag_viewport(cage, hidden: list) -> None:
+    """The cage's message, and a console line when it changes, for a viewport update that does
+    not solve the cage because some of its handles are not in the viewport's evaluation."""
+    names = ", ".join(f"'{handle.name}'" for handle in hidden)
+    handle_is = "handle " + names + " is" if len(hidden) == 1 else "handles " + names + " are"
+    message = (f"live: not re-solved, its {handle_is} not in the viewport (disabled in "
+               f"viewports, or in a collection that is or is excluded): enable it, or switch "
+               f"Live off")
+    if cage.mvc_rigidify.message != message:
+        cage.mvc_rigidify.message = message
+        print(f"MVC rigidify: '{cage.name}': {message}", flush=True)
+
+
 def update_live(depsgraph, updates=None) -> list:
     """Re-solve every live cage whose handles or pins changed; returns the cages written.
 
@@ -150,7 +163,9 @@ def update_live(depsgraph, updates=None) -> list:
     In a render's depsgraph (its frame change runs these handlers with the render frame
     evaluated) the handles are read there, so each frame is solved for itself; a cage the
     render does not evaluate is left alone, and one with a handle outside the render is not
-    solved and is named in a console line (flag_render) on each frame change.
+    solved and is named in a console line (flag_render) on each frame change.  Likewise in the
+    viewport, a handle outside its evaluation (disabled in viewports) stops the cage's solves,
+    said in its message (_flag_viewport).
     """
     rendering = depsgraph.mode == "RENDER"
     if updates is not None:
@@ -175,6 +190,11 @@ def update_live(depsgraph, updates=None) -> list:
         last = state.live_solved.get(cage.session_uid)
         if not _live_may_have_changed(cage, last, updates):
             continue
+        if not rendering:
+            hidden = handles_not_evaluated(cage, depsgraph)
+            if hidden:  # their matrices are of the last time they were evaluated
+                _flag_viewport(cage, hidden)
+                continue
         try:
             constraints = _live_constraints(cage, depsgraph)
         except ReferenceError:

@@ -69,3 +69,31 @@ def test_frame_changes_beside_a_keyed_visibility_solve_each_frame(scene, tmp_pat
     assert np.abs(seen[1] - seen[4]).max() > 0.05  # the handle moves the target
     for frame in FRAMES:
         assert np.abs(seen[frame] - expected[frame]).max() < 1e-5, frame
+
+
+def test_a_handle_disabled_in_viewports_stops_the_live_solve_and_says_so(scene, tmp_path,
+                                                                         capfd):
+    """The viewport does not evaluate a handle disabled in viewports (its matrix is of the last
+    frame it was evaluated at): frame changes leave the cage as it is, its message and one
+    console line name the handle, and enabling it solves the frame again."""
+    from blender_helpers import evaluated_positions, positions_per_frame
+    from test_scripts_bake_live import live_shot
+
+    live_shot(tmp_path / "live.blend")
+    target, cage = bpy.data.objects["Target"], bpy.data.objects["Cage"]
+    handle = bpy.data.objects["MVC Handle"]
+    solved = positions_per_frame(target, (1, 4))  # left at frame 4
+    handle.hide_viewport = True
+    capfd.readouterr()
+    bpy.context.scene.frame_set(1)
+    assert np.abs(evaluated_positions(target) - solved[4]).max() < 1e-5  # not re-solved
+    bpy.context.scene.frame_set(2)
+    message = ("live: not re-solved, its handle 'MVC Handle' is not in the viewport (disabled "
+               "in viewports, or in a collection that is or is excluded): enable it, or switch "
+               "Live off")
+    assert cage.mvc_rigidify.message == message
+    assert capfd.readouterr().out.count(f"MVC rigidify: 'Cage': {message}") == 1
+    handle.hide_viewport = False
+    bpy.context.scene.frame_set(1)
+    assert np.abs(evaluated_positions(target) - solved[1]).max() < 1e-5
+    assert not cage.mvc_rigidify.message.startswith("live: not re-solved")

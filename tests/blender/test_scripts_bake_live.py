@@ -45,13 +45,18 @@ def live_shot(path: Path, handle_hidden: str = "") -> Path:
     handle.keyframe_insert("location", frame=4)
     if handle_hidden == "object":
         handle.hide_render = True
-    elif handle_hidden == "collection":
-        collection = bpy.data.collections.new("Rig")
-        bpy.context.scene.collection.children.link(collection)
+    elif handle_hidden in ("collection", "excluded"):
+        # In Controls, inside Rig: Rig disabled in renders, or excluded from the view layer.
+        rig, controls = bpy.data.collections.new("Rig"), bpy.data.collections.new("Controls")
+        bpy.context.scene.collection.children.link(rig)
+        rig.children.link(controls)
         for owner in list(handle.users_collection):
             owner.objects.unlink(handle)
-        collection.objects.link(handle)
-        collection.hide_render = True
+        controls.objects.link(handle)
+        if handle_hidden == "collection":
+            rig.hide_render = True
+        else:
+            bpy.context.view_layer.layer_collection.children["Rig"].exclude = True
     cage.mvc_rigidify.live = True
     bpy.context.scene.frame_set(3)
     bpy.ops.wm.save_as_mainfile(filepath=str(path))
@@ -109,11 +114,12 @@ def alembic_positions(path: Path, abc: Path) -> dict:
             for frame, positions in positions_per_frame(imported, FRAMES).items()}
 
 
-@pytest.mark.parametrize("handle_hidden", ["", "object"])
+@pytest.mark.parametrize("handle_hidden", ["", "object", "collection"])
 def test_alembic_holds_each_frame_solved_as_the_viewport_does(scene, tmp_path, capfd,
                                                               handle_hidden):
-    """Also with the handle disabled in renders (the exporter's evaluation would not hold it):
-    the bake enables it in renders meanwhile and gives it back disabled."""
+    """Also with the handle, or a collection holding it, disabled in renders (the exporter's
+    evaluation would not hold it): the bake enables them in renders meanwhile and gives them
+    back disabled."""
     shot = live_shot(tmp_path / "live.blend", handle_hidden)
     expected = viewport_positions(shot)
     abc = tmp_path / "shot.abc"
@@ -121,22 +127,24 @@ def test_alembic_holds_each_frame_solved_as_the_viewport_does(scene, tmp_path, c
     assert code == 0, out
     assert "MVC rigidify: render frame" not in out
     assert bpy.data.objects["MVC Handle"].hide_render == (handle_hidden == "object")
+    rig = bpy.data.collections.get("Rig")
+    assert (rig is not None and rig.hide_render) == (handle_hidden == "collection")
     exported = alembic_positions(shot, abc)
     for frame in FRAMES:
         assert np.abs(exported[frame] - expected[frame]).max() < TOLERANCE, frame
 
 
 def test_alembic_that_cannot_solve_a_frame_exits_1_naming_the_frames(scene, tmp_path, capfd):
-    """The handle in a collection disabled in renders: the exporter's frames other than the
-    last one the bake's check set (4) would hold frame 4's pose; nothing is written, and the
-    line says what to do."""
-    shot = live_shot(tmp_path / "live.blend", handle_hidden="collection")
+    """The handle in a collection excluded from the view layer: the exporter's frames other
+    than the last one the bake's check set (4) would hold frame 4's pose; nothing is written,
+    and the line says what to do."""
+    shot = live_shot(tmp_path / "live.blend", handle_hidden="excluded")
     abc = tmp_path / "shot.abc"
     code, out = bake(shot, ["--alembic", str(abc)], capfd)
     assert code == 1, out
     assert "render frame 2, live cage 'Cage': not re-solved, its handle 'MVC Handle'" in out
     assert ("frames 1, 2, 3 would hold a stale pose of the live cage(s) 'Cage': a handle is not "
-            "in the render's evaluation") in out
+            "in the render's evaluation (in a collection excluded from the view layer") in out
     assert "Key Result, or scripts/rigidify.py --frames" in out
     assert not abc.exists() and not [p for p in tmp_path.iterdir() if ".partial" in p.name]
 
