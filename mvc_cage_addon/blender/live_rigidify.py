@@ -21,6 +21,9 @@ from .cage_pose import pinned_vertices
 from .handles import handles
 from .rigidify import rigidify
 
+# The render flags kept for api.render_flags (scripts/bake.py empties them before each export).
+RENDER_FLAGS_KEPT = 100_000
+
 
 def live_cages() -> list:
     """The cages with Live on (local ones: linked data is not written), from the set kept in
@@ -134,6 +137,7 @@ def flag_render(depsgraph, cage, hidden: list, solved_at: float | None) -> str:
             f"nothing), or key the cage (Key Result, or scripts/rigidify.py --frames) before "
             f"rendering")
     state.render_flags.append((frame, cage.name, line))
+    del state.render_flags[:-RENDER_FLAGS_KEPT]  # a long session's renders: the latest only
     print(line, flush=True)
     return line
 
