@@ -17,15 +17,6 @@ from . import common
 from .job import JobOperator
 
 
-def _selected_meshes(context) -> list:
-    """The selected mesh objects, the active one first (it names and places the cage)."""
-    selected = [obj for obj in context.selected_objects if obj.type == "MESH"]
-    active = context.active_object
-    if active is not None and active.type == "MESH":
-        selected = [active] + [obj for obj in selected if obj != active]
-    return selected
-
-
 class MVC_CAGE_OT_generate_cage(JobOperator, bpy.types.Operator):
     """Generate a closed cage around the selected meshes, every vertex inside it at the margin
     (Esc cancels)"""
@@ -50,7 +41,7 @@ class MVC_CAGE_OT_generate_cage(JobOperator, bpy.types.Operator):
             context.active_object is not None and context.active_object.type == "MESH")
 
     def start_job(self, context):
-        objects = _selected_meshes(context)
+        objects = generate_cage.selected_meshes(context)
         for obj in objects:
             if obj.mode == "EDIT":
                 obj.update_from_editmode()
