@@ -29,7 +29,8 @@ from mvc_cage_addon import api
 from test_scripts_bake_live import live_shot
 live_shot({path!r})
 if {blinker!r}:
-    # Keyed in this session, as a user keys the eye or camera icon: hidden until frame 3.
+    # Visibility keyed in the running Blender (not read from a file), as a user keys the eye or
+    # camera icon: hidden until frame 3.
     blinker = bpy.data.objects.new("Blinker", None)
     bpy.context.scene.collection.objects.link(blinker)
     for frame, hidden in ((1, True), (3, False)):
