@@ -117,20 +117,13 @@ def baked_modifiers(api, target) -> list:
 
 
 def collections_holding(obj) -> list:
-    """The scene's collections (nested ones with their parents) on the way to obj, those this
-    file may change."""
+    """The scene's collections that hold obj, directly or through a child collection (each on
+    the way to it can keep it out of a render), those this file may change."""
     import bpy
 
-    found = []
-
-    def walk(collection, path):
-        if collection.objects.get(obj.name) == obj:
-            found.extend(c for c in path if c not in found)
-        for child in collection.children:
-            walk(child, path + [child])
-
-    walk(bpy.context.scene.collection, [])
-    return [c for c in found if c.library is None and c.override_library is None]
+    return [c for c in bpy.context.scene.collection.children_recursive
+            if c.all_objects.get(obj.name) == obj
+            and c.library is None and c.override_library is None]
 
 
 class BakeSetup:
