@@ -125,6 +125,11 @@ def test_operator_generates_binds_and_reports(scene, capsys):
     out = capsys.readouterr().out
     assert "generated 'Body_cage'" in out and "bound" in out and "volume" in out
     assert body.mvc_cage.cage == cage
+    # In the background, a progress line each time another tenth is reached, with its stage.
+    lines = [line for line in out.splitlines() if line.startswith("MVC generate cage:")]
+    assert lines[0] == "MVC generate cage: 0% (sample)", lines
+    tenths = [int(line.split()[3].rstrip("%")) // 10 for line in lines]
+    assert tenths == sorted(set(tenths)) and len(lines) >= 4, lines
 
 
 def test_operator_failure_is_one_line_and_leaves_nothing(scene, capsys):

@@ -10,7 +10,7 @@ import bpy
 
 from .. import bind_job, layers, messages, nodes
 from . import common
-from .job import JobOperator
+from .job import BackgroundProgress, JobOperator
 
 
 class MVC_CAGE_OT_bind(JobOperator, bpy.types.Operator):
@@ -45,9 +45,8 @@ class MVC_CAGE_OT_bind(JobOperator, bpy.types.Operator):
         # No memory_limit: the job takes the add-on preference and names it when it refuses.
         job = bind_job.BindJob(target, cage, allow_open=settings.allow_open, modifier=modifier)
         self._points_per_step = 256
-        self._printed_tenth = -1
-        if bpy.app.background:
-            print(f"MVC bind: 0% (0/{job.total} vertices)", flush=True)
+        self._console = BackgroundProgress("MVC bind")
+        self._console(0, f"0/{job.total} vertices")
         return job
 
     def step_job(self, context, interactive: bool) -> bool:
@@ -55,9 +54,8 @@ class MVC_CAGE_OT_bind(JobOperator, bpy.types.Operator):
         if not interactive:
             finished = job.step()
             percent = self.progress(context)
-            if bpy.app.background and not finished and percent // 10 != self._printed_tenth:
-                self._printed_tenth = percent // 10
-                print(f"MVC bind: {percent}% ({job.done}/{job.total} vertices)", flush=True)
+            if not finished:
+                self._console(percent, f"{job.done}/{job.total} vertices")
             return finished
         start = time.perf_counter()
         finished = job.step(self._points_per_step)

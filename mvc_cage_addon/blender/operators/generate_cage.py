@@ -14,7 +14,7 @@ from .. import generate_cage
 from ..binding_status import binding_info
 from ..props import SYMMETRY_ITEMS
 from . import common
-from .job import JobOperator
+from .job import BackgroundProgress, JobOperator
 
 
 class MVC_CAGE_OT_generate_cage(JobOperator, bpy.types.Operator):
@@ -67,13 +67,11 @@ class MVC_CAGE_OT_generate_cage(JobOperator, bpy.types.Operator):
     def _reported_progress(self, context):
         """The progress callback of a generation run in execute(): the progress bar, and in
         background runs a line each time a tenth is reached."""
-        last = [-1]
+        console = BackgroundProgress("MVC generate cage")
 
         def progress(fraction, stage):
             context.window_manager.progress_update(int(100 * fraction))
-            if bpy.app.background and int(10 * fraction) != last[0]:
-                last[0] = int(10 * fraction)
-                print(f"MVC generate cage: {int(100 * fraction)}% ({stage})", flush=True)
+            console(int(100 * fraction), stage)
             return True
 
         return progress

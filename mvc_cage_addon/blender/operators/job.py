@@ -28,6 +28,20 @@ def progress_end(window_manager) -> None:
     window_manager.progress_end()
 
 
+class BackgroundProgress:
+    """The console lines of a job run in the background: "LABEL: N% (DETAIL)", one each time
+    another tenth is reached (a pipeline's log shows progress without a line per step)."""
+
+    def __init__(self, label: str):
+        self.label = label
+        self._tenth = -1
+
+    def __call__(self, percent: int, detail: str) -> None:
+        if bpy.app.background and percent // 10 != self._tenth:
+            self._tenth = percent // 10
+            print(f"{self.label}: {percent}% ({detail})", flush=True)
+
+
 def _redraw_sidebars(context) -> None:
     screen = getattr(context, "screen", None)
     for area in screen.areas if screen is not None else ():
