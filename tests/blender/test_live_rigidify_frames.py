@@ -28,6 +28,23 @@ from blender_helpers import evaluated_positions
 from mvc_cage_addon import api
 from test_scripts_bake_live import live_shot
 live_shot({path!r})
+if {transformed!r}:
+    # Spaces that differ: the cage rotated, scaled and parented to a moved Empty, the target
+    # moved and turned, and a shape key of the cage showing at half its value.
+    cage, target = bpy.data.objects["Cage"], bpy.data.objects["Target"]
+    rig = bpy.data.objects.new("Rig", None)
+    bpy.context.scene.collection.objects.link(rig)
+    rig.location = (1.0, 2.0, 0.0)
+    cage.parent = rig
+    cage.rotation_euler = (0.3, 0.2, 0.5)
+    cage.scale = (1.2, 1.0, 0.9)
+    target.location = (0.5, -1.0, 0.2)
+    target.rotation_euler = (0.0, 0.0, 0.4)
+    cage.shape_key_add(name="Basis")
+    lift = cage.shape_key_add(name="Lift")
+    for point in lift.data:
+        point.co.z += 0.2 * max(point.co.z, 0.0)
+    lift.value = 0.5
 if {blinker!r}:
     # Visibility keyed in the running Blender (not read from a file), as a user keys the eye or
     # camera icon: hidden until frame 3.
@@ -56,11 +73,13 @@ print("RESULT " + json.dumps({{"seen": seen, "expected": expected}}), flush=True
 """
 
 
-@pytest.mark.parametrize("blinker", [False, True])
-def test_frame_changes_beside_a_keyed_visibility_solve_each_frame(scene, tmp_path, blinker):
+@pytest.mark.parametrize("blinker, transformed", [(False, False), (True, False), (False, True)])
+def test_frame_changes_beside_a_keyed_visibility_solve_each_frame(scene, tmp_path, blinker,
+                                                                  transformed):
     script = SCRIPT.format(root=str(ROOT), tests=str(ROOT / "tests"),
                            tests_blender=str(ROOT / "tests" / "blender"),
-                           path=str(tmp_path / "live.blend"), blinker=blinker, frames=FRAMES)
+                           path=str(tmp_path / "live.blend"), blinker=blinker,
+                           transformed=transformed, frames=FRAMES)
     done = run_python(script, cwd=tmp_path)
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
     (line,) = [line for line in done.stdout.splitlines() if line.startswith("RESULT ")]
