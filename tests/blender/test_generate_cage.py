@@ -71,6 +71,29 @@ def test_api_cage_around_suzanne_transformed_and_parented_binds_every_vertex(sce
     assert body.mvc_cage.cage == cage
 
 
+def test_the_cage_encloses_the_mesh_as_shown_with_its_shape_key_and_modifiers(scene):
+    """A showing shape key and a Displace modifier move the mesh outwards: the cage is made
+    around the mesh the user sees (and binds), not around its own vertices."""
+    body = transformed_suzanne()
+    body.shape_key_add(name="Basis")
+    swell = body.shape_key_add(name="Swell")
+    for point in swell.data:
+        point.co *= 1.4
+    swell.value = 1.0
+    displace = body.modifiers.new("Displace", "DISPLACE")
+    displace.strength = 0.3
+    bpy.context.view_layer.update()
+    shown = world_vertices(body)
+    own = np.array([v.co[:] for v in body.data.vertices])
+    matrix = np.array(body.matrix_world)
+    own_world = own @ matrix[:3, :3].T + matrix[:3, 3]
+    assert np.linalg.norm(shown - own_world, axis=1).max() > 0.5  # the two differ widely
+    report = api.generate_cage([body], vertex_count=60, margin=0.05, bind=True)
+    vertices, triangles = cage_world(report["cage"])
+    assert_valid_cage(vertices, triangles, shown, 0.05, 60)
+    assert binding_info(body)["inside"] == len(body.data.vertices)
+
+
 def test_symmetry_across_the_object_plane_in_world_space(scene):
     points, triangles = uv_sphere(rings=8, segments=10)
     body = mesh_object("Body", points + [0.4, 0, 0], triangles)
