@@ -111,19 +111,6 @@ def read_cage(cage: bpy.types.Object, depsgraph, expected_topology: str | None =
     return CageMesh(mesh_vertices(own), "own", topology(own), triangles)
 
 
-def evaluated_cage(cage: bpy.types.Object, target: bpy.types.Object, depsgraph,
-                   triangulate: bool = False):
-    """The cage's evaluated vertices in the target's object space, (V,3), and (F,3) triangles."""
-    cage_eval = cage.evaluated_get(depsgraph)
-    mesh = cage_eval.to_mesh()
-    try:
-        vertices = mesh_vertices(mesh)
-        triangles = mesh_triangles(mesh) if triangulate else None
-    finally:
-        cage_eval.to_mesh_clear()
-    return transform(cage_to_target(cage, target, depsgraph), vertices), triangles
-
-
 def evaluated_positions_local(obj, depsgraph=None) -> np.ndarray:
     """(n,3) float64: a mesh object's evaluated mesh (its modifiers and shape keys as shown), in
     its own object space."""

@@ -180,14 +180,6 @@ def add_modifier(target: bpy.types.Object, before=None) -> bpy.types.Modifier:
     return modifier
 
 
-def ensure_modifier(target: bpy.types.Object) -> bpy.types.Modifier:
-    modifier = find_modifier(target)
-    if modifier is None:
-        modifier = target.modifiers.new(MODIFIER_NAME, "NODES")
-    modifier.node_group = node_group()
-    return modifier
-
-
 def _set(modifier, name: str, value) -> bool:
     """Set a group input on the modifier; True when it changed."""
     return compat.set_modifier_input(modifier, socket_identifier(name, modifier.node_group), value)

@@ -24,11 +24,6 @@ from . import state, storage
 SOLVERS_KEPT = 4
 
 
-def solver_memory() -> int:
-    """Bytes the kept solvers hold (matrices, sample gradients, factorisations)."""
-    return sum(solver.memory_bytes() for solver in state.solvers.values())
-
-
 def get_solver(rest: np.ndarray, triangles: np.ndarray, sample_count: int, margin: float,
                seed: int, name: str = "the cage") -> CageSolver:
     """The session's CageSolver for this rest pose; margin in cage sizes.  Building one (the
